@@ -1,0 +1,66 @@
+"""The `prefnav` command: a thin dispatcher; each subcommand lives in prefnav.commands.<name>.
+
+A subcommand module defines `HELP` (one line), `add_arguments(parser)` and `run(args) -> int`. Command modules
+import only argparse-level things at the top and their heavy dependencies inside `run`, so that building the
+parser stays fast and `prefnav learn` never imports torch or the web stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help). The order is the order in `prefnav --help`.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("prefnav.commands.demo", "the main job: generate, learn (MI + NUTS), train SAC, evaluate, report"),
+    "generate": ("prefnav.commands.generate", "generate a query-trajectory set in the town (or CARLA)"),
+    "learn": ("prefnav.commands.learn", "run a preference study (simulated user or web page) and write weights.json"),
+    "serve": ("prefnav.commands.serve", "serve a study's queries to a person in a web page"),
+    "vae": ("prefnav.commands.vae", "train the camera VAE"),
+    "train": ("prefnav.commands.train", "train SAC or DRLNDT on a weights.json reward"),
+    "evaluate": ("prefnav.commands.evaluate", "evaluate a trained policy"),
+    "experiment": ("prefnav.commands.experiment", "the Tables 3-4 experiment: four policies, same seeds"),
+    "bench": ("prefnav.commands.bench", "benchmarks: preference (Fig. 6), sim"),
+}
+
+
+class CliError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def _available(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="prefnav", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        if not _available(module):
+            continue
+        mod = importlib.import_module(module)
+        p = sub.add_parser(name, help=getattr(mod, "HELP", help_), description=getattr(mod, "HELP", help_))
+        mod.add_arguments(p)
+        p.set_defaults(_module=mod)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._module.run(args) or 0)
+    except CliError as exc:
+        print(f"prefnav {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"prefnav {args.command}: interrupted; the run folder keeps what was done", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""The six named driving sub-rewards (paper Section 6.2): per-step features φ_t, trajectory features Φ(ξ) = Σ_t φ_t,
+and per-feature scaling for learning (weights export on the unit sphere in scaled units and in raw units).
+
+Each feature carries its own sign as in the paper: success +1, collision −3, long_time −1, timeout −1,
+potential = d(t−1) − d(t) in metres (positive when approaching the goal, Eq. 8), velocity (Eq. 9, km/h).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+FEATURE_NAMES: tuple[str, ...] = ("success", "collision", "long_time", "timeout", "potential", "velocity")
+D_FEATURES = len(FEATURE_NAMES)
+
+R_SUCCESS = 1.0
+R_COLLISION = -3.0
+R_LONG_TIME = -1.0
+R_TIMEOUT = -1.0
+V_LOW_KMH = 25.0
+V_HIGH_KMH = 50.0
+
+# Table 2 of the paper, in the order of FEATURE_NAMES.
+PAPER_LEARNED_WEIGHTS = np.array([0.4099, 0.038, 0.5687, -0.1763, 0.6869, 0.0643])
+HAND_DESIGNED_WEIGHTS = np.array([0.20, 0.40, 0.50, 0.50, 0.40, 0.30])
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Thresholds of the step features (paper defaults)."""
+
+    success_radius_m: float = 0.5
+    v_low_kmh: float = V_LOW_KMH
+    v_high_kmh: float = V_HIGH_KMH
+
+    def __post_init__(self) -> None:
+        if not self.success_radius_m > 0:
+            raise ValueError(f"success_radius_m must be > 0, got {self.success_radius_m}")
+        if not 0 <= self.v_low_kmh <= self.v_high_kmh:
+            raise ValueError(f"need 0 <= v_low_kmh <= v_high_kmh, got {self.v_low_kmh}, {self.v_high_kmh}")
+
+
+def velocity_reward(speed_kmh: np.ndarray | float, v_low_kmh: float = V_LOW_KMH,
+                    v_high_kmh: float = V_HIGH_KMH) -> np.ndarray:
+    """Eq. 9: v − 25 below the band, 0 inside [25, 50] km/h, 50 − v above it."""
+    v = np.asarray(speed_kmh, dtype=np.float64)
+    return np.where(v < v_low_kmh, v - v_low_kmh, np.where(v > v_high_kmh, v_high_kmh - v, 0.0))
+
+
+def step_features(*, prev_dist_m: np.ndarray | float, dist_m: np.ndarray | float, speed_kmh: np.ndarray | float,
+                  success: np.ndarray | bool, collision: np.ndarray | bool, long_time: np.ndarray | bool,
+                  timeout: np.ndarray | bool, config: FeatureConfig = FeatureConfig()) -> np.ndarray:
+    """φ_t for one step or a batch of steps (all inputs broadcast); returns (..., 6) float64 in FEATURE_NAMES order."""
+    success = np.asarray(success, dtype=bool)
+    collision = np.asarray(collision, dtype=bool)
+    long_time = np.asarray(long_time, dtype=bool)
+    timeout = np.asarray(timeout, dtype=bool)
+    potential = np.asarray(prev_dist_m, dtype=np.float64) - np.asarray(dist_m, dtype=np.float64)
+    velocity = velocity_reward(speed_kmh, config.v_low_kmh, config.v_high_kmh)
+    cols = np.broadcast_arrays(R_SUCCESS * success, R_COLLISION * collision, R_LONG_TIME * long_time,
+                               R_TIMEOUT * timeout, potential, velocity)
+    return np.stack([c.astype(np.float64) for c in cols], axis=-1)
+
+
+def features_dict(phi: np.ndarray) -> dict[str, float]:
+    """Name the columns of one φ_t (for `info["features"]`)."""
+    return {name: float(v) for name, v in zip(FEATURE_NAMES, phi, strict=True)}
+
+
+def trajectory_features(step_phi: np.ndarray) -> np.ndarray:
+    """Φ(ξ) = Σ_t φ_t over the time axis (second to last)."""
+    return np.asarray(step_phi, dtype=np.float64).sum(axis=-2)
+
+
+class FeatureScaling(NamedTuple):
+    """Per-feature divisors: learning uses Φ / scale; w_raw = w / scale so that w_raw·Φ = w·(Φ / scale)."""
+
+    scale: np.ndarray  # (d,), > 0
+
+    def apply(self, phi: np.ndarray) -> np.ndarray:
+        return np.asarray(phi, dtype=np.float64) / self.scale
+
+    def to_raw(self, w_scaled: np.ndarray) -> np.ndarray:
+        return np.asarray(w_scaled, dtype=np.float64) / self.scale
+
+    def to_scaled(self, w_raw: np.ndarray) -> np.ndarray:
+        """Inverse of to_raw, renormalised onto the unit sphere."""
+        w = np.asarray(w_raw, dtype=np.float64) * self.scale
+        return w / np.linalg.norm(w)
+
+
+def fit_scaling(phi: np.ndarray) -> FeatureScaling:
+    """Scale each feature by its standard deviation over the set (1 where a feature is constant)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    if phi.ndim != 2:
+        raise ValueError(f"Φ must be (N, d), got shape {phi.shape}")
+    std = phi.std(axis=0)
+    return FeatureScaling(scale=np.where(std > 1e-12, std, 1.0))
+
+
+def identity_scaling(d: int) -> FeatureScaling:
+    return FeatureScaling(scale=np.ones(d))
+
+
+def unit(w: np.ndarray) -> np.ndarray:
+    """w / ‖w‖ along the last axis."""
+    w = np.asarray(w, dtype=np.float64)
+    return w / np.linalg.norm(w, axis=-1, keepdims=True)

@@ -1,0 +1,150 @@
+"""TrajectorySet: the query trajectories of a study as arrays (Φ per trajectory, optional per-step records) and npz I/O.
+
+Per-step records are ragged; they are stored flat with `offsets` (N + 1,) so that trajectory i owns rows
+offsets[i]:offsets[i+1] of `states`, `actions` and `step_phi`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefnav.features import FEATURE_NAMES
+from prefnav.fsio import atomic_write_bytes
+
+FORMAT_VERSION = 1
+
+
+class TrajectoryFileError(ValueError):
+    """A trajectory-set file is missing, corrupt or inconsistent."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectorySet:
+    """N trajectories with their features Φ (N, d) and, optionally, what is needed to inspect or re-render them."""
+
+    phi: np.ndarray  # (N, d) float64, Φ(ξ) = Σ_t φ_t
+    feature_names: tuple[str, ...] = FEATURE_NAMES
+    kinds: tuple[str, ...] = ()  # policy kind per trajectory ("modular", "random_uniform", ...)
+    outcomes: tuple[str, ...] = ()  # "success" | "collision" | "long_time" | "timeout" | ""
+    offsets: np.ndarray | None = None  # (N + 1,) int64
+    states: np.ndarray | None = None  # (T_total, k) float32; columns named in meta["state_names"]
+    actions: np.ndarray | None = None  # (T_total, 2) float32
+    step_phi: np.ndarray | None = None  # (T_total, d) float64
+    meta: dict[str, Any] = field(default_factory=dict)  # JSON-able: env config, seeds, start/goal per trajectory
+
+    def __post_init__(self) -> None:
+        phi = np.asarray(self.phi, dtype=np.float64)
+        object.__setattr__(self, "phi", phi)
+        if phi.ndim != 2 or phi.shape[0] < 2 or phi.shape[1] < 1:
+            raise TrajectoryFileError(f"Φ must be (N >= 2, d >= 1), got shape {phi.shape}")
+        if not np.all(np.isfinite(phi)):
+            bad = sorted({int(i) for i in np.argwhere(~np.isfinite(phi))[:, 0]})
+            raise TrajectoryFileError(f"Φ has NaN or infinite values in trajectories {bad[:10]}")
+        n, d = phi.shape
+        if len(self.feature_names) != d:
+            raise TrajectoryFileError(f"{len(self.feature_names)} feature names for {d} feature columns")
+        for name, seq in (("kinds", self.kinds), ("outcomes", self.outcomes)):
+            if seq and len(seq) != n:
+                raise TrajectoryFileError(f"{name} has {len(seq)} entries for {n} trajectories")
+        if self.offsets is not None:
+            off = np.asarray(self.offsets, dtype=np.int64)
+            object.__setattr__(self, "offsets", off)
+            if off.shape != (n + 1,) or off[0] != 0 or np.any(np.diff(off) < 0):
+                raise TrajectoryFileError("offsets must be (N + 1,), start at 0 and not decrease")
+            for name in ("states", "actions", "step_phi"):
+                arr = getattr(self, name)
+                if arr is not None and len(arr) != off[-1]:
+                    raise TrajectoryFileError(f"{name} has {len(arr)} rows, offsets say {off[-1]}")
+
+    @property
+    def n(self) -> int:
+        return self.phi.shape[0]
+
+    @property
+    def d(self) -> int:
+        return self.phi.shape[1]
+
+    def steps(self, i: int) -> slice:
+        if self.offsets is None:
+            raise ValueError("this trajectory set has no per-step records")
+        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+
+    def length(self, i: int) -> int:
+        s = self.steps(i)
+        return s.stop - s.start
+
+    def fingerprint(self) -> str:
+        """A short content hash of Φ and the names, to detect a mismatched run folder."""
+        import hashlib
+
+        h = hashlib.sha256(np.ascontiguousarray(self.phi).tobytes())
+        h.update("|".join(self.feature_names).encode())
+        return h.hexdigest()[:16]
+
+    # ------------------------------------------------------------------ I/O
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write atomically (temp file, fsync, rename) as an uncompressed-metadata npz."""
+        path = Path(path)
+        arrays: dict[str, np.ndarray] = {"phi": self.phi}
+        for name in ("offsets", "states", "actions", "step_phi"):
+            arr = getattr(self, name)
+            if arr is not None:
+                arrays[name] = np.asarray(arr)
+        header = {
+            "format_version": FORMAT_VERSION,
+            "feature_names": list(self.feature_names),
+            "kinds": list(self.kinds),
+            "outcomes": list(self.outcomes),
+            "meta": self.meta,
+        }
+        arrays["header_json"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        atomic_write_bytes(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TrajectorySet:
+        path = Path(path)
+        if not path.is_file():
+            raise TrajectoryFileError(f"no trajectory set at {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise TrajectoryFileError(f"{path} is not a readable trajectory set: {exc}") from exc
+        if "phi" not in data or "header_json" not in data:
+            raise TrajectoryFileError(f"{path} lacks 'phi' or its header; not a prefnav trajectory set")
+        try:
+            header = json.loads(data["header_json"].tobytes().decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise TrajectoryFileError(f"{path}: corrupt header: {exc}") from exc
+        if header.get("format_version") != FORMAT_VERSION:
+            raise TrajectoryFileError(f"{path}: format version {header.get('format_version')} != {FORMAT_VERSION}")
+        return cls(
+            phi=data["phi"],
+            feature_names=tuple(header["feature_names"]),
+            kinds=tuple(header.get("kinds", ())),
+            outcomes=tuple(header.get("outcomes", ())),
+            offsets=data.get("offsets"),
+            states=data.get("states"),
+            actions=data.get("actions"),
+            step_phi=data.get("step_phi"),
+            meta=header.get("meta", {}),
+        )
+
+
+def synthetic_set(n: int, d: int, rng: np.random.Generator, names: tuple[str, ...] | None = None) -> TrajectorySet:
+    """Standard-normal features (the Fig. 6 benchmark problem when no simulator is used)."""
+    names = names if names is not None else (FEATURE_NAMES if d == len(FEATURE_NAMES) else
+                                             tuple(f"f{j}" for j in range(d)))
+    return TrajectorySet(phi=rng.standard_normal((n, d)), feature_names=names, kinds=("synthetic",) * n,
+                         meta={"source": "synthetic", "n": n, "d": d})
