@@ -1,0 +1,32 @@
+"""`prefnav bench NAME`: dispatch to a benchmark driver in prefnav.bench.<module>.
+
+A benchmark module defines `HELP`, `add_arguments(parser)` and `run(args) -> int`, like a command module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+HELP = "benchmarks: preference (Fig. 6 and timings), sim (simulator steps per CPU-second), rl (throughput)"
+
+BENCHES: dict[str, str] = {
+    "preference": "prefnav.bench.preference",
+    "sim": "prefnav.bench.sim",
+    "rl": "prefnav.bench.rl",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
+    for name, module in BENCHES.items():
+        if importlib.util.find_spec(module) is None:
+            continue
+        mod = importlib.import_module(module)
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.set_defaults(_bench=mod)
+
+
+def run(args: argparse.Namespace) -> int:
+    return int(args._bench.run(args) or 0)
