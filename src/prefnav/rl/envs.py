@@ -1,0 +1,113 @@
+"""Build the RL env stack: town → camera recorder → [latent, ego] state → w_raw·φ reward → Monitor → history."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from prefnav.rl.wrappers import HistoryObservation, LinearReward, StateObservation
+
+DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
+
+
+def make_town(town: Mapping[str, Any]) -> gym.Env:
+    """The embedded town simulator (prefnav.sim.env.TownEnv) built from TownConfig keyword arguments."""
+    from prefnav.sim.env import TownConfig, TownEnv
+
+    return TownEnv(TownConfig(**town))
+
+
+def resolve(factory: str) -> Callable[[Mapping[str, Any]], gym.Env]:
+    """'module:function' → the function (so that subprocess envs can rebuild it by name)."""
+    module, _, attr = factory.partition(":")
+    if not attr:
+        raise ValueError(f"env factory must look like 'module:function', got {factory!r}")
+    return getattr(importlib.import_module(module), attr)
+
+
+def ego_names(env: gym.Env) -> tuple[str, ...]:
+    """The env's ego vector names: its `ego_names` attribute or its module's EGO_NAMES."""
+    base = env.unwrapped
+    names = getattr(base, "ego_names", None) or getattr(sys.modules[type(base).__module__], "EGO_NAMES", None)
+    if names is None:
+        raise ValueError(f"{type(base).__name__} names no ego vector (ego_names / EGO_NAMES)")
+    return tuple(names)
+
+
+class RecordCamera(gym.Wrapper):
+    """Keep the latest raw camera frame (for episode videos) before the state wrapper encodes it away."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.last_frame: np.ndarray | None = None
+
+    def _keep(self, obs):
+        if isinstance(obs, dict) and "camera" in obs:
+            self.last_frame = np.asarray(obs["camera"])
+        return obs
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._keep(obs), info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        return self._keep(obs), r, term, trunc, info
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """Everything a (sub)process needs to rebuild one training or evaluation env."""
+
+    w_raw: tuple[float, ...]
+    town: Mapping[str, Any] = field(default_factory=dict)
+    reward_scale: float = 1.0
+    vae_path: str | None = None
+    history_len: int = 0  # 0: flat [latent, ego] for SAC; n > 0: DRLNDT window of n frames
+    factory: str = DEFAULT_FACTORY
+
+    def __post_init__(self) -> None:
+        if len(self.w_raw) != 6 or not np.all(np.isfinite(self.w_raw)):
+            raise ValueError(f"w_raw must be 6 finite numbers, got {self.w_raw}")
+        if not self.reward_scale > 0:
+            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
+        if self.history_len < 0:
+            raise ValueError(f"history_len must be >= 0, got {self.history_len}")
+
+
+def make_env(spec: EnvSpec, monitor: bool = True) -> gym.Env:
+    """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
+    town = {**spec.town, "camera": spec.vae_path is not None}
+    env: gym.Env = RecordCamera(resolve(spec.factory)(town))
+    encoder, latent_dim = None, 0
+    if spec.vae_path is not None:
+        import torch
+
+        from prefnav.rl.vae import FrozenEncoder, load_vae
+
+        torch.set_num_threads(1)
+        encoder = FrozenEncoder(load_vae(spec.vae_path)[0])
+        latent_dim = encoder.latent_dim
+    env = StateObservation(env, ego_names(env), encoder, latent_dim)
+    env = LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale)
+    if monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, info_keywords=("outcome",))
+    if spec.history_len > 0:
+        env = HistoryObservation(env, spec.history_len)
+    return env
+
+
+def make_vec_env(spec: EnvSpec, n_envs: int):
+    """DummyVecEnv for one env, SubprocVecEnv (forkserver) for several; seeds come from the SB3 model's seed."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [lambda: make_env(spec) for _ in range(n_envs)]
+    return DummyVecEnv(fns) if n_envs == 1 else SubprocVecEnv(fns)

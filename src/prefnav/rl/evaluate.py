@@ -1,0 +1,128 @@
+"""Evaluate a policy: the paper's mean_length, mean_reward, success_rate and response_time, plus episode videos."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1.0, *,
+                 deterministic: bool = True, time_decisions: bool = False,
+                 record: int = 0) -> list[dict[str, Any]]:
+    """Episode k starts from `env.reset(seed=seed + k)` (a fixed seeded start/goal draw).
+
+    Returns per-episode {length, reward (unscaled w_raw·Φ), outcome, success, decision_s?, frames?}; with
+    `time_decisions`, each `model.predict` call is timed; the first `record` episodes keep their camera frames.
+    """
+    episodes = []
+    for k in range(n_episodes):
+        obs, _ = env.reset(seed=int(seed + k))
+        total, length, outcome = 0.0, 0, ""
+        times: list[float] = []
+        frames: list[np.ndarray] = []
+        keep = k < record
+        done = False
+        while not done:
+            if keep:
+                frame = _frame(env)
+                if frame is not None:
+                    frames.append(frame)
+            t = time.perf_counter()
+            action, _ = model.predict(obs, deterministic=deterministic)
+            if time_decisions:
+                times.append(time.perf_counter() - t)
+            obs, r, terminated, truncated, info = env.step(action)
+            total += float(r)
+            length += 1
+            outcome = str(info.get("outcome", ""))
+            done = terminated or truncated
+        ep: dict[str, Any] = {"seed": int(seed + k), "length": length, "reward": total / reward_scale,
+                              "outcome": outcome, "success": outcome == "success"}
+        if time_decisions:
+            ep["decision_s"] = times
+        if keep:
+            ep["frames"] = frames
+        episodes.append(ep)
+    return episodes
+
+
+def _frame(env) -> np.ndarray | None:
+    """A top-down render when the env offers one, else the latest camera frame."""
+    try:
+        frame = env.render()
+    except Exception:  # noqa: BLE001 - envs without a render mode
+        frame = None
+    if frame is None:
+        try:
+            frame = env.get_wrapper_attr("last_frame")
+        except AttributeError:
+            frame = None
+    return None if frame is None else np.asarray(frame, dtype=np.uint8)
+
+
+def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:
+    out = {"mean_length": float(np.mean([e["length"] for e in episodes])),
+           "mean_reward": float(np.mean([e["reward"] for e in episodes])),
+           "success_rate": float(np.mean([e["success"] for e in episodes]))}
+    times = [t for e in episodes for t in e.get("decision_s", [])]
+    if times:
+        out["response_time"] = float(np.median(times))
+    return out
+
+
+def response_time(model, obs: np.ndarray, n: int = 200, warmup: int = 20) -> float:
+    """Median seconds of one `model.predict` on one observation, on one torch thread."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for _ in range(warmup):
+            model.predict(obs, deterministic=True)
+        times = []
+        for _ in range(n):
+            t = time.perf_counter()
+            model.predict(obs, deterministic=True)
+            times.append(time.perf_counter() - t)
+    finally:
+        torch.set_num_threads(threads)
+    return float(np.median(times))
+
+
+def write_video(path: Path, frames: Sequence[np.ndarray], fps: int = 10) -> Path:
+    """Write frames as a GIF (imageio), atomically."""
+    import io
+
+    import imageio.v3 as iio
+
+    from prefnav.fsio import atomic_write_bytes
+
+    buf = io.BytesIO()
+    iio.imwrite(buf, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
+    atomic_write_bytes(Path(path), buf.getvalue())
+    return Path(path)
+
+
+def evaluate_model(model, env, n_episodes: int, seed: int, reward_scale: float = 1.0, videos: int = 0,
+                   video_dir: Path | None = None) -> dict[str, Any]:
+    """Run `n_episodes` (decisions timed on one torch thread) and write `videos` episode GIFs to video_dir."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        episodes = run_episodes(model, env, n_episodes, seed, reward_scale, time_decisions=True, record=videos)
+    finally:
+        torch.set_num_threads(threads)
+    summary = summarize(episodes)
+    paths = []
+    for k, ep in enumerate(episodes[:videos]):
+        if ep.get("frames") and video_dir is not None:
+            paths.append(str(write_video(Path(video_dir) / f"episode_{k:02d}_{ep['outcome'] or 'none'}.gif",
+                                         ep["frames"])))
+    rows = [{k: v for k, v in ep.items() if k not in ("frames", "decision_s")} for ep in episodes]
+    return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths}
