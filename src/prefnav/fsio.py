@@ -44,28 +44,38 @@ def append_jsonl(path: Path, record: dict[str, Any]) -> None:
 
 
 def read_jsonl(path: Path) -> tuple[list[dict[str, Any]], int]:
-    """Read complete JSON lines; a torn last line (crash mid-write) is ignored and reported by count.
-
-    Returns (records, n_torn). A bad line that is not the last one raises ValueError (real corruption).
-    """
+    """Read complete JSON lines. Returns (records, good_bytes): the length of the file up to the end of the last
+    complete line. A torn final line (a crash mid-append, never acknowledged) is left out; a bad line before the
+    end raises ValueError (real corruption)."""
     path = Path(path)
     if not path.exists():
         return [], 0
     raw = path.read_bytes()
-    lines = raw.split(b"\n")
     records: list[dict[str, Any]] = []
-    torn = 0
-    for k, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
+    pos = 0
+    lineno = 0
+    while pos < len(raw):
+        nl = raw.find(b"\n", pos)
+        lineno += 1
+        if nl < 0:  # no newline: a torn final write
+            break
+        line = raw[pos:nl]
+        if line.strip():
+            try:
+                rec = json.loads(line)
+            except ValueError as exc:
+                raise ValueError(f"{path}: corrupt line {lineno}: {exc}") from exc
             if not isinstance(rec, dict):
-                raise ValueError("not an object")
-        except ValueError as exc:
-            if k == len(lines) - 1:  # no trailing newline: torn final write
-                torn += 1
-                continue
-            raise ValueError(f"{path}: corrupt line {k + 1}: {exc}") from exc
-        records.append(rec)
-    return records, torn
+                raise ValueError(f"{path}: corrupt line {lineno}: not a JSON object")
+            records.append(rec)
+        pos = nl + 1
+    return records, pos
+
+
+def drop_torn_tail(path: Path, good_bytes: int) -> bool:
+    """Cut an unacknowledged torn final line so that the next append starts on a fresh line."""
+    path = Path(path)
+    if path.exists() and path.stat().st_size > good_bytes:
+        os.truncate(path, good_bytes)
+        return True
+    return False

@@ -1,0 +1,146 @@
+"""Belief over reward weights w on the unit sphere: padded preference data, BeliefState, init/update dispatch.
+
+The model is w = z/‖z‖ with z ~ N(0, I) (uniform on the sphere) and the likelihood of `likelihood.py`.
+A belief is explicit state: `update(state, data, key, config) -> state`, never a mutable object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+MIN_CAPACITY = 64
+
+
+class PreferenceData(NamedTuple):
+    """Answers as fixed-capacity arrays (zero-padded) so that a new answer never changes a jitted shape."""
+
+    x: np.ndarray  # (capacity, d) float32, Φ(a) − Φ(b) in scaled units
+    y: np.ndarray  # (capacity,) float32 in {+1, −1, 0}
+    mask: np.ndarray  # (capacity,) bool
+    n: int
+
+    @property
+    def d(self) -> int:
+        return self.x.shape[1]
+
+
+def capacity_for(n: int) -> int:
+    """Smallest power of two ≥ max(n, MIN_CAPACITY): capacity grows by doubling."""
+    cap = MIN_CAPACITY
+    while cap < n:
+        cap *= 2
+    return cap
+
+
+def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None) -> PreferenceData:
+    x = np.asarray(x, dtype=np.float32).reshape(-1, d if d is not None else np.shape(x)[-1])
+    y = np.asarray(y, dtype=np.float32).reshape(-1)
+    n = x.shape[0]
+    cap = capacity_for(n)
+    xp = np.zeros((cap, x.shape[1]), np.float32)
+    yp = np.zeros(cap, np.float32)
+    mask = np.zeros(cap, bool)
+    xp[:n], yp[:n], mask[:n] = x, y, True
+    return PreferenceData(xp, yp, mask, n)
+
+
+class Diagnostics(NamedTuple):
+    method: str
+    ess: float  # minimum over dimensions of w, of all draws together
+    rhat: float  # maximum over dimensions (nan for a single chain)
+    divergences: int
+    acceptance: float
+    grad_evals: int
+    fallback: bool  # a full window adaptation was run because the warm-started run looked bad
+
+
+class BeliefState(NamedTuple):
+    samples: np.ndarray  # (M, d) unit vectors w
+    z: np.ndarray  # (M, d) unnormalised positions (what the sampler moves)
+    positions: np.ndarray  # (C, d) last chain states, the warm start of the next update
+    step_size: float
+    inv_mass: np.ndarray  # (d, d)
+    diagnostics: Diagnostics
+    n_data: int
+
+
+@dataclass(frozen=True)
+class BeliefConfig:
+    """Sampler settings. Defaults: NUTS as DESIGN §3, Metropolis with the peer library's settings."""
+
+    method: str = "nuts"  # "nuts" | "metropolis" | "reference"
+    beta: float = 1.0
+    delta: float = 0.0  # weak-comparison threshold; 0 = strict answers only
+    n_samples: int = 1000
+    # NUTS
+    n_chains: int = 4
+    n_burnin: int = 60  # per chain, after the warm start
+    target_accept: float = 0.8
+    max_doublings: int = 6
+    rhat_max: float = 1.05
+    ess_min: float = 100.0
+    fallback_steps: int = 400
+    # Metropolis (peer library defaults)
+    mh_sigma: float = 0.05
+    mh_burnin: int = 200
+    mh_thin: int = 20
+    mh_samples: int = 100
+    # importance-sampling reference
+    ref_proposals: int = 200_000
+
+    def __post_init__(self) -> None:
+        if self.method not in ("nuts", "metropolis", "reference"):
+            raise ValueError(f"unknown belief method {self.method!r}; use nuts, metropolis or reference")
+        if not (self.beta > 0 and np.isfinite(self.beta)):
+            raise ValueError(f"beta must be a positive number, got {self.beta}")
+        if not (self.delta >= 0 and np.isfinite(self.delta)):
+            raise ValueError(f"delta must be >= 0, got {self.delta}")
+        for name in ("n_samples", "n_chains", "mh_samples", "mh_thin", "ref_proposals", "max_doublings"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if self.n_samples % self.n_chains:
+            raise ValueError(f"n_samples ({self.n_samples}) must be a multiple of n_chains ({self.n_chains})")
+        if not 0 < self.target_accept < 1:
+            raise ValueError("target_accept must be in (0, 1)")
+
+
+def init(d: int, key: jax.Array, config: BeliefConfig) -> BeliefState:
+    """The prior: exact draws uniform on the sphere."""
+    m = config.mh_samples if config.method == "metropolis" else config.n_samples
+    z = np.asarray(jax.random.normal(key, (m, d)), dtype=np.float64)
+    chains = config.n_chains if config.method == "nuts" else 1
+    return BeliefState(
+        samples=z / np.linalg.norm(z, axis=1, keepdims=True),
+        z=z,
+        positions=z[:chains].copy(),
+        step_size=0.5,
+        inv_mass=np.eye(d),
+        diagnostics=Diagnostics("prior", float(m), float("nan"), 0, float("nan"), 0, False),
+        n_data=0,
+    )
+
+
+def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
+    """The posterior given all of `data` (not only the newest answer), warm-started from `state`."""
+    if data.n == 0:
+        return init(data.d, key, config)
+    if config.method == "nuts":
+        from prefnav.learning import nuts
+
+        return nuts.update(state, data, key, config)
+    if config.method == "metropolis":
+        from prefnav.learning import metropolis
+
+        return metropolis.update(state, data, key, config)
+    from prefnav.learning import reference
+
+    return reference.update(state, data, key, config)
+
+
+def posterior_mean_direction(state: BeliefState) -> np.ndarray:
+    m = state.samples.mean(axis=0)
+    return m / np.linalg.norm(m)

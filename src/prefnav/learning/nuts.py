@@ -1,0 +1,138 @@
+"""NUTS belief update (BlackJAX) in one jitted function, warm-started from the previous update.
+
+Each update: C chains start from the previous update's last states, with a dense mass matrix from the previous
+samples' covariance and the previous step size; a short burn-in nudges the shared step size toward the target
+acceptance (Robbins–Monro on log ε), then M/C draws per chain. Data are jit arguments padded to a power-of-two
+capacity, so a new answer never recompiles. ESS, R-hat, divergences and acceptance are computed in the same
+jitted call; when they are bad, a full BlackJAX window adaptation is run and the draws are taken again.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import blackjax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from prefnav.learning import jaxcache
+from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData
+from prefnav.learning.likelihood import loglik
+
+jaxcache.enable()
+
+
+def _logdensity_fn(x, y, mask, beta: float, delta: float):
+    def logdensity(z):
+        r2 = z @ z
+        w = z * jax.lax.rsqrt(r2)
+        return -0.5 * r2 + loglik(w, x, y, mask, beta, delta)
+
+    return logdensity
+
+
+def _draws(key, states, logdensity, step_size, inv_mass, n_draws: int, max_doublings: int):
+    kernel = blackjax.nuts.build_kernel()
+    n_chains = states.position.shape[0]
+
+    def one(k, s):
+        return kernel(k, s, logdensity, step_size, inv_mass, max_num_doublings=max_doublings)
+
+    def step(states, k):
+        states, info = jax.vmap(one)(jax.random.split(k, n_chains), states)
+        return states, (states.position, info.acceptance_rate, info.is_divergent, info.num_integration_steps)
+
+    return jax.lax.scan(step, states, jax.random.split(key, n_draws))
+
+
+def _summarise(z_draws, acc, div, nsteps):
+    w = z_draws / jnp.linalg.norm(z_draws, axis=-1, keepdims=True)  # (n_draws, C, d)
+    wc = jnp.swapaxes(w, 0, 1)  # (C, n_draws, d)
+    ess = jnp.min(blackjax.diagnostics.effective_sample_size(wc, chain_axis=0, sample_axis=1))
+    rhat = jnp.max(blackjax.diagnostics.potential_scale_reduction(wc, chain_axis=0, sample_axis=1))
+    return ess, rhat, jnp.sum(div), jnp.mean(acc), jnp.sum(nsteps)
+
+
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "n_burnin", "n_draws", "max_doublings", "target"))
+def _warm_run(key, positions, log_step, inv_mass, x, y, mask, *, beta, delta, n_burnin, n_draws,
+              max_doublings, target):
+    logdensity = _logdensity_fn(x, y, mask, beta, delta)
+    kernel = blackjax.nuts.build_kernel()
+    states = jax.vmap(lambda p: blackjax.nuts.init(p, logdensity))(positions)
+    n_chains = positions.shape[0]
+    k_burn, k_draw = jax.random.split(key)
+
+    def burn(carry, kt):
+        states, log_eps, t = carry
+        keys = jax.random.split(kt, n_chains)
+        states, info = jax.vmap(
+            lambda k, s: kernel(k, s, logdensity, jnp.exp(log_eps), inv_mass, max_num_doublings=max_doublings)
+        )(keys, states)
+        gain = 1.0 / (t + 3.0) ** 0.6
+        log_eps = log_eps + gain * (jnp.mean(info.acceptance_rate) - target) * 2.0
+        return (states, log_eps, t + 1.0), info.num_integration_steps
+
+    (states, log_eps, _), burn_steps = jax.lax.scan(
+        burn, (states, log_step, 0.0), jax.random.split(k_burn, n_burnin))
+    states, (z, acc, div, nsteps) = _draws(k_draw, states, logdensity, jnp.exp(log_eps), inv_mass, n_draws,
+                                           max_doublings)
+    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps)
+    return z, states.position, log_eps, ess, rhat, ndiv, macc, ngrad + jnp.sum(burn_steps)
+
+
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "n_adapt", "n_draws", "max_doublings", "target"))
+def _adapted_run(key, positions, x, y, mask, *, beta, delta, n_adapt, n_draws, max_doublings, target):
+    """Fallback: Stan-style window adaptation (dense mass) on the first chain, then draws on all chains."""
+    logdensity = _logdensity_fn(x, y, mask, beta, delta)
+    k_adapt, k_draw = jax.random.split(key)
+    warmup = blackjax.window_adaptation(blackjax.nuts, logdensity, is_mass_matrix_diagonal=False,
+                                        target_acceptance_rate=target, max_num_doublings=max_doublings)
+    (_, params), _ = warmup.run(k_adapt, positions[0], num_steps=n_adapt)
+    states = jax.vmap(lambda p: blackjax.nuts.init(p, logdensity))(positions)
+    states, (z, acc, div, nsteps) = _draws(k_draw, states, logdensity, params["step_size"],
+                                           params["inverse_mass_matrix"], n_draws, max_doublings)
+    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps)
+    return z, states.position, jnp.log(params["step_size"]), params["inverse_mass_matrix"], ess, rhat, ndiv, \
+        macc, ngrad
+
+
+def _mass_from(z: np.ndarray, d: int) -> np.ndarray:
+    cov = np.cov(z, rowvar=False) if len(z) > d + 1 else np.eye(d)
+    return cov + 1e-3 * np.trace(cov) / d * np.eye(d)
+
+
+def _bad(ess: float, rhat: float, ndiv: int, n_total: int, config: BeliefConfig) -> bool:
+    return (not np.isfinite(ess)) or ess < config.ess_min or not (rhat <= config.rhat_max) or ndiv > 0.02 * n_total
+
+
+def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
+    d = data.d
+    n_draws = config.n_samples // config.n_chains
+    positions = np.asarray(state.positions, np.float32)
+    if positions.shape[0] != config.n_chains:  # e.g. a state from another sampler: spread chains over samples
+        idx = np.linspace(0, len(state.z) - 1, config.n_chains).astype(int)
+        positions = np.asarray(state.z[idx], np.float32)
+    inv_mass = _mass_from(np.asarray(state.z), d).astype(np.float32)
+    k_warm, k_fallback = jax.random.split(key)
+    static = dict(beta=float(config.beta), delta=float(config.delta), n_draws=n_draws,
+                  max_doublings=config.max_doublings, target=float(config.target_accept))
+    out = _warm_run(k_warm, positions, jnp.float32(np.log(state.step_size)), inv_mass, data.x, data.y, data.mask,
+                    n_burnin=config.n_burnin, **static)
+    z, last, log_eps, ess, rhat, ndiv, macc, ngrad = jax.device_get(out)
+    fallback = _bad(float(ess), float(rhat), int(ndiv), n_draws * config.n_chains, config)
+    if fallback:
+        out = _adapted_run(k_fallback, np.asarray(last), data.x, data.y, data.mask,
+                           n_adapt=config.fallback_steps, **static)
+        z, last, log_eps, inv_mass, ess2, rhat, ndiv, macc, ngrad2 = jax.device_get(out)
+        ess, ngrad = ess2, ngrad + ngrad2
+    z = np.asarray(z, np.float64).reshape(-1, d)  # (n_draws * C, d), draw-major
+    return BeliefState(
+        samples=z / np.linalg.norm(z, axis=1, keepdims=True),
+        z=z,
+        positions=np.asarray(last, np.float64),
+        step_size=float(np.exp(log_eps)),
+        inv_mass=np.asarray(inv_mass, np.float64),
+        diagnostics=Diagnostics("nuts", float(ess), float(rhat), int(ndiv), float(macc), int(ngrad), fallback),
+        n_data=data.n,
+    )

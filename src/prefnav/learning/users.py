@@ -1,0 +1,33 @@
+"""SoftmaxUser: the simulated human of Eq. 7, answering with P(+1) = σ(β w*·x) (and the weak model when δ > 0)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SoftmaxUser:
+    w_true: np.ndarray  # (d,) in scaled-feature units, unit norm
+    beta: float = 1.0
+    delta: float = 0.0
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.w_true, np.float64)
+        if w.ndim != 1 or not np.all(np.isfinite(w)) or np.linalg.norm(w) == 0:
+            raise ValueError("true weights must be a finite, non-zero vector")
+        object.__setattr__(self, "w_true", w / np.linalg.norm(w))
+
+    def probabilities(self, x: np.ndarray) -> np.ndarray:
+        """(..., 3): P(+1), P(−1), P(0) for feature differences x (..., d)."""
+        r = self.beta * (np.asarray(x, np.float64) @ self.w_true)
+        sig = lambda t: 0.5 * (1 + np.tanh(t / 2))  # noqa: E731  (stable σ)
+        pos, neg = sig(r - self.delta), sig(-r - self.delta)
+        return np.stack([pos, neg, np.clip(1 - pos - neg, 0, 1)], axis=-1)
+
+    def answer(self, x: np.ndarray, rng: np.random.Generator) -> int:
+        """One answer in {+1, −1, 0} to the query with feature difference x = Φ(a) − Φ(b)."""
+        p = self.probabilities(x)
+        k = rng.choice(3, p=p / p.sum())
+        return (1, -1, 0)[k]

@@ -1,0 +1,107 @@
+"""Query scores over all C(N, 2) pairs at once, from belief samples W (M, d) and pair differences X (Q, d).
+
+mutual_information (Eq. 3):  MI(q) = H(mean_m P(·|w_m, q)) − mean_m H(P(·|w_m, q))   [bits]
+  which equals (1/M) Σ_m Σ_r P_r log2(M · P_r / Σ_m' P_r) of the paper.
+volume_removal: −Σ_r (mean_m P_r)², i.e. minimising the expected remaining volume (higher score is better).
+random: uniform scores. thompson: the pair of argmax trajectories under two posterior draws.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from prefnav.learning import jaxcache
+from prefnav.learning.likelihood import answer_logprobs
+
+jaxcache.enable()
+
+OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson")
+
+_LOG2 = float(np.log(2.0))
+
+
+def all_pairs(n: int) -> np.ndarray:
+    """(C(n, 2), 2) int index pairs (a < b) in lexicographic order."""
+    a, b = np.triu_indices(n, k=1)
+    return np.stack([a, b], axis=1)
+
+
+def pair_differences(phi_scaled: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    return np.asarray(phi_scaled[pairs[:, 0]] - phi_scaled[pairs[:, 1]], np.float32)
+
+
+def _outcome_probs(w, x, beta: float, delta: float):
+    """(M, Q, K) answer probabilities and their logs; K = 2 for strict answers, 3 with weak ones."""
+    r = beta * (w @ x.T)
+    if delta == 0.0:
+        lp = jax.nn.log_sigmoid(r)
+        logs = jnp.stack([lp, lp - r], axis=-1)  # log q = log p − r
+    else:
+        logs = answer_logprobs(r, delta)
+    return jnp.exp(logs), logs
+
+
+@functools.partial(jax.jit, static_argnames=("beta", "delta"))
+def mutual_information(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
+    """MI in bits for every query: w (M, d) float32 samples, x (Q, d) differences → (Q,)."""
+    p, logp = _outcome_probs(w, x, beta, delta)
+    pbar = jnp.mean(p, axis=0)  # (Q, K)
+    h_pred = -jnp.sum(jnp.where(pbar > 0, pbar * jnp.log(pbar), 0.0), axis=-1)
+    h_user = -jnp.mean(jnp.sum(jnp.where(p > 0, p * logp, 0.0), axis=-1), axis=0)
+    return (h_pred - h_user) / _LOG2
+
+
+@functools.partial(jax.jit, static_argnames=("beta", "delta"))
+def volume_removal(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
+    """Negative expected remaining volume Σ_r (mean_m P_r)² (higher = removes more volume)."""
+    p, _ = _outcome_probs(w, x, beta, delta)
+    pbar = jnp.mean(p, axis=0)
+    return -jnp.sum(pbar**2, axis=-1)
+
+
+def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
+    """Eq. 3 literally, as a slow loop over queries and answers (for tests)."""
+    m = w.shape[0]
+    out = np.zeros(x.shape[0])
+    for q in range(x.shape[0]):
+        pa = 1.0 / (1.0 + np.exp(-beta * (w @ x[q])))
+        total = 0.0
+        for pr in (pa, 1.0 - pa):
+            s = pr.sum()
+            total += np.sum(pr * np.log2(m * pr / s))
+        out[q] = total / m
+    return out
+
+
+def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float, delta: float,
+           rng: np.random.Generator) -> np.ndarray:
+    """Scores (Q,) for the score-based optimizers (higher is better)."""
+    if optimizer == "random":
+        return rng.random(x.shape[0])
+    wj = jnp.asarray(w, jnp.float32)
+    xj = jnp.asarray(x, jnp.float32)
+    if optimizer == "mutual_information":
+        return np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
+    if optimizer == "volume_removal":
+        return np.asarray(volume_removal(wj, xj, float(beta), float(delta)), np.float64)
+    raise ValueError(f"unknown optimizer {optimizer!r}; choose from {OPTIMIZERS}")
+
+
+def thompson_pair(w: np.ndarray, phi_scaled: np.ndarray, rng: np.random.Generator,
+                  exclude: set[tuple[int, int]] = frozenset()) -> tuple[int, int]:
+    """The best trajectories under two independent posterior draws (second best if they coincide)."""
+    for _ in range(16):
+        i, j = rng.choice(len(w), size=2, replace=False)
+        ra, rb = phi_scaled @ w[i], phi_scaled @ w[j]
+        a = int(np.argmax(ra))
+        order = np.argsort(-rb)
+        b = int(order[0] if order[0] != a else order[1])
+        pair = (min(a, b), max(a, b))
+        if pair not in exclude:
+            return pair
+    free = [tuple(p) for p in all_pairs(len(phi_scaled)) if tuple(p) not in exclude]
+    return free[int(rng.integers(len(free)))]

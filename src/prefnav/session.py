@@ -1,0 +1,372 @@
+"""PreferenceSession: the ask/tell loop of a preference study, persisted in a run folder.
+
+A simulated user and a person in a web page drive the same object:
+
+    s = PreferenceSession.create(run_dir, trajset, SessionConfig())   # or PreferenceSession.open(run_dir)
+    while (q := s.ask()) is not None:
+        s.tell(q.id, answer)          # +1: prefers a, −1: prefers b, 0: about the same (weak studies)
+
+Every asked query is appended to queries.jsonl and every answer (or undo) to answers.jsonl, fsynced before
+`tell` returns; belief checkpoints are written atomically. Opening the folder again replays the logs and resumes
+with the same pending query. The session holds no lock: callers on several threads must serialise calls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from prefnav import __version__
+from prefnav.features import FeatureScaling, fit_scaling, identity_scaling
+from prefnav.learning import belief as belief_mod
+from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
+from prefnav.querying import acquisition, batch
+from prefnav.store import ANSWERS, QUERIES, TRAJECTORIES, RunFolder, RunFolderError, history_tag
+from prefnav.trajectory import TrajectorySet
+
+__all__ = ["AnswerError", "Estimate", "PreferenceSession", "Query", "RunFolderError", "SessionConfig"]
+
+
+class AnswerError(ValueError):
+    """An answer that cannot be accepted (unknown, stale or duplicate query; bad value). Nothing was written."""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    n_queries: int = 40
+    optimizer: str = "mutual_information"  # random | mutual_information | volume_removal | thompson
+    belief: str = "nuts"  # nuts | metropolis | reference
+    batch_size: int = 1
+    batch_method: str = "greedy"  # greedy | medoids
+    beta: float = 1.0
+    weak: bool = False  # allow "about the same" answers (threshold delta)
+    delta: float = 0.5
+    n_samples: int = 1000
+    seed: int = 0
+    scale_features: bool = True
+    allow_repeats: bool = False  # ask a pair again after it was answered
+
+    def __post_init__(self) -> None:
+        if self.n_queries < 1:
+            raise ValueError("n_queries must be >= 1")
+        if self.optimizer not in acquisition.OPTIMIZERS:
+            raise ValueError(f"unknown optimizer {self.optimizer!r}; choose from {acquisition.OPTIMIZERS}")
+        if self.batch_method not in batch.BATCH_METHODS:
+            raise ValueError(f"unknown batch method {self.batch_method!r}; choose from {batch.BATCH_METHODS}")
+        if self.batch_size < 1:
+            raise ValueError("batch_size must be >= 1")
+        if self.weak and not self.delta > 0:
+            raise ValueError("weak comparisons need delta > 0")
+        self.belief_config()  # validates belief, beta, n_samples
+
+    def belief_config(self) -> BeliefConfig:
+        return BeliefConfig(method=self.belief, beta=self.beta, delta=self.delta if self.weak else 0.0,
+                            n_samples=self.n_samples)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SessionConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown session config keys: {unknown}")
+        return cls(**d)
+
+
+class Query(NamedTuple):
+    id: int
+    a: int  # trajectory index shown as A
+    b: int  # trajectory index shown as B
+
+
+class Estimate(NamedTuple):
+    names: tuple[str, ...]
+    mean: np.ndarray  # normalised posterior mean on the unit sphere (scaled-feature units)
+    std: np.ndarray  # per-feature posterior std of the samples
+    w_raw: np.ndarray  # mean mapped to raw-feature units (for RL: r_t = w_raw · φ_t)
+    n_answers: int
+
+
+class _Answer(NamedTuple):
+    query_id: int
+    answer: int
+    seq: int  # position in answers.jsonl: the update's random key
+
+
+class PreferenceSession:
+    """Use `create` or `open`; the constructor is internal."""
+
+    def __init__(self, folder: RunFolder, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling):
+        self.folder = folder
+        self.trajset = trajset
+        self.config = config
+        self.scaling = scaling
+        self._bcfg = config.belief_config()
+        self._phi_scaled = scaling.apply(trajset.phi)
+        self._pairs = acquisition.all_pairs(trajset.n)
+        self._pair_x = acquisition.pair_differences(self._phi_scaled, self._pairs)
+        self._key = jax.random.key(config.seed)
+        self._asked: dict[int, Query] = {}
+        self._answers: list[_Answer] = []
+        self._seq = 0
+        self._belief: BeliefState = self._prior()
+        self.last_select_cpu_s = float("nan")
+        self.last_update_cpu_s = float("nan")
+
+    # ------------------------------------------------------------------ lifecycle
+    @classmethod
+    def create(cls, run_dir: str | Path, trajset: TrajectorySet, config: SessionConfig) -> PreferenceSession:
+        folder = RunFolder(run_dir)
+        if folder.exists():
+            raise RunFolderError(f"{folder.path} already holds a study; open it to resume, or choose a new folder")
+        if trajset.n < 2:
+            raise ValueError("a study needs at least two trajectories")
+        scaling = fit_scaling(trajset.phi) if config.scale_features else identity_scaling(trajset.d)
+        folder.path.mkdir(parents=True, exist_ok=True)
+        trajset.save(folder.path / TRAJECTORIES)
+        folder.write_config({
+            "prefnav_version": __version__,
+            "kind": "preference_session",
+            "session": config.to_dict(),
+            "feature_names": list(trajset.feature_names),
+            "n_trajectories": trajset.n,
+            "trajectories_fingerprint": trajset.fingerprint(),
+            "scale": scaling.scale.tolist(),
+        })
+        return cls(folder, trajset, config, scaling)
+
+    @classmethod
+    def open(cls, run_dir: str | Path) -> PreferenceSession:
+        folder = RunFolder(run_dir)
+        cfg = folder.read_config()
+        if cfg.get("kind") != "preference_session":
+            raise RunFolderError(f"{folder.path}/config.json is not a preference session")
+        try:
+            config = SessionConfig.from_dict(cfg["session"])
+            scale = np.asarray(cfg["scale"], np.float64)
+            trajset = TrajectorySet.load(folder.path / TRAJECTORIES)
+        except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
+            raise RunFolderError(f"{folder.path}: cannot resume: {exc}") from exc
+        if trajset.fingerprint() != cfg.get("trajectories_fingerprint"):
+            raise RunFolderError(f"{folder.path}: trajectories.npz does not match config.json (changed on disk?)")
+        if scale.shape != (trajset.d,) or not np.all(scale > 0):
+            raise RunFolderError(f"{folder.path}: feature scale in config.json does not fit {trajset.d} features")
+        session = cls(folder, trajset, config, FeatureScaling(scale))
+        session._replay()
+        return session
+
+    def _replay(self) -> None:
+        queries, q_good = self.folder.events(QUERIES)
+        answers, a_good = self.folder.events(ANSWERS)
+        for rec in queries:
+            try:
+                q = Query(int(rec["id"]), int(rec["a"]), int(rec["b"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise RunFolderError(f"{QUERIES}: bad record {rec}: {exc}") from exc
+            if not (0 <= q.a < self.trajset.n and 0 <= q.b < self.trajset.n) or q.id in self._asked:
+                raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study")
+            self._asked[q.id] = q
+        for rec in answers:
+            kind, qid = rec.get("type"), rec.get("query_id")
+            if qid not in self._asked:
+                raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
+            if kind == "answer":
+                self._answers.append(_Answer(int(qid), int(rec["answer"]), int(rec["seq"])))
+            elif kind == "undo":
+                if not self._answers or self._answers[-1].query_id != qid:
+                    raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
+                self._answers.pop()
+            else:
+                raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
+            self._seq = max(self._seq, int(rec["seq"]) + 1)
+        # a torn last line was never acknowledged: cut it so the next append starts cleanly
+        self.folder.drop_torn_tail(QUERIES, q_good)
+        self.folder.drop_torn_tail(ANSWERS, a_good)
+        self._belief = self._belief_for(len(self._answers))
+
+    def _belief_for(self, n: int) -> BeliefState:
+        """The belief after the first n answers: the newest matching checkpoint, then updates from there."""
+        k = n
+        state = None
+        while k > 0:
+            state = self.folder.load_belief(k, self._tag(k))
+            if state is not None:
+                break
+            k -= 1
+        if state is None:
+            state = self._prior()
+        for j in range(k + 1, n + 1):
+            state = self._update(state, j)
+        return state
+
+    def _prior(self) -> BeliefState:
+        return belief_mod.init(self.trajset.d, jax.random.fold_in(self._key, 2**31 - 1), self._bcfg)
+
+    def _tag(self, n: int) -> str:
+        return history_tag([(a.query_id, a.answer) for a in self._answers[:n]])
+
+    def _update(self, state: BeliefState, n: int) -> BeliefState:
+        x, y = self._data(n)
+        t = time.process_time()
+        state = belief_mod.update(state, make_data(x, y, self.trajset.d),
+                                  jax.random.fold_in(self._key, self._answers[n - 1].seq), self._bcfg)
+        self.last_update_cpu_s = time.process_time() - t
+        self.folder.save_belief(state, self._tag(n))
+        return state
+
+    def _data(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        ans = self._answers[:n]
+        a = np.array([self._asked[r.query_id].a for r in ans], int)
+        b = np.array([self._asked[r.query_id].b for r in ans], int)
+        x = self._phi_scaled[a] - self._phi_scaled[b]
+        return x, np.array([r.answer for r in ans], np.float64)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def n_answered(self) -> int:
+        return len(self._answers)
+
+    @property
+    def n_queries(self) -> int:
+        return self.config.n_queries
+
+    @property
+    def done(self) -> bool:
+        return self.n_answered >= self.config.n_queries
+
+    @property
+    def belief(self) -> BeliefState:
+        return self._belief
+
+    @property
+    def answers(self) -> list[tuple[Query, int]]:
+        return [(self._asked[a.query_id], a.answer) for a in self._answers]
+
+    def pending(self) -> list[Query]:
+        answered = {a.query_id for a in self._answers}
+        return [q for qid, q in sorted(self._asked.items()) if qid not in answered]
+
+    def allowed_answers(self) -> tuple[int, ...]:
+        return (1, -1, 0) if self.config.weak else (1, -1)
+
+    # ------------------------------------------------------------------ ask / tell
+    def ask(self) -> Query | None:
+        """The next query to answer (the same one until it is answered); None when the study is done."""
+        if self.done:
+            return None
+        pending = self.pending()
+        if not pending:
+            pending = self._new_round()
+        return pending[0]
+
+    def _new_round(self) -> list[Query]:
+        b = min(self.config.batch_size, self.config.n_queries - self.n_answered)
+        taken = {(q.a, q.b) for q in self._asked.values()} if not self.config.allow_repeats else set()
+        taken |= {(min(q.a, q.b), max(q.a, q.b)) for q in self.pending()}
+        round_no = len(self._asked)
+        rng = np.random.default_rng([self.config.seed, 7, round_no])
+        t = time.process_time()
+        if self.config.optimizer == "thompson":
+            pairs = []
+            for _ in range(b):
+                pair = acquisition.thompson_pair(self._belief.samples, self._phi_scaled, rng, taken)
+                taken.add(pair)
+                pairs.append(pair)
+        else:
+            available = np.ones(len(self._pairs), bool)
+            if taken:
+                idx = np.array([a * self.trajset.n + bb for a, bb in taken])
+                flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
+                available &= ~np.isin(flat, idx)
+            if not available.any():
+                available[:] = True  # every pair asked: allow repeats rather than stall
+            s = acquisition.scores(self.config.optimizer, self._belief.samples, self._pair_x,
+                                   self.config.beta, self._bcfg.delta, rng)
+            chosen = batch.select(self.config.batch_method, s, self._pair_x, b, available, rng)
+            pairs = [tuple(int(v) for v in self._pairs[i]) for i in chosen]
+        self.last_select_cpu_s = time.process_time() - t
+        out = []
+        for a, bb in pairs:
+            # show the pair in a seeded random order so that A is not always the lower index
+            if rng.random() < 0.5:
+                a, bb = bb, a
+            q = Query(len(self._asked), a, bb)
+            self.folder.append(QUERIES, {"id": q.id, "a": q.a, "b": q.b, "round": round_no,
+                                         "time": time.time()})
+            self._asked[q.id] = q
+            out.append(q)
+        return out
+
+    def tell(self, query_id: int, answer: int) -> None:
+        """Record an answer to a pending query and update the belief. AnswerError (nothing written) if invalid."""
+        if isinstance(answer, bool) or not isinstance(answer, int | np.integer) or answer not in self.allowed_answers():
+            raise AnswerError(f"answer must be one of {self.allowed_answers()} (+1: A, -1: B"
+                              f"{', 0: about the same' if self.config.weak else ''}), got {answer!r}")
+        if isinstance(query_id, bool) or not isinstance(query_id, int | np.integer):
+            raise AnswerError(f"query id must be an integer, got {query_id!r}")
+        if query_id not in self._asked:
+            raise AnswerError(f"query {query_id} was not asked")
+        if any(a.query_id == query_id for a in self._answers):
+            raise AnswerError(f"query {query_id} was already answered")
+        if self.done:
+            raise AnswerError("the study is complete")
+        q = self._asked[int(query_id)]
+        rec = _Answer(q.id, int(answer), self._seq)
+        self.folder.append(ANSWERS, {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b,
+                                     "answer": rec.answer, "time": time.time()})
+        self._seq += 1
+        self._answers.append(rec)
+        self._belief = self._update(self._belief, len(self._answers))
+
+    def undo(self) -> Query:
+        """Retract the last answer (an undo record is appended); its query is pending again."""
+        if not self._answers:
+            raise AnswerError("there is no answer to undo")
+        last = self._answers[-1]
+        self.folder.append(ANSWERS, {"type": "undo", "seq": self._seq, "query_id": last.query_id,
+                                     "time": time.time()})
+        self._seq += 1
+        self._answers.pop()
+        self._belief = self._belief_for(len(self._answers))
+        return self._asked[last.query_id]
+
+    # ------------------------------------------------------------------ results
+    def estimate(self) -> Estimate:
+        s = self._belief.samples
+        mean = belief_mod.posterior_mean_direction(self._belief)
+        return Estimate(tuple(self.trajset.feature_names), mean, s.std(axis=0), self.scaling.to_raw(mean),
+                        self.n_answered)
+
+    def weights_json(self) -> dict[str, Any]:
+        est = self.estimate()
+        return {
+            "feature_names": list(est.names),
+            "w_scaled": est.mean.tolist(),
+            "w_scaled_std": est.std.tolist(),
+            "w_raw": est.w_raw.tolist(),
+            "scale": self.scaling.scale.tolist(),
+            "n_answers": est.n_answers,
+            "complete": self.done,
+            "belief": self.config.belief,
+            "optimizer": self.config.optimizer,
+            "beta": self.config.beta,
+            "diagnostics": self._belief.diagnostics._asdict(),
+            "note": "w_scaled is a unit vector over features divided by 'scale'; reward r_t = w_raw · phi_t",
+        }
+
+    def write_weights(self, path: str | Path | None = None) -> Path:
+        from prefnav.fsio import atomic_write_json
+        from prefnav.store import WEIGHTS
+
+        path = Path(path) if path is not None else self.folder.path / WEIGHTS
+        atomic_write_json(path, self.weights_json())
+        return path
+
