@@ -1,17 +1,32 @@
-"""`prefnav/Carla-v0`: the town env's observation/action/info contract on a CARLA 0.9.16 server (synchronous, 0.1 s)."""
+"""Gymnasium env `prefnav/Carla-v0`: the town env's contract (prefnav.sim.env) on a CARLA 0.9.16 server.
+
+Observation, action, reward, info and outcome order are those of TownEnv. CARLA runs in synchronous mode with a
+fixed 0.1 s step; start and goal are two of the map's spawn points. Positions and headings in `info` and the
+ego vector are in the town env's right-handed frame: (x, −y) of CARLA's left-handed world, yaw_rad = −yaw.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from prefnav.features import HAND_DESIGNED_WEIGHTS, FeatureConfig, features_dict, step_features
+from prefnav.features import (
+    FEATURE_NAMES,
+    HAND_DESIGNED_WEIGHTS,
+    R_COLLISION,
+    R_LONG_TIME,
+    R_SUCCESS,
+    R_TIMEOUT,
+    FeatureConfig,
+    features_dict,
+    velocity_reward,
+)
 from prefnav.sim.carla_session import (
     FIXED_DELTA_S,
     CarlaConnectionError,
@@ -25,99 +40,107 @@ from prefnav.sim.carla_session import (
 from prefnav.sim.env import EGO_NAMES
 
 __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "CarlaSensorError", "CarlaSpawnError",
-           "CarlaVersionError", "ENV_ID", "register"]
+           "CarlaVersionError", "ENV_ID", "make_carla", "register"]
 
 ENV_ID = "prefnav/Carla-v0"
-STALL_SPEED_KMH = 0.05
-STALL_STEPS = 50
+MPS_TO_KMH = 3.6
+_EGO_LOW = {"speed_kmh": 0.0, "displacement_m": 0.0, "accel_mps2": -np.inf, "dist_to_goal_m": 0.0}
+_EGO_HIGH = {"speed_kmh": np.inf, "displacement_m": np.inf, "accel_mps2": np.inf, "dist_to_goal_m": np.inf}
 
 
 @dataclass(frozen=True)
 class CarlaConfig:
-    """Server, town, camera and episode settings of the CARLA backend."""
+    """Server, town, camera and episode settings (episode fields named as in TownConfig)."""
 
     host: str = "localhost"
     port: int = 2000
     timeout_s: float = 10.0
     town: str = "Town10HD_Opt"
+    camera: bool = True
     camera_hw: tuple[int, int] = (64, 64)
-    fov_deg: float = 90.0
+    camera_fov_deg: float = 90.0
     max_steps: int = 1000
+    timeout_steps: int = 50
+    timeout_speed_kmh: float = 0.05
     success_radius_m: float = 0.5
-    min_start_goal_dist_m: float = 20.0
+    min_start_goal_dist_m: float = 40.0
+    v_low_kmh: float = 25.0
+    v_high_kmh: float = 50.0
     spawn_retries: int = 10
     vehicle_filter: str = "vehicle.tesla.model3"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "camera_hw", tuple(int(v) for v in self.camera_hw))
-        if not self.host:
-            raise ValueError("host must be non-empty")
-        if not 0 < int(self.port) < 65536:
-            raise ValueError(f"port must be in 1..65535, got {self.port}")
+        if not isinstance(self.host, str) or not self.host:
+            raise ValueError(f"host must be a non-empty string, got {self.host!r}")
+        if not isinstance(self.port, int | np.integer) or not 0 < int(self.port) < 65536:
+            raise ValueError(f"port must be an int in 1..65535, got {self.port!r}")
         if not self.timeout_s > 0:
             raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
-        if not self.town:
-            raise ValueError("town must be non-empty")
-        if len(self.camera_hw) != 2 or min(self.camera_hw) < 1:
-            raise ValueError(f"camera_hw must be two positive ints, got {self.camera_hw}")
-        if not 0 < self.fov_deg < 180:
-            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
-        if not self.success_radius_m > 0:
-            raise ValueError(f"success_radius_m must be > 0, got {self.success_radius_m}")
+        if not isinstance(self.town, str) or not self.town:
+            raise ValueError(f"town must be a non-empty string, got {self.town!r}")
+        if len(self.camera_hw) != 2 or not all(1 <= v <= 4096 for v in self.camera_hw):
+            raise ValueError(f"camera_hw must be (H, W) with 1 <= H, W <= 4096, got {self.camera_hw}")
+        if not 0 < self.camera_fov_deg < 180:
+            raise ValueError(f"camera_fov_deg must be in (0, 180), got {self.camera_fov_deg}")
+        if self.max_steps < 1 or self.timeout_steps < 1:
+            raise ValueError(f"max_steps and timeout_steps must be >= 1, got {self.max_steps}, {self.timeout_steps}")
+        if self.timeout_speed_kmh < 0:
+            raise ValueError(f"timeout_speed_kmh must be >= 0, got {self.timeout_speed_kmh}")
         if not self.min_start_goal_dist_m >= 0:
             raise ValueError(f"min_start_goal_dist_m must be >= 0, got {self.min_start_goal_dist_m}")
         if self.spawn_retries < 1:
             raise ValueError(f"spawn_retries must be >= 1, got {self.spawn_retries}")
-        if not self.vehicle_filter.startswith("vehicle."):
+        if not isinstance(self.vehicle_filter, str) or not self.vehicle_filter.startswith("vehicle."):
             raise ValueError(f"vehicle_filter must match vehicle blueprints (vehicle.*), got {self.vehicle_filter!r}")
+        self.feature_config  # noqa: B018  (validates success_radius_m and the velocity band)
+
+    @property
+    def feature_config(self) -> FeatureConfig:
+        return FeatureConfig(self.success_radius_m, self.v_low_kmh, self.v_high_kmh)
+
+    def session_spec(self) -> SessionSpec:
+        return SessionSpec(host=self.host, port=int(self.port), timeout_s=float(self.timeout_s), town=self.town,
+                           camera=bool(self.camera), camera_hw=self.camera_hw, fov_deg=float(self.camera_fov_deg),
+                           vehicle_filter=self.vehicle_filter, spawn_retries=int(self.spawn_retries))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["camera_hw"] = list(self.camera_hw)
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> CarlaConfig:
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown CarlaConfig keys {unknown}; known: {sorted(known)}")
         return cls(**dict(d))
 
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["camera_hw"] = list(self.camera_hw)
-        return d
-
-    def session_spec(self) -> SessionSpec:
-        return SessionSpec(host=self.host, port=int(self.port), timeout_s=float(self.timeout_s), town=self.town,
-                           camera_hw=self.camera_hw, fov_deg=float(self.fov_deg),
-                           vehicle_filter=self.vehicle_filter, spawn_retries=int(self.spawn_retries))
+    def replace(self, **changes: Any) -> CarlaConfig:
+        return dataclasses.replace(self, **changes)
 
 
-def _xy(loc: Any) -> np.ndarray:
-    return np.array([loc.x, loc.y], dtype=np.float64)
+def pose_rh(transform: Any) -> tuple[float, float, float]:
+    """CARLA transform → (x_m, y_m, yaw_rad) in the right-handed frame (y left, yaw counter-clockwise)."""
+    loc = transform.location
+    yaw_rad = -math.radians(transform.rotation.yaw)
+    return float(loc.x), -float(loc.y), (yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def goal_direction(transform: Any, goal_xy: np.ndarray) -> tuple[float, float]:
-    """(cos, sin) of the goal bearing in the car frame, positive sin = goal to the left (as in the town env).
-
-    CARLA is left-handed (x forward, y right for yaw 0, yaw from +x towards +y), so left is −right.
-    """
-    d = goal_xy - _xy(transform.location)
-    yaw = math.radians(transform.rotation.yaw)
-    forward = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
-    right = -d[0] * math.sin(yaw) + d[1] * math.cos(yaw)
-    norm = math.hypot(forward, right)
-    if norm < 1e-9:
-        return 1.0, 0.0
-    return forward / norm, -right / norm
+def _seg_point_dist(ax: float, ay: float, bx: float, by: float, px: float, py: float) -> float:
+    dx, dy = bx - ax, by - ay
+    n2 = dx * dx + dy * dy
+    t = 0.0 if n2 < 1e-12 else min(max(((px - ax) * dx + (py - ay) * dy) / n2, 0.0), 1.0)
+    return math.hypot(ax + t * dx - px, ay + t * dy - py)
 
 
 class CarlaEnv(gym.Env):
-    """Drive from a random spawn point to another on a CARLA map with a forward RGB camera.
+    """Drive between two spawn points of a CARLA map; see the module docstring and prefnav.sim.env for the contract.
 
-    Action [steer, throttle_brake] in [−1, 1]²; steer +1 turns fully left like the town env (CARLA's own steer
-    sign is the opposite, so the env sends −steer); throttle_brake > 0 is throttle, < 0 brake.
-    The env connects on the first reset and keeps the connection; any error in reset or step destroys its
-    actors, restores the server's settings and drops the connection (the next reset reconnects).
+    steer +1 is a full left turn as in the town env (CARLA's steer sign is the opposite; the env sends −steer).
+    The env connects on the first reset and keeps the connection. An error in reset or step destroys its actors,
+    restores the server's world settings and drops the connection (the next reset reconnects).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / FIXED_DELTA_S))}
@@ -129,180 +152,227 @@ class CarlaEnv(gym.Env):
         elif isinstance(config, Mapping):
             config = CarlaConfig.from_dict({**config, **overrides})
         elif overrides:
-            config = CarlaConfig.from_dict({**config.to_dict(), **overrides})
+            config = config.replace(**overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.config = config
-        self.render_mode = render_mode
-        w = HAND_DESIGNED_WEIGHTS if reward_weights is None else reward_weights
-        self.reward_weights = np.asarray(w, dtype=np.float64)
-        if self.reward_weights.shape != (6,):
-            raise ValueError(f"reward_weights must have shape (6,), got {self.reward_weights.shape}")
-        self.feature_config = FeatureConfig(success_radius_m=config.success_radius_m)
-        h, w_px = config.camera_hw
-        self.observation_space = spaces.Dict({
-            "camera": spaces.Box(0, 255, shape=(h, w_px, 3), dtype=np.uint8),
-            "ego": spaces.Box(-np.inf, np.inf, shape=(len(EGO_NAMES),), dtype=np.float32),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.config, self.render_mode = config, render_mode
+        w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)
+        if w.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(w)):
+            raise ValueError(f"reward_weights must be {len(FEATURE_NAMES)} finite numbers, got {w}")
+        self.reward_weights = w.copy()
+        self.ego_names = EGO_NAMES
+        self._ego_low = np.array([_EGO_LOW.get(n, -1.0) for n in EGO_NAMES], dtype=np.float32)
+        self._ego_high = np.array([_EGO_HIGH.get(n, 1.0) for n in EGO_NAMES], dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        spaces: dict[str, gym.Space] = {}
+        if config.camera:
+            spaces["camera"] = gym.spaces.Box(0, 255, shape=(*config.camera_hw, 3), dtype=np.uint8)
+        spaces["ego"] = gym.spaces.Box(self._ego_low, self._ego_high, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
         self.session: CarlaSession | None = None
-        self._camera = np.zeros((h, w_px, 3), dtype=np.uint8)
+        self._camera: np.ndarray | None = None
+        self._state = (0.0, 0.0, 0.0, 0.0)
+        self.start_index = self.goal_index = -1
+        self.goal_xy = (0.0, 0.0)
+        self.frame = -1
+        self.path: list[tuple[float, float]] = []
+        self._reset_counters()
         self._done = True
 
-    # --- episode ---------------------------------------------------------------------------------------------------
+    @property
+    def car_state(self) -> tuple[float, float, float, float]:
+        """(x_m, y_m, yaw_rad, speed_mps) of the vehicle's origin, right-handed frame."""
+        return self._state
+
+    def _reset_counters(self) -> None:
+        self._steps = 0
+        self._slow = 0
+        self._prev_action = (0.0, 0.0)
+        self._accel = 0.0
+        self._disp = 0.0
+
+    # --- connection and spawning ----------------------------------------------------------------------------------
 
     def _ensure_session(self) -> CarlaSession:
         if self.session is None:
             session = CarlaSession(self.config.session_spec())
             session.connect()
             self.session = session
+            xy = np.array([pose_rh(t)[:2] for t in session.spawn_points], dtype=np.float64)
+            d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+            self._spawn_xy = xy
+            self._pair_ok = d >= max(self.config.min_start_goal_dist_m, 1e-6)
         return self.session
 
     def _fail(self) -> None:
-        """Tear down after an error (actors, settings, connection); never raises."""
+        """Tear down after an error or on close (actors, settings, connection); never raises."""
         if self.session is not None:
             self.session.close()
             self.session = None
         self._done = True
 
-    def _choose_indices(self, points: list[Any], start: int | None, goal: int | None) -> tuple[int, int]:
-        n = len(points)
-        xy = np.array([[p.location.x, p.location.y] for p in points], dtype=np.float64)
-        for name, i in (("start", start), ("goal", goal)):
-            if i is not None and not 0 <= i < n:
-                raise ValueError(f"options[{name!r}] = {i} is not a spawn point index in [0, {n})")
+    def _draw_pair(self, start: int | None, goal: int | None) -> tuple[int, int]:
+        """(start, goal) spawn indices: the given ones, else drawn from np_random among pairs far enough apart."""
         if start is not None and goal is not None:
-            if start == goal:
-                raise ValueError(f"start and goal must differ, both are {start}")
             return start, goal
-        rng = self.np_random
-        if start is None:
-            if goal is not None:
-                far = np.linalg.norm(xy - xy[goal], axis=1) >= self.config.min_start_goal_dist_m
-                far[goal] = False
-                cands = np.flatnonzero(far)
-            else:
-                cands = np.arange(n)
-            if cands.size == 0:
-                raise CarlaSpawnError(f"no spawn point is {self.config.min_start_goal_dist_m} m from goal {goal}")
-            start = int(rng.choice(cands))
-        if goal is None:
-            far = np.linalg.norm(xy - xy[start], axis=1) >= self.config.min_start_goal_dist_m
-            far[start] = False
-            cands = np.flatnonzero(far)
-            if cands.size == 0:
-                raise CarlaSpawnError(f"no spawn point is {self.config.min_start_goal_dist_m} m from start {start}")
-            goal = int(rng.choice(cands))
+        if start is None and goal is None:
+            starts, goals = np.nonzero(self._pair_ok)
+            if len(starts) == 0:
+                raise CarlaSpawnError(f"no spawn pair is {self.config.min_start_goal_dist_m} m apart on this map")
+            k = int(self.np_random.integers(len(starts)))
+            return int(starts[k]), int(goals[k])
+        fixed = start if start is not None else goal
+        cands = np.flatnonzero(self._pair_ok[fixed] if start is not None else self._pair_ok[:, fixed])
+        if len(cands) == 0:
+            raise CarlaSpawnError(f"no spawn point is {self.config.min_start_goal_dist_m} m from point {fixed}")
+        other = int(cands[self.np_random.integers(len(cands))])
+        return (fixed, other) if start is not None else (other, fixed)
+
+    @staticmethod
+    def _parse_options(options: Mapping[str, Any] | None) -> tuple[int | None, int | None]:
+        opts = dict(options or {})
+        unknown = set(opts) - {"start", "goal"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['goal', 'start']")
+        start = None if opts.get("start") is None else int(opts["start"])
+        goal = None if opts.get("goal") is None else int(opts["goal"])
+        if start is not None and start == goal:
+            raise ValueError("start and goal must differ")
         return start, goal
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    # --- gymnasium API --------------------------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = sorted(set(options) - {"start", "goal"})
-        if unknown:
-            raise ValueError(f"unknown reset options {unknown}; known: ['goal', 'start']")
-        req_start = None if options.get("start") is None else int(options["start"])
-        req_goal = None if options.get("goal") is None else int(options["goal"])
+        req_start, req_goal = self._parse_options(options)
         try:
             session = self._ensure_session()
+            n = len(session.spawn_points)
+            for name, v in (("start", req_start), ("goal", req_goal)):
+                if v is not None and not 0 <= v < n:
+                    raise ValueError(f"{name} index {v} out of range [0, {n})")
             session.destroy_actors()
-            points = session.spawn_points
-            self.start_index, self.goal_index = self._choose_indices(points, req_start, req_goal)
-            explicit_start = req_start is not None
+            self.start_index, self.goal_index = self._draw_pair(req_start, req_goal)
 
             def transform_at(attempt: int) -> Any:
-                if attempt > 0 and not explicit_start:  # a blocked point: draw another pair
-                    self.start_index, self.goal_index = self._choose_indices(points, None, req_goal)
-                return points[self.start_index]
+                if attempt > 0 and req_start is None:  # that start was blocked: draw another pair
+                    self.start_index, self.goal_index = self._draw_pair(None, req_goal)
+                return session.spawn_points[self.start_index]
 
             frame = session.spawn_ego(transform_at)
-            self.goal_xy = _xy(points[self.goal_index].location)
-            self._camera = session.image_for(frame)
-            transform, velocity, accel = session.ego_state()
+            if self.config.camera:
+                frame, self._camera = session.first_image(frame)
+            transform, velocity, _ = session.ego_state()
+        except ValueError:
+            raise  # a bad option: nothing was spawned, the connection stays usable
         except BaseException:
             self._fail()
             raise
         self.frame = frame
-        self.t = 0
-        self._stall_steps = 0
+        self.goal_xy = tuple(self._spawn_xy[self.goal_index])
+        x, y, yaw = pose_rh(transform)
+        self._state = (x, y, yaw, float(velocity.length()))
+        self._dist = math.hypot(self.goal_xy[0] - x, self.goal_xy[1] - y)
+        self._reset_counters()
         self._done = False
-        self._pos_xy = _xy(transform.location)
-        self._dist_m = float(np.linalg.norm(self.goal_xy - self._pos_xy))
-        ego = self._ego(transform, velocity, accel, displacement_m=0.0)
-        info = {"start": self.start_index, "goal": self.goal_index, "frame": frame,
-                "dist_to_goal_m": self._dist_m, "pos_m": self._pos_info(), "outcome": None}
-        return {"camera": self._camera, "ego": ego}, info
+        self.path = [(x, y)]
+        info = {"outcome": "", "pos_m": np.array([x, y]), "yaw_rad": yaw, "speed_kmh": self._state[3] * MPS_TO_KMH,
+                "dist_to_goal_m": self._dist, "start": self.start_index, "goal": self.goal_index, "step": 0,
+                "frame": frame}
+        return self._obs(), info
 
     def step(self, action):
         if self._done or self.session is None:
-            raise RuntimeError("call reset() before step() (the episode is over or the env failed)")
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
-        steer, throttle_brake = float(a[0]), float(a[1])
+            raise RuntimeError("step() called after the episode ended (or the env failed); call reset()")
+        a0, a1 = float(action[0]), float(action[1])
+        if not (math.isfinite(a0) and math.isfinite(a1)):
+            raise ValueError(f"action must be finite, got {action}")
+        steer = min(max(a0, -1.0), 1.0)
+        tb = min(max(a1, -1.0), 1.0)
         session = self.session
         try:
-            session.apply_control(steer=-steer, throttle=max(throttle_brake, 0.0), brake=max(-throttle_brake, 0.0))
+            session.apply_control(steer=-steer, throttle=max(tb, 0.0), brake=max(-tb, 0.0))
             frame = session.tick()
-            self._camera = session.image_for(frame)
+            if self.config.camera:
+                self._camera = session.image_for(frame)
             collisions = session.take_collisions(frame)
-            transform, velocity, accel = session.ego_state()
+            transform, velocity, _ = session.ego_state()
         except BaseException:
             self._fail()
             raise
+        cfg = self.config
         self.frame = frame
-        self.t += 1
-        pos = _xy(transform.location)
-        displacement_m = float(np.linalg.norm(pos - self._pos_xy))
-        self._pos_xy = pos
-        prev_dist_m, self._dist_m = self._dist_m, float(np.linalg.norm(self.goal_xy - pos))
-        speed_kmh = 3.6 * float(velocity.length())
-        self._stall_steps = self._stall_steps + 1 if speed_kmh < STALL_SPEED_KMH else 0
-        success = self._dist_m < self.config.success_radius_m
-        collision = bool(collisions) and not success
-        terminated = success or collision
-        long_time = not terminated and self.t >= self.config.max_steps
-        timeout = not terminated and not long_time and self._stall_steps >= STALL_STEPS
-        truncated = long_time or timeout
-        phi = step_features(prev_dist_m=prev_dist_m, dist_m=self._dist_m, speed_kmh=speed_kmh, success=success,
-                            collision=collision, long_time=long_time, timeout=timeout, config=self.feature_config)
-        outcome = ("success" if success else "collision" if collision else "long_time" if long_time
-                   else "timeout" if timeout else None)
-        self._done = terminated or truncated
-        info = {"phi": phi, "features": features_dict(phi), "outcome": outcome, "dist_to_goal_m": self._dist_m,
-                "pos_m": self._pos_info(), "frame": frame, "t": self.t,
-                "collision_with": [getattr(e.other_actor, "type_id", None) for e in collisions]}
-        ego = self._ego(transform, velocity, accel, displacement_m=displacement_m)
+        x, y, _, v = self._state
+        nx, ny, nyaw = pose_rh(transform)
+        nv = float(velocity.length())
+        self._state = (nx, ny, nyaw, nv)
+        self._disp = math.hypot(nx - x, ny - y)
+        self._accel = (nv - v) / FIXED_DELTA_S
+        self._prev_action = (steer, tb)
+        gx, gy = self.goal_xy
+        prev_dist, dist = self._dist, math.hypot(gx - nx, gy - ny)
+        self._dist = dist
+        self._steps += 1
+        speed_kmh = nv * MPS_TO_KMH
+        self._slow = self._slow + 1 if speed_kmh < cfg.timeout_speed_kmh else 0
+        self.path.append((nx, ny))
+
+        collision = bool(collisions)
+        success = not collision and _seg_point_dist(x, y, nx, ny, gx, gy) < cfg.success_radius_m
+        timeout = not (collision or success) and self._slow >= cfg.timeout_steps
+        long_time = not (collision or success or timeout) and self._steps >= cfg.max_steps
+        outcome = ("collision" if collision else "success" if success else "timeout" if timeout
+                   else "long_time" if long_time else "")
+        phi = np.array([R_SUCCESS * float(success), R_COLLISION * float(collision), R_LONG_TIME * float(long_time),
+                        R_TIMEOUT * float(timeout), prev_dist - dist,
+                        float(velocity_reward(speed_kmh, cfg.v_low_kmh, cfg.v_high_kmh))])
         reward = float(self.reward_weights @ phi)
-        return {"camera": self._camera, "ego": ego}, reward, terminated, truncated, info
+        terminated = collision or success
+        truncated = timeout or long_time
+        self._done = terminated or truncated
+        info = {"features": features_dict(phi), "phi": phi, "outcome": outcome, "pos_m": np.array([nx, ny]),
+                "yaw_rad": nyaw, "speed_kmh": speed_kmh, "dist_to_goal_m": dist, "start": self.start_index,
+                "goal": self.goal_index, "step": self._steps, "frame": frame,
+                "collision_with": [getattr(e.other_actor, "type_id", "") for e in collisions]}
+        return self._obs(), reward, terminated, truncated, info
 
-    def _pos_info(self) -> np.ndarray:
-        """(x, y) in a right-handed frame like the town env's: CARLA's x and −y."""
-        return np.array([self._pos_xy[0], -self._pos_xy[1]], dtype=np.float64)
+    def _ego(self) -> np.ndarray:
+        x, y, yaw, v = self._state
+        dx, dy = self.goal_xy[0] - x, self.goal_xy[1] - y
+        d = self._dist
+        if d > 1e-9:
+            c, s = math.cos(yaw), math.sin(yaw)
+            gc, gs = (dx * c + dy * s) / d, (-dx * s + dy * c) / d
+        else:
+            gc, gs = 1.0, 0.0
+        values = {"speed_kmh": v * MPS_TO_KMH, "displacement_m": self._disp, "accel_mps2": self._accel,
+                  "dist_to_goal_m": d, "goal_cos": gc, "goal_sin": gs, "prev_steer": self._prev_action[0],
+                  "prev_throttle_brake": self._prev_action[1]}
+        ego = np.array([values[n] for n in EGO_NAMES], dtype=np.float32)
+        np.clip(ego, self._ego_low, self._ego_high, out=ego)
+        return ego
 
-    def _ego(self, transform: Any, velocity: Any, accel: Any, displacement_m: float) -> np.ndarray:
-        yaw = math.radians(transform.rotation.yaw)
-        fwd = (math.cos(yaw), math.sin(yaw))
-        goal_cos, goal_sin = goal_direction(transform, self.goal_xy)
-        values = {
-            "speed_kmh": 3.6 * float(velocity.length()),
-            "displacement_m": displacement_m,
-            "accel_mps2": float(accel.x * fwd[0] + accel.y * fwd[1]),
-            "dist_to_goal_m": self._dist_m,
-            "goal_cos": goal_cos,
-            "goal_sin": goal_sin,
-        }
-        return np.array([values[n] for n in EGO_NAMES], dtype=np.float32)
+    def _obs(self) -> dict[str, np.ndarray]:
+        if not self.config.camera:
+            return {"ego": self._ego()}
+        return {"camera": self._camera, "ego": self._ego()}
 
     def render(self):
-        if self.render_mode == "rgb_array":
-            return self._camera.copy()
-        return None
+        if self.render_mode != "rgb_array" or self._camera is None:
+            return None
+        return self._camera.copy()
 
     def close(self) -> None:
         self._fail()
         super().close()
 
 
+def make_carla(config: Mapping[str, Any]) -> CarlaEnv:
+    """Env factory for prefnav.rl.envs (`factory="prefnav.sim.carla_env:make_carla"`): CarlaConfig keywords."""
+    return CarlaEnv(CarlaConfig.from_dict(config))
+
+
 def register() -> None:
-    """Register `prefnav/Carla-v0` with gymnasium (idempotent)."""
+    """Register `prefnav/Carla-v0` with gymnasium (idempotent; importing `carla` waits for the first reset)."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="prefnav.sim.carla_env:CarlaEnv")
