@@ -16,14 +16,14 @@ from prefnav.rl.wrappers import HistoryObservation, LinearReward, StateObservati
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 
 
-def make_town(town: Mapping[str, Any]) -> gym.Env:
+def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     """The embedded town simulator (prefnav.sim.env.TownEnv) built from TownConfig keyword arguments."""
     from prefnav.sim.env import TownConfig, TownEnv
 
-    return TownEnv(TownConfig(**town))
+    return TownEnv(TownConfig.from_dict(dict(town)), render_mode=render_mode)
 
 
-def resolve(factory: str) -> Callable[[Mapping[str, Any]], gym.Env]:
+def resolve(factory: str) -> Callable[..., gym.Env]:
     """'module:function' → the function (so that subprocess envs can rebuild it by name)."""
     module, _, attr = factory.partition(":")
     if not attr:
@@ -81,10 +81,10 @@ class EnvSpec:
             raise ValueError(f"history_len must be >= 0, got {self.history_len}")
 
 
-def make_env(spec: EnvSpec, monitor: bool = True) -> gym.Env:
+def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None) -> gym.Env:
     """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
     town = {**spec.town, "camera": spec.vae_path is not None}
-    env: gym.Env = RecordCamera(resolve(spec.factory)(town))
+    env: gym.Env = RecordCamera(resolve(spec.factory)(town, render_mode=render_mode))
     encoder, latent_dim = None, 0
     if spec.vae_path is not None:
         import torch

@@ -51,17 +51,18 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
 
 
 def _frame(env) -> np.ndarray | None:
-    """A top-down render when the env offers one, else the latest camera frame."""
+    """The top-down render (env built with render_mode="rgb_array") beside the camera frame, when present."""
+    top = env.render()
     try:
-        frame = env.render()
-    except Exception:  # noqa: BLE001 - envs without a render mode
-        frame = None
-    if frame is None:
-        try:
-            frame = env.get_wrapper_attr("last_frame")
-        except AttributeError:
-            frame = None
-    return None if frame is None else np.asarray(frame, dtype=np.uint8)
+        cam = env.get_wrapper_attr("last_frame")
+    except AttributeError:
+        cam = None
+    if top is None or cam is None:
+        frame = top if top is not None else cam
+        return None if frame is None else np.asarray(frame, dtype=np.uint8)
+    from prefnav.sim.render import side_by_side
+
+    return side_by_side([np.asarray(top)], [np.asarray(cam)])[0]
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:

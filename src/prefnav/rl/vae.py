@@ -166,7 +166,7 @@ def train_vae(frames: np.ndarray, config: VaeConfig, seed: int,
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(loss.item())
             done += 1
             if progress is not None:
                 progress(done, total, float(loss))
@@ -233,3 +233,39 @@ class FrozenEncoder:
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         x = to_tensor(np.asarray(frame, dtype=np.uint8)[None])
         return self.model.encode(x)[0][0].numpy()
+
+
+def vae_run(config: VaeConfig, out: Path, seed: int, town: dict | None = None, factory: str | None = None,
+            collect_progress: Callable[[int], None] | None = None,
+            train_progress: Callable[[int, int, float], None] | None = None) -> dict:
+    """Gather frames in the town, train, and write vae.pt, recon.png, metrics.json and config.json to `out`."""
+    import imageio.v3 as iio
+
+    from prefnav.fsio import atomic_write_json
+    from prefnav.rl.envs import DEFAULT_FACTORY, ego_names, resolve
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    make = resolve(factory or DEFAULT_FACTORY)
+    town_kwargs = {**(town or {}), "camera": True}
+    atomic_write_json(out / "config.json", {"vae": asdict(config), "seed": seed, "town": town_kwargs,
+                                            "factory": factory or DEFAULT_FACTORY})
+    probe = make(town_kwargs)
+    names = ego_names(probe)
+    shape = probe.observation_space["camera"].shape
+    probe.close()
+    if shape[:2] != (config.image_size, config.image_size):
+        raise ValueError(f"the town camera is {shape[0]}x{shape[1]} but the VAE expects {config.image_size}")
+    frames = collect_frames(lambda: make(town_kwargs), names, config.n_frames, seed, progress=collect_progress)
+    model, metrics = train_vae(frames, config, seed, progress=train_progress)
+    save_vae(out / "vae.pt", model, config)
+    pick = np.random.default_rng(seed + 1).choice(len(frames), size=min(8, len(frames)), replace=False)
+    import io as _io
+
+    buf = _io.BytesIO()
+    iio.imwrite(buf, reconstruction_grid(model, frames[np.sort(pick)]), extension=".png")
+    from prefnav.fsio import atomic_write_bytes
+
+    atomic_write_bytes(out / "recon.png", buf.getvalue())
+    atomic_write_json(out / "metrics.json", metrics)
+    return metrics

@@ -11,8 +11,8 @@ from gymnasium import spaces
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
 EGO_SCALE: dict[str, float] = {
     "speed_kmh": 50.0,
-    "displacement_m": 100.0,
-    "accel_mps2": 5.0,
+    "displacement_m": 2.5,
+    "accel_mps2": 7.0,
     "dist_to_goal_m": 100.0,
 }
 

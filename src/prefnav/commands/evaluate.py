@@ -1,0 +1,55 @@
+"""`prefnav evaluate`: a trained policy on fixed seeded start/goal draws, with response time and episode GIFs."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "evaluate a trained policy: mean_length, mean_reward, success_rate, response_time, episode GIFs"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", required=True, help="a model .zip inside a `prefnav train` run folder")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=50_000, help="episode k starts from reset(seed=seed + k)")
+    parser.add_argument("--videos", type=int, default=2, help="episodes to write as GIFs")
+    parser.add_argument("--out", help="output folder (default: <run>/evaluate)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from prefnav.cli import CliError
+
+    model_path = Path(args.model)
+    record_path = model_path.parent / "config.json"
+    if not model_path.is_file():
+        raise CliError(f"--model {model_path}: no such file")
+    if not record_path.is_file():
+        raise CliError(f"{record_path} not found: --model must lie in a `prefnav train` run folder")
+    if args.episodes < 1 or not 0 <= args.videos <= args.episodes:
+        raise CliError("need --episodes >= 1 and 0 <= --videos <= --episodes")
+
+    from stable_baselines3 import SAC
+
+    from prefnav.fsio import atomic_write_json
+    from prefnav.rl.envs import make_env
+    from prefnav.rl.evaluate import evaluate_model
+    from prefnav.rl.train import TrainConfig
+
+    record = json.loads(record_path.read_text())
+    config = TrainConfig.from_dict(record["train"])
+    out = Path(args.out) if args.out else model_path.parent / "evaluate"
+    env = make_env(config.env_spec(record["w_raw"]), render_mode="rgb_array" if args.videos else None)
+    try:
+        model = SAC.load(model_path, device="cpu")
+        result = evaluate_model(model, env, args.episodes, args.seed, config.reward_scale, videos=args.videos,
+                                video_dir=out)
+    finally:
+        env.close()
+    atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed, **result})
+    print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
+          f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, response_time "
+          f"{result['response_time'] * 1e3:.3f} ms (median per decision, 1 thread)")
+    print(f"wrote {out / 'evaluation.json'}" + "".join(f", {p}" for p in result["videos"]))
+    return 0

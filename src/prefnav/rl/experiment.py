@@ -1,0 +1,264 @@
+"""The paper's Tables 3-4 / Fig. 8 experiment: DRLNDT and SAC, each on learned (APRL) and hand weights, same seeds.
+
+Resumable: the VAE, every finished run (final.json) and every final evaluation are kept and skipped on a rerun;
+an unfinished run resumes from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefnav.fsio import atomic_write_bytes, atomic_write_json
+from prefnav.rl.drlndt import TransformerConfig
+from prefnav.rl.train import TrainConfig
+from prefnav.rl.vae import VaeConfig
+
+
+@dataclass(frozen=True)
+class Policy:
+    key: str
+    label: str
+    algo: str
+    weights: str  # "learned" (the --weights file) or "hand"
+
+
+POLICIES: tuple[Policy, ...] = (
+    Policy("drlndt_aprl", "DRLNDT + APRL", "drlndt", "learned"),
+    Policy("drlndt_hand", "DRLNDT (hand weights)", "drlndt", "hand"),
+    Policy("sac_aprl", "SAC + APRL", "sac", "learned"),
+    Policy("sac_hand", "SAC (hand weights)", "sac", "hand"),
+)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of one experiment. `vae=None` drives on the ego state alone (no camera)."""
+
+    name: str
+    train: TrainConfig
+    vae: VaeConfig | None = None
+    final_eval_episodes: int = 20
+    final_eval_seed: int = 50_000
+    videos: int = 2
+    town: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.final_eval_episodes < 1 or self.videos < 0:
+            raise ValueError("need final_eval_episodes >= 1 and videos >= 0")
+        if self.videos > self.final_eval_episodes:
+            raise ValueError(f"videos ({self.videos}) cannot exceed final_eval_episodes")
+
+    def train_config(self, policy: Policy, seed: int, vae_path: str | None) -> TrainConfig:
+        return replace(self.train, algo=policy.algo, seed=seed, vae_path=vae_path, town=dict(self.town))
+
+
+PRESETS: dict[str, Preset] = {
+    "smoke": Preset(
+        name="smoke",
+        train=TrainConfig(steps=300, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
+                          transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16),
+                          eval_freq=150, eval_episodes=1, checkpoint_freq=150),
+        vae=VaeConfig(image_size=32, latent_dim=8, n_frames=64, batch_size=16, epochs=1),
+        final_eval_episodes=2, videos=1, town={"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 60},
+    ),
+    "cpu": Preset(
+        name="cpu",
+        train=TrainConfig(steps=30_000, learning_starts=2_000, batch_size=128, buffer_size=65_536,
+                          learning_rate=3e-4, net_arch=(256, 256),
+                          transformer=TransformerConfig(history_len=12, n_heads=2, head_dim=32, mlp_dim=128),
+                          reward_scale=0.1, eval_freq=5_000, eval_episodes=10, checkpoint_freq=5_000),
+        vae=VaeConfig(image_size=64, latent_dim=32, n_frames=4_096, batch_size=64, lr=1e-3, epochs=4),
+        final_eval_episodes=30, videos=2,
+        # A smaller town than the paper's and a 2 m goal radius, so that a CPU budget can show learning.
+        town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 300},
+    ),
+    "paper": Preset(
+        name="paper",
+        train=TrainConfig(steps=50_000_000, learning_starts=10_000, batch_size=128, buffer_size=65_536,
+                          learning_rate=1e-4, gamma=0.99, net_arch=(256, 256),
+                          transformer=TransformerConfig(history_len=50, n_heads=6, head_dim=64, mlp_dim=512),
+                          eval_freq=100_000, eval_episodes=20, checkpoint_freq=100_000),
+        vae=VaeConfig(image_size=640, latent_dim=256, n_frames=65_536, batch_size=16, lr=1e-4, epochs=10),
+        final_eval_episodes=100, videos=3,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def run_dir(out: Path, policy: Policy, seed: int) -> Path:
+    return Path(out) / "runs" / policy.key / f"seed_{seed}"
+
+
+def run_experiment(preset: Preset, learned_w_raw: Sequence[float], learned_source: str, seeds: Sequence[int],
+                   out: Path, *, log: Callable[[str], None] = lambda s: None,
+                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Train and evaluate the four policies on every seed; write tables and figures; returns the table rows."""
+    import torch
+
+    from prefnav.features import HAND_DESIGNED_WEIGHTS
+    from prefnav.rl.train import train
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
+                                            "learned_w_raw": list(map(float, learned_w_raw)),
+                                            "learned_source": learned_source})
+    vae_path = None
+    if preset.vae is not None:
+        vae_path = str(out / "vae" / "vae.pt")
+        if not Path(vae_path).exists():
+            log("training the VAE")
+            from prefnav.rl.vae import vae_run
+
+            vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town)
+    weights = {"learned": (list(map(float, learned_w_raw)), learned_source),
+               "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
+    for seed in seeds:
+        for policy in POLICIES:
+            folder = run_dir(out, policy, seed)
+            if (folder / "final.json").exists():
+                log(f"{policy.label} seed {seed}: done, skipped")
+            else:
+                w, source = weights[policy.weights]
+                resume = (folder / "config.json").exists()
+                log(f"{policy.label} seed {seed}: {'resuming' if resume else 'training'}")
+                train(preset.train_config(policy, seed, vae_path), w, folder, resume=resume,
+                      weights_source=source, progress=progress)
+            if not (folder / "eval_final.json").exists():
+                final_eval(folder, preset)
+    torch.set_num_threads(1)
+    tables = write_tables(out, seeds)
+    plot_fig8(out, seeds)
+    return tables
+
+
+def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
+    """Evaluate the run's best model on the preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
+    from stable_baselines3 import SAC
+
+    from prefnav.rl.envs import make_env
+    from prefnav.rl.evaluate import evaluate_model
+
+    record = json.loads((folder / "config.json").read_text())
+    config = TrainConfig.from_dict(record["train"])
+    env = make_env(config.env_spec(record["w_raw"]), render_mode="rgb_array" if preset.videos else None)
+    try:
+        model = SAC.load(folder / "best_model.zip", device="cpu")
+        result = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
+                                config.reward_scale, videos=preset.videos, video_dir=folder / "videos")
+    finally:
+        env.close()
+    atomic_write_json(folder / "eval_final.json", result)
+    return result
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(np.mean(v)), float(np.std(v))
+
+
+def write_tables(out: Path, seeds: Sequence[int]) -> dict[str, list[dict[str, Any]]]:
+    """Table 3 (training: the last-100-episode window at the end) and Table 4 (best model, evaluation)."""
+    t3, t4 = [], []
+    for policy in POLICIES:
+        finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds]
+        evals = [json.loads((run_dir(out, policy, s) / "eval_final.json").read_text()) for s in seeds]
+        row3: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
+        for key in ("mean_length", "mean_reward", "success_rate"):
+            row3[key], row3[f"{key}_std"] = _mean_std([f[key] for f in finals])
+        row4: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
+        for key in ("mean_length", "mean_reward", "success_rate", "response_time"):
+            row4[key], row4[f"{key}_std"] = _mean_std([e[key] for e in evals])
+        t3.append(row3)
+        t4.append(row4)
+    for stem, rows, title in (("table3_training", t3, "Table 3: training (last 100 episodes; success over all)"),
+                              ("table4_evaluation", t4, "Table 4: evaluation of the best model")):
+        _write_table(out / stem, rows, title)
+    return {"table3": t3, "table4": t4}
+
+
+def _write_table(stem: Path, rows: list[dict[str, Any]], title: str) -> None:
+    import csv
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_bytes(stem.with_suffix(".csv"), buf.getvalue().encode())
+    metrics = [k for k in rows[0] if k not in ("policy", "seeds") and not k.endswith("_std")]
+    lines = [f"# {title}", "", "| policy | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
+    for r in rows:
+        cells = [f"{r[m]:.4g} ± {r[m + '_std']:.2g}" for m in metrics]
+        lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
+    lines.append(f"\nMean ± std over {rows[0]['seeds']} seeds. mean_reward is in each policy's own reward units.\n")
+    atomic_write_bytes(stem.with_suffix(".md"), "\n".join(lines).encode())
+
+
+def _curves(out: Path, policy: Policy, seeds: Sequence[int], stem: str, key: str):
+    """Per-seed curves on a common timestep grid (step-wise hold of the last value), averaged over seeds."""
+    import csv
+
+    series = []
+    for s in seeds:
+        path = run_dir(out, policy, s) / f"{stem}.csv"
+        if not path.exists():
+            continue
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        if rows:
+            series.append((np.array([float(r["timestep"]) for r in rows]), np.array([float(r[key]) for r in rows])))
+    if not series:
+        return None, None
+    grid = np.linspace(0, max(t[-1] for t, _ in series), 200)
+    ys = [np.interp(grid, t, y, left=np.nan) for t, y in series]
+    return grid, np.nanmean(np.stack(ys), axis=0) if len(ys) > 1 else ys[0]
+
+
+def plot_fig8(out: Path, seeds: Sequence[int]) -> Path:
+    """Fig. 8: training (top) and evaluation (bottom) mean_reward, mean_length, success_rate over timesteps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = ("mean_reward", "mean_length", "success_rate")
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    for row, (stem, name) in enumerate((("metrics", "training"), ("eval", "evaluation"))):
+        for col, key in enumerate(keys):
+            ax = axes[row, col]
+            for policy in POLICIES:
+                x, y = _curves(out, policy, seeds, stem, key)
+                if x is not None:
+                    ax.plot(x, y, label=policy.label)
+            ax.set_xlabel("timestep")
+            ax.set_ylabel(key)
+            ax.set_title(f"{name}: {key}")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    path = Path(out) / "fig8.png"
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    return obj
