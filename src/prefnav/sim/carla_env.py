@@ -44,8 +44,9 @@ __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "Car
 
 ENV_ID = "prefnav/Carla-v0"
 MPS_TO_KMH = 3.6
-_EGO_LOW = {"speed_kmh": 0.0, "displacement_m": 0.0, "accel_mps2": -np.inf, "dist_to_goal_m": 0.0}
-_EGO_HIGH = {"speed_kmh": np.inf, "displacement_m": np.inf, "accel_mps2": np.inf, "dist_to_goal_m": np.inf}
+# Generous physical bounds (the ego vector is clipped to them); the goal direction and actions lie in [-1, 1].
+_EGO_LOW = {"speed_kmh": 0.0, "displacement_m": 0.0, "accel_mps2": -100.0, "dist_to_goal_m": 0.0}
+_EGO_HIGH = {"speed_kmh": 400.0, "displacement_m": 50.0, "accel_mps2": 100.0, "dist_to_goal_m": 20_000.0}
 
 
 @dataclass(frozen=True)
@@ -277,8 +278,7 @@ class CarlaEnv(gym.Env):
         self._done = False
         self.path = [(x, y)]
         info = {"outcome": "", "pos_m": np.array([x, y]), "yaw_rad": yaw, "speed_kmh": self._state[3] * MPS_TO_KMH,
-                "dist_to_goal_m": self._dist, "start": self.start_index, "goal": self.goal_index, "step": 0,
-                "frame": frame}
+                "dist_to_goal_m": self._dist, "start": self.start_index, "goal": self.goal_index, "step": 0}
         return self._obs(), info
 
     def step(self, action):
@@ -332,7 +332,7 @@ class CarlaEnv(gym.Env):
         self._done = terminated or truncated
         info = {"features": features_dict(phi), "phi": phi, "outcome": outcome, "pos_m": np.array([nx, ny]),
                 "yaw_rad": nyaw, "speed_kmh": speed_kmh, "dist_to_goal_m": dist, "start": self.start_index,
-                "goal": self.goal_index, "step": self._steps, "frame": frame,
+                "goal": self.goal_index, "step": self._steps,
                 "collision_with": [getattr(e.other_actor, "type_id", "") for e in collisions]}
         return self._obs(), reward, terminated, truncated, info
 
