@@ -56,6 +56,8 @@ class ForwardCamera:
         else:
             self._ground = np.ascontiguousarray(town.color)
         gm = town.mpp * factor
+        self._ground_mpp = gm
+        self._hom = np.zeros((3, 3), dtype=np.float64)
         self._S = np.array([[gm, 0.0, 0.5 * gm], [0.0, gm, 0.5 * gm], [0.0, 0.0, 1.0]])
         self.f_px = (w / 2.0) / math.tan(math.radians(params.fov_deg) / 2.0)
         self.cx, self.cy = (w - 1) / 2.0, (h - 1) / 2.0
@@ -69,26 +71,59 @@ class ForwardCamera:
         t = np.clip(rows / max(self.horizon_row, 1.0), 0.0, 1.0)[..., None]
         sky = (SKY_TOP * (1 - t) + SKY_HORIZON * t).astype(np.uint8)
         self._sky = np.ascontiguousarray(np.broadcast_to(sky, (h, w, 3)))
-        self._sky_mask = np.ascontiguousarray(np.broadcast_to((rows < self.horizon_row)[..., None], (h, w, 3)))
+        self._sky_mask = np.ascontiguousarray(np.broadcast_to(rows < self.horizon_row, (h, w))).astype(np.uint8)
         self._rows = rows  # (H, 1)
 
-        # Rays: one per column, samples along the horizontal direction of that column.
-        step = min(0.75, max(0.25, 48.0 / w))
+        # Rays: one per column, samples along the horizontal direction of that column, in padded-map pixels.
+        step = min(1.0, max(0.25, 64.0 / w))
         self._r = np.arange(0.5, params.max_range_m, step)
         az = np.arctan((np.arange(w) - self.cx) / (self.f_px * self._cos_th))
         self._cos_az = np.cos(az)
         fwd = self._r[None, :] * np.cos(az)[:, None]
         left = -self._r[None, :] * np.sin(az)[:, None]
-        self._ray_f, self._ray_l = fwd.ravel(), left.ravel()
+        self._local = np.ascontiguousarray(np.stack([fwd, left], axis=-1).astype(np.float32).reshape(-1, 1, 2))
         self._n_rays, self._n_samples = w, len(self._r)
-        self._height_flat = town.height_m.ravel()
+        d_tab = (self._r[None, :] * self._cos_az[:, None])  # forward distance of each (column, sample)
+        self._d_flat = d_tab.ravel()
+        self._vbot_flat = (self.cy + self.f_px * (-d_tab * self._sin_th + params.height_m * self._cos_th)
+                           / (d_tab * self._cos_th + params.height_m * self._sin_th)).astype(np.float32).ravel()
+        self._shade_flat = (1.0 - 0.55 * d_tab / params.max_range_m).ravel()[:, None]
+        self._col_base = np.arange(w) * len(self._r)
         self._color_flat = town.color.reshape(-1, 3)
-        self._is_tree_flat = (town.semantic == TREE).ravel()
+        self._tree_flat = (town.semantic == TREE).ravel()
+        self._hmap = np.ascontiguousarray(np.ceil(town.height_m).astype(np.uint8))
+        self._M = np.zeros((2, 3), dtype=np.float64)
         self._arange_w = np.arange(w)
         self._out = np.empty((h, w, 3), dtype=np.uint8)
+        self._wall_color = np.empty((1, w, 3), dtype=np.uint8)
+        self._wall_img = np.empty((h, w, 3), dtype=np.uint8)
 
     def homography(self, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
         """Ground-map pixel (col, row, 1) -> image pixel (u, v, 1), as used by warpPerspective."""
+        p = self.params
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        px, py, pz = x_m + p.forward_m * c, y_m + p.forward_m * s, p.height_m
+        ct, st = self._cos_th, self._sin_th
+        # World -> camera rotation rows: right (s, -c, 0), down (-st c, -st s, -ct), forward (ct c, ct s, -st).
+        m = ((s, -c, -(s * px - c * py)),
+             (-st * c, -st * s, st * c * px + st * s * py + ct * pz),
+             (ct * c, ct * s, -(ct * c * px + ct * s * py - st * pz)))
+        f, cx, cy, g = self.f_px, self.cx, self.cy, self._ground_mpp
+        hom = self._hom
+        for j in range(3):
+            k0 = f * m[0][j] + cx * m[2][j]
+            k1 = f * m[1][j] + cy * m[2][j]
+            k2 = m[2][j]
+            if j < 2:
+                hom[0, j], hom[1, j], hom[2, j] = g * k0, g * k1, g * k2
+            else:
+                hom[0, 2] = 0.5 * (hom[0, 0] + hom[0, 1]) + k0
+                hom[1, 2] = 0.5 * (hom[1, 0] + hom[1, 1]) + k1
+                hom[2, 2] = 0.5 * (hom[2, 0] + hom[2, 1]) + k2
+        return hom
+
+    def homography_reference(self, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
+        """The same homography by explicit matrix products (for tests)."""
         p = self.params
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         cam = np.array([x_m + p.forward_m * c, y_m + p.forward_m * s, p.height_m])
@@ -102,47 +137,47 @@ class ForwardCamera:
         img = self._out if out is None else out
         cv2.warpPerspective(self._ground, self.homography(x_m, y_m, yaw_rad), (w, h), dst=img,
                             flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self._border)
-        np.copyto(img, self._sky, where=self._sky_mask)
+        cv2.copyTo(self._sky, self._sky_mask, img)
         self._draw_walls(img, x_m, y_m, yaw_rad)
         return img.copy() if out is None else img
 
     def _draw_walls(self, img: np.ndarray, x_m: float, y_m: float, yaw_rad: float) -> None:
-        p, town = self.params, self.town
+        p = self.params
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        camx, camy = x_m + p.forward_m * c, y_m + p.forward_m * s
-        inv = 1.0 / town.mpp
-        mh, mw = town.height_m.shape
-        col = ((camx + self._ray_f * c - self._ray_l * s) * inv).astype(np.intp)
-        row = ((camy + self._ray_f * s + self._ray_l * c) * inv).astype(np.intp)
-        np.clip(col, 0, mw - 1, out=col)
-        np.clip(row, 0, mh - 1, out=row)
-        idx = (row * mw + col).reshape(self._n_rays, self._n_samples)
-        hts = self._height_flat[idx]
-        hit = hts > 0.0
+        inv = 1.0 / self.town.mpp
+        m = self._M  # car frame (metres) -> map pixel coordinates; -0.5 because remap rounds to nearest
+        m[0, 0], m[0, 1], m[0, 2] = c * inv, -s * inv, (x_m + p.forward_m * c) * inv - 0.5
+        m[1, 0], m[1, 1], m[1, 2] = s * inv, c * inv, (y_m + p.forward_m * s) * inv - 0.5
+        pts = cv2.transform(self._local, m).reshape(self._n_rays, self._n_samples, 2)
+        hts = cv2.remap(self._hmap, pts, None, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=0)
+        hit = hts > 0
         first = hit.argmax(axis=1)
-        has = hit[self._arange_w, first]
+        fi = self._col_base + first
+        has = hit.ravel()[fi]
         if not has.any():
             return
-        cols = self._arange_w[has]
-        first = first[has]
-        hit_idx = idx[cols, first]
-        d = self._r[first] * self._cos_az[cols]
-        top_h = hts[cols, first] - p.height_m
+        hit_px = pts.reshape(-1, 2)[fi]
+        hit_px += 0.5
+        hp = hit_px.astype(np.intp)
+        mh, mw = self._hmap.shape
+        flat = hp[:, 1] * mw + hp[:, 0]
+        np.minimum(flat, mh * mw - 1, out=flat)
+        np.maximum(flat, 0, out=flat)
+        d = self._d_flat[fi]
+        top_h = hts.ravel()[fi] - p.height_m
         ct, st, f = self._cos_th, self._sin_th, self.f_px
-        z_top = d * ct - top_h * st
-        with np.errstate(divide="ignore"):
-            v_top = np.where(z_top > 1e-6, self.cy + f * (-d * st - top_h * ct) / np.maximum(z_top, 1e-6), -1e9)
-        z_bot = d * ct + p.height_m * st
-        v_bot = self.cy + f * (-d * st + p.height_m * ct) / z_bot
-        shade = 1.0 - 0.55 * (d / p.max_range_m)
-        color = self._color_flat[hit_idx].astype(np.float32) * shade[:, None]
-        tree = self._is_tree_flat[hit_idx]
+        z_top = np.maximum(d * ct - top_h * st, 1e-3)
+        v_top = (self.cy + f * (-d * st - top_h * ct) / z_top).astype(np.float32)
+        v_bot = self._vbot_flat[fi]
+        v_bot[~has] = -1e9
+        wall = self._wall_color
+        np.multiply(self._color_flat[flat], self._shade_flat[fi], out=wall[0], casting="unsafe")
+        np.copyto(self._wall_img, wall)
         rows = self._rows
-        mask = (rows >= v_top[None, :]) & (rows < v_bot[None, :])  # (H, n_hit)
-        sub = img[:, cols]
-        np.copyto(sub, color.astype(np.uint8)[None, :, :], where=mask[..., None])
+        mask = (rows >= v_top) & (rows < v_bot)  # (H, W)
+        tree = self._tree_flat[flat] & has
         if tree.any():  # trunks: the lower third of a tree's wall
-            v_trunk = v_bot - (v_bot - v_top) * 0.3
-            tmask = mask & tree[None, :] & (rows >= v_trunk[None, :])
-            np.copyto(sub, TRUNK_COLOR, where=tmask[..., None])
-        img[:, cols] = sub
+            trunk = mask & tree & (rows >= v_bot - (v_bot - v_top) * np.float32(0.3))
+            self._wall_img[trunk] = TRUNK_COLOR
+        cv2.copyTo(self._wall_img, mask.view(np.uint8), img)

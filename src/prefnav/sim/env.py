@@ -230,7 +230,7 @@ class TownEnv(gym.Env):
         else:
             gc, gs = 1.0, 0.0
         ego = np.array([v * MPS_TO_KMH, self._disp, self._accel, d, gc, gs, *self._prev_action], dtype=np.float32)
-        np.clip(ego, self._ego_low, self._ego_high, out=ego)
+        np.minimum(np.maximum(ego, self._ego_low, out=ego), self._ego_high, out=ego)
         return ego
 
     def _obs(self) -> dict[str, np.ndarray]:

@@ -356,8 +356,8 @@ def footprint_blocked(blocked: np.ndarray, mpp: float, x_m: float, y_m: float, y
     col = ((x_m + ox * c - oy * s) * inv).astype(np.intp)
     row = ((y_m + ox * s + oy * c) * inv).astype(np.intp)
     h, w = blocked.shape
-    np.clip(col, 0, w - 1, out=col)
-    np.clip(row, 0, h - 1, out=row)
+    np.minimum(np.maximum(col, 0, out=col), w - 1, out=col)
+    np.minimum(np.maximum(row, 0, out=row), h - 1, out=row)
     return bool(blocked[row, col].any())
 
 
