@@ -330,7 +330,8 @@ def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: boo
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    record = {"train": config.to_dict(), "w_raw": [float(x) for x in w_raw], "weights_source": weights_source}
+    record = json.loads(json.dumps({"train": config.to_dict(), "w_raw": [float(x) for x in w_raw],
+                                    "weights_source": weights_source}))
     ckpt = latest_checkpoint(out)
     if (out / "config.json").exists():
         if not resume:

@@ -1,0 +1,83 @@
+import csv
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+
+from prefnav.features import PAPER_LEARNED_WEIGHTS
+from prefnav.rl.train import TrainConfig, latest_checkpoint, train, window_metrics
+
+
+def test_window_metrics_follow_the_paper():
+    lengths = list(range(1, 151))
+    rewards = [float(x) for x in range(150)]
+    m = window_metrics(lengths, rewards, successes=30, episodes=150, window=100)
+    assert m == {"mean_length": np.mean(range(51, 151)), "mean_reward": np.mean(range(50, 150)),
+                 "success_rate": 0.2}
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="unknown TrainConfig keys"):
+        TrainConfig.from_dict({"algo": "sac", "lr": 1})
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(algo="ppo")
+    c = TrainConfig.from_dict({**TrainConfig().to_dict(), "transformer": {"history_len": 3}})
+    assert c.transformer.history_len == 3 and c.history_len == 0
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("algo", ["sac", "drlndt"])
+def test_train_writes_metrics_and_models(tmp_path, tiny_config, algo):
+    config = replace(tiny_config, algo=algo)
+    result = train(config, PAPER_LEARNED_WEIGHTS, tmp_path / algo, weights_source="paper")
+    out = tmp_path / algo
+    assert result.num_timesteps == 240 and result.steps_per_s > 0 and result.episodes >= 5
+    rows = _rows(out / "metrics.csv")
+    assert len(rows) == result.episodes
+    lengths = [int(r["ep_length"]) for r in rows]
+    assert float(rows[-1]["mean_length"]) == pytest.approx(np.mean(lengths[-100:]))
+    assert [int(r["timestep"]) for r in rows] == sorted(int(r["timestep"]) for r in rows)
+    assert len(_rows(out / "eval.csv")) == 2  # at 120 and 240
+    for name in ("best_model.zip", "final_model.zip", "final.json", "config.json"):
+        assert (out / name).is_file()
+    assert any((out / "tb").rglob("events.out.tfevents*"))
+    with pytest.raises(FileExistsError):
+        train(config, PAPER_LEARNED_WEIGHTS, out)
+
+
+class Crash(BaseCallback):
+    def __init__(self, at: int):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.at:
+            raise RuntimeError("simulated crash")
+        return True
+
+
+def test_crash_and_resume(tmp_path, tiny_config):
+    config = replace(tiny_config, algo="drlndt")
+    out = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        train(config, PAPER_LEARNED_WEIGHTS, out, extra_callbacks=[Crash(200)])
+    ckpt = latest_checkpoint(out)
+    assert ckpt is not None and ckpt.name == "step_0000000160"
+    saved = json.loads((ckpt / "callbacks.json").read_text())["states"][0]
+    assert not (out / "final.json").exists()
+    with pytest.raises(ValueError, match="config differs"):
+        train(replace(config, batch_size=8), PAPER_LEARNED_WEIGHTS, out, resume=True)
+    result = train(config, PAPER_LEARNED_WEIGHTS, out, resume=True)
+    assert result.resumed_from == 160 and result.num_timesteps == 240
+    rows = _rows(out / "metrics.csv")
+    steps = [int(r["timestep"]) for r in rows]
+    assert steps == sorted(steps) and len(set(zip(steps, [r["episodes"] for r in rows], strict=True))) == len(rows)
+    assert [int(r["episodes"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert sum(s <= 160 for s in steps) == saved["n_rows"]
+    assert [int(r["timestep"]) for r in _rows(out / "eval.csv")] == [120, 240]

@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+import torch
+
+from prefnav.rl.envs import make_town
+from prefnav.rl.vae import (
+    ConvVAE,
+    FrozenEncoder,
+    VaeConfig,
+    collect_frames,
+    evaluate_vae,
+    load_vae,
+    to_tensor,
+    train_vae,
+    vae_run,
+)
+from prefnav.sim.env import EGO_NAMES
+
+
+def test_shapes_for_small_and_paper_sizes():
+    for size, side in ((32, 2), (64, 4)):
+        m = ConvVAE(size, 8)
+        recon, mu, _ = m(torch.zeros(2, 3, size, size))
+        assert recon.shape == (2, 3, size, size) and mu.shape == (2, 8) and m.side == side
+    assert ConvVAE(640, 256).side == 5
+    with pytest.raises(ValueError, match="divisible"):
+        VaeConfig(image_size=100)
+    with pytest.raises(ValueError, match="2 batches"):
+        VaeConfig(n_frames=10, batch_size=16)
+
+
+def test_training_lowers_validation_loss_and_roundtrips(tmp_path, small_town):
+    frames = collect_frames(lambda: make_town({**small_town, "camera": True}), EGO_NAMES, 160, seed=0)
+    assert frames.shape == (160, 32, 32, 3) and frames.dtype == np.uint8
+    assert len({f.tobytes() for f in frames}) > 100  # the drivers move: frames differ
+    config = VaeConfig(image_size=32, latent_dim=8, n_frames=160, batch_size=16, epochs=3, lr=2e-3)
+    untrained = evaluate_vae(ConvVAE(32, 8), to_tensor(frames[:32]), 1.0, seed=0)
+    model, metrics = train_vae(frames, config, seed=0)
+    assert metrics["val_loss"] < 0.8 * untrained
+    path = tmp_path / "vae.pt"
+    from prefnav.rl.vae import save_vae
+
+    save_vae(path, model, config)
+    loaded, cfg = load_vae(path)
+    assert cfg == config
+    enc = FrozenEncoder(loaded)
+    np.testing.assert_allclose(enc(frames[0]), model.encode(to_tensor(frames[:1]))[0][0].detach().numpy(),
+                               rtol=1e-5, atol=1e-6)
+
+
+def test_vae_run_writes_the_run_folder(tmp_path, small_town):
+    config = VaeConfig(image_size=32, latent_dim=4, n_frames=48, batch_size=16, epochs=1)
+    metrics = vae_run(config, tmp_path, seed=0, town=small_town)
+    assert np.isfinite(metrics["val_loss"])
+    for name in ("vae.pt", "recon.png", "metrics.json", "config.json"):
+        assert (tmp_path / name).is_file()
+    with pytest.raises(ValueError, match="camera"):
+        vae_run(VaeConfig(image_size=64, n_frames=48, batch_size=16), tmp_path / "x", seed=0, town=small_town)
