@@ -1,0 +1,333 @@
+"""The FastAPI app a person answers queries in: state, answer, undo, media, weights; and a server to run it."""
+
+from __future__ import annotations
+
+import logging
+import secrets
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fastapi import Depends, FastAPI, Header, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from prefnav.fsio import append_jsonl
+from prefnav.ui.media import MediaCache
+from prefnav.ui.summary import summarize
+
+log = logging.getLogger(__name__)
+
+STATIC = Path(__file__).parent / "static"
+TOKEN_HEADER = "X-Prefnav-Token"
+
+
+class AnswerBody(BaseModel):
+    """POST /api/answer: which query this answers and the answer (+1 = A, −1 = B, 0 = about the same)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    query_id: int = Field(ge=0)
+    answer: int  # strict: a bool or "1" is refused
+
+    @field_validator("answer")
+    @classmethod
+    def _one_of(cls, v: int) -> int:
+        if v not in (-1, 0, 1):
+            raise ValueError("answer must be +1 (A), -1 (B) or 0 (about the same)")
+        return v
+
+
+class UndoBody(BaseModel):
+    """POST /api/undo: the query the page shows now (None when the study is done), so a replayed undo is refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    query_id: int | None = Field(ge=0)
+
+
+class TimingBody(BaseModel):
+    """POST /api/timing: what the page measured for one answer (milliseconds)."""
+
+    model_config = ConfigDict(extra="forbid")
+    query_id: int = Field(ge=0)
+    roundtrip_ms: float = Field(ge=0, le=3.6e6)
+    decision_ms: float | None = Field(default=None, ge=0, le=8.64e7)
+
+
+class Study:
+    """One session behind one lock (the session is not thread-safe), plus its media cache."""
+
+    def __init__(self, session: Any, token: str, run_dir: Path | None = None):
+        self.session = session
+        self.token = token
+        if run_dir is None:
+            run_dir = getattr(session, "run_dir", None) or getattr(getattr(session, "folder", None), "path", None)
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.lock = threading.Lock()
+        media_dir = Path(self.run_dir) / "media" if self.run_dir is not None else None
+        self.media = MediaCache(session.trajset, media_dir)
+        self._summaries: dict[int, dict[str, Any]] = {}
+        self.finished = threading.Event()
+        with self.lock:
+            q = session.ask()
+            if q is None:
+                self._finish()
+        self.media.warm([q.a, q.b] if q is not None else [])
+
+    def summary(self, i: int) -> dict[str, Any]:
+        if i not in self._summaries:
+            self._summaries[i] = summarize(self.session.trajset, i, self.media.goal_xy(i))
+        return self._summaries[i]
+
+    def _finish(self) -> None:
+        """The study is done: write weights.json (idempotent)."""
+        try:
+            self.session.write_weights()
+        except Exception:  # the page still shows the estimate; the error is in the log
+            log.exception("writing weights.json failed")
+        self.finished.set()
+
+    def _estimate(self) -> dict[str, Any] | None:
+        try:
+            est = self.session.estimate()
+        except Exception:
+            log.exception("the session gave no estimate")
+            return None
+        return {"names": list(est.names), "mean": [float(v) for v in est.mean],
+                "std": [float(v) for v in est.std]}
+
+    def state(self) -> dict[str, Any]:
+        """Everything the page shows now (session calls under the lock; media outside it)."""
+        with self.lock:
+            s = self.session
+            q = s.ask()
+            out: dict[str, Any] = {
+                "n_answered": int(s.n_answered), "n_queries": int(s.n_queries), "done": bool(s.done),
+                "weak": bool(s.config.weak), "optimizer": str(s.config.optimizer), "belief": str(s.config.belief),
+                "estimate": self._estimate(), "query": None,
+            }
+            if q is not None:
+                out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b)}
+        if q is not None:
+            out["query"]["trajectories"] = [self.trajectory(int(q.a)), self.trajectory(int(q.b))]
+        if out["done"]:
+            out["weights_url"] = "api/weights.json"
+            with self.lock:
+                out["weights"] = self.session.weights_json()
+        return out
+
+    def trajectory(self, i: int) -> dict[str, Any]:
+        m = self.media.manifest(i)
+        views = {name: {**v, "url": f"media/{i}/{v['file']}"} for name, v in m.get("views", {}).items()}
+        return {"index": i, "summary": self.summary(i),
+                "media": {"n_frames": m.get("n_frames", 0), "frame_dt_s": m.get("frame_dt_s", 0.0),
+                          "duration_s": m.get("duration_s", 0.0), "views": views}}
+
+    def answer(self, body: AnswerBody) -> None:
+        from prefnav.session import AnswerError
+
+        with self.lock:
+            s = self.session
+            if body.answer == 0 and not s.config.weak:
+                raise HTTPException(422, "'about the same' (0) is not allowed in this study: answer +1 (A) or -1 (B)")
+            q = s.ask()
+            if q is None:
+                raise HTTPException(409, f"the study is complete; query {body.query_id} was not recorded again")
+            if body.query_id != q.id:
+                raise HTTPException(409, f"query {body.query_id} is not the pending query ({q.id}): it was answered "
+                                         "already (a double click, another tab or a replayed request); nothing changed")
+            try:
+                s.tell(body.query_id, body.answer)
+            except AnswerError as exc:
+                raise HTTPException(409, f"answer refused: {exc}") from exc
+            if s.done:
+                self._finish()
+            else:
+                self.finished.clear()
+        log.info("query %d answered %+d", body.query_id, body.answer)
+
+    def undo(self, body: UndoBody) -> None:
+        from prefnav.session import AnswerError
+
+        with self.lock:
+            s = self.session
+            q = s.ask()
+            pending = None if q is None else int(q.id)
+            if body.query_id != pending:
+                raise HTTPException(409, f"this page shows query {body.query_id} but the pending query is {pending}: "
+                                         "reload to see the current state; nothing was undone")
+            if s.n_answered == 0:
+                raise HTTPException(409, "there is no answer to undo")
+            try:
+                s.undo()
+            except AnswerError as exc:
+                raise HTTPException(409, f"undo refused: {exc}") from exc
+            self.finished.clear()
+        log.info("undid the answer before query %s", pending)
+
+    def timing(self, body: TimingBody) -> None:
+        log.info("query %d: answer-to-next-query %.0f ms", body.query_id, body.roundtrip_ms)
+        if self.run_dir is not None:
+            append_jsonl(Path(self.run_dir) / "ui_timings.jsonl", {**body.model_dump(), "t": time.time()})
+
+
+def create_app(session: Any, token: str, run_dir: Path | None = None) -> FastAPI:
+    """The app for one session; every state-changing request must carry `token` in the X-Prefnav-Token header."""
+    study = Study(session, token, run_dir)
+    app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
+    app.state.study = study
+
+    def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
+        if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
+            raise HTTPException(403, "missing or wrong session token: open the address that `prefnav serve` printed")
+
+    @app.exception_handler(RequestValidationError)
+    async def malformed(request: Request, exc: RequestValidationError) -> JSONResponse:
+        parts = [f"{'.'.join(str(p) for p in e.get('loc', ()) if p != 'body') or 'body'}: {e.get('msg')}"
+                 for e in exc.errors()]
+        return JSONResponse(status_code=422, content={"detail": "malformed request; nothing changed (" +
+                                                      "; ".join(parts) + ")"})
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
+
+    @app.get("/api/state")
+    def get_state() -> dict[str, Any]:
+        return study.state()
+
+    @app.post("/api/answer", dependencies=[Depends(require_token)])
+    def post_answer(body: AnswerBody) -> dict[str, Any]:
+        study.answer(body)
+        return study.state()
+
+    @app.post("/api/undo", dependencies=[Depends(require_token)])
+    def post_undo(body: UndoBody) -> dict[str, Any]:
+        study.undo(body)
+        return study.state()
+
+    @app.post("/api/timing", dependencies=[Depends(require_token)])
+    def post_timing(body: TimingBody) -> dict[str, bool]:
+        study.timing(body)
+        return {"ok": True}
+
+    @app.get("/api/weights.json")
+    def get_weights() -> Response:
+        with study.lock:
+            if not study.session.done:
+                raise HTTPException(409, "the study is not complete yet; weights.json is written when it is")
+            path = Path(study.session.write_weights())
+        return FileResponse(path, media_type="application/json", filename="weights.json",
+                            headers={"Cache-Control": "no-store"})
+
+    @app.get("/media/{i}/{name}")
+    def get_media(i: int, name: str) -> Response:
+        if not 0 <= i < study.session.trajset.n:
+            raise HTTPException(404, f"no trajectory {i}")
+        study.media.manifest(i)
+        f = study.media.file(i, name)
+        if f is None:
+            raise HTTPException(404, f"no media {name} for trajectory {i}")
+        media_type = "image/png" if name.endswith(".png") else "image/jpeg"
+        headers = {"Cache-Control": "private, max-age=3600"}
+        if isinstance(f, bytes):
+            return Response(f, media_type=media_type, headers=headers)
+        return FileResponse(f, media_type=media_type, headers=headers)
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return app
+
+
+# ----------------------------------------------------------------------------- running it
+@dataclass
+class RunningServer:
+    """A uvicorn server on a background thread; `url` carries the token."""
+
+    url: str
+    host: str
+    port: int
+    token: str
+    app: FastAPI
+    server: Any
+    thread: threading.Thread
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout)
+        self.app.state.study.media.stop()
+
+    def wait(self, until_done: bool = False, grace_s: float = 2.0) -> None:
+        """Block until the server stops, or (until_done) until the study is complete; Ctrl-C stops it."""
+        finished = self.app.state.study.finished
+        try:
+            while self.thread.is_alive():
+                if until_done and finished.wait(0.25):
+                    time.sleep(grace_s)  # let the page fetch its final state, then close
+                    if finished.is_set():
+                        break
+                else:
+                    self.thread.join(0.25)
+        except KeyboardInterrupt:
+            self.stop()
+            raise
+        self.stop()
+
+
+def _bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(64)
+    sock.set_inheritable(True)
+    return sock
+
+
+def url_for(host: str, port: int, token: str) -> str:
+    shown = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(host, f"[{host}]" if ":" in host else host)
+    return f"http://{shown}:{port}/?token={token}"
+
+
+def start_server(session: Any, host: str = "127.0.0.1", port: int = 0, *, token: str | None = None,
+                 run_dir: Path | None = None) -> RunningServer:
+    """Start serving `session` on a background thread; returns once the socket is listening."""
+    import uvicorn
+
+    token = token or secrets.token_urlsafe(16)
+    app = create_app(session, token, run_dir)
+    sock = _bind(host, port)
+    port = sock.getsockname()[1]
+    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="prefnav-serve", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if not server.started:
+        server.should_exit = True
+        raise RuntimeError(f"the web server did not start on {host}:{port}")
+    return RunningServer(url=url_for(host, port, token), host=host, port=port, token=token, app=app,
+                         server=server, thread=thread)
+
+
+def serve(session: Any, host: str = "127.0.0.1", port: int = 0, *,
+          on_ready: Callable[[str], None] | None = None, token: str | None = None,
+          run_dir: Path | None = None, until_done: bool = True) -> None:
+    """Serve `session` in a web page until the study is complete (weights.json written) or Ctrl-C.
+
+    `on_ready(url)` is called once the server listens (the CLI prints the address there); without it the
+    address is logged at WARNING level so that a person can see where to go. The final page holds the
+    weights itself, so closing the server when the study is done loses nothing.
+    """
+    running = start_server(session, host, port, token=token, run_dir=run_dir)
+    if on_ready is not None:
+        on_ready(running.url)
+    else:
+        log.warning("prefnav: answer the queries at %s", running.url)
+    running.wait(until_done=until_done)

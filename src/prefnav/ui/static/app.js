@@ -1,0 +1,318 @@
+// prefnav: the page a person answers preference queries in (no build step; plain DOM + canvas + SVG).
+"use strict";
+
+const TOKEN = new URLSearchParams(location.search).get("token") || "";
+const $ = (sel, root = document) => root.querySelector(sel);
+
+const prefnav = (window.prefnav = {
+  state: null,      // the last /api/state the page shows
+  busy: false,      // a request is in flight: answers and undo are ignored
+  timings: [],      // answer-to-next-query round trips, ms (click -> new query painted)
+  shownAt: 0,       // performance.now() when the current query was painted
+  ready: false,     // true once a state is displayed (tests wait on it)
+});
+
+// ------------------------------------------------------------------ requests
+async function api(path, body) {
+  const opts = body === undefined ? { cache: "no-store" } : {
+    method: "POST",
+    headers: { "Content-Type": "application/json", "X-Prefnav-Token": TOKEN },
+    body: JSON.stringify(body),
+  };
+  const r = await fetch(path, opts);
+  let data = null;
+  try { data = await r.json(); } catch (e) { data = { detail: `${r.status} ${r.statusText}` }; }
+  return { ok: r.ok, status: r.status, data };
+}
+
+function say(text, kind = "info") {
+  const m = $("#message");
+  m.textContent = text;
+  m.className = `banner ${kind}`;
+  m.hidden = !text;
+}
+
+// ------------------------------------------------------------------ images (sprite sheets), cached by URL
+const images = new Map();
+function loadImage(url) {
+  if (!images.has(url)) {
+    images.set(url, new Promise((resolve, reject) => {
+      const img = new Image();
+      img.onload = () => resolve(img);
+      img.onerror = () => { images.delete(url); reject(new Error(`could not load ${url}`)); };
+      img.src = url;
+    }));
+  }
+  return images.get(url);
+}
+
+// ------------------------------------------------------------------ synchronised player
+const player = { start: 0, offset: 0, paused: false, speed: 2, raf: 0, panels: [] };
+
+function duration() {
+  return Math.max(0.1, ...player.panels.map((p) => p.media.duration_s || p.media.n_frames * p.media.frame_dt_s || 0));
+}
+
+function drawPanel(panel, t) {
+  for (const [name, view] of Object.entries(panel.media.views || {})) {
+    const img = panel.images[name];
+    const canvas = panel.canvases[name];
+    if (!img || !canvas) continue;
+    const dt = panel.media.duration_s / view.n || panel.media.frame_dt_s || 0.1;
+    const k = Math.max(0, Math.min(view.n - 1, Math.floor(t / dt)));
+    const sx = (k % view.cols) * view.w, sy = Math.floor(k / view.cols) * view.h;
+    const ctx = canvas.getContext("2d");
+    ctx.imageSmoothingEnabled = view.w >= canvas.width / 2;
+    const s = Math.min(canvas.width / view.w, canvas.height / view.h);
+    const w = view.w * s, h = view.h * s;
+    ctx.fillStyle = "#f4f4f0";
+    ctx.fillRect(0, 0, canvas.width, canvas.height);
+    ctx.drawImage(img, sx, sy, view.w, view.h, (canvas.width - w) / 2, (canvas.height - h) / 2, w, h);
+  }
+}
+
+function currentTime() {
+  if (player.paused) return player.offset;
+  return player.offset + ((performance.now() - player.start) / 1000) * player.speed;
+}
+
+function tick() {
+  const total = duration();
+  let t = currentTime();
+  if (t >= total) { t = total; player.paused = true; player.offset = total; }
+  for (const p of player.panels) drawPanel(p, t);
+  $("#clock").textContent = `${t.toFixed(1)} / ${total.toFixed(1)} s`;
+  $("#scrub").value = String(Math.round((t / total) * 1000));
+  player.raf = player.paused ? 0 : requestAnimationFrame(tick);
+}
+
+function play(from = 0) {
+  player.offset = from;
+  player.start = performance.now();
+  player.paused = false;
+  if (!player.raf) player.raf = requestAnimationFrame(tick);
+}
+
+function seek(frac) {
+  player.paused = true;
+  player.offset = frac * duration();
+  if (player.raf) cancelAnimationFrame(player.raf);
+  player.raf = 0;
+  tick();
+}
+
+// ------------------------------------------------------------------ rendering the state
+function fmt(v, digits = 1) { return v === null || v === undefined ? "—" : Number(v).toFixed(digits); }
+
+function fillSummary(article, traj) {
+  const s = traj.summary;
+  $(".kind", article).textContent = s.kind ? `(${s.kind.replace(/_/g, " ")})` : "";
+  const ul = $(".summary", article);
+  ul.replaceChildren();
+  const facts = [
+    ["Reached goal", s.reached_goal === null ? "—" : (s.reached_goal ? "yes" : "no"), s.reached_goal ? "good" : "bad"],
+    ["Collision", s.collision === null ? "—" : (s.collision ? "yes" : "no"), s.collision ? "bad" : "good"],
+    ["Time", s.time_s === null ? "—" : `${fmt(s.time_s)} s`, ""],
+    ["Mean speed", s.mean_speed_kmh === null ? "—" : `${fmt(s.mean_speed_kmh, 0)} km/h`, ""],
+    ["Closest to goal", s.closest_to_goal_m === null ? "—" : `${fmt(s.closest_to_goal_m)} m`, ""],
+  ];
+  for (const [label, value, cls] of facts) {
+    const li = document.createElement("li");
+    li.innerHTML = `<span class="label"></span><span class="value"></span>`;
+    li.firstChild.textContent = label;
+    li.lastChild.textContent = value;
+    if (value !== "—" && cls) li.lastChild.classList.add(cls);
+    ul.appendChild(li);
+  }
+  const table = $(".features table", article);
+  table.replaceChildren();
+  for (const [name, v] of Object.entries(s.features)) {
+    const tr = table.insertRow();
+    tr.insertCell().textContent = name.replace(/_/g, " ");
+    tr.insertCell().textContent = Number(v).toFixed(2);
+  }
+}
+
+async function showQuery(q) {
+  const panels = [];
+  for (const [side, traj] of [["a", q.trajectories[0]], ["b", q.trajectories[1]]]) {
+    const article = $(`#traj-${side}`);
+    fillSummary(article, traj);
+    const views = traj.media.views || {};
+    const panel = { media: traj.media, images: {}, canvases: {} };
+    for (const name of ["topdown", "camera"]) {
+      const canvas = $(`canvas.${name}`, article);
+      canvas.parentElement.hidden = !views[name];
+      if (views[name]) panel.canvases[name] = canvas;
+    }
+    $(".no-media", article).hidden = Object.keys(views).length > 0;
+    $(".features", article).open = Object.keys(views).length === 0;
+    panels.push(panel);
+  }
+  // Both drives' frames must be loaded before the query is shown, so that they start in sync.
+  await Promise.all(panels.flatMap((p) => Object.entries(p.media.views || {}).map(async ([name, v]) => {
+    try { p.images[name] = await loadImage(v.url); } catch (e) { console.warn(e.message); }
+  })));
+  player.panels = panels;
+  for (const p of panels) drawPanel(p, 0);
+  play(0);
+}
+
+function showProgress(st) {
+  const i = Math.min(st.n_answered + 1, st.n_queries);
+  $("#progress-text").textContent = st.done
+    ? `All ${st.n_queries} queries answered`
+    : `Query ${i} of ${st.n_queries}`;
+  $("#progress-bar").style.width = `${(100 * st.n_answered) / Math.max(1, st.n_queries)}%`;
+}
+
+function drawChart(svg, est) {
+  svg.replaceChildren();
+  if (!est) return;
+  const ns = "http://www.w3.org/2000/svg";
+  const rowH = 26, labelW = 110, width = 580, plotW = width - labelW - 110, top = 18;
+  const height = top + rowH * est.names.length + 6;
+  svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
+  svg.setAttribute("width", width);
+  svg.setAttribute("height", height);
+  const x = (v) => labelW + ((Math.max(-1, Math.min(1, v)) + 1) / 2) * plotW;
+  const el = (tag, attrs, text) => {
+    const e = document.createElementNS(ns, tag);
+    for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+    if (text !== undefined) e.textContent = text;
+    svg.appendChild(e);
+    return e;
+  };
+  for (const v of [-1, -0.5, 0, 0.5, 1]) {
+    el("line", { x1: x(v), x2: x(v), y1: top - 4, y2: height - 4, class: v === 0 ? "axis zero" : "axis" });
+    el("text", { x: x(v), y: top - 7, class: "tick" }, String(v));
+  }
+  est.names.forEach((name, j) => {
+    const m = est.mean[j], s = est.std[j], y = top + j * rowH + 4, h = rowH - 10;
+    el("text", { x: labelW - 8, y: y + h / 2 + 4, class: "name" }, name.replace(/_/g, " "));
+    el("rect", { x: Math.min(x(0), x(m)), y, width: Math.max(1, Math.abs(x(m) - x(0))), height: h,
+      class: m >= 0 ? "bar pos" : "bar neg" });
+    el("line", { x1: x(m - s), x2: x(m + s), y1: y + h / 2, y2: y + h / 2, class: "err" });
+    el("line", { x1: x(m - s), x2: x(m - s), y1: y + 3, y2: y + h - 3, class: "err" });
+    el("line", { x1: x(m + s), x2: x(m + s), y1: y + 3, y2: y + h - 3, class: "err" });
+    el("text", { x: width - 4, y: y + h / 2 + 4, class: "value" }, `${m >= 0 ? "+" : "−"}${Math.abs(m).toFixed(2)} ± ${s.toFixed(2)}`);
+  });
+}
+
+async function render(st) {
+  prefnav.state = st;
+  showProgress(st);
+  drawChart($("#chart"), st.estimate);
+  $("#answer-same").hidden = !st.weak;
+  $("#undo").disabled = st.n_answered === 0;
+  $("#study").hidden = st.done;
+  $("#done").hidden = !st.done;
+  document.body.dataset.queryId = st.query ? String(st.query.id) : "";
+  if (st.done) {
+    player.panels = [];
+    const text = JSON.stringify(st.weights, null, 2);
+    $("#weights-json").textContent = text;
+    $("#download").href = URL.createObjectURL(new Blob([text + "\n"], { type: "application/json" }));
+    $("#done-text").textContent = `You answered all ${st.n_queries} queries. The weights below are the ` +
+      "reward the car will learn from; weights.json is also in the run folder.";
+  } else {
+    await showQuery(st.query);
+  }
+  await new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve)));
+  prefnav.shownAt = performance.now();
+  prefnav.ready = true;
+  document.body.dataset.answered = String(st.n_answered);
+}
+
+async function refresh() {
+  const r = await api("api/state");
+  if (r.ok) await render(r.data);
+  else say(`Could not load the study: ${r.data.detail}`, "error");
+}
+
+// ------------------------------------------------------------------ answering
+function setBusy(b) {
+  prefnav.busy = b;
+  document.body.classList.toggle("busy", b);
+  for (const btn of document.querySelectorAll("button.answer, #undo")) btn.disabled = b || (btn.id === "undo" && prefnav.state && prefnav.state.n_answered === 0);
+}
+
+async function answer(value) {
+  const st = prefnav.state;
+  if (prefnav.busy || !st || !st.query || (value === 0 && !st.weak)) return;
+  const t0 = performance.now();
+  const decision = t0 - prefnav.shownAt;
+  const qid = st.query.id;
+  setBusy(true);
+  try {
+    const r = await api("api/answer", { query_id: qid, answer: value });
+    if (!r.ok) {
+      say(r.data.detail, "error");
+      if (r.status === 409) await refresh();
+      return;
+    }
+    await render(r.data);
+    const ms = performance.now() - t0;
+    prefnav.timings.push(ms);
+    console.log(`prefnav: query ${qid} answered; next query shown after ${ms.toFixed(1)} ms`);
+    const choice = value === 1 ? "A" : value === -1 ? "B" : "about the same";
+    say(`Recorded “${choice}” for query ${st.n_answered + 1}. Press U to undo.`, "info");
+    api("api/timing", { query_id: qid, roundtrip_ms: ms, decision_ms: decision }).catch(() => {});
+  } catch (e) {
+    say(`The server did not answer (${e.message}); your answer may not be recorded. Reload the page.`, "error");
+  } finally {
+    setBusy(false);
+  }
+}
+
+async function undo() {
+  const st = prefnav.state;
+  if (prefnav.busy || !st || st.n_answered === 0) return;
+  setBusy(true);
+  try {
+    const r = await api("api/undo", { query_id: st.query ? st.query.id : null });
+    if (!r.ok) {
+      say(r.data.detail, "error");
+      if (r.status === 409) await refresh();
+      return;
+    }
+    await render(r.data);
+    say("Undone: the last answer was taken back; answer this query again.", "info");
+  } catch (e) {
+    say(`The server did not answer (${e.message}). Reload the page.`, "error");
+  } finally {
+    setBusy(false);
+  }
+}
+
+// ------------------------------------------------------------------ wiring
+for (const btn of document.querySelectorAll("button.answer")) {
+  btn.addEventListener("click", () => answer(Number(btn.dataset.answer)));
+}
+$("#undo").addEventListener("click", undo);
+$("#replay").addEventListener("click", () => play(0));
+$("#speed").addEventListener("change", (e) => {
+  const t = currentTime();
+  player.speed = Number(e.target.value);
+  if (!player.paused) play(t);
+  e.target.blur();
+});
+$("#scrub").addEventListener("input", (e) => seek(Number(e.target.value) / 1000));
+$("#scrub").addEventListener("change", (e) => e.target.blur());
+
+document.addEventListener("keydown", (e) => {
+  if (e.ctrlKey || e.metaKey || e.altKey || e.repeat) return;
+  if (e.target instanceof HTMLSelectElement || (e.target instanceof HTMLInputElement && e.target.type !== "range")) return;
+  const k = e.key.length === 1 ? e.key.toLowerCase() : e.key;
+  const action = {
+    ArrowLeft: () => answer(1), a: () => answer(1),
+    ArrowRight: () => answer(-1), b: () => answer(-1),
+    "=": () => answer(0), s: () => answer(0),
+    u: undo, Backspace: undo,
+    r: () => play(0),
+  }[k];
+  if (action) { e.preventDefault(); action(); }
+});
+
+$("#token-warning").hidden = Boolean(TOKEN);
+refresh();

@@ -1,0 +1,163 @@
+"""Plain-language summaries of one trajectory (reached goal, collision, time, mean speed, closest approach)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from prefnav.trajectory import TrajectorySet
+
+DEFAULT_DT_S = 0.1
+
+# Candidate column names in meta["state_names"], first match wins.
+X_NAMES = ("x_m", "x", "pos_x", "px")
+Y_NAMES = ("y_m", "y", "pos_y", "py")
+YAW_NAMES = ("yaw_rad", "yaw", "heading", "theta", "psi")
+SPEED_KMH_NAMES = ("speed_kmh", "v_kmh", "velocity_kmh")
+SPEED_MS_NAMES = ("speed_mps", "speed_ms", "speed", "v")
+DIST_NAMES = ("dist_to_goal_m", "dist_goal", "distance_to_goal", "goal_dist", "dist_to_goal", "goal_distance")
+
+OUTCOME_TEXT = {
+    "success": "reached the goal",
+    "collision": "collided",
+    "long_time": "ran out of time",
+    "timeout": "stopped and timed out",
+}
+
+
+def column(ts: TrajectorySet, names: tuple[str, ...]) -> int | None:
+    """Index of the first state column whose name is in `names`, or None."""
+    state_names = [str(s).lower() for s in ts.meta.get("state_names", ())]
+    for name in names:
+        if name in state_names:
+            return state_names.index(name)
+    return None
+
+
+def step_dt(ts: TrajectorySet) -> float:
+    """Seconds per step, from the set's meta (top level or its env/town config), else 0.1 s."""
+    for holder in (ts.meta, ts.meta.get("env", {}), ts.meta.get("env_config", {}), ts.meta.get("town", {}),
+                   ts.meta.get("town_config", {})):
+        if isinstance(holder, dict):
+            for key in ("dt", "dt_s", "step_dt"):
+                v = holder.get(key)
+                if isinstance(v, int | float) and v > 0:
+                    return float(v)
+    return DEFAULT_DT_S
+
+
+def per_trajectory(ts: TrajectorySet, key: str, i: int) -> Any:
+    """meta[key][i] when meta[key] is a per-trajectory list (e.g. "starts", "goals"), else None."""
+    seq = ts.meta.get(key)
+    if isinstance(seq, list | tuple) and len(seq) == ts.n:
+        return seq[i]
+    return None
+
+
+def goal_xy(ts: TrajectorySet, i: int) -> tuple[float, float] | None:
+    for key in ("goals", "goal", "goal_xy"):
+        g = per_trajectory(ts, key, i)
+        xy = _xy(g)
+        if xy is not None:
+            return xy
+    return None
+
+
+def start_xy(ts: TrajectorySet, i: int) -> tuple[float, float] | None:
+    for key in ("starts", "start", "start_xy"):
+        xy = _xy(per_trajectory(ts, key, i))
+        if xy is not None:
+            return xy
+    return None
+
+
+def _xy(point: Any) -> tuple[float, float] | None:
+    if isinstance(point, dict):
+        if "x" in point and "y" in point:
+            return float(point["x"]), float(point["y"])
+        for key in ("xy", "pos", "position"):
+            if key in point:
+                return _xy(point[key])
+        return None
+    if isinstance(point, list | tuple) and len(point) >= 2 and all(isinstance(v, int | float) for v in point[:2]):
+        return float(point[0]), float(point[1])
+    return None
+
+
+def _feature(ts: TrajectorySet, i: int, name: str) -> float | None:
+    if name in ts.feature_names:
+        return float(ts.phi[i, ts.feature_names.index(name)])
+    return None
+
+
+def summarize(ts: TrajectorySet, i: int, goal: tuple[float, float] | None = None) -> dict[str, Any]:
+    """What a person needs to compare trajectory i with another: facts (None where unknown) and sentences.
+
+    `goal` (x, y in metres) overrides the goal position found in the set's meta (e.g. looked up in the town).
+    """
+    outcome = ts.outcomes[i] if ts.outcomes else ""
+    success_f = _feature(ts, i, "success")
+    collision_f = _feature(ts, i, "collision")
+    reached = outcome == "success" if outcome else (success_f > 0 if success_f is not None else None)
+    collided = outcome == "collision" if outcome else (collision_f < 0 if collision_f is not None else None)
+
+    time_s = mean_speed = closest = None
+    if ts.offsets is not None:
+        n_steps = ts.length(i)
+        time_s = round(n_steps * step_dt(ts), 2)
+        if ts.states is not None and n_steps > 0:
+            st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
+            mean_speed = _mean_speed_kmh(ts, st)
+            closest = _closest_m(ts, st, i, goal)
+
+    sentences = []
+    if reached is not None:
+        sentences.append("Reached the goal" if reached else "Did not reach the goal")
+    if outcome and outcome != "success":
+        sentences.append(f"Ended because it {OUTCOME_TEXT.get(outcome, outcome)}")
+    if collided is not None:
+        sentences.append("Collided" if collided else "No collision")
+    if time_s is not None:
+        sentences.append(f"Drove for {time_s:.1f} s")
+    if mean_speed is not None:
+        sentences.append(f"Mean speed {mean_speed:.0f} km/h")
+    if closest is not None:
+        sentences.append(f"Came within {closest:.1f} m of the goal")
+    return {
+        "index": int(i),
+        "kind": ts.kinds[i] if ts.kinds else "",
+        "outcome": outcome,
+        "reached_goal": reached,
+        "collision": collided,
+        "time_s": time_s,
+        "mean_speed_kmh": None if mean_speed is None else round(mean_speed, 1),
+        "closest_to_goal_m": None if closest is None else round(closest, 2),
+        "sentences": sentences,
+        "features": {name: round(float(v), 4) for name, v in zip(ts.feature_names, ts.phi[i], strict=True)},
+    }
+
+
+def _mean_speed_kmh(ts: TrajectorySet, st: np.ndarray) -> float | None:
+    j = column(ts, SPEED_KMH_NAMES)
+    if j is not None:
+        return float(np.mean(st[:, j]))
+    j = column(ts, SPEED_MS_NAMES)
+    if j is not None:
+        return float(np.mean(st[:, j]) * 3.6)
+    jx, jy = column(ts, X_NAMES), column(ts, Y_NAMES)
+    if jx is not None and jy is not None and len(st) > 1:
+        steps = np.hypot(np.diff(st[:, jx]), np.diff(st[:, jy]))
+        return float(steps.mean() / step_dt(ts) * 3.6)
+    return None
+
+
+def _closest_m(ts: TrajectorySet, st: np.ndarray, i: int, goal: tuple[float, float] | None) -> float | None:
+    j = column(ts, DIST_NAMES)
+    if j is not None:
+        return float(np.min(st[:, j]))
+    g = goal or goal_xy(ts, i)
+    jx, jy = column(ts, X_NAMES), column(ts, Y_NAMES)
+    if g is not None and jx is not None and jy is not None:
+        return float(np.min(np.hypot(st[:, jx] - g[0], st[:, jy] - g[1])))
+    return None

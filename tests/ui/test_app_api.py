@@ -1,0 +1,208 @@
+"""API tests of the serve app (FastAPI TestClient, real sessions): what is accepted and what is refused."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import TOKEN, make_session
+from fastapi.testclient import TestClient
+
+from prefnav.session import PreferenceSession
+from prefnav.ui.app import create_app
+
+H = {"X-Prefnav-Token": TOKEN}
+
+
+def records(run_dir):
+    p = run_dir / "answers.jsonl"
+    return [json.loads(line) for line in p.read_text().splitlines()] if p.exists() else []
+
+
+@pytest.fixture
+def study(tmp_path):
+    run_dir = tmp_path / "run"
+    session = make_session(run_dir)
+    app = create_app(session, TOKEN)
+    with TestClient(app) as client:
+        yield client, session, run_dir
+    app.state.study.media.stop()
+
+
+def test_page_and_state(study):
+    client, session, _ = study
+    page = client.get("/")
+    assert page.status_code == 200 and "Which drive do you prefer?" in page.text
+    assert client.get("/static/app.js").status_code == 200
+    st = client.get("/api/state").json()
+    q = session.ask()
+    assert st["query"]["id"] == q.id and (st["query"]["a"], st["query"]["b"]) == (q.a, q.b)
+    assert st["n_answered"] == 0 and st["n_queries"] == 4 and st["done"] is False and st["weak"] is False
+    assert st["estimate"]["names"] == list(session.trajset.feature_names)
+    assert len(st["estimate"]["mean"]) == len(st["estimate"]["std"]) == 6
+    a, b = st["query"]["trajectories"]
+    assert a["index"] == q.a and b["index"] == q.b
+    assert a["media"]["views"] == {}  # synthetic features: no animation
+    assert set(a["summary"]["features"]) == set(session.trajset.feature_names)
+
+
+@pytest.mark.parametrize("headers", [{}, {"X-Prefnav-Token": "wrong"}, {"X-Prefnav-Token": ""}])
+def test_answer_and_undo_need_the_token(study, headers):
+    client, _, run_dir = study
+    qid = client.get("/api/state").json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": qid, "answer": 1}, headers=headers)
+    assert r.status_code == 403 and "token" in r.json()["detail"]
+    assert client.post("/api/undo", json={"query_id": qid}, headers=headers).status_code == 403
+    assert client.post("/api/timing", json={"query_id": qid, "roundtrip_ms": 5}, headers=headers).status_code == 403
+    assert records(run_dir) == []
+    assert client.get("/api/state").json()["n_answered"] == 0
+
+
+def test_bad_token_wins_over_bad_body(study):
+    client, _, _ = study
+    assert client.post("/api/answer", json={"nonsense": True}, headers={"X-Prefnav-Token": "x"}).status_code == 403
+
+
+@pytest.mark.parametrize("body", [
+    {}, {"query_id": 0}, {"answer": 1}, {"query_id": 0, "answer": 2}, {"query_id": 0, "answer": "1"},
+    {"query_id": "0", "answer": 1}, {"query_id": 0, "answer": True}, {"query_id": 0, "answer": 1.0},
+    {"query_id": -1, "answer": 1}, {"query_id": 0, "answer": 1, "extra": 1}, [0, 1], None,
+])
+def test_malformed_answers_are_refused(study, body):
+    client, _, run_dir = study
+    r = client.post("/api/answer", json=body, headers=H)
+    assert r.status_code == 422, r.text
+    assert "malformed" in r.json()["detail"]
+    assert records(run_dir) == []
+
+
+def test_non_json_body_is_refused(study):
+    client, _, run_dir = study
+    r = client.post("/api/answer", content=b"query_id=0&answer=1",
+                    headers={**H, "Content-Type": "application/x-www-form-urlencoded"})
+    assert r.status_code == 422
+    r = client.post("/api/answer", content=b"{not json", headers={**H, "Content-Type": "application/json"})
+    assert r.status_code == 422
+    assert records(run_dir) == []
+
+
+def test_about_the_same_only_in_weak_studies(study):
+    client, _, run_dir = study
+    qid = client.get("/api/state").json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": qid, "answer": 0}, headers=H)
+    assert r.status_code == 422 and "not allowed" in r.json()["detail"]
+    assert records(run_dir) == []
+
+
+def test_stale_duplicate_and_unknown_answers_are_refused(study):
+    client, session, run_dir = study
+    q0 = client.get("/api/state").json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": q0, "answer": 1}, headers=H)
+    assert r.status_code == 200
+    st = r.json()
+    assert st["n_answered"] == 1 and st["query"]["id"] != q0
+    before = (run_dir / "answers.jsonl").read_bytes()
+    for body in ({"query_id": q0, "answer": 1}, {"query_id": q0, "answer": -1},  # double click / other tab
+                 {"query_id": 99, "answer": 1}):  # a query never asked
+        r = client.post("/api/answer", json=body, headers=H)
+        assert r.status_code == 409, r.text
+        assert "nothing changed" in r.json()["detail"]
+    assert (run_dir / "answers.jsonl").read_bytes() == before
+    assert session.n_answered == 1
+    assert [(r["query_id"], r["answer"]) for r in records(run_dir)] == [(q0, 1)]
+
+
+def test_undo(study):
+    client, session, run_dir = study
+    st = client.get("/api/state").json()
+    q0 = st["query"]["id"]
+    r = client.post("/api/undo", json={"query_id": q0}, headers=H)
+    assert r.status_code == 409 and "no answer" in r.json()["detail"]
+    for body in ({}, {"query_id": "x"}, {"query_id": 0, "more": 1}):
+        assert client.post("/api/undo", json=body, headers=H).status_code == 422
+    q1 = client.post("/api/answer", json={"query_id": q0, "answer": -1}, headers=H).json()["query"]["id"]
+    # an undo naming the query the page showed before (a replayed request) is refused
+    assert client.post("/api/undo", json={"query_id": q0}, headers=H).status_code == 409
+    r = client.post("/api/undo", json={"query_id": q1}, headers=H)
+    assert r.status_code == 200
+    st = r.json()
+    assert st["n_answered"] == 0 and st["query"]["id"] == q0
+    assert client.post("/api/undo", json={"query_id": q1}, headers=H).status_code == 409  # replayed
+    assert [(r["type"], r["query_id"]) for r in records(run_dir)] == [("answer", q0), ("undo", q0)]
+    assert session.n_answered == 0
+
+
+def test_a_whole_study_and_the_weights(study):
+    client, session, run_dir = study
+    assert client.get("/api/weights.json").status_code == 409
+    st = client.get("/api/state").json()
+    answers = [1, -1, -1, 1]
+    asked = []
+    for a in answers:
+        asked.append(st["query"]["id"])
+        r = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": a}, headers=H)
+        assert r.status_code == 200
+        st = r.json()
+    assert st["done"] is True and st["query"] is None and st["n_answered"] == 4
+    assert [(r["query_id"], r["answer"]) for r in records(run_dir)] == list(zip(asked, answers, strict=True))
+    on_disk = json.loads((run_dir / "weights.json").read_text())
+    assert on_disk["n_answers"] == 4 and on_disk["complete"] is True
+    assert st["weights"]["w_scaled"] == pytest.approx(on_disk["w_scaled"])
+    r = client.get("/api/weights.json")
+    assert r.status_code == 200 and "attachment" in r.headers["content-disposition"]
+    assert r.json()["w_raw"] == pytest.approx(on_disk["w_raw"])
+    assert client.app.state.study.finished.is_set()
+    r = client.post("/api/answer", json={"query_id": asked[-1], "answer": 1}, headers=H)
+    assert r.status_code == 409 and "complete" in r.json()["detail"]
+    # undo after the end reopens the last query
+    r = client.post("/api/undo", json={"query_id": None}, headers=H)
+    assert r.status_code == 200 and r.json()["query"]["id"] == asked[-1]
+    assert not client.app.state.study.finished.is_set()
+
+
+def test_weak_study_accepts_about_the_same(tmp_path):
+    run_dir = tmp_path / "weak"
+    app = create_app(make_session(run_dir, weak=True, n_queries=2), TOKEN)
+    with TestClient(app) as client:
+        st = client.get("/api/state").json()
+        assert st["weak"] is True
+        r = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": 0}, headers=H)
+        assert r.status_code == 200 and r.json()["n_answered"] == 1
+    assert records(run_dir)[0]["answer"] == 0
+
+
+def test_resume_after_restart_keeps_answers_and_the_pending_query(tmp_path):
+    run_dir = tmp_path / "run"
+    app = create_app(make_session(run_dir), TOKEN)
+    with TestClient(app) as client:
+        st = client.get("/api/state").json()
+        for a in (1, -1):
+            st = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": a}, headers=H).json()
+        pending = st["query"]
+    app.state.study.media.stop()
+    app2 = create_app(PreferenceSession.open(run_dir), "other-token")
+    with TestClient(app2) as client:
+        st = client.get("/api/state").json()
+        assert st["n_answered"] == 2
+        assert {k: st["query"][k] for k in ("id", "a", "b")} == {k: pending[k] for k in ("id", "a", "b")}
+        # the old page's token no longer works
+        assert client.post("/api/answer", json={"query_id": pending["id"], "answer": 1}, headers=H).status_code == 403
+        r = client.post("/api/answer", json={"query_id": pending["id"], "answer": 1},
+                        headers={"X-Prefnav-Token": "other-token"})
+        assert r.status_code == 200 and r.json()["n_answered"] == 3
+
+
+def test_media_routes_refuse_what_is_not_there(study):
+    client, _, _ = study
+    for url in ("/media/0/topdown.png", "/media/999/topdown.png", "/media/0/config.json",
+                "/media/0/..%2Fconfig.json", "/media/-1/camera.jpg"):
+        assert client.get(url).status_code == 404, url
+
+
+def test_timing_is_logged(study):
+    client, _, run_dir = study
+    assert client.post("/api/timing", json={"query_id": 0, "roundtrip_ms": 12.5, "decision_ms": 800},
+                       headers=H).status_code == 200
+    assert client.post("/api/timing", json={"query_id": 0, "roundtrip_ms": -1}, headers=H).status_code == 422
+    rec = json.loads((run_dir / "ui_timings.jsonl").read_text())
+    assert rec["roundtrip_ms"] == 12.5
