@@ -479,3 +479,25 @@ def test_missing_carla_module_is_a_clear_import_error(monkeypatch):
     env = make_env()  # building the env needs no client
     with pytest.raises(ImportError, match=r"pip install -e '\.\[carla\]'"):
         env.reset(seed=0)
+
+
+def test_config_from_env_vars_and_overrides():
+    env = {"CARLA_HOST": "gpu-box", "CARLA_PORT": "2010", "CARLA_TOWN": "Town01", "CARLA_TIMEOUT_S": "20"}
+    cfg = CarlaConfig.from_env(env)
+    assert (cfg.host, cfg.port, cfg.town, cfg.timeout_s) == ("gpu-box", 2010, "Town01", 20.0)
+    cfg = CarlaConfig.from_env(env, host="other", port=None, max_steps=5)  # None: flag not given
+    assert (cfg.host, cfg.port, cfg.max_steps) == ("other", 2010, 5)
+    assert CarlaConfig.from_env({}) == CarlaConfig()
+    with pytest.raises(ValueError, match="CARLA_PORT"):
+        CarlaConfig.from_env({"CARLA_PORT": "abc"})
+
+
+def test_a_forgotten_env_still_restores_the_server_when_collected(server):
+    import gc
+
+    env = make_env()
+    env.reset(seed=0)
+    assert server.settings.synchronous_mode and server.alive_actors()
+    del env
+    gc.collect()
+    assert not server.settings.synchronous_mode and server.alive_actors() == []

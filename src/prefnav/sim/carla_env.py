@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +45,8 @@ __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "Car
            "CarlaVersionError", "ENV_ID", "make_carla", "register"]
 
 ENV_ID = "prefnav/Carla-v0"
+ENV_VARS: tuple[tuple[str, str, Any], ...] = (("CARLA_HOST", "host", str), ("CARLA_PORT", "port", int),
+                                              ("CARLA_TOWN", "town", str), ("CARLA_TIMEOUT_S", "timeout_s", float))
 MPS_TO_KMH = 3.6
 # Generous physical bounds (the ego vector is clipped to them); the goal direction and actions lie in [-1, 1].
 _EGO_LOW = {"speed_kmh": 0.0, "displacement_m": 0.0, "accel_mps2": -100.0, "dist_to_goal_m": 0.0}
@@ -120,6 +124,20 @@ class CarlaConfig:
 
     def replace(self, **changes: Any) -> CarlaConfig:
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str] | None = None, **overrides: Any) -> CarlaConfig:
+        """Defaults < CARLA_HOST, CARLA_PORT, CARLA_TOWN, CARLA_TIMEOUT_S < explicit overrides (e.g. CLI flags)."""
+        environ = os.environ if environ is None else environ
+        d: dict[str, Any] = {}
+        for var, key, conv in ENV_VARS:
+            if environ.get(var):
+                try:
+                    d[key] = conv(environ[var])
+                except ValueError as e:
+                    raise ValueError(f"{var}={environ[var]!r} is not a valid {key}") from e
+        d.update({k: v for k, v in overrides.items() if v is not None})
+        return cls.from_dict(d)
 
 
 def pose_rh(transform: Any) -> tuple[float, float, float]:
@@ -199,6 +217,7 @@ class CarlaEnv(gym.Env):
             session = CarlaSession(self.config.session_spec())
             session.connect()
             self.session = session
+            self._finalizer = weakref.finalize(self, session.close)  # restores the server if close() is forgotten
             xy = np.array([pose_rh(t)[:2] for t in session.spawn_points], dtype=np.float64)
             d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
             self._spawn_xy = xy
@@ -208,7 +227,7 @@ class CarlaEnv(gym.Env):
     def _fail(self) -> None:
         """Tear down after an error or on close (actors, settings, connection); never raises."""
         if self.session is not None:
-            self.session.close()
+            self._finalizer()  # session.close(), at most once
             self.session = None
         self._done = True
 
