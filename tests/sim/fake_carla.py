@@ -383,7 +383,6 @@ class Sensor(Actor):
         self._callback = None
         self._last_raw: tuple[int, bytes] | None = None
 
-    @property
     def is_listening(self) -> bool:
         return self._callback is not None
 

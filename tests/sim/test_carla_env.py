@@ -255,7 +255,7 @@ def test_actors_destroyed_on_close_and_between_episodes(server):
     env.close()
     assert server.alive_actors() == []
     cam = next(a for a in server.actors.values() if a.type_id == "sensor.camera.rgb")
-    assert not cam.is_listening
+    assert not cam.is_listening()
 
 
 def test_error_mid_reset_destroys_actors_and_restores_settings(server):

@@ -125,7 +125,7 @@ class CarlaSession:
     def connect(self) -> None:
         """Client, version check, town, synchronous settings; on any error closes what it opened and re-raises."""
         try:
-            with self.translate_errors("connecting"):
+            with self.translate_errors("connecting (is CarlaUE4 0.9.16 running there?)"):
                 self.client = self.carla.Client(self.spec.host, self.spec.port)
                 self.client.set_timeout(self.spec.timeout_s)
                 client_version = self.client.get_client_version()
