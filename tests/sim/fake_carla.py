@@ -228,6 +228,7 @@ class FakeServer:
     disconnect_after_ticks: int | None = None  # disconnect after this many more ticks
     # state
     connected: bool = True
+    calls_while_down: int = 0                # RPCs attempted after disconnect (each would wait timeout_s for real)
     frame: int = 1000
     elapsed_s: float = 0.0
     world_id: int = 1
@@ -244,6 +245,7 @@ class FakeServer:
 
     def check(self) -> None:
         if not self.connected:
+            self.calls_while_down += 1
             raise RuntimeError(f"{TIMEOUT_MESSAGE} to {self.host}:{self.port}")
 
     def alive_actors(self) -> list[Actor]:
@@ -537,6 +539,7 @@ class Client:
     def _server(self) -> FakeServer:
         srv = SERVER
         if (self.host, self.port) != (srv.host, srv.port) or not srv.connected:
+            srv.calls_while_down += 1
             raise RuntimeError(f"{TIMEOUT_MESSAGE} to {self.host}:{self.port}")
         return srv
 

@@ -454,6 +454,7 @@ def test_disconnect_mid_episode_raises_connection_error_quickly(server):
     assert isinstance(err, CarlaConnectionError)
     assert "localhost:2000" in str(err) and "time-out" in str(err)
     assert isinstance(err.__cause__, RuntimeError)
+    assert server.calls_while_down == 1  # no clean-up RPCs to a dead server (each would wait timeout_s)
     assert env.session is None
     env.close()  # nothing left to do; must not raise
 
