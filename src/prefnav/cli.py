@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
 # name -> (module, one-line help). The order is the order in `prefnav --help`.
@@ -29,6 +30,15 @@ class CliError(Exception):
     """A user-facing error: printed without a traceback, exit code 2."""
 
 
+class _Unavailable:
+    def __init__(self, name: str, exc: ImportError):
+        self.name, self.exc = name, exc
+
+    def run(self, args: argparse.Namespace) -> int:
+        raise CliError(f"`prefnav {self.name}` needs a dependency that is not installed: {self.exc}. "
+                       "Install the extras: pip install -e '.[dev]' (or ./scripts/bootstrap)")
+
+
 def _available(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
@@ -39,7 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module, help_) in COMMANDS.items():
         if not _available(module):
             continue
-        mod = importlib.import_module(module)
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:  # a missing optional extra: say so when the command is run
+            p = sub.add_parser(name, help=f"{help_} (unavailable: {exc})")
+            p.set_defaults(_module=_Unavailable(name, exc))
+            continue
         p = sub.add_parser(name, help=getattr(mod, "HELP", help_), description=getattr(mod, "HELP", help_))
         mod.add_arguments(p)
         p.set_defaults(_module=mod)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 
 HELP = "benchmarks: preference (Fig. 6 and timings), sim (simulator steps per CPU-second), rl (throughput)"
 

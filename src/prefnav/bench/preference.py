@@ -1,0 +1,250 @@
+"""`prefnav bench preference`: Fig. 6 — {random, mutual_information} × {metropolis, nuts} on paired seeds, plus
+per-iteration CPU timings (query selection and belief update separately; the first iteration, with compilation,
+separately) and the iteration time at a large number of answers.
+
+Problem per seed (the same for every configuration): N trajectories with standard-normal features (d = 6),
+w* uniform on the sphere, a SoftmaxUser with β = 1, 40 queries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+HELP = "Fig. 6 (cosine similarity vs queries, 4 configurations, paired seeds) and per-iteration CPU timings"
+
+CONFIGS = (("random", "metropolis"), ("random", "nuts"), ("mutual_information", "metropolis"),
+           ("mutual_information", "nuts"))
+REPORT_AT = (5, 10, 20, 40)
+
+
+@dataclass(frozen=True)
+class PreferenceBenchConfig:
+    seeds: int = 20
+    queries: int = 40
+    n_trajectories: int = 50
+    dim: int = 6
+    beta: float = 1.0
+    n_samples: int = 1000
+    workers: int = 2
+    timing_answers: tuple[int, ...] = (40, 200)
+    timing_repeats: int = 15
+
+    def __post_init__(self) -> None:
+        if self.seeds < 1 or self.queries < 1 or self.n_trajectories < 2 or self.dim < 1 or self.workers < 1:
+            raise ValueError("seeds, queries, workers >= 1; n_trajectories >= 2; dim >= 1")
+
+
+PRESETS = {
+    "paper": PreferenceBenchConfig(),
+    "smoke": PreferenceBenchConfig(seeds=2, queries=4, n_trajectories=12, n_samples=200, workers=1,
+                                   timing_answers=(10,), timing_repeats=2),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default="paper", choices=sorted(PRESETS))
+    p.add_argument("--seeds", type=int, help="number of paired seeds (default 20)")
+    p.add_argument("--queries", type=int, help="queries per study (default 40)")
+    p.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    p.add_argument("--out", type=Path, help="run folder (default runs/bench-preference-TIMESTAMP)")
+
+
+def _single_thread_env() -> None:
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _one_seed(args: tuple[int, dict]) -> list[dict]:
+    """All configurations on one seed's problem (run in a fresh worker process)."""
+    _single_thread_env()
+    seed, cfgd = args
+    cfg = PreferenceBenchConfig(**cfgd)
+    import numpy as np
+
+    from prefnav.features import unit
+    from prefnav.learning.users import SoftmaxUser
+    from prefnav.session import PreferenceSession, SessionConfig
+    from prefnav.simulate import run_simulated
+    from prefnav.trajectory import synthetic_set
+
+    rng = np.random.default_rng([seed, 2024])
+    trajset = synthetic_set(cfg.n_trajectories, cfg.dim, rng)
+    w_true = unit(rng.standard_normal(cfg.dim))
+    user = SoftmaxUser(w_true, beta=cfg.beta)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="prefnav-bench-") as tmp:
+        for k, (optimizer, belief) in enumerate(CONFIGS):
+            sc = SessionConfig(n_queries=cfg.queries, optimizer=optimizer, belief=belief, beta=cfg.beta,
+                               n_samples=cfg.n_samples, seed=seed, scale_features=False)
+            session = PreferenceSession.create(Path(tmp) / f"{k}", trajset, sc)
+            for i, r in enumerate(run_simulated(session, user, seed)):
+                rows.append({"seed": seed, "optimizer": optimizer, "belief": belief, "first": int(i == 0), **r})
+    return rows
+
+
+def _timing(cfgd: dict) -> list[dict]:
+    """CPU ms of MI over all pairs + NUTS update at a fixed number of answers, in a fresh process."""
+    _single_thread_env()
+    cfg = PreferenceBenchConfig(**cfgd)
+    import jax
+    import numpy as np
+
+    from prefnav.features import unit
+    from prefnav.learning import belief
+    from prefnav.querying import acquisition
+
+    rng = np.random.default_rng(99)
+    phi = rng.standard_normal((cfg.n_trajectories, cfg.dim))
+    pairs = acquisition.all_pairs(cfg.n_trajectories)
+    x_pairs = acquisition.pair_differences(phi, pairs)
+    w_true = unit(rng.standard_normal(cfg.dim))
+    bcfg = belief.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta)
+    out = []
+    first = True
+    for n in cfg.timing_answers:
+        idx = rng.integers(len(pairs), size=n)
+        x = x_pairs[idx].astype(np.float64)
+        y = np.where(rng.random(n) < 1 / (1 + np.exp(-cfg.beta * x @ w_true)), 1.0, -1.0)
+        data = belief.make_data(x, y)
+        state = belief.init(cfg.dim, jax.random.key(0), bcfg)
+        for rep in range(cfg.timing_repeats + 1):
+            t0 = time.process_time()
+            s = acquisition.scores("mutual_information", state.samples, x_pairs, cfg.beta, 0.0, rng)
+            t1 = time.process_time()
+            state = belief.update(state, data, jax.random.key(rep + 1), bcfg)
+            t2 = time.process_time()
+            assert np.isfinite(s).all()
+            out.append({"n_answers": n, "rep": rep, "first_in_process": int(first), "select_cpu_ms": 1e3 * (t1 - t0),
+                        "update_cpu_ms": 1e3 * (t2 - t1), "total_cpu_ms": 1e3 * (t2 - t0),
+                        "ess": state.diagnostics.ess, "fallback": int(state.diagnostics.fallback)})
+            first = False
+    return out
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    from prefnav.fsio import atomic_write_bytes
+
+    buf = io.StringIO()
+    wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    wr.writeheader()
+    wr.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from prefnav.fsio import atomic_write_json
+    from prefnav.plotting import cosine_curves
+
+    base = PRESETS[args.preset]
+    over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers))
+            if v is not None}
+    try:
+        cfg = PreferenceBenchConfig(**{**asdict(base), **over})
+    except ValueError as exc:
+        from prefnav.cli import CliError
+
+        raise CliError(str(exc)) from exc
+    out = args.out or Path("runs") / time.strftime("bench-preference-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", {"bench": "preference", "preset": args.preset, **asdict(cfg)})
+    console = Console(width=max(150, Console().width))
+    cfgd = asdict(cfg)
+    rows: list[dict] = []
+    ctx = mp.get_context("spawn")  # JAX is not fork-safe
+    wall0 = time.perf_counter()
+    with ctx.Pool(cfg.workers, maxtasksperchild=1) as pool, Progress(console=console) as bar:
+        task = bar.add_task("seeds", total=cfg.seeds)
+        for res in pool.imap_unordered(_one_seed, [(s, cfgd) for s in range(cfg.seeds)]):
+            rows.extend(res)
+            bar.advance(task)
+        timing = pool.apply(_timing, (cfgd,))
+    wall = time.perf_counter() - wall0
+    rows.sort(key=lambda r: (r["optimizer"], r["belief"], r["seed"], r["n_answers"]))
+    _write_csv(out / "results.csv", rows)
+    _write_csv(out / "timing.csv", timing)
+
+    curves, table_rows = {}, []
+    for optimizer, belief in CONFIGS:
+        sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
+        arr = np.full((cfg.seeds, cfg.queries), np.nan)
+        for r in sel:
+            arr[r["seed"], r["n_answers"] - 1] = r["cos_mean"]
+        curves[f"{optimizer} + {belief}"] = arr
+        later = [r for r in sel if not r["first"]]
+        firsts = [r for r in sel if r["first"]]
+        table_rows.append((optimizer, belief, arr, np.median([r["select_cpu_ms"] for r in later or sel]),
+                           np.median([r["update_cpu_ms"] for r in later or sel]),
+                           np.median([r["select_cpu_ms"] + r["update_cpu_ms"] for r in firsts]),
+                           np.median([r["ess"] for r in later or sel])))
+    cosine_curves(curves, out / "fig6.png", title=f"Fig. 6: {cfg.seeds} seeds, N={cfg.n_trajectories}, d={cfg.dim}")
+    mean_cos = {}
+    for optimizer, belief in CONFIGS:
+        arr = np.full((cfg.seeds, cfg.queries), np.nan)
+        for r in rows:
+            if r["optimizer"] == optimizer and r["belief"] == belief:
+                arr[r["seed"], r["n_answers"] - 1] = r["mean_cos"]
+        mean_cos[f"{optimizer} + {belief}"] = arr
+    cosine_curves(mean_cos, out / "fig6_mean_of_cosines.png", ylabel="mean_m cos(w_m, w*)",
+                  title="mean of per-sample cosines")
+
+    at = sorted({q for q in REPORT_AT if q <= cfg.queries} | {cfg.queries})
+    t = Table(title=f"cos(normalised posterior mean, w*), mean ± s.e. over {cfg.seeds} seeds; CPU ms medians")
+    t.add_column("optimizer")
+    t.add_column("belief")
+    for q in at:
+        t.add_column(f"@{q}", justify="right")
+    for col in ("select ms", "update ms", "1st answer ms", "ESS"):
+        t.add_column(col, justify="right")
+    summary = []
+    for optimizer, belief, arr, sel_ms, upd_ms, first_ms, ess in table_rows:
+        cells = []
+        for q in at:
+            col = arr[:, q - 1]
+            se = np.nanstd(col, ddof=1) / np.sqrt(np.sum(np.isfinite(col))) if cfg.seeds > 1 else 0.0
+            cells.append(f"{np.nanmean(col):.3f}±{se:.3f}")
+        t.add_row(optimizer, belief, *cells, f"{sel_ms:.1f}", f"{upd_ms:.1f}", f"{first_ms:.0f}", f"{ess:.0f}")
+        summary.append({"optimizer": optimizer, "belief": belief,
+                        **{f"cos_at_{q}": float(np.nanmean(arr[:, q - 1])) for q in at},
+                        "select_cpu_ms_median": float(sel_ms), "update_cpu_ms_median": float(upd_ms),
+                        "first_iteration_cpu_ms_median": float(first_ms), "ess_median": float(ess)})
+    console.print(t)
+    nuts = next(s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "nuts")
+    mh = next(s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "metropolis")
+    mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
+    ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
+    console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
+                  + ("" if ahead.all() else f" (behind at {list(np.flatnonzero(~ahead) + 1)})"), markup=False)
+
+    tt = Table(title="one whole iteration (MI over all pairs + NUTS update), CPU ms, fresh process")
+    for col in ("answers", "select median", "update median", "total median", "first (compile)", "ESS median"):
+        tt.add_column(col, justify="right")
+    timing_summary = []
+    for n in cfg.timing_answers:
+        sel = [r for r in timing if r["n_answers"] == n and not r["first_in_process"]]
+        first = [r for r in timing if r["n_answers"] == n and r["first_in_process"]]
+        rowd = {"n_answers": n, **{k: float(np.median([r[k] for r in sel]))
+                                   for k in ("select_cpu_ms", "update_cpu_ms", "total_cpu_ms", "ess")}}
+        rowd["first_total_cpu_ms"] = float(first[0]["total_cpu_ms"]) if first else float("nan")
+        timing_summary.append(rowd)
+        tt.add_row(str(n), f"{rowd['select_cpu_ms']:.1f}", f"{rowd['update_cpu_ms']:.1f}",
+                   f"{rowd['total_cpu_ms']:.1f}", f"{rowd['first_total_cpu_ms']:.0f}" if first else "-",
+                   f"{rowd['ess']:.0f}")
+    console.print(tt)
+    atomic_write_json(out / "summary.json", {"configs": summary, "timing": timing_summary,
+                                             "mi_nuts_ahead_of_mi_metropolis_all": bool(ahead.all()),
+                                             "wall_s": wall, "mi_nuts": nuts, "mi_metropolis": mh})
+    console.print(f"wrote {out}/results.csv, timing.csv, fig6.png, summary.json  (wall {wall:.0f} s)")
+    return 0

@@ -1,0 +1,41 @@
+"""Matplotlib (Agg) figures written to files: Fig. 6-style cosine curves (mean ± standard error)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def cosine_curves(curves: dict[str, np.ndarray], path: Path, title: str = "Cosine similarity to w*",
+                  ylabel: str = "cos(mean w, w*)") -> Path:
+    """curves: label -> (seeds, queries) array; draws mean ± standard error per query."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    for label, arr in curves.items():
+        arr = np.atleast_2d(np.asarray(arr, np.float64))
+        x = np.arange(1, arr.shape[1] + 1)
+        m = np.nanmean(arr, axis=0)
+        se = np.nanstd(arr, axis=0, ddof=1) / np.sqrt(arr.shape[0]) if arr.shape[0] > 1 else np.zeros_like(m)
+        ax.plot(x, m, label=label)
+        ax.fill_between(x, m - se, m + se, alpha=0.25)
+    ax.set_xlabel("number of queries")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,50 @@
+"""Drive a PreferenceSession with a simulated SoftmaxUser, recording Fig. 6 metrics after every answer.
+
+This is a driver (it owns the loop); progress display and files stay with its caller via `on_answer`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from prefnav import metrics
+from prefnav.learning.users import SoftmaxUser
+from prefnav.session import PreferenceSession
+
+
+def metrics_row(session: PreferenceSession, w_true: np.ndarray) -> dict[str, Any]:
+    st = session.belief
+    est = session.estimate()
+    diag = st.diagnostics
+    return {
+        "n_answers": session.n_answered,
+        "cos_mean": metrics.cosine_of_mean(st.samples, w_true),
+        "mean_cos": metrics.mean_cosine(st.samples, w_true),
+        "regret": metrics.regret(est.mean, w_true, session.scaling.apply(session.trajset.phi)),
+        "select_cpu_ms": 1e3 * session.last_select_cpu_s,
+        "update_cpu_ms": 1e3 * session.last_update_cpu_s,
+        "ess": diag.ess,
+        "rhat": diag.rhat,
+        "divergences": diag.divergences,
+        "acceptance": diag.acceptance,
+        "fallback": int(diag.fallback),
+    }
+
+
+def run_simulated(session: PreferenceSession, user: SoftmaxUser, seed: int,
+                  on_answer: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Answer every remaining query with `user`; each answer's randomness is seeded by (seed, query id), so a
+    resumed run gives the same answers as an uninterrupted one. Returns one metrics row per answer given here."""
+    phi_scaled = session.scaling.apply(session.trajset.phi)
+    rows = []
+    while (q := session.ask()) is not None:
+        answer = user.answer(phi_scaled[q.a] - phi_scaled[q.b], np.random.default_rng([seed, 11, q.id]))
+        session.tell(q.id, answer)
+        row = metrics_row(session, user.w_true)
+        rows.append(row)
+        if on_answer is not None:
+            on_answer(row)
+    return rows

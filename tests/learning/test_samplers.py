@@ -1,0 +1,94 @@
+"""Statistical tests: NUTS and Metropolis posteriors against the importance-sampling reference (known answer)."""
+
+import jax
+import numpy as np
+import pytest
+
+from prefnav.features import unit
+from prefnav.learning import belief, reference
+
+
+def _problem(seed: int, n: int, d: int = 6, beta: float = 1.0):
+    rng = np.random.default_rng(seed)
+    w_true = unit(rng.standard_normal(d))
+    x = rng.standard_normal((n, d)) * 1.5
+    y = np.where(rng.random(n) < 1 / (1 + np.exp(-beta * x @ w_true)), 1.0, -1.0)
+    return belief.make_data(x, y)
+
+
+@pytest.fixture(scope="module")
+def ref_moments():
+    out = {}
+    for seed, n in ((0, 12), (1, 30)):
+        data = _problem(seed, n)
+        w, logw = reference.weighted_posterior(data, jax.random.key(7), belief.BeliefConfig(ref_proposals=400_000))
+        p = np.exp(logw)
+        mean = p @ w
+        sd = np.sqrt(p @ (w - mean) ** 2)
+        out[(seed, n)] = (data, mean, sd, 1 / np.sum(p**2))
+    return out
+
+
+@pytest.mark.parametrize("key", [(0, 12), (1, 30)])
+def test_nuts_mean_within_monte_carlo_error(ref_moments, key):
+    data, mean, sd, n_eff = ref_moments[key]
+    assert n_eff > 2000  # the reference itself is accurate
+    cfg = belief.BeliefConfig(n_samples=2000)
+    state = belief.init(data.d, jax.random.key(1), cfg)
+    state = belief.update(state, data, jax.random.key(2), cfg)  # from the prior
+    state = belief.update(state, data, jax.random.key(3), cfg)  # warm-started, as in a study
+    diag = state.diagnostics
+    assert diag.divergences == 0 and diag.rhat < 1.05 and diag.ess > 400
+    m = state.samples.mean(axis=0)
+    mc_se = sd / np.sqrt(diag.ess)
+    ref_se = sd / np.sqrt(n_eff)
+    assert np.all(np.abs(m - mean) < 4.5 * np.sqrt(mc_se**2 + ref_se**2)), (m, mean, mc_se)
+    np.testing.assert_allclose(state.samples.std(axis=0), sd, rtol=0.15)
+
+
+def test_metropolis_is_the_weaker_baseline(ref_moments):
+    data, mean, sd, _ = ref_moments[(1, 30)]
+    cfg = belief.BeliefConfig(method="metropolis")
+    state = belief.init(data.d, jax.random.key(1), cfg)
+    state = belief.update(state, data, jax.random.key(2), cfg)
+    assert state.samples.shape == (100, data.d)
+    np.testing.assert_allclose(np.linalg.norm(state.samples, axis=1), 1.0, atol=1e-5)
+    # its mean points the right way, with far fewer effective samples than NUTS
+    assert np.dot(unit(state.samples.mean(0)), unit(mean)) > 0.9
+    assert state.diagnostics.ess < 50
+
+
+def test_reference_resampled_update():
+    data = _problem(2, 10)
+    cfg = belief.BeliefConfig(method="reference", ref_proposals=50_000, n_samples=500)
+    state = belief.update(belief.init(data.d, jax.random.key(0), cfg), data, jax.random.key(1), cfg)
+    assert state.samples.shape == (500, data.d)
+    mean, _ = reference.posterior_moments(data, jax.random.key(1), cfg)
+    assert np.dot(unit(state.samples.mean(0)), unit(mean)) > 0.97
+
+
+def test_padding_does_not_change_the_posterior():
+    data = _problem(3, 10)
+    x, y = data.x[: data.n], data.y[: data.n]
+    small = belief.make_data(x, y)
+    big = belief.PreferenceData(np.concatenate([small.x, np.ones_like(small.x)]),
+                                np.concatenate([small.y, np.ones_like(small.y)]),
+                                np.concatenate([small.mask, np.zeros_like(small.mask)]), small.n)
+    cfg = belief.BeliefConfig(method="reference", ref_proposals=20_000)
+    a, _ = reference.posterior_moments(small, jax.random.key(4), cfg)
+    b, _ = reference.posterior_moments(big, jax.random.key(4), cfg)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_capacity_doubles():
+    assert belief.capacity_for(1) == 64 and belief.capacity_for(64) == 64
+    assert belief.capacity_for(65) == 128 and belief.capacity_for(200) == 256
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="unknown belief"):
+        belief.BeliefConfig(method="gibbs")
+    with pytest.raises(ValueError, match="multiple"):
+        belief.BeliefConfig(n_samples=1001)
+    with pytest.raises(ValueError, match="beta"):
+        belief.BeliefConfig(beta=0)

@@ -1,0 +1,97 @@
+import numpy as np
+import pytest
+
+from prefnav.querying import acquisition as acq
+from prefnav.querying import batch
+
+
+@pytest.fixture
+def problem():
+    rng = np.random.default_rng(0)
+    phi = rng.standard_normal((20, 6))
+    pairs = acq.all_pairs(20)
+    w = rng.standard_normal((300, 6))
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    return phi, pairs, acq.pair_differences(phi, pairs), w
+
+
+def test_all_pairs():
+    p = acq.all_pairs(5)
+    assert len(p) == 10 and np.all(p[:, 0] < p[:, 1])
+
+
+@pytest.mark.parametrize("beta", [0.5, 1.0, 3.0])
+def test_mi_matches_slow_eq3_loop(problem, beta):
+    _, _, x, w = problem
+    fast = acq.scores("mutual_information", w, x, beta, 0.0, np.random.default_rng(0))
+    slow = acq.mutual_information_reference(w, x.astype(np.float64), beta)
+    np.testing.assert_allclose(fast, slow, atol=2e-5)
+    assert np.all(fast >= -1e-6) and np.all(fast <= 1.0 + 1e-6)  # bits, binary answer
+
+
+def test_mi_zero_when_belief_is_certain(problem):
+    _, _, x, _ = problem
+    w = np.tile([[1.0, 0, 0, 0, 0, 0]], (50, 1))
+    mi = acq.scores("mutual_information", w, x, 1.0, 0.0, np.random.default_rng(0))
+    np.testing.assert_allclose(mi, 0.0, atol=1e-5)
+
+
+def test_mi_prefers_easy_informative_pairs():
+    # two hypotheses w = ±e0: a pair that differs only along e0 splits them; one along e1 does not
+    w = np.array([[1.0, 0.0]] * 50 + [[-1.0, 0.0]] * 50)
+    x = np.array([[3.0, 0.0], [0.0, 3.0], [0.1, 0.0]])
+    mi = acq.scores("mutual_information", w, x, 1.0, 0.0, np.random.default_rng(0))
+    assert np.argmax(mi) == 0 and mi[1] < 1e-6 and mi[2] < mi[0]
+
+
+def test_volume_removal_sign_prefers_even_splits():
+    w = np.array([[1.0, 0.0]] * 50 + [[-1.0, 0.0]] * 50)
+    x = np.array([[3.0, 0.0], [0.0, 3.0]])
+    vr = acq.scores("volume_removal", w, x, 1.0, 0.0, np.random.default_rng(0))
+    # both have p̄ = 1/2 here, so equal; now a belief where pair 1 is predictable
+    w2 = np.array([[1.0, 1.0]] * 100) / np.sqrt(2)
+    vr2 = acq.scores("volume_removal", w2, x, 1.0, 0.0, np.random.default_rng(0))
+    assert vr[0] == pytest.approx(vr[1])
+    x3 = np.array([[0.0, 0.0], [5.0, 5.0]])  # a tie (maximally uncertain) vs a sure answer
+    vr3 = acq.scores("volume_removal", w2, x3, 1.0, 0.0, np.random.default_rng(0))
+    assert vr3[0] > vr3[1] and np.all(vr2 <= -0.5 + 1e-6)
+
+
+def test_weak_mi_three_outcomes(problem):
+    _, _, x, w = problem
+    mi = acq.scores("mutual_information", w, x, 1.0, 0.5, np.random.default_rng(0))
+    assert np.all(np.isfinite(mi)) and np.all(mi >= -1e-6) and mi.max() <= np.log2(3) + 1e-6
+
+
+def test_thompson_excludes(problem):
+    phi, _, _, w = problem
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(5):
+        pair = acq.thompson_pair(w, phi, rng, seen)
+        assert pair not in seen and pair[0] < pair[1]
+        seen.add(pair)
+
+
+def test_unknown_optimizer(problem):
+    with pytest.raises(ValueError, match="unknown optimizer"):
+        acq.scores("bald", problem[3], problem[2], 1.0, 0.0, np.random.default_rng(0))
+
+
+def test_batch_greedy_and_medoids(problem):
+    _, _, x, w = problem
+    s = acq.scores("mutual_information", w, x, 1.0, 0.0, np.random.default_rng(0))
+    avail = np.ones(len(s), bool)
+    avail[np.argmax(s)] = False
+    g = batch.select("greedy", s, x, 5, avail, np.random.default_rng(0))
+    assert len(set(g)) == 5 and np.argmax(s) not in g
+    assert np.all(s[g] >= np.sort(s[avail])[-5])
+    m = batch.select("medoids", s, x, 5, avail, np.random.default_rng(0))
+    assert len(set(m)) == 5 and avail[m].all()
+
+    def spread(idx):
+        u = x[idx] / np.linalg.norm(x[idx], axis=1, keepdims=True)
+        c = np.abs(u @ u.T)
+        return c[np.triu_indices(len(idx), 1)].mean()
+
+    assert spread(m) <= spread(g) + 1e-9  # medoids are at least as diverse as the top 5

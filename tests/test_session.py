@@ -1,0 +1,210 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from prefnav.features import unit
+from prefnav.learning.users import SoftmaxUser
+from prefnav.session import AnswerError, PreferenceSession, RunFolderError, SessionConfig
+from prefnav.simulate import run_simulated
+from prefnav.trajectory import TrajectorySet, synthetic_set
+
+FAST = dict(n_samples=200, scale_features=False)
+
+
+@pytest.fixture
+def trajset():
+    return synthetic_set(12, 6, np.random.default_rng(0))
+
+
+def _files(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_ask_is_stable_until_answered(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=3, **FAST))
+    q = s.ask()
+    assert s.ask() == q and q.a != q.b
+    s.tell(q.id, 1)
+    q2 = s.ask()
+    assert q2.id != q.id and {q2.a, q2.b} != {q.a, q.b}
+    assert s.n_answered == 1 and not s.done
+
+
+def test_resume_gives_identical_study(tmp_path, trajset):
+    user = SoftmaxUser(unit(np.arange(1.0, 7.0)))
+    full = PreferenceSession.create(tmp_path / "full", trajset, SessionConfig(n_queries=8, **FAST))
+    run_simulated(full, user, seed=3)
+    part = PreferenceSession.create(tmp_path / "part", trajset, SessionConfig(n_queries=8, **FAST))
+    phi = part.scaling.apply(trajset.phi)
+    for _ in range(5):
+        q = part.ask()
+        part.tell(q.id, user.answer(phi[q.a] - phi[q.b], np.random.default_rng([3, 11, q.id])))
+    pending = part.ask()
+    again = PreferenceSession.open(tmp_path / "part")
+    assert again.ask() == pending and again.n_answered == 5
+    np.testing.assert_array_equal(again.belief.samples, part.belief.samples)
+    run_simulated(again, user, seed=3)
+    assert again.answers == full.answers
+    np.testing.assert_allclose(again.estimate().mean, full.estimate().mean)
+
+
+def test_resume_without_checkpoints_recomputes_same_belief(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=4, **FAST))
+    run_simulated(s, SoftmaxUser(np.ones(6)), seed=0)
+    for p in (tmp_path / "r" / "checkpoints").iterdir():
+        p.unlink()
+    again = PreferenceSession.open(tmp_path / "r")
+    np.testing.assert_array_equal(again.belief.samples, s.belief.samples)
+
+
+def test_undo_appends_and_restores(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=4, **FAST))
+    q0 = s.ask()
+    s.tell(q0.id, 1)
+    before = s.belief.samples.copy()
+    q1 = s.ask()
+    s.tell(q1.id, -1)
+    assert s.undo() == q1 and s.n_answered == 1 and s.ask() == q1
+    np.testing.assert_array_equal(s.belief.samples, before)
+    lines = (tmp_path / "r" / "answers.jsonl").read_text().splitlines()
+    assert [json.loads(x)["type"] for x in lines] == ["answer", "answer", "undo"]
+    s.tell(q1.id, 1)
+    again = PreferenceSession.open(tmp_path / "r")
+    assert [a for _, a in again.answers] == [1, 1]
+    with pytest.raises(AnswerError, match="no answer"):
+        PreferenceSession.create(tmp_path / "r2", s.trajset, SessionConfig(n_queries=2, **FAST)).undo()
+
+
+def test_bad_answers_change_nothing(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=3, **FAST))
+    q = s.ask()
+    snapshot = _files(tmp_path / "r")
+    for qid, ans, msg in ((q.id + 5, 1, "not asked"), (q.id, 0, "must be one of"), (q.id, 2, "must be one of"),
+                          (q.id, True, "must be one of"), ("0", 1, "integer"), (q.id, 1.5, "must be one of")):
+        with pytest.raises(AnswerError, match=msg):
+            s.tell(qid, ans)
+    assert _files(tmp_path / "r") == snapshot
+    s.tell(q.id, -1)
+    snapshot = _files(tmp_path / "r")
+    with pytest.raises(AnswerError, match="already answered"):
+        s.tell(q.id, 1)
+    assert _files(tmp_path / "r") == snapshot
+
+
+def test_weak_answers(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=2, weak=True, **FAST))
+    q = s.ask()
+    s.tell(q.id, 0)
+    assert s.answers[0][1] == 0 and s.belief.n_data == 1
+
+
+def test_create_refuses_existing_and_open_refuses_bad_folders(tmp_path, trajset):
+    PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=2, **FAST))
+    with pytest.raises(RunFolderError, match="already holds"):
+        PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=2, **FAST))
+    with pytest.raises(RunFolderError, match="not a prefnav run folder"):
+        PreferenceSession.open(tmp_path / "nothing")
+    # a trajectory set swapped on disk
+    other = synthetic_set(12, 6, np.random.default_rng(9))
+    other.save(tmp_path / "r" / "trajectories.npz")
+    with pytest.raises(RunFolderError, match="does not match"):
+        PreferenceSession.open(tmp_path / "r")
+
+
+def test_corrupt_logs_are_refused_untouched(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=3, **FAST))
+    q = s.ask()
+    s.tell(q.id, 1)
+    ans = tmp_path / "r" / "answers.jsonl"
+    ans.write_text("garbage\n" + ans.read_text())
+    snapshot = _files(tmp_path / "r")
+    with pytest.raises(RunFolderError, match="corrupt line 1"):
+        PreferenceSession.open(tmp_path / "r")
+    assert _files(tmp_path / "r") == snapshot
+    ans.write_text(json.dumps({"type": "answer", "seq": 0, "query_id": 99, "answer": 1}) + "\n")
+    with pytest.raises(RunFolderError, match="never asked"):
+        PreferenceSession.open(tmp_path / "r")
+    (tmp_path / "r" / "config.json").write_text("{not json")
+    with pytest.raises(RunFolderError, match="corrupt"):
+        PreferenceSession.open(tmp_path / "r")
+
+
+def test_torn_final_answer_line_is_dropped(tmp_path, trajset):
+    s = PreferenceSession.create(tmp_path / "r", trajset, SessionConfig(n_queries=3, **FAST))
+    q = s.ask()
+    s.tell(q.id, 1)
+    with open(tmp_path / "r" / "answers.jsonl", "ab") as f:
+        f.write(b'{"type": "answer", "se')
+    again = PreferenceSession.open(tmp_path / "r")
+    assert again.n_answered == 1
+    q2 = again.ask()
+    again.tell(q2.id, -1)
+    assert PreferenceSession.open(tmp_path / "r").n_answered == 2
+
+
+def test_nan_features_refused_before_any_write(tmp_path):
+    phi = np.random.default_rng(0).standard_normal((5, 6))
+    phi[2, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        PreferenceSession.create(tmp_path / "r", TrajectorySet(phi=phi), SessionConfig())
+    assert not (tmp_path / "r").exists()
+
+
+def test_config_rejects_unknown_keys_and_values():
+    with pytest.raises(ValueError, match="unknown session config keys"):
+        SessionConfig.from_dict({"n_queries": 3, "colour": "red"})
+    with pytest.raises(ValueError, match="unknown optimizer"):
+        SessionConfig(optimizer="bald")
+    with pytest.raises(ValueError, match="batch"):
+        SessionConfig(batch_size=0)
+
+
+@pytest.mark.parametrize("optimizer,batch_method", [("volume_removal", "greedy"), ("thompson", "greedy"),
+                                                    ("mutual_information", "medoids"), ("random", "greedy")])
+def test_every_optimizer_runs_batches(tmp_path, trajset, optimizer, batch_method):
+    cfg = SessionConfig(n_queries=5, optimizer=optimizer, batch_size=3, batch_method=batch_method, **FAST)
+    s = PreferenceSession.create(tmp_path / "r", trajset, cfg)
+    first = s.ask()
+    assert len(s.pending()) == 3
+    run_simulated(s, SoftmaxUser(np.ones(6)), seed=1)
+    assert s.done and s.n_answered == 5 and first in [q for q, _ in s.answers]
+    pairs = [frozenset((q.a, q.b)) for q, _ in s.answers]
+    assert len(set(pairs)) == len(pairs)  # no repeated question
+    w = s.weights_json()
+    assert len(w["w_raw"]) == 6 and w["complete"]
+
+
+def test_kill_and_resume(tmp_path):
+    """SIGKILL a `prefnav learn` mid-study; --resume keeps every answer and ends as an uninterrupted run."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    base = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "20", "--queries", "25", "--samples", "200",
+            "--seed", "4", "--true-weights", "random"]
+    subprocess.run(base + ["--out", str(tmp_path / "full")], check=True, env=env, capture_output=True, timeout=300)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(base + ["--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ans = out / "answers.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if ans.exists() and len(ans.read_bytes().splitlines()) >= 8:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    kept = ans.read_bytes()
+    n_kept = len(kept.splitlines())
+    assert 8 <= n_kept < 25, "the study should have been killed midway"
+    subprocess.run(base + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True, timeout=300)
+    final = ans.read_bytes()
+    assert final.startswith(kept.split(b"\n")[0])  # nothing rewritten
+    full = [json.loads(x) for x in (tmp_path / "full" / "answers.jsonl").read_text().splitlines()]
+    got = [json.loads(x) for x in final.decode().splitlines()]
+    assert [(r["a"], r["b"], r["answer"]) for r in got] == [(r["a"], r["b"], r["answer"]) for r in full]
+    w_full = json.loads((tmp_path / "full" / "weights.json").read_text())["w_scaled"]
+    w_res = json.loads((out / "weights.json").read_text())["w_scaled"]
+    np.testing.assert_allclose(w_res, w_full, atol=1e-6)
