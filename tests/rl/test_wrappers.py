@@ -3,8 +3,8 @@ import pytest
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
 from prefnav.rl.envs import EnvSpec, make_env
-from prefnav.sim.env import EGO_NAMES, TownConfig, TownEnv
 from prefnav.rl.wrappers import HistoryObservation, LinearReward, StateObservation
+from prefnav.sim.env import EGO_NAMES, TownConfig, TownEnv
 
 
 def test_reward_is_w_raw_dot_phi_step_by_step(small_town):

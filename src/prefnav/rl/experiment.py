@@ -70,9 +70,11 @@ PRESETS: dict[str, Preset] = {
     ),
     "cpu": Preset(
         name="cpu",
-        train=TrainConfig(steps=30_000, learning_starts=2_000, batch_size=128, buffer_size=65_536,
-                          learning_rate=3e-4, net_arch=(256, 256),
-                          transformer=TransformerConfig(history_len=12, n_heads=2, head_dim=32, mlp_dim=128),
+        # Measured on the 2 shared cores: about 60 (SAC) and 21 (DRLNDT) env steps/s with one update per step;
+        # one update every 2 steps and n = 8 keep 4 policies x 3 seeds x 20k steps near the 90-minute budget.
+        train=TrainConfig(steps=20_000, learning_starts=2_000, batch_size=128, buffer_size=65_536,
+                          learning_rate=3e-4, net_arch=(256, 256), train_freq=2, gradient_steps=1,
+                          transformer=TransformerConfig(history_len=8, n_heads=2, head_dim=32, mlp_dim=128),
                           reward_scale=0.1, eval_freq=5_000, eval_episodes=10, checkpoint_freq=5_000),
         vae=VaeConfig(image_size=64, latent_dim=32, n_frames=4_096, batch_size=64, lr=1e-3, epochs=4),
         final_eval_episodes=30, videos=2,

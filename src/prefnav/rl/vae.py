@@ -169,7 +169,7 @@ def train_vae(frames: np.ndarray, config: VaeConfig, seed: int,
             losses.append(loss.item())
             done += 1
             if progress is not None:
-                progress(done, total, float(loss))
+                progress(done, total, loss.item())
         train_loss = float(np.mean(losses))
         val_loss = evaluate_vae(model, val_x, config.beta, seed)
         history.append({"epoch": epoch + 1, "train_loss": train_loss, "val_loss": val_loss})

@@ -1,0 +1,141 @@
+"""`prefnav bench rl`: policy response time at the paper's sizes and training throughput (env steps/s with updates)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "RL: response_time of SAC and DRLNDT (paper: n=50, 6 heads x 64, MLP 512) and training throughput"
+
+SIZES = {
+    # name: (latent_dim, history_len, n_heads, head_dim, mlp_dim, net_arch)
+    "paper": (256, 50, 6, 64, 512, (256, 256)),
+    "smoke": (8, 4, 2, 8, 16, (16, 16)),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--preset", default="paper", choices=("paper", "smoke"),
+                        help="network sizes for response time; smoke also shortens the throughput runs")
+    parser.add_argument("--throughput-preset", default=None, choices=("smoke", "cpu", "paper"),
+                        help="training sizes for throughput (default: cpu, or smoke with --preset smoke)")
+    parser.add_argument("--steps", type=int, help="training steps per throughput run (default 1500; smoke 150)")
+    parser.add_argument("--decisions", type=int, default=300, help="timed model.predict calls")
+    parser.add_argument("--out", help="write the results here as JSON")
+
+
+def _spaces_env(obs_shape: tuple[int, ...]):
+    import gymnasium as gym
+    import numpy as np
+
+    class Spaces(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=obs_shape, dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.zeros(obs_shape, dtype=np.float32), {}
+
+        def step(self, action):
+            return np.zeros(obs_shape, dtype=np.float32), 0.0, False, False, {}
+
+    return Spaces()
+
+
+def response_times(size: str, decisions: int) -> dict[str, float]:
+    import numpy as np
+    from stable_baselines3 import SAC
+
+    from prefnav.rl import drlndt
+    from prefnav.rl.drlndt import TransformerConfig
+    from prefnav.rl.evaluate import response_time
+    from prefnav.sim.env import EGO_NAMES
+
+    latent, n, heads, head_dim, mlp, arch = SIZES[size]
+    d_state = latent + len(EGO_NAMES)
+    rng = np.random.default_rng(0)
+    out = {}
+    sac = SAC("MlpPolicy", _spaces_env((d_state,)), policy_kwargs={"net_arch": list(arch)}, buffer_size=1,
+              device="cpu", seed=0)
+    out["sac_response_time_s"] = response_time(sac, rng.standard_normal(d_state).astype(np.float32), decisions)
+    cfg = TransformerConfig(history_len=n, n_heads=heads, head_dim=head_dim, mlp_dim=mlp)
+    env = _spaces_env((n, d_state + 3))
+    model = SAC("MlpPolicy", env, policy_kwargs=drlndt.policy_kwargs(cfg, list(arch)), buffer_size=1,
+                device="cpu", seed=0)
+    window = rng.standard_normal((n, d_state + 3)).astype(np.float32)
+    window[:, -1] = 1.0
+    out["drlndt_response_time_s"] = response_time(model, window, decisions)
+    return out
+
+
+def encode_time(image_size: int, latent_dim: int, n: int = 50) -> float:
+    """Median seconds to encode one camera frame with the frozen VAE encoder (one thread)."""
+    import time
+
+    import numpy as np
+
+    from prefnav.rl.vae import ConvVAE, FrozenEncoder
+
+    enc = FrozenEncoder(ConvVAE(image_size, latent_dim))
+    frame = np.zeros((image_size, image_size, 3), dtype=np.uint8)
+    enc(frame)
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        enc(frame)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def throughput(preset_name: str, steps: int, folder) -> dict[str, float]:
+    """Env steps/s with SAC updates for SAC and DRLNDT at a preset's sizes (camera + untrained VAE encoder)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from prefnav.features import PAPER_LEARNED_WEIGHTS
+    from prefnav.rl.experiment import POLICIES, get_preset
+    from prefnav.rl.train import train
+    from prefnav.rl.vae import ConvVAE, save_vae
+
+    preset = get_preset(preset_name)
+    vae_path = None
+    if preset.vae is not None:
+        vae_path = Path(folder) / "vae.pt"
+        save_vae(vae_path, ConvVAE(preset.vae.image_size, preset.vae.latent_dim), preset.vae)
+    out = {}
+    for policy in (POLICIES[2], POLICIES[0]):  # SAC, DRLNDT
+        config = replace(preset.train_config(policy, 0, str(vae_path) if vae_path else None), steps=steps,
+                         learning_starts=min(100, steps // 2), eval_freq=10 * steps, checkpoint_freq=10 * steps)
+        result = train(config, PAPER_LEARNED_WEIGHTS, Path(folder) / policy.algo)
+        out[f"{policy.algo}_steps_per_s"] = result.steps_per_s
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import platform
+    import tempfile
+
+    import torch
+
+    from prefnav.fsio import atomic_write_json
+
+    torch.set_num_threads(1)
+    smoke = args.preset == "smoke"
+    tp_preset = args.throughput_preset or ("smoke" if smoke else "cpu")
+    steps = args.steps or (150 if smoke else 1500)
+    latent = SIZES[args.preset][0]
+    result = {"preset": args.preset, "cpu": platform.processor() or platform.machine(), "torch_threads": 1,
+              **response_times(args.preset, args.decisions),
+              "vae_encode_s": encode_time(640 if not smoke else 32, latent, n=10 if not smoke else 3)}
+    with tempfile.TemporaryDirectory() as tmp:
+        result.update({"throughput_preset": tp_preset, "throughput_steps": steps, **throughput(tp_preset, steps, tmp)})
+    print(f"response_time (median per decision, 1 thread): SAC {result['sac_response_time_s'] * 1e3:.3f} ms, "
+          f"DRLNDT {result['drlndt_response_time_s'] * 1e3:.3f} ms at {args.preset} size "
+          f"(targets 1 ms and 5 ms at paper size)")
+    print(f"VAE encode of one {'640x640' if not smoke else '32x32'} frame: {result['vae_encode_s'] * 1e3:.2f} ms")
+    print(f"training throughput ({tp_preset} preset, env steps/s with updates): SAC {result['sac_steps_per_s']:.1f}, "
+          f"DRLNDT {result['drlndt_steps_per_s']:.1f}")
+    if args.out:
+        atomic_write_json(args.out, result)
+    print(json.dumps(result, sort_keys=True))
+    return 0

@@ -1,0 +1,40 @@
+import json
+from dataclasses import replace
+
+import pytest
+
+from prefnav.features import PAPER_LEARNED_WEIGHTS
+from prefnav.rl.experiment import POLICIES, PRESETS, Preset, get_preset, run_dir, run_experiment
+
+
+def test_presets_are_valid_and_frozen():
+    assert set(PRESETS) == {"smoke", "cpu", "paper"}
+    paper = get_preset("paper")
+    t = paper.train.transformer
+    assert (t.history_len, t.n_heads, t.head_dim, t.mlp_dim) == (50, 6, 64, 512)
+    assert paper.vae.latent_dim == 256 and paper.vae.n_frames == 65_536 and paper.train.steps == 50_000_000
+    with pytest.raises(ValueError, match="unknown preset"):
+        get_preset("huge")
+    with pytest.raises(ValueError, match="videos"):
+        Preset(name="x", train=paper.train, final_eval_episodes=1, videos=2)
+    with pytest.raises(AttributeError):
+        paper.name = "y"
+
+
+def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
+    preset = replace(get_preset("smoke"), vae=None, videos=0)
+    out = tmp_path / "exp"
+    tables = run_experiment(preset, PAPER_LEARNED_WEIGHTS, "paper", [0], out)
+    assert [r["policy"] for r in tables["table4"]] == [p.label for p in POLICIES]
+    for name in ("table3_training.csv", "table3_training.md", "table4_evaluation.csv", "fig8.png"):
+        assert (out / name).is_file()
+    hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())
+    assert hand["weights_source"] == "hand"
+    # a rerun skips finished runs: their results stay byte for byte
+    before = (run_dir(out, POLICIES[0], 0) / "final.json").read_bytes()
+    (run_dir(out, POLICIES[3], 0) / "final.json").unlink()  # as if cut off after its last checkpoint
+    (run_dir(out, POLICIES[3], 0) / "eval_final.json").unlink()
+    run_experiment(preset, PAPER_LEARNED_WEIGHTS, "paper", [0], out)
+    assert (run_dir(out, POLICIES[0], 0) / "final.json").read_bytes() == before
+    resumed = json.loads((run_dir(out, POLICIES[3], 0) / "final.json").read_text())
+    assert resumed["resumed_from"] == preset.train.steps
