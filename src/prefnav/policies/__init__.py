@@ -1,0 +1,69 @@
+"""Trajectory-generating policies for the town: the modular driver, special and random policies.
+
+A policy is built with an explicit np.random.Generator, is told each new episode by `reset(env)` (after
+`env.reset`) and returns `act(obs, env) -> float32 (2,)` actions. Policies may read privileged env state (the
+town, the car pose, the goal): they generate query trajectories, they are not the RL agent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class Policy(Protocol):
+    kind: str
+
+    def reset(self, env: Any) -> None: ...
+
+    def act(self, obs: Any, env: Any) -> np.ndarray: ...
+
+
+def _registry() -> dict[str, Callable[[np.random.Generator], Policy]]:
+    from prefnav.policies import modular, random, special
+
+    return {
+        "modular": modular.ModularDriver,
+        "special_still": special.StandStill,
+        "special_circle": special.Circling,
+        "special_full_throttle": special.FullThrottle,
+        "random_uniform": random.UniformRandom,
+        "random_smooth": random.SmoothNoise,
+        "random_constant_steer": random.ConstantSteer,
+        "random_noisy_modular": random.NoisyModular,
+        "random_route": random.RandomRoute,
+    }
+
+
+MODULAR_KINDS: tuple[str, ...] = ("modular",)
+SPECIAL_KINDS: tuple[str, ...] = ("special_still", "special_circle", "special_full_throttle")
+RANDOM_KINDS: tuple[str, ...] = ("random_uniform", "random_smooth", "random_constant_steer", "random_noisy_modular",
+                                 "random_route")
+ALL_KINDS: tuple[str, ...] = MODULAR_KINDS + SPECIAL_KINDS + RANDOM_KINDS
+
+
+def make_policy(kind: str, rng: np.random.Generator) -> Policy:
+    """Build the policy of a kind (one of ALL_KINDS) with its own random generator."""
+    reg = _registry()
+    if kind not in reg:
+        raise ValueError(f"unknown policy kind {kind!r}; known: {sorted(reg)}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+    return reg[kind](rng)
+
+
+def run_episode(env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None):
+    """Roll one episode; returns (actions (T, 2) float32, infos list, final outcome, start, goal)."""
+    obs, info = env.reset(seed=seed, options=options)
+    policy.reset(env)
+    actions, infos = [], []
+    while True:
+        a = np.asarray(policy.act(obs, env), dtype=np.float32)
+        obs, _, terminated, truncated, info = env.step(a)
+        actions.append(a)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return np.array(actions, dtype=np.float32).reshape(-1, 2), infos, info["outcome"], env.start_index, env.goal_index

@@ -32,13 +32,14 @@ class TownSpec:
     blocks_x: int = 4
     blocks_y: int = 4
     block_m: tuple[float, float] = (50.0, 72.0)
-    lane_width_m: float = 3.5
+    lane_width_m: float = 4.0
     sidewalk_m: float = 2.5
     margin_m: float = 24.0
-    corner_radius_m: float = 18.0
+    corner_radius_m: float = 16.0
     n_curved: int = 3
     curve_amplitude_m: tuple[float, float] = (4.0, 8.0)
     spawn_spacing_m: float = 22.0
+    kerb_radius_m: float = 8.0
     mpp: float = 0.25
 
     def __post_init__(self) -> None:
@@ -201,6 +202,11 @@ def _draw_discs(img: np.ndarray, centers: np.ndarray, radius_m: float, value, mp
                    thickness=-1, lineType=cv2.LINE_8, shift=_SHIFT)
 
 
+def _disc_kernel(radius_m: float, mpp: float) -> np.ndarray:
+    r = max(1, int(round(radius_m / mpp)))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
 def _dashes(poly: np.ndarray, skip_m: float, on_m: float = 3.0, off_m: float = 3.0) -> list[np.ndarray]:
     seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
@@ -274,21 +280,20 @@ def _rasterise(spec: TownSpec, rng: np.random.Generator, node_xy, edges, polys, 
     shape = (int(math.ceil(extent[1] / mpp)), int(math.ceil(extent[0] / mpp)))
     sem = np.full(shape, GRASS, dtype=np.uint8)
     half = spec.lane_width_m
-    degree = np.bincount(edges.ravel(), minlength=len(node_xy))
-    junctions = node_xy[degree >= 3]
-    fillet_r = half * 1.55
-    _draw_polys(sem, polys, SIDEWALK, 2 * (half + spec.sidewalk_m), mpp)
-    _draw_discs(sem, junctions, fillet_r + spec.sidewalk_m, SIDEWALK, mpp)
-    _draw_polys(sem, polys, ROAD, 2 * half, mpp)
-    _draw_discs(sem, junctions, fillet_r, ROAD, mpp)
+    road = np.zeros(shape, dtype=np.uint8)
+    _draw_polys(road, polys, 1, 2 * half, mpp)
+    # Rounded kerbs: a morphological closing fills every concave corner with a fillet of radius kerb_radius_m.
+    road = cv2.morphologyEx(road, cv2.MORPH_CLOSE, _disc_kernel(spec.kerb_radius_m, mpp))
+    walk = cv2.dilate(road, _disc_kernel(spec.sidewalk_m, mpp))
+    sem[walk > 0] = SIDEWALK
+    sem[road > 0] = ROAD
+    fillet_r = half + spec.kerb_radius_m
     for poly in polys:
         dashes = _dashes(poly, skip_m=fillet_r + 1.0)
         if dashes:
             _draw_polys(sem, dashes, MARKING, 0.2, mpp)
 
-    keep_out = np.zeros(shape, dtype=np.uint8)
-    _draw_polys(keep_out, polys, 1, 2 * (half + spec.sidewalk_m + 1.0), mpp)
-    _draw_discs(keep_out, junctions, fillet_r + spec.sidewalk_m + 1.0, 1, mpp)
+    keep_out = cv2.dilate(road, _disc_kernel(spec.sidewalk_m + 1.0, mpp))
     keep_out = keep_out.astype(bool)
     buildings = _place_buildings(rng, spec, node_xy, keep_out, shape)
     height = np.zeros(shape, dtype=np.float32)
@@ -317,7 +322,7 @@ def _rasterise(spec: TownSpec, rng: np.random.Generator, node_xy, edges, polys, 
 
 def _spawn_points(spec: TownSpec, polys, blocked: np.ndarray, footprint: np.ndarray):
     half_lane = spec.lane_width_m / 2
-    clear = spec.lane_width_m * 1.55 + 8.0
+    clear = spec.lane_width_m + spec.kerb_radius_m + 3.0
     rows = []
     for e, poly in enumerate(polys):
         seg = np.diff(poly, axis=0)
