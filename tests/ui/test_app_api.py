@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import TOKEN, make_session
 from fastapi.testclient import TestClient
+from ui_sets import TOKEN, make_session
 
 from prefnav.session import PreferenceSession
 from prefnav.ui.app import create_app

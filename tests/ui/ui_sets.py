@@ -1,12 +1,24 @@
-"""Small trajectory sets for the UI tests: driven in the embedded town (with states), or with states only."""
+"""Helpers for the UI tests: small trajectory sets (driven in the town, or states only) and real sessions."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from prefnav.trajectory import TrajectorySet
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.trajectory import TrajectorySet, synthetic_set
+
+TOKEN = "test-token-123"
+
+
+def make_session(run_dir: Path, trajset: TrajectorySet | None = None, *, n_queries: int = 4, weak: bool = False,
+                 n_samples: int = 200, seed: int = 0) -> PreferenceSession:
+    trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
+    cfg = SessionConfig(n_queries=n_queries, optimizer="mutual_information", belief="nuts", batch_size=1,
+                        beta=1.0, weak=weak, n_samples=n_samples, seed=seed)
+    return PreferenceSession.create(run_dir, trajset, cfg)
 
 
 def _controller(style: int, env, rng: np.random.Generator) -> np.ndarray:

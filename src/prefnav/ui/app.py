@@ -78,6 +78,33 @@ class Study:
             if q is None:
                 self._finish()
         self.media.warm([q.a, q.b] if q is not None else [])
+        if q is not None:
+            threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True).start()
+
+    def _warm_belief(self) -> None:
+        """Compile the belief update before the first answer arrives (a pure call on dummy data; nothing kept)."""
+        try:
+            import jax
+            import numpy as np
+
+            from prefnav.learning.belief import make_data, update
+        except ImportError:
+            return
+        with self.lock:
+            s = self.session
+            belief = getattr(s, "belief", None)
+            if belief is None or s.done:
+                return
+            t = time.perf_counter()
+            try:
+                d = s.trajset.d
+                x, y = np.zeros((max(1, s.n_answered + 1), d)), np.ones(max(1, s.n_answered + 1))
+                x[:, 0] = 1.0
+                update(belief, make_data(x, y, d), jax.random.key(0), s.config.belief_config())
+            except Exception:  # only a warm-up: the real update reports its own errors
+                log.exception("warming up the belief update failed")
+                return
+        log.info("belief update compiled in %.1f s", time.perf_counter() - t)
 
     def summary(self, i: int) -> dict[str, Any]:
         if i not in self._summaries:
@@ -108,7 +135,7 @@ class Study:
             q = s.ask()
             out: dict[str, Any] = {
                 "n_answered": int(s.n_answered), "n_queries": int(s.n_queries), "done": bool(s.done),
-                "weak": bool(s.config.weak), "optimizer": str(s.config.optimizer), "belief": str(s.config.belief),
+                "weak": bool(s.config.weak), "n_trajectories": int(s.trajset.n), "optimizer": str(s.config.optimizer), "belief": str(s.config.belief),
                 "estimate": self._estimate(), "query": None,
             }
             if q is not None:
@@ -224,6 +251,13 @@ def create_app(session: Any, token: str, run_dir: Path | None = None) -> FastAPI
             path = Path(study.session.write_weights())
         return FileResponse(path, media_type="application/json", filename="weights.json",
                             headers={"Cache-Control": "no-store"})
+
+    @app.get("/api/media/{i}")
+    def get_media_manifest(i: int) -> dict[str, Any]:
+        """Trajectory i's media (the page prefetches these so that the next query shows at once)."""
+        if not 0 <= i < study.session.trajset.n:
+            raise HTTPException(404, f"no trajectory {i}")
+        return study.trajectory(i)["media"]
 
     @app.get("/media/{i}/{name}")
     def get_media(i: int, name: str) -> Response:

@@ -152,11 +152,12 @@ class TownScene:
         top, front = [], []
         for k in frame_indices(len(xy)):
             img = base.copy()
-            render.draw_path(img, self.town, scale, xy[: k + 1])
-            render.draw_marker(img, self.town, scale, start, render.START_COLOR)
+            render.draw_path(img, self.town, scale, xy[: k + 1], thickness=3)
+            render.draw_marker(img, self.town, scale, start, render.START_COLOR, radius_px=7)
             if goal is not None:
-                render.draw_marker(img, self.town, scale, goal, render.GOAL_COLOR)
+                render.draw_marker(img, self.town, scale, goal, render.GOAL_COLOR, radius_px=7)
             render.draw_car(img, self.town, scale, (xy[k, 0], xy[k, 1], yaw[k]))
+            render.draw_marker(img, self.town, scale, xy[k], render.CAR_COLOR, radius_px=9)  # find the car
             top.append(img)
             front.append(cam.render(float(xy[k, 0]), float(xy[k, 1]), float(yaw[k])).copy())
         return np.stack(top), np.stack(front)
@@ -357,6 +358,13 @@ class MediaCache:
 
         self._thread = threading.Thread(target=work, name="prefnav-media-warm", daemon=True)
         self._thread.start()
+
+    def wait_warm(self, timeout: float | None = None) -> bool:
+        """Wait until the background warmer has rendered everything; True if it has."""
+        if self._thread is not None:
+            self._thread.join(timeout)
+            return not self._thread.is_alive()
+        return True
 
     def stop(self) -> None:
         self._stop.set()

@@ -25,11 +25,14 @@ async function api(path, body) {
   return { ok: r.ok, status: r.status, data };
 }
 
+let sayTimer = 0;
 function say(text, kind = "info") {
   const m = $("#message");
   m.textContent = text;
   m.className = `banner ${kind}`;
   m.hidden = !text;
+  clearTimeout(sayTimer);
+  if (kind === "info") sayTimer = setTimeout(() => { m.hidden = true; }, 4000);  // errors stay
 }
 
 // ------------------------------------------------------------------ images (sprite sheets), cached by URL
@@ -105,8 +108,7 @@ function seek(frac) {
 function fmt(v, digits = 1) { return v === null || v === undefined ? "—" : Number(v).toFixed(digits); }
 
 function fillSummary(article, traj) {
-  const s = traj.summary;
-  $(".kind", article).textContent = s.kind ? `(${s.kind.replace(/_/g, " ")})` : "";
+  const s = traj.summary;  // the policy kind is not shown: it could sway the answer
   const ul = $(".summary", article);
   ul.replaceChildren();
   const facts = [
@@ -166,9 +168,10 @@ function showProgress(st) {
   $("#progress-bar").style.width = `${(100 * st.n_answered) / Math.max(1, st.n_queries)}%`;
 }
 
-function drawChart(svg, est) {
+function drawChart(svg, est, nAnswered) {
   svg.replaceChildren();
-  if (!est) return;
+  $("#chart-empty").hidden = Boolean(est && nAnswered > 0);
+  if (!est || nAnswered === 0) return;  // before any answer the mean direction is noise: show nothing
   const ns = "http://www.w3.org/2000/svg";
   const rowH = 26, labelW = 110, width = 580, plotW = width - labelW - 110, top = 18;
   const height = top + rowH * est.names.length + 6;
@@ -199,10 +202,30 @@ function drawChart(svg, est) {
   });
 }
 
+function fillWeightsTable(w) {
+  const table = $("#weights-table");
+  table.replaceChildren();
+  const head = table.createTHead().insertRow();
+  for (const h of ["feature", "weight (scaled, unit length)", "± std", "weight (raw units, for the reward)"]) {
+    const th = document.createElement("th");
+    th.textContent = h;
+    head.appendChild(th);
+  }
+  const body = table.createTBody();
+  (w.feature_names || []).forEach((name, j) => {
+    const tr = body.insertRow();
+    tr.insertCell().textContent = name.replace(/_/g, " ");
+    for (const v of [w.w_scaled[j], w.w_scaled_std[j], w.w_raw[j]]) {
+      tr.insertCell().textContent = v === undefined ? "—" : Number(v).toFixed(4);
+    }
+  });
+}
+
 async function render(st) {
   prefnav.state = st;
   showProgress(st);
-  drawChart($("#chart"), st.estimate);
+  drawChart($("#chart"), st.estimate, st.n_answered);
+  $("#chart-title").textContent = st.done ? "Final weights" : "What your answers say so far";
   $("#answer-same").hidden = !st.weak;
   $("#undo").disabled = st.n_answered === 0;
   $("#study").hidden = st.done;
@@ -212,6 +235,7 @@ async function render(st) {
     player.panels = [];
     const text = JSON.stringify(st.weights, null, 2);
     $("#weights-json").textContent = text;
+    fillWeightsTable(st.weights);
     $("#download").href = URL.createObjectURL(new Blob([text + "\n"], { type: "application/json" }));
     $("#done-text").textContent = `You answered all ${st.n_queries} queries. The weights below are the ` +
       "reward the car will learn from; weights.json is also in the run folder.";
@@ -226,8 +250,26 @@ async function render(st) {
 
 async function refresh() {
   const r = await api("api/state");
-  if (r.ok) await render(r.data);
-  else say(`Could not load the study: ${r.data.detail}`, "error");
+  if (r.ok) {
+    await render(r.data);
+    if (!r.data.done) setTimeout(() => prefetchAll(r.data.n_trajectories), 300);
+  } else say(`Could not load the study: ${r.data.detail}`, "error");
+}
+
+// Prefetch every trajectory's frames into the HTTP cache, one at a time, so that whichever query comes next
+// shows without waiting for the network (the set is small and the server is local).
+let prefetching = false;
+async function prefetchAll(n) {
+  if (prefetching) return;
+  prefetching = true;
+  for (let i = 0; i < n; i++) {
+    try {
+      const r = await fetch(`api/media/${i}`);
+      if (!r.ok) continue;
+      const m = await r.json();
+      for (const v of Object.values(m.views || {})) await fetch(v.url);
+    } catch (e) { /* prefetching is best effort */ }
+  }
 }
 
 // ------------------------------------------------------------------ answering

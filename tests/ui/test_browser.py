@@ -1,0 +1,274 @@
+"""End-to-end tests of `prefnav serve` in headless Chromium (Playwright): a person's study, reloads, restarts, tabs.
+
+The round-trip figure (click to the next query painted, browser-measured) is printed by test_round_trip_median
+and written to tests/ui/artifacts/roundtrip.json together with screenshots of the page.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import statistics
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+from ui_sets import make_session
+
+from prefnav.session import PreferenceSession
+from prefnav.ui.app import start_server
+
+CHROMIUM = "/usr/bin/chromium"
+ARTIFACTS = Path(__file__).parent / "artifacts"
+DOCS_SHOT = Path(__file__).parents[2] / "docs" / "serve-screenshot.png"
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)"),
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                              args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                    "--disable-component-update", "--no-first-run"])
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def media_template(town_trajset, tmp_path_factory):
+    """The town set's media rendered once; each test's run folder starts with a copy (as a resumed study would)."""
+    from prefnav.ui.media import MediaCache
+
+    folder = tmp_path_factory.mktemp("media")
+    cache = MediaCache(town_trajset, folder)
+    for i in range(town_trajset.n):
+        cache.manifest(i)
+    return folder
+
+
+@pytest.fixture
+def new_study(tmp_path, town_trajset, media_template):
+    def make(name: str = "run", **kw) -> Path:
+        run_dir = tmp_path / name
+        make_session(run_dir, town_trajset, **kw)
+        shutil.copytree(media_template, run_dir / "media")
+        return run_dir
+    return make
+
+
+@contextmanager
+def serving(run_dir: Path):
+    server = start_server(PreferenceSession.open(run_dir), "127.0.0.1", 0, run_dir=run_dir)
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def open_page(browser, url: str, errors: list | None = None):
+    page = browser.new_page(viewport={"width": 1360, "height": 1000})
+    page.on("pageerror", lambda e: (errors if errors is not None else []).append(str(e)))
+    page.goto(url)
+    page.wait_for_function("window.prefnav && window.prefnav.ready")
+    return page
+
+
+def wait_answered(page, n: int) -> None:
+    page.wait_for_function(f"document.body.dataset.answered === '{n}'", timeout=30_000)
+
+
+def shown(page) -> dict | None:
+    q = page.evaluate("window.prefnav.state.query")
+    return None if q is None else {k: q[k] for k in ("id", "a", "b")}
+
+
+def answer_records(run_dir: Path) -> list[tuple]:
+    lines = (run_dir / "answers.jsonl").read_text().splitlines() if (run_dir / "answers.jsonl").exists() else []
+    return [(r["type"], r["query_id"], r.get("answer")) for r in map(json.loads, lines)]
+
+
+def test_study_by_clicks_keys_and_undo(browser, new_study):
+    run_dir = new_study(weak=True, n_queries=5)
+    errors: list[str] = []
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url, errors)
+        assert page.locator("#answer-same").is_visible()
+        assert page.locator("#progress-text").inner_text() == "Query 1 of 5"
+        assert page.locator("#traj-a canvas.topdown").is_visible() and page.locator("#traj-b canvas.camera").is_visible()
+        assert "Reached goal" in page.locator("#traj-a .summary").inner_text()
+        page.wait_for_timeout(1200)  # let both drives play a little for the screenshot
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "serve-query.png"), full_page=True)
+        if os.environ.get("PREFNAV_UPDATE_SCREENSHOT"):
+            page.screenshot(path=str(DOCS_SHOT), full_page=True)
+        q = [shown(page)]
+
+        page.click("#answer-a")  # q0: A by click
+        wait_answered(page, 1)
+        q.append(shown(page))
+        assert page.locator("#progress-text").inner_text() == "Query 2 of 5"
+        page.keyboard.press("ArrowRight")  # q1: B
+        wait_answered(page, 2)
+        page.click("#undo")  # take it back: q1 again
+        wait_answered(page, 1)
+        assert shown(page) == q[1]
+        page.keyboard.press("b")  # q1: B
+        wait_answered(page, 2)
+        q.append(shown(page))
+        page.keyboard.press("=")  # q2: about the same
+        wait_answered(page, 3)
+        page.keyboard.press("u")  # undo by key
+        wait_answered(page, 2)
+        assert shown(page) == q[2]
+        page.keyboard.press("s")  # q2: about the same
+        wait_answered(page, 3)
+        q.append(shown(page))
+        page.keyboard.press("a")  # q3: A
+        wait_answered(page, 4)
+        q.append(shown(page))
+        page.keyboard.press("Backspace")  # undo q3
+        wait_answered(page, 3)
+        assert shown(page) == q[3]
+        page.keyboard.press("ArrowLeft")  # q3: A
+        wait_answered(page, 4)
+        assert shown(page) == q[4]
+        page.click("#answer-same")  # q4: about the same -> done
+        wait_answered(page, 5)
+
+        assert page.locator("#done").is_visible() and not page.locator("#study").is_visible()
+        assert page.locator("#chart-title").inner_text() == "Final weights"
+        assert page.locator("#progress-text").inner_text() == "All 5 queries answered"
+        page.screenshot(path=str(ARTIFACTS / "serve-done.png"), full_page=True)
+        with page.expect_download() as dl:
+            page.click("#download")
+        downloaded = json.loads(Path(dl.value.path()).read_text())
+        page.close()
+
+    ids = [x["id"] for x in q]
+    assert answer_records(run_dir) == [
+        ("answer", ids[0], 1), ("answer", ids[1], -1), ("undo", ids[1], None), ("answer", ids[1], -1),
+        ("answer", ids[2], 0), ("undo", ids[2], None), ("answer", ids[2], 0), ("answer", ids[3], 1),
+        ("undo", ids[3], None), ("answer", ids[3], 1), ("answer", ids[4], 0)]
+    resumed = PreferenceSession.open(run_dir)
+    assert [(qq.id, a) for qq, a in resumed.answers] == list(zip(ids, [1, -1, 0, 1, 0], strict=True))
+    assert [(qq.a, qq.b) for qq, _ in resumed.answers] == [(x["a"], x["b"]) for x in q]
+    weights = json.loads((run_dir / "weights.json").read_text())
+    assert weights["n_answers"] == 5 and weights["complete"] is True
+    assert downloaded["w_scaled"] == pytest.approx(weights["w_scaled"])
+    assert downloaded["w_raw"] == pytest.approx(resumed.estimate().w_raw.tolist())
+    assert errors == []
+
+
+def test_reload_and_restart_resume_the_same_query(browser, new_study):
+    run_dir = new_study(n_queries=4)
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        assert not page.locator("#answer-same").is_visible()
+        q0 = shown(page)
+        page.click("#answer-a")
+        wait_answered(page, 1)
+        q1 = shown(page)
+        page.reload()
+        page.wait_for_function("window.prefnav && window.prefnav.ready")
+        assert page.evaluate("window.prefnav.state.n_answered") == 1 and shown(page) == q1
+        page.click("#answer-b")
+        wait_answered(page, 2)
+        q2 = shown(page)
+        old_url = server.url
+    # the server is gone: the page says so and nothing is recorded
+    page.click("#answer-a")
+    page.wait_for_function("!document.querySelector('#message').hidden")
+    assert "did not answer" in page.locator("#message").inner_text()
+    page.close()
+    assert answer_records(run_dir) == [("answer", q0["id"], 1), ("answer", q1["id"], -1)]
+
+    with serving(run_dir) as server:  # a fresh server on the same folder: same pending query, new token
+        assert server.url != old_url
+        page = open_page(browser, server.url)
+        assert page.evaluate("window.prefnav.state.n_answered") == 2 and shown(page) == q2
+        assert page.locator("#progress-text").inner_text() == "Query 3 of 4"
+        page.keyboard.press("ArrowLeft")
+        wait_answered(page, 3)
+        q3 = shown(page)
+        page.keyboard.press("ArrowRight")
+        wait_answered(page, 4)
+        assert page.locator("#done").is_visible()
+        page.close()
+    assert answer_records(run_dir) == [("answer", q0["id"], 1), ("answer", q1["id"], -1),
+                                       ("answer", q2["id"], 1), ("answer", q3["id"], -1)]
+    assert json.loads((run_dir / "weights.json").read_text())["n_answers"] == 4
+
+
+def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
+    run_dir = new_study(n_queries=4)
+    with serving(run_dir) as server:
+        tab1, tab2 = open_page(browser, server.url), open_page(browser, server.url)
+        q0 = shown(tab1)
+        assert shown(tab2) == q0
+        tab1.click("#answer-a")
+        wait_answered(tab1, 1)
+        tab2.click("#answer-b")  # the same query, from the other tab
+        tab2.wait_for_function("!document.querySelector('#message').hidden")
+        assert "not the pending query" in tab2.locator("#message").inner_text()
+        wait_answered(tab2, 1)  # it reloaded the state: now on the next query
+        q1 = shown(tab2)
+        assert q1 == shown(tab1) and q1["id"] != q0["id"]
+        assert answer_records(run_dir) == [("answer", q0["id"], 1)]
+        tab2.keyboard.press("b")
+        wait_answered(tab2, 2)
+        tab1.keyboard.press("a")  # tab1 still shows q1
+        tab1.wait_for_function("!document.querySelector('#message').hidden")
+        assert "not the pending query" in tab1.locator("#message").inner_text()
+        wait_answered(tab1, 2)
+        # an undo from a tab that has not caught up is refused too
+        tab2.keyboard.press("a")
+        wait_answered(tab2, 3)
+        tab1.click("#undo")
+        tab1.wait_for_function("document.querySelector('#message').innerText.includes('nothing was undone')")
+        tab1.close()
+        tab2.close()
+    assert [r[1:] for r in answer_records(run_dir)] == [(q0["id"], 1), (q1["id"], -1), (q1["id"] + 1, 1)]
+
+
+def test_page_without_the_token_cannot_answer(browser, new_study):
+    run_dir = new_study(n_queries=4)
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url.split("?")[0])
+        assert page.locator("#token-warning").is_visible()
+        page.click("#answer-a")
+        page.wait_for_function("!document.querySelector('#message').hidden")
+        assert "token" in page.locator("#message").inner_text()
+        assert page.evaluate("window.prefnav.state.n_answered") == 0
+        page.close()
+    assert answer_records(run_dir) == []
+
+
+def test_round_trip_median(browser, new_study):
+    """Answer a 10-query study by keys with the media warm (as after a person watched a clip); print the median."""
+    run_dir = new_study(n_queries=10)
+    with serving(run_dir) as server:
+        assert server.app.state.study.media.wait_warm(30)
+        page = open_page(browser, server.url)
+        page.wait_for_timeout(500)  # let the page's prefetch go through the set
+        for k in range(10):
+            page.keyboard.press("a" if k % 3 else "b")
+            wait_answered(page, k + 1)
+        timings = page.evaluate("window.prefnav.timings")
+        page.close()
+    assert len(timings) == 10
+    median = statistics.median(timings)
+    report = {"n": len(timings), "median_ms": round(median, 1), "min_ms": round(min(timings), 1),
+              "max_ms": round(max(timings), 1), "timings_ms": [round(t, 1) for t in timings]}
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "roundtrip.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"\nanswer-to-next-query round trip (browser, headless Chromium): median {median:.0f} ms "
+          f"over {len(timings)} answers (min {min(timings):.0f}, max {max(timings):.0f})")
+    logged = [json.loads(line) for line in (run_dir / "ui_timings.jsonl").read_text().splitlines()]
+    assert len(logged) >= 9  # the page reports each round trip to the server (the last may still be in flight)
+    assert median < 3000
