@@ -81,3 +81,10 @@ def test_crash_and_resume(tmp_path, tiny_config):
     assert [int(r["episodes"]) for r in rows] == list(range(1, len(rows) + 1))
     assert sum(s <= 160 for s in steps) == saved["n_rows"]
     assert [int(r["timestep"]) for r in _rows(out / "eval.csv")] == [120, 240]
+
+
+def test_parallel_envs(tmp_path, tiny_config):
+    config = replace(tiny_config, algo="drlndt", n_envs=2, steps=160, eval_freq=160, checkpoint_freq=160)
+    result = train(config, PAPER_LEARNED_WEIGHTS, tmp_path / "par")
+    assert result.num_timesteps == 160 and result.episodes >= 4
+    assert json.loads((tmp_path / "par" / "final.json").read_text())["num_timesteps"] == 160
