@@ -49,7 +49,7 @@ def test_render_shapes_sky_and_road(hw):
 def test_walls_appear_when_facing_a_building():
     cam = ForwardCamera(TOWN, (64, 64))
     x0, y0, x1, y1, h = TOWN.buildings[np.argmax(TOWN.buildings[:, 4])]
-    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    cx = (x0 + x1) / 2
     # stand 20 m south of the building, looking north, and 20 m away looking south (away from it)
     facing = cam.render(cx, y0 - 20.0 - cam.params.forward_m, math.pi / 2)
     away = cam.render(cx, y0 - 20.0, -math.pi / 2)

@@ -127,7 +127,8 @@ def _ahead_pair(town):
         for j in range(town.n_spawn):
             poly = town.edge_polylines[town.spawn_edge[i]]
             straight = np.linalg.norm(poly[-1] - poly[0]) > 0.9999 * town.edge_length_m[town.spawn_edge[i]]
-            if (straight and i != j and town.spawn_edge[i] == town.spawn_edge[j] and town.spawn_forward[i] == town.spawn_forward[j]
+            same_lane = town.spawn_edge[i] == town.spawn_edge[j] and town.spawn_forward[i] == town.spawn_forward[j]
+            if (straight and i != j and same_lane
                     and (town.spawn_s_m[j] - town.spawn_s_m[i]) * (1 if town.spawn_forward[i] else -1) > 0):
                 return i, j
     raise AssertionError("no pair on one straight lane")
