@@ -41,9 +41,6 @@ def route_edges(town: Town, start: int, goal: int) -> list[tuple[int, bool]] | N
     def head(e: int, fwd: bool) -> int:
         return int(edges[e, 1] if fwd else edges[e, 0])
 
-    def tail(e: int, fwd: bool) -> int:
-        return int(edges[e, 0] if fwd else edges[e, 1])
-
     incident: dict[int, list[int]] = {}
     for e, (a, b) in enumerate(edges):
         incident.setdefault(int(a), []).append(e)
