@@ -53,21 +53,39 @@ def test_answer_and_undo_need_the_token(study, headers):
     r = client.post("/api/answer", json={"query_id": qid, "answer": 1}, headers=headers)
     assert r.status_code == 403 and "token" in r.json()["detail"]
     assert client.post("/api/undo", json={"query_id": qid}, headers=headers).status_code == 403
-    assert client.post("/api/timing", json={"query_id": qid, "roundtrip_ms": 5}, headers=headers).status_code == 403
+    assert (
+        client.post("/api/timing", json={"query_id": qid, "roundtrip_ms": 5}, headers=headers).status_code
+        == 403
+    )
     assert records(run_dir) == []
     assert client.get("/api/state").json()["n_answered"] == 0
 
 
 def test_bad_token_wins_over_bad_body(study):
     client, _, _ = study
-    assert client.post("/api/answer", json={"nonsense": True}, headers={"X-Prefnav-Token": "x"}).status_code == 403
+    assert (
+        client.post("/api/answer", json={"nonsense": True}, headers={"X-Prefnav-Token": "x"}).status_code
+        == 403
+    )
 
 
-@pytest.mark.parametrize("body", [
-    {}, {"query_id": 0}, {"answer": 1}, {"query_id": 0, "answer": 2}, {"query_id": 0, "answer": "1"},
-    {"query_id": "0", "answer": 1}, {"query_id": 0, "answer": True}, {"query_id": 0, "answer": 1.0},
-    {"query_id": -1, "answer": 1}, {"query_id": 0, "answer": 1, "extra": 1}, [0, 1], None,
-])
+@pytest.mark.parametrize(
+    "body",
+    [
+        {},
+        {"query_id": 0},
+        {"answer": 1},
+        {"query_id": 0, "answer": 2},
+        {"query_id": 0, "answer": "1"},
+        {"query_id": "0", "answer": 1},
+        {"query_id": 0, "answer": True},
+        {"query_id": 0, "answer": 1.0},
+        {"query_id": -1, "answer": 1},
+        {"query_id": 0, "answer": 1, "extra": 1},
+        [0, 1],
+        None,
+    ],
+)
 def test_malformed_answers_are_refused(study, body):
     client, _, run_dir = study
     r = client.post("/api/answer", json=body, headers=H)
@@ -78,8 +96,11 @@ def test_malformed_answers_are_refused(study, body):
 
 def test_non_json_body_is_refused(study):
     client, _, run_dir = study
-    r = client.post("/api/answer", content=b"query_id=0&answer=1",
-                    headers={**H, "Content-Type": "application/x-www-form-urlencoded"})
+    r = client.post(
+        "/api/answer",
+        content=b"query_id=0&answer=1",
+        headers={**H, "Content-Type": "application/x-www-form-urlencoded"},
+    )
     assert r.status_code == 422
     r = client.post("/api/answer", content=b"{not json", headers={**H, "Content-Type": "application/json"})
     assert r.status_code == 422
@@ -102,8 +123,11 @@ def test_stale_duplicate_and_unknown_answers_are_refused(study):
     st = r.json()
     assert st["n_answered"] == 1 and st["query"]["id"] != q0
     before = (run_dir / "answers.jsonl").read_bytes()
-    for body in ({"query_id": q0, "answer": 1}, {"query_id": q0, "answer": -1},  # double click / other tab
-                 {"query_id": 99, "answer": 1}):  # a query never asked
+    for body in (
+        {"query_id": q0, "answer": 1},
+        {"query_id": q0, "answer": -1},  # double click / other tab
+        {"query_id": 99, "answer": 1},
+    ):  # a query never asked
         r = client.post("/api/answer", json=body, headers=H)
         assert r.status_code == 409, r.text
         assert "nothing changed" in r.json()["detail"]
@@ -177,7 +201,9 @@ def test_resume_after_restart_keeps_answers_and_the_pending_query(tmp_path):
     with TestClient(app) as client:
         st = client.get("/api/state").json()
         for a in (1, -1):
-            st = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": a}, headers=H).json()
+            st = client.post(
+                "/api/answer", json={"query_id": st["query"]["id"], "answer": a}, headers=H
+            ).json()
         pending = st["query"]
     app.state.study.media.stop()
     app2 = create_app(PreferenceSession.open(run_dir), "other-token")
@@ -186,23 +212,38 @@ def test_resume_after_restart_keeps_answers_and_the_pending_query(tmp_path):
         assert st["n_answered"] == 2
         assert {k: st["query"][k] for k in ("id", "a", "b")} == {k: pending[k] for k in ("id", "a", "b")}
         # the old page's token no longer works
-        assert client.post("/api/answer", json={"query_id": pending["id"], "answer": 1}, headers=H).status_code == 403
-        r = client.post("/api/answer", json={"query_id": pending["id"], "answer": 1},
-                        headers={"X-Prefnav-Token": "other-token"})
+        assert (
+            client.post("/api/answer", json={"query_id": pending["id"], "answer": 1}, headers=H).status_code
+            == 403
+        )
+        r = client.post(
+            "/api/answer",
+            json={"query_id": pending["id"], "answer": 1},
+            headers={"X-Prefnav-Token": "other-token"},
+        )
         assert r.status_code == 200 and r.json()["n_answered"] == 3
 
 
 def test_media_routes_refuse_what_is_not_there(study):
     client, _, _ = study
-    for url in ("/media/0/topdown.png", "/media/999/topdown.png", "/media/0/config.json",
-                "/media/0/..%2Fconfig.json", "/media/-1/camera.jpg"):
+    for url in (
+        "/media/0/topdown.png",
+        "/media/999/topdown.png",
+        "/media/0/config.json",
+        "/media/0/..%2Fconfig.json",
+        "/media/-1/camera.jpg",
+    ):
         assert client.get(url).status_code == 404, url
 
 
 def test_timing_is_logged(study):
     client, _, run_dir = study
-    assert client.post("/api/timing", json={"query_id": 0, "roundtrip_ms": 12.5, "decision_ms": 800},
-                       headers=H).status_code == 200
+    assert (
+        client.post(
+            "/api/timing", json={"query_id": 0, "roundtrip_ms": 12.5, "decision_ms": 800}, headers=H
+        ).status_code
+        == 200
+    )
     assert client.post("/api/timing", json={"query_id": 0, "roundtrip_ms": -1}, headers=H).status_code == 422
     rec = json.loads((run_dir / "ui_timings.jsonl").read_text())
     assert rec["roundtrip_ms"] == 12.5

@@ -1,4 +1,4 @@
-"""End-to-end tests of `prefnav serve` in headless Chromium (Playwright): a person's study, reloads, restarts, tabs.
+"""End-to-end tests of `prefnav serve` in headless Chromium (Playwright): a study, reloads, restarts, tabs.
 
 The round-trip figure (click to the next query painted, browser-measured) is printed by test_round_trip_median
 and written to tests/ui/artifacts/roundtrip.json together with screenshots of the page.
@@ -21,11 +21,14 @@ from prefnav.ui.app import start_server
 
 CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).parent / "artifacts"
+MESSAGE_HAS = "(m => !m.hidden && m.innerText.includes('%s'))(document.querySelector('#message'))"
 DOCS_SHOT = Path(__file__).parents[2] / "docs" / "serve-screenshot.png"
 
 pytestmark = [
     pytest.mark.browser,
-    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)"),
+    pytest.mark.skipif(
+        not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)"
+    ),
 ]
 
 
@@ -33,16 +36,24 @@ pytestmark = [
 def browser():
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                              args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                                    "--disable-component-update", "--no-first-run"])
+        b = p.chromium.launch(
+            executable_path=CHROMIUM,
+            headless=True,
+            args=[
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--no-first-run",
+            ],
+        )
         yield b
         b.close()
 
 
 @pytest.fixture(scope="module")
 def media_template(town_trajset, tmp_path_factory):
-    """The town set's media rendered once; each test's run folder starts with a copy (as a resumed study would)."""
+    """The town set's media rendered once; each test's run folder starts with a copy (as on resuming)."""
     from prefnav.ui.media import MediaCache
 
     folder = tmp_path_factory.mktemp("media")
@@ -59,6 +70,7 @@ def new_study(tmp_path, town_trajset, media_template):
         make_session(run_dir, town_trajset, **kw)
         shutil.copytree(media_template, run_dir / "media")
         return run_dir
+
     return make
 
 
@@ -89,7 +101,9 @@ def shown(page) -> dict | None:
 
 
 def answer_records(run_dir: Path) -> list[tuple]:
-    lines = (run_dir / "answers.jsonl").read_text().splitlines() if (run_dir / "answers.jsonl").exists() else []
+    lines = (
+        (run_dir / "answers.jsonl").read_text().splitlines() if (run_dir / "answers.jsonl").exists() else []
+    )
     return [(r["type"], r["query_id"], r.get("answer")) for r in map(json.loads, lines)]
 
 
@@ -100,7 +114,10 @@ def test_study_by_clicks_keys_and_undo(browser, new_study):
         page = open_page(browser, server.url, errors)
         assert page.locator("#answer-same").is_visible()
         assert page.locator("#progress-text").inner_text() == "Query 1 of 5"
-        assert page.locator("#traj-a canvas.topdown").is_visible() and page.locator("#traj-b canvas.camera").is_visible()
+        assert (
+            page.locator("#traj-a canvas.topdown").is_visible()
+            and page.locator("#traj-b canvas.camera").is_visible()
+        )
         assert "Reached goal" in page.locator("#traj-a .summary").inner_text()
         page.wait_for_timeout(1200)  # let both drives play a little for the screenshot
         ARTIFACTS.mkdir(exist_ok=True)
@@ -152,9 +169,18 @@ def test_study_by_clicks_keys_and_undo(browser, new_study):
 
     ids = [x["id"] for x in q]
     assert answer_records(run_dir) == [
-        ("answer", ids[0], 1), ("answer", ids[1], -1), ("undo", ids[1], None), ("answer", ids[1], -1),
-        ("answer", ids[2], 0), ("undo", ids[2], None), ("answer", ids[2], 0), ("answer", ids[3], 1),
-        ("undo", ids[3], None), ("answer", ids[3], 1), ("answer", ids[4], 0)]
+        ("answer", ids[0], 1),
+        ("answer", ids[1], -1),
+        ("undo", ids[1], None),
+        ("answer", ids[1], -1),
+        ("answer", ids[2], 0),
+        ("undo", ids[2], None),
+        ("answer", ids[2], 0),
+        ("answer", ids[3], 1),
+        ("undo", ids[3], None),
+        ("answer", ids[3], 1),
+        ("answer", ids[4], 0),
+    ]
     resumed = PreferenceSession.open(run_dir)
     assert [(qq.id, a) for qq, a in resumed.answers] == list(zip(ids, [1, -1, 0, 1, 0], strict=True))
     assert [(qq.a, qq.b) for qq, _ in resumed.answers] == [(x["a"], x["b"]) for x in q]
@@ -183,8 +209,7 @@ def test_reload_and_restart_resume_the_same_query(browser, new_study):
         old_url = server.url
     # the server is gone: the page says so and nothing is recorded
     page.click("#answer-a")
-    page.wait_for_function("!document.querySelector('#message').hidden")
-    assert "did not answer" in page.locator("#message").inner_text()
+    page.wait_for_function(MESSAGE_HAS % "did not answer")
     page.close()
     assert answer_records(run_dir) == [("answer", q0["id"], 1), ("answer", q1["id"], -1)]
 
@@ -200,8 +225,12 @@ def test_reload_and_restart_resume_the_same_query(browser, new_study):
         wait_answered(page, 4)
         assert page.locator("#done").is_visible()
         page.close()
-    assert answer_records(run_dir) == [("answer", q0["id"], 1), ("answer", q1["id"], -1),
-                                       ("answer", q2["id"], 1), ("answer", q3["id"], -1)]
+    assert answer_records(run_dir) == [
+        ("answer", q0["id"], 1),
+        ("answer", q1["id"], -1),
+        ("answer", q2["id"], 1),
+        ("answer", q3["id"], -1),
+    ]
     assert json.loads((run_dir / "weights.json").read_text())["n_answers"] == 4
 
 
@@ -214,8 +243,7 @@ def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
         tab1.click("#answer-a")
         wait_answered(tab1, 1)
         tab2.click("#answer-b")  # the same query, from the other tab
-        tab2.wait_for_function("!document.querySelector('#message').hidden")
-        assert "not the pending query" in tab2.locator("#message").inner_text()
+        tab2.wait_for_function(MESSAGE_HAS % "not the pending query")
         wait_answered(tab2, 1)  # it reloaded the state: now on the next query
         q1 = shown(tab2)
         assert q1 == shown(tab1) and q1["id"] != q0["id"]
@@ -223,14 +251,13 @@ def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
         tab2.keyboard.press("b")
         wait_answered(tab2, 2)
         tab1.keyboard.press("a")  # tab1 still shows q1
-        tab1.wait_for_function("!document.querySelector('#message').hidden")
-        assert "not the pending query" in tab1.locator("#message").inner_text()
+        tab1.wait_for_function(MESSAGE_HAS % "not the pending query")
         wait_answered(tab1, 2)
         # an undo from a tab that has not caught up is refused too
         tab2.keyboard.press("a")
         wait_answered(tab2, 3)
         tab1.click("#undo")
-        tab1.wait_for_function("document.querySelector('#message').innerText.includes('nothing was undone')")
+        tab1.wait_for_function(MESSAGE_HAS % "nothing was undone")
         tab1.close()
         tab2.close()
     assert [r[1:] for r in answer_records(run_dir)] == [(q0["id"], 1), (q1["id"], -1), (q1["id"] + 1, 1)]
@@ -242,15 +269,14 @@ def test_page_without_the_token_cannot_answer(browser, new_study):
         page = open_page(browser, server.url.split("?")[0])
         assert page.locator("#token-warning").is_visible()
         page.click("#answer-a")
-        page.wait_for_function("!document.querySelector('#message').hidden")
-        assert "token" in page.locator("#message").inner_text()
+        page.wait_for_function(MESSAGE_HAS % "token")
         assert page.evaluate("window.prefnav.state.n_answered") == 0
         page.close()
     assert answer_records(run_dir) == []
 
 
 def test_round_trip_median(browser, new_study):
-    """Answer a 10-query study by keys with the media warm (as after a person watched a clip); print the median."""
+    """Answer a 10-query study by keys, media warm (as after watching a clip); print the median."""
     run_dir = new_study(n_queries=10)
     with serving(run_dir) as server:
         assert server.app.state.study.media.wait_warm(30)
@@ -263,12 +289,21 @@ def test_round_trip_median(browser, new_study):
         page.close()
     assert len(timings) == 10
     median = statistics.median(timings)
-    report = {"n": len(timings), "median_ms": round(median, 1), "min_ms": round(min(timings), 1),
-              "max_ms": round(max(timings), 1), "timings_ms": [round(t, 1) for t in timings]}
+    report = {
+        "n": len(timings),
+        "median_ms": round(median, 1),
+        "min_ms": round(min(timings), 1),
+        "max_ms": round(max(timings), 1),
+        "timings_ms": [round(t, 1) for t in timings],
+    }
     ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "roundtrip.json").write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nanswer-to-next-query round trip (browser, headless Chromium): median {median:.0f} ms "
-          f"over {len(timings)} answers (min {min(timings):.0f}, max {max(timings):.0f})")
+    print(
+        f"\nanswer-to-next-query round trip (browser, headless Chromium): median {median:.0f} ms "
+        f"over {len(timings)} answers (min {min(timings):.0f}, max {max(timings):.0f})"
+    )
     logged = [json.loads(line) for line in (run_dir / "ui_timings.jsonl").read_text().splitlines()]
-    assert len(logged) >= 9  # the page reports each round trip to the server (the last may still be in flight)
+    assert (
+        len(logged) >= 9
+    )  # the page reports each round trip to the server (the last may still be in flight)
     assert median < 3000

@@ -13,11 +13,26 @@ from prefnav.trajectory import TrajectorySet, synthetic_set
 TOKEN = "test-token-123"
 
 
-def make_session(run_dir: Path, trajset: TrajectorySet | None = None, *, n_queries: int = 4, weak: bool = False,
-                 n_samples: int = 200, seed: int = 0) -> PreferenceSession:
+def make_session(
+    run_dir: Path,
+    trajset: TrajectorySet | None = None,
+    *,
+    n_queries: int = 4,
+    weak: bool = False,
+    n_samples: int = 200,
+    seed: int = 0,
+) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
-    cfg = SessionConfig(n_queries=n_queries, optimizer="mutual_information", belief="nuts", batch_size=1,
-                        beta=1.0, weak=weak, n_samples=n_samples, seed=seed)
+    cfg = SessionConfig(
+        n_queries=n_queries,
+        optimizer="mutual_information",
+        belief="nuts",
+        batch_size=1,
+        beta=1.0,
+        weak=weak,
+        n_samples=n_samples,
+        seed=seed,
+    )
     return PreferenceSession.create(run_dir, trajset, cfg)
 
 
@@ -63,12 +78,24 @@ def town_set(n: int = 8, max_steps: int = 150, seed: int = 0) -> TrajectorySet:
         outcomes.append(outcome)
         kinds.append(names[style])
     step_phi_arr = np.asarray(step_phi, np.float64)
-    phi = np.stack([step_phi_arr[offsets[k]:offsets[k + 1]].sum(0) for k in range(n)])
-    return TrajectorySet(phi=phi, kinds=tuple(kinds), outcomes=tuple(outcomes), offsets=np.asarray(offsets),
-                         states=np.asarray(states, np.float32), actions=np.asarray(actions, np.float32),
-                         step_phi=step_phi_arr,
-                         meta={"source": "ui-test", "town": cfg.to_dict(), "starts": starts, "goals": goals,
-                               "state_names": list(STATE_NAMES), "dt": 0.1})
+    phi = np.stack([step_phi_arr[offsets[k] : offsets[k + 1]].sum(0) for k in range(n)])
+    return TrajectorySet(
+        phi=phi,
+        kinds=tuple(kinds),
+        outcomes=tuple(outcomes),
+        offsets=np.asarray(offsets),
+        states=np.asarray(states, np.float32),
+        actions=np.asarray(actions, np.float32),
+        step_phi=step_phi_arr,
+        meta={
+            "source": "ui-test",
+            "town": cfg.to_dict(),
+            "starts": starts,
+            "goals": goals,
+            "state_names": list(STATE_NAMES),
+            "dt": 0.1,
+        },
+    )
 
 
 def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:
@@ -84,6 +111,10 @@ def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:
         states.append(np.stack([x, y, yaw, v], 1))
         offsets.append(offsets[-1] + steps)
         goals.append([float(x[-1]) + 3.0, float(y[-1])])
-    return TrajectorySet(phi=rng.standard_normal((n, 6)), offsets=np.asarray(offsets),
-                         states=np.concatenate(states).astype(np.float32), outcomes=("timeout",) * n,
-                         meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "goals": goals})
+    return TrajectorySet(
+        phi=rng.standard_normal((n, 6)),
+        offsets=np.asarray(offsets),
+        states=np.concatenate(states).astype(np.float32),
+        outcomes=("timeout",) * n,
+        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "goals": goals},
+    )

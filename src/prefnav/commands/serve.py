@@ -5,19 +5,29 @@ from __future__ import annotations
 import argparse
 import sys
 
-HELP = "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given)"
+HELP = (
+    "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given)"
+)
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--session", required=True, metavar="RUN_DIR",
-                        help="run folder of the study (made by `prefnav learn`), resumed where it stopped")
-    parser.add_argument("--host", default="127.0.0.1",
-                        help="address to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument(
+        "--session",
+        required=True,
+        metavar="RUN_DIR",
+        help="run folder of the study (made by `prefnav learn`), resumed where it stopped",
+    )
+    parser.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+    )
     parser.add_argument("--port", type=int, default=0, help="port (default 0: any free port)")
-    parser.add_argument("--keep-open", action="store_true",
-                        help="keep serving after the last answer (default: stop once weights.json is written)")
+    parser.add_argument(
+        "--keep-open",
+        action="store_true",
+        help="keep serving after the last answer (default: stop once weights.json is written)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,16 +49,22 @@ def run(args: argparse.Namespace) -> int:
     except RunFolderError as exc:
         raise CliError(str(exc)) from exc
     if args.host not in LOCAL_HOSTS:
-        print(f"warning: binding {args.host}: anyone who can reach this address and has the link can answer; "
-              "the token in the link is the only protection", file=sys.stderr)
+        print(
+            f"warning: binding {args.host}: anyone who can reach this address and has the link can answer; "
+            "the token in the link is the only protection",
+            file=sys.stderr,
+        )
     try:
         server = start_server(session, args.host, args.port, run_dir=run_dir)
     except OSError as exc:
         raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
-    state = "complete" if session.done else f"{session.n_answered} of {session.n_queries} answered"
+    already_done = session.done
+    state = "complete" if already_done else f"{session.n_answered} of {session.n_queries} answered"
     print(f"prefnav serve: {run_dir} ({state})")
     print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
-    server.wait(until_done=not args.keep_open)
+    if already_done:
+        print("the study is already complete: showing its weights until Ctrl-C", flush=True)
+    server.wait(until_done=not (args.keep_open or already_done))
     if session.done:
         print(f"study complete; weights written to {run_dir / 'weights.json'}")
     return 0

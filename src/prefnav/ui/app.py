@@ -1,4 +1,4 @@
-"""The FastAPI app a person answers queries in: state, answer, undo, media, weights; and a server to run it."""
+"""The FastAPI app a person answers queries in (state, answer, undo, media, weights) and its server."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ class AnswerBody(BaseModel):
 
 
 class UndoBody(BaseModel):
-    """POST /api/undo: the query the page shows now (None when the study is done), so a replayed undo is refused."""
+    """POST /api/undo: the query the page shows (None when done), so that a replayed undo is refused."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
     query_id: int | None = Field(ge=0)
@@ -66,7 +66,9 @@ class Study:
         self.session = session
         self.token = token
         if run_dir is None:
-            run_dir = getattr(session, "run_dir", None) or getattr(getattr(session, "folder", None), "path", None)
+            run_dir = getattr(session, "run_dir", None) or getattr(
+                getattr(session, "folder", None), "path", None
+            )
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.lock = threading.Lock()
         media_dir = Path(self.run_dir) / "media" if self.run_dir is not None else None
@@ -82,7 +84,7 @@ class Study:
             threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True).start()
 
     def _warm_belief(self) -> None:
-        """Compile the belief update before the first answer arrives (a pure call on dummy data; nothing kept)."""
+        """Compile the belief update before the first answer (a pure call on dummy data; nothing kept)."""
         try:
             import jax
             import numpy as np
@@ -90,20 +92,20 @@ class Study:
             from prefnav.learning.belief import make_data, update
         except ImportError:
             return
-        with self.lock:
+        with self.lock:  # only to read the session; the compile runs outside the lock (pages keep loading)
             s = self.session
             belief = getattr(s, "belief", None)
             if belief is None or s.done:
                 return
-            t = time.perf_counter()
-            try:
-                d = s.trajset.d
-                x, y = np.zeros((max(1, s.n_answered + 1), d)), np.ones(max(1, s.n_answered + 1))
-                x[:, 0] = 1.0
-                update(belief, make_data(x, y, d), jax.random.key(0), s.config.belief_config())
-            except Exception:  # only a warm-up: the real update reports its own errors
-                log.exception("warming up the belief update failed")
-                return
+            d, n, cfg = s.trajset.d, max(1, s.n_answered + 1), s.config.belief_config()
+        t = time.perf_counter()
+        try:
+            x, y = np.zeros((n, d)), np.ones(n)
+            x[:, 0] = 1.0
+            update(belief, make_data(x, y, d), jax.random.key(0), cfg)
+        except Exception:  # only a warm-up: the real update reports its own errors
+            log.exception("warming up the belief update failed")
+            return
         log.info("belief update compiled in %.1f s", time.perf_counter() - t)
 
     def summary(self, i: int) -> dict[str, Any]:
@@ -125,8 +127,11 @@ class Study:
         except Exception:
             log.exception("the session gave no estimate")
             return None
-        return {"names": list(est.names), "mean": [float(v) for v in est.mean],
-                "std": [float(v) for v in est.std]}
+        return {
+            "names": list(est.names),
+            "mean": [float(v) for v in est.mean],
+            "std": [float(v) for v in est.std],
+        }
 
     def state(self) -> dict[str, Any]:
         """Everything the page shows now (session calls under the lock; media outside it)."""
@@ -134,9 +139,15 @@ class Study:
             s = self.session
             q = s.ask()
             out: dict[str, Any] = {
-                "n_answered": int(s.n_answered), "n_queries": int(s.n_queries), "done": bool(s.done),
-                "weak": bool(s.config.weak), "n_trajectories": int(s.trajset.n), "optimizer": str(s.config.optimizer), "belief": str(s.config.belief),
-                "estimate": self._estimate(), "query": None,
+                "n_answered": int(s.n_answered),
+                "n_queries": int(s.n_queries),
+                "done": bool(s.done),
+                "weak": bool(s.config.weak),
+                "n_trajectories": int(s.trajset.n),
+                "optimizer": str(s.config.optimizer),
+                "belief": str(s.config.belief),
+                "estimate": self._estimate(),
+                "query": None,
             }
             if q is not None:
                 out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b)}
@@ -151,9 +162,16 @@ class Study:
     def trajectory(self, i: int) -> dict[str, Any]:
         m = self.media.manifest(i)
         views = {name: {**v, "url": f"media/{i}/{v['file']}"} for name, v in m.get("views", {}).items()}
-        return {"index": i, "summary": self.summary(i),
-                "media": {"n_frames": m.get("n_frames", 0), "frame_dt_s": m.get("frame_dt_s", 0.0),
-                          "duration_s": m.get("duration_s", 0.0), "views": views}}
+        return {
+            "index": i,
+            "summary": self.summary(i),
+            "media": {
+                "n_frames": m.get("n_frames", 0),
+                "frame_dt_s": m.get("frame_dt_s", 0.0),
+                "duration_s": m.get("duration_s", 0.0),
+                "views": views,
+            },
+        }
 
     def answer(self, body: AnswerBody) -> None:
         from prefnav.session import AnswerError
@@ -161,13 +179,20 @@ class Study:
         with self.lock:
             s = self.session
             if body.answer == 0 and not s.config.weak:
-                raise HTTPException(422, "'about the same' (0) is not allowed in this study: answer +1 (A) or -1 (B)")
+                raise HTTPException(
+                    422, "'about the same' (0) is not allowed in this study: answer +1 (A) or -1 (B)"
+                )
             q = s.ask()
             if q is None:
-                raise HTTPException(409, f"the study is complete; query {body.query_id} was not recorded again")
+                raise HTTPException(
+                    409, f"the study is complete; query {body.query_id} was not recorded again"
+                )
             if body.query_id != q.id:
-                raise HTTPException(409, f"query {body.query_id} is not the pending query ({q.id}): it was answered "
-                                         "already (a double click, another tab or a replayed request); nothing changed")
+                raise HTTPException(
+                    409,
+                    f"query {body.query_id} is not the pending query ({q.id}): it was answered "
+                    "already (a double click, another tab or a replayed request); nothing changed",
+                )
             try:
                 s.tell(body.query_id, body.answer)
             except AnswerError as exc:
@@ -186,8 +211,11 @@ class Study:
             q = s.ask()
             pending = None if q is None else int(q.id)
             if body.query_id != pending:
-                raise HTTPException(409, f"this page shows query {body.query_id} but the pending query is {pending}: "
-                                         "reload to see the current state; nothing was undone")
+                raise HTTPException(
+                    409,
+                    f"this page shows query {body.query_id} but the pending query is {pending}: "
+                    "reload to see the current state; nothing was undone",
+                )
             if s.n_answered == 0:
                 raise HTTPException(409, "there is no answer to undo")
             try:
@@ -204,21 +232,27 @@ class Study:
 
 
 def create_app(session: Any, token: str, run_dir: Path | None = None) -> FastAPI:
-    """The app for one session; every state-changing request must carry `token` in the X-Prefnav-Token header."""
+    """The app for one session; each state-changing request must carry `token` in X-Prefnav-Token."""
     study = Study(session, token, run_dir)
     app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.study = study
 
     def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
         if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
-            raise HTTPException(403, "missing or wrong session token: open the address that `prefnav serve` printed")
+            raise HTTPException(
+                403, "missing or wrong session token: open the address that `prefnav serve` printed"
+            )
 
     @app.exception_handler(RequestValidationError)
     async def malformed(request: Request, exc: RequestValidationError) -> JSONResponse:
-        parts = [f"{'.'.join(str(p) for p in e.get('loc', ()) if p != 'body') or 'body'}: {e.get('msg')}"
-                 for e in exc.errors()]
-        return JSONResponse(status_code=422, content={"detail": "malformed request; nothing changed (" +
-                                                      "; ".join(parts) + ")"})
+        parts = [
+            f"{'.'.join(str(p) for p in e.get('loc', ()) if p != 'body') or 'body'}: {e.get('msg')}"
+            for e in exc.errors()
+        ]
+        return JSONResponse(
+            status_code=422,
+            content={"detail": "malformed request; nothing changed (" + "; ".join(parts) + ")"},
+        )
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
@@ -249,8 +283,12 @@ def create_app(session: Any, token: str, run_dir: Path | None = None) -> FastAPI
             if not study.session.done:
                 raise HTTPException(409, "the study is not complete yet; weights.json is written when it is")
             path = Path(study.session.write_weights())
-        return FileResponse(path, media_type="application/json", filename="weights.json",
-                            headers={"Cache-Control": "no-store"})
+        return FileResponse(
+            path,
+            media_type="application/json",
+            filename="weights.json",
+            headers={"Cache-Control": "no-store"},
+        )
 
     @app.get("/api/media/{i}")
     def get_media_manifest(i: int) -> dict[str, Any]:
@@ -327,8 +365,14 @@ def url_for(host: str, port: int, token: str) -> str:
     return f"http://{shown}:{port}/?token={token}"
 
 
-def start_server(session: Any, host: str = "127.0.0.1", port: int = 0, *, token: str | None = None,
-                 run_dir: Path | None = None) -> RunningServer:
+def start_server(
+    session: Any,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    *,
+    token: str | None = None,
+    run_dir: Path | None = None,
+) -> RunningServer:
     """Start serving `session` on a background thread; returns once the socket is listening."""
     import uvicorn
 
@@ -338,7 +382,9 @@ def start_server(session: Any, host: str = "127.0.0.1", port: int = 0, *, token:
     port = sock.getsockname()[1]
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
     server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="prefnav-serve", daemon=True)
+    thread = threading.Thread(
+        target=server.run, kwargs={"sockets": [sock]}, name="prefnav-serve", daemon=True
+    )
     thread.start()
     deadline = time.monotonic() + 30
     while not server.started and thread.is_alive() and time.monotonic() < deadline:
@@ -346,13 +392,27 @@ def start_server(session: Any, host: str = "127.0.0.1", port: int = 0, *, token:
     if not server.started:
         server.should_exit = True
         raise RuntimeError(f"the web server did not start on {host}:{port}")
-    return RunningServer(url=url_for(host, port, token), host=host, port=port, token=token, app=app,
-                         server=server, thread=thread)
+    return RunningServer(
+        url=url_for(host, port, token),
+        host=host,
+        port=port,
+        token=token,
+        app=app,
+        server=server,
+        thread=thread,
+    )
 
 
-def serve(session: Any, host: str = "127.0.0.1", port: int = 0, *,
-          on_ready: Callable[[str], None] | None = None, token: str | None = None,
-          run_dir: Path | None = None, until_done: bool = True) -> None:
+def serve(
+    session: Any,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    *,
+    on_ready: Callable[[str], None] | None = None,
+    token: str | None = None,
+    run_dir: Path | None = None,
+    until_done: bool = True,
+) -> None:
     """Serve `session` in a web page until the study is complete (weights.json written) or Ctrl-C.
 
     `on_ready(url)` is called once the server listens (the CLI prints the address there); without it the

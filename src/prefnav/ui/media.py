@@ -1,4 +1,4 @@
-"""Per-trajectory media for the page: top-down and camera frames as sprite sheets, rendered once, cached on disk."""
+"""Per-trajectory media for the page: top-down and camera frames as sprite sheets, cached on disk."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ MAX_FRAMES = 60
 SPRITE_COLS = 10
 PATH_VIEW_PX = 240
 
-# (topdown_frames, camera_frames) for trajectory i, each (T, H, W, 3) uint8 or None; None when nothing to show.
+# (topdown_frames, camera_frames) of trajectory i, each (T, H, W, 3) uint8 or None; None: nothing to show.
 Renderer = Callable[[TrajectorySet, int], tuple[np.ndarray | None, np.ndarray | None] | None]
 
 
@@ -47,7 +47,7 @@ def sprite_sheet(frames: np.ndarray, cols: int = SPRITE_COLS) -> tuple[np.ndarra
     sheet = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
     for k in range(n):
         r, c = divmod(k, cols)
-        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = frames[k, :, :, :3]
+        sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = frames[k, :, :, :3]
     return sheet, cols
 
 
@@ -119,7 +119,11 @@ class TownScene:
         return None
 
     def xy(self, point: Any) -> tuple[float, float] | None:
-        if isinstance(point, int | np.integer) and not isinstance(point, bool) and 0 <= point < len(self.town.spawn):
+        if (
+            isinstance(point, int | np.integer)
+            and not isinstance(point, bool)
+            and 0 <= point < len(self.town.spawn)
+        ):
             return float(self.town.spawn[point][0]), float(self.town.spawn[point][1])
         return summary._xy(point)
 
@@ -131,7 +135,7 @@ class TownScene:
         return self._camera
 
     def frames_from_states(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Top-down (town, path so far, start, goal, car) and camera frames at the sampled steps of the states."""
+        """Top-down (town, path so far, start, goal, car) and camera frames at sampled steps of the states."""
         from prefnav.sim import render
 
         jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
@@ -167,16 +171,22 @@ class TownScene:
         from prefnav.sim.render import render_trajectory_frames
 
         start, goal = _point(ts, i, "start"), _point(ts, i, "goal")
-        if ts.actions is None or ts.offsets is None or not isinstance(start, int) or not isinstance(goal, int):
+        if (
+            ts.actions is None
+            or ts.offsets is None
+            or not isinstance(start, int)
+            or not isinstance(goal, int)
+        ):
             return None
-        top, cam = render_trajectory_frames(self.cfg, start, goal, np.asarray(ts.actions[ts.steps(i)]),
-                                            width_px=TOPDOWN_PX)
+        top, cam = render_trajectory_frames(
+            self.cfg, start, goal, np.asarray(ts.actions[ts.steps(i)]), width_px=TOPDOWN_PX
+        )
         idx = frame_indices(len(top))
         return np.stack([top[k] for k in idx]), np.stack([cam[k] for k in idx])
 
 
 def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.ndarray, None] | None:
-    """Top-down frames drawn from the stored states when there is no town: the path so far, car, start, goal."""
+    """Top-down frames from the stored states when there is no town: path so far, car, start, goal."""
     jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
     if ts.states is None or ts.offsets is None or jx is None or jy is None or ts.length(i) == 0:
         return None
@@ -215,8 +225,11 @@ def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.n
         if jyaw is not None:
             yaw = float(st[k, jyaw])
             c, s = math.cos(yaw), -math.sin(yaw)  # image y points down
-            tri = [(cx + 9 * c, cy + 9 * s), (cx - 6 * c - 5 * s, cy - 6 * s + 5 * c),
-                   (cx - 6 * c + 5 * s, cy - 6 * s - 5 * c)]
+            tri = [
+                (cx + 9 * c, cy + 9 * s),
+                (cx - 6 * c - 5 * s, cy - 6 * s + 5 * c),
+                (cx - 6 * c + 5 * s, cy - 6 * s - 5 * c),
+            ]
             d.polygon(tri, fill=(20, 20, 20))
         else:
             d.ellipse([cx - 5, cy - 5, cx + 5, cy + 5], fill=(20, 20, 20))
@@ -273,7 +286,7 @@ class MediaCache:
         return self.folder / f"{i:04d}"
 
     def manifest(self, i: int) -> dict[str, Any]:
-        """The media description of trajectory i (rendering it first if needed); URLs are relative to the app."""
+        """The media description of trajectory i (rendering it first if needed)."""
         if not 0 <= i < self.ts.n:
             raise IndexError(i)
         if i in self._manifests:
@@ -312,11 +325,19 @@ class MediaCache:
             log.exception("rendering media for trajectory %d failed; showing its features only", i)
             out = None
         n_steps = self.ts.length(i) if self.ts.offsets is not None else 0
-        m: dict[str, Any] = {"version": MEDIA_VERSION, "fingerprint": self.ts.fingerprint(), "index": i,
-                             "views": {}, "n_frames": 0, "frame_dt_s": 0.0}
+        m: dict[str, Any] = {
+            "version": MEDIA_VERSION,
+            "fingerprint": self.ts.fingerprint(),
+            "index": i,
+            "views": {},
+            "n_frames": 0,
+            "frame_dt_s": 0.0,
+        }
         views = {}
-        for name, frames, fmt, fname in (("topdown", out[0] if out else None, "png", "topdown.png"),
-                                         ("camera", out[1] if out else None, "jpeg", "camera.jpg")):
+        for name, frames, fmt, fname in (
+            ("topdown", out[0] if out else None, "png", "topdown.png"),
+            ("camera", out[1] if out else None, "jpeg", "camera.jpg"),
+        ):
             frames = _as_frames(frames)
             if frames is None:
                 continue
@@ -324,13 +345,22 @@ class MediaCache:
                 frames = frames[frame_indices(len(frames))]
             sheet, cols = sprite_sheet(frames)
             self._put(i, fname, encode(sheet, fmt))
-            views[name] = {"file": fname, "n": int(len(frames)), "w": int(frames.shape[2]),
-                           "h": int(frames.shape[1]), "cols": cols}
+            views[name] = {
+                "file": fname,
+                "n": int(len(frames)),
+                "w": int(frames.shape[2]),
+                "h": int(frames.shape[1]),
+                "cols": cols,
+            }
         if views:
             n_frames = max(v["n"] for v in views.values())
             duration = n_steps * summary.step_dt(self.ts) if n_steps else n_frames * summary.DEFAULT_DT_S
-            m.update(views=views, n_frames=n_frames, duration_s=round(duration, 3),
-                     frame_dt_s=round(duration / max(1, n_frames), 4))
+            m.update(
+                views=views,
+                n_frames=n_frames,
+                duration_s=round(duration, 3),
+                frame_dt_s=round(duration / max(1, n_frames), 4),
+            )
         if self.folder is not None:
             atomic_write_bytes(self._dir(i) / "manifest.json", json.dumps(m).encode())
         return m
@@ -343,7 +373,7 @@ class MediaCache:
 
     # ---------------------------------------------------------------- background warming
     def warm(self, order: Iterable[int]) -> None:
-        """Render the given trajectories (then all others) in a daemon thread, so queries show without waiting."""
+        """Render the given trajectories, then all others, in a daemon thread (queries show at once)."""
         first = [int(i) for i in order]
         rest = [i for i in range(self.ts.n) if i not in first]
 

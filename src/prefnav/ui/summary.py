@@ -1,4 +1,4 @@
-"""Plain-language summaries of one trajectory (reached goal, collision, time, mean speed, closest approach)."""
+"""Plain-language trajectory summaries: reached goal, collision, time, mean speed, closest approach."""
 
 from __future__ import annotations
 
@@ -37,8 +37,13 @@ def column(ts: TrajectorySet, names: tuple[str, ...]) -> int | None:
 
 def step_dt(ts: TrajectorySet) -> float:
     """Seconds per step, from the set's meta (top level or its env/town config), else 0.1 s."""
-    for holder in (ts.meta, ts.meta.get("env", {}), ts.meta.get("env_config", {}), ts.meta.get("town", {}),
-                   ts.meta.get("town_config", {})):
+    for holder in (
+        ts.meta,
+        ts.meta.get("env", {}),
+        ts.meta.get("env_config", {}),
+        ts.meta.get("town", {}),
+        ts.meta.get("town_config", {}),
+    ):
         if isinstance(holder, dict):
             for key in ("dt", "dt_s", "step_dt"):
                 v = holder.get(key)
@@ -80,7 +85,11 @@ def _xy(point: Any) -> tuple[float, float] | None:
             if key in point:
                 return _xy(point[key])
         return None
-    if isinstance(point, list | tuple) and len(point) >= 2 and all(isinstance(v, int | float) for v in point[:2]):
+    if (
+        isinstance(point, list | tuple)
+        and len(point) >= 2
+        and all(isinstance(v, int | float) for v in point[:2])
+    ):
         return float(point[0]), float(point[1])
     return None
 

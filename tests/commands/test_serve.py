@@ -1,0 +1,145 @@
+"""`prefnav serve`: arguments, user errors, and a real server process killed and restarted mid-study."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from prefnav import cli
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.trajectory import synthetic_set
+
+
+def make_run(run_dir: Path, n_queries: int = 3) -> Path:
+    cfg = SessionConfig(n_queries=n_queries, n_samples=200, seed=0)
+    PreferenceSession.create(run_dir, synthetic_set(12, 6, np.random.default_rng(1)), cfg)
+    return run_dir
+
+
+def test_parser_knows_serve():
+    args = cli.build_parser().parse_args(["serve", "--session", "x"])
+    assert args.session == "x" and args.host == "127.0.0.1" and args.port == 0 and not args.keep_open
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["serve"])
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--session", "{tmp}/missing"], "no run folder"),
+        (["--session", "{tmp}"], "not a prefnav run folder"),
+        (["--session", "{tmp}", "--port", "70000"], "--port"),
+    ],
+)
+def test_user_errors(tmp_path, capsys, argv, message):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert cli.main(["serve", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+class Server:
+    """`prefnav serve` in a subprocess; reads the printed address."""
+
+    def __init__(self, run_dir: Path, *extra: str):
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "prefnav.cli", "serve", "--session", str(run_dir), *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        self.out: list[str] = []
+        self.err: list[str] = []
+        threading.Thread(target=self._pump, args=(self.proc.stderr, self.err), daemon=True).start()
+        deadline = time.monotonic() + 60
+        self.url = None
+        while self.url is None:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise AssertionError(f"serve exited: {self.proc.wait()} {''.join(self.err)}")
+            self.out.append(line)
+            m = re.search(r"(http://\S+)", line)
+            if m:
+                self.url = m.group(1)
+            assert time.monotonic() < deadline
+        threading.Thread(target=self._pump, args=(self.proc.stdout, self.out), daemon=True).start()
+        self.base = self.url.split("?")[0].rstrip("/")
+        self.token = self.url.split("token=")[1]
+        self.client = httpx.Client(base_url=self.base, timeout=60)
+
+    @staticmethod
+    def _pump(stream, sink: list[str]) -> None:
+        for line in stream:
+            sink.append(line)
+
+    def state(self) -> dict:
+        return self.client.get("/api/state").json()
+
+    def answer(self, qid: int, a: int) -> httpx.Response:
+        return self.client.post(
+            "/api/answer", json={"query_id": qid, "answer": a}, headers={"X-Prefnav-Token": self.token}
+        )
+
+
+def test_killed_server_resumes_with_nothing_lost(tmp_path):
+    run_dir = make_run(tmp_path / "run", n_queries=3)
+    s1 = Server(run_dir)
+    try:
+        assert s1.url.startswith("http://127.0.0.1:") and "0 of 3 answered" in "".join(s1.out)
+        q0 = s1.state()["query"]
+        r = s1.answer(q0["id"], 1)
+        assert r.status_code == 200
+        q1 = r.json()["query"]
+        assert s1.answer(q0["id"], 1).status_code == 409  # replayed
+    finally:
+        s1.proc.send_signal(signal.SIGKILL)
+        s1.proc.wait(10)
+
+    s2 = Server(run_dir, "--host", "0.0.0.0")
+    try:
+        assert any("warning" in line for line in s2.err)
+        assert "1 of 3 answered" in "".join(s2.out)
+        st = s2.state()
+        assert st["n_answered"] == 1 and {k: st["query"][k] for k in "id a b".split()} == {
+            k: q1[k] for k in "id a b".split()
+        }
+        old = httpx.post(
+            f"{s2.base}/api/answer",
+            json={"query_id": q1["id"], "answer": 1},
+            headers={"X-Prefnav-Token": s1.token},
+        )
+        assert old.status_code == 403
+        q2 = s2.answer(q1["id"], -1).json()["query"]
+        assert s2.answer(q2["id"], 1).json()["done"] is True
+        assert s2.proc.wait(30) == 0  # it stops by itself once the study is complete
+    finally:
+        if s2.proc.poll() is None:
+            s2.proc.kill()
+    assert "study complete" in "".join(s2.out)
+    recs = [json.loads(line) for line in (run_dir / "answers.jsonl").read_text().splitlines()]
+    assert [(r["query_id"], r["answer"]) for r in recs] == [(q0["id"], 1), (q1["id"], -1), (q2["id"], 1)]
+    assert json.loads((run_dir / "weights.json").read_text())["n_answers"] == 3
+
+
+def test_port_in_use_is_a_user_error(tmp_path, capsys):
+    import socket
+
+    run_dir = make_run(tmp_path / "run")
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen(1)
+        port = sock.getsockname()[1]
+        assert cli.main(["serve", "--session", str(run_dir), "--port", str(port)]) == 2
+    assert "cannot listen" in capsys.readouterr().err
