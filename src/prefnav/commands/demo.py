@@ -1,0 +1,90 @@
+"""`prefnav demo`: the main job on the embedded town — generate a query-trajectory set, learn reward weights from a
+simulated user (MI + NUTS, 40 queries), train SAC on them briefly, evaluate, and write report.md.
+
+Each stage writes its own sub-folder of the run folder and is skipped when it has finished, so running the same
+command again after an interruption resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+HELP = "the main job: generate trajectories, learn weights (MI + NUTS), train SAC, evaluate, write report.md"
+
+
+@dataclass(frozen=True)
+class DemoPreset:
+    n_trajectories: int
+    queries: int
+    samples: int
+    train_preset: str
+    train_steps: int | None  # None: the train preset's own budget
+    eval_episodes: int
+    videos: int
+    generate_preset: str | None = None
+
+
+PRESETS = {
+    "default": DemoPreset(n_trajectories=50, queries=40, samples=1000, train_preset="cpu", train_steps=None,
+                          eval_episodes=20, videos=2),
+    "smoke": DemoPreset(n_trajectories=10, queries=4, samples=200, train_preset="smoke", train_steps=None,
+                        eval_episodes=2, videos=1, generate_preset="smoke"),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, help="run folder (default runs/demo-TIMESTAMP); an existing one resumes")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-steps", type=int, help="override the SAC training budget (env steps)")
+
+
+def _stage(console, name: str, done: bool) -> bool:
+    console.rule(f"[bold]{name}" + (" (done, skipped)" if done else ""))
+    return not done
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from rich.console import Console
+
+    from prefnav.cli import CliError, main
+
+    preset = PRESETS[args.preset]
+    out: Path = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    console = Console(stderr=True)
+    t0 = time.perf_counter()
+    seed = str(args.seed)
+
+    def call(argv: list[str]) -> None:
+        rc = main(argv)
+        if rc != 0:
+            raise CliError(f"stage `prefnav {' '.join(argv)}` failed with exit code {rc}")
+
+    gen, pref, sac, ev = out / "trajectories", out / "preference", out / "sac", out / "evaluate"
+    if _stage(console, "1/4 generate query trajectories in the town", (gen / "trajectories.npz").is_file()):
+        argv = ["generate", "--out", str(gen), "--n", str(preset.n_trajectories), "--seed", seed]
+        call(argv + (["--preset", preset.generate_preset] if preset.generate_preset else []))
+    if _stage(console, "2/4 learn reward weights (MI + NUTS, simulated user)", (pref / "weights.json").is_file()):
+        resume = (pref / "config.json").is_file()
+        call(["learn", "--trajectories", str(gen), "--out", str(pref), "--queries", str(preset.queries),
+              "--samples", str(preset.samples), "--seed", seed] + (["--resume"] if resume else []))
+    steps = args.train_steps if args.train_steps is not None else preset.train_steps
+    if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
+        resume = (sac / "checkpoints" / "latest.json").is_file()
+        call(["train", "--algo", "sac", "--weights", str(pref / "weights.json"), "--preset", preset.train_preset,
+              "--out", str(sac), "--seed", seed] + (["--steps", str(steps)] if steps else [])
+             + (["--resume"] if resume else []))
+    model = sac / "best_model.zip" if (sac / "best_model.zip").is_file() else sac / "final_model.zip"
+    if _stage(console, "4/4 evaluate", (ev / "evaluation.json").is_file()):
+        call(["evaluate", "--model", str(model), "--episodes", str(preset.eval_episodes), "--videos",
+              str(preset.videos), "--out", str(ev)])
+    from prefnav.report import write_demo_report
+
+    report = write_demo_report(out, wall_s=time.perf_counter() - t0)
+    console.print(f"[bold green]report:[/] {report}")
+    return 0

@@ -1,0 +1,19 @@
+import json
+
+from prefnav.cli import main
+
+
+def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--preset", "smoke", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    for section in ("Query trajectories", "Learned reward weights", "SAC trained", "Evaluation"):
+        assert section in report
+    weights = json.loads((out / "preference" / "weights.json").read_text())
+    assert weights["n_answers"] == 4
+    assert json.loads((out / "evaluate" / "evaluation.json").read_text())["n_episodes"] == 2
+    assert (out / "training.png").is_file()
+    before = (out / "preference" / "answers.jsonl").read_bytes()
+    # a second run resumes: every stage is done, nothing is redone or rewritten
+    assert main(["demo", "--preset", "smoke", "--out", str(out)]) == 0
+    assert (out / "preference" / "answers.jsonl").read_bytes() == before
