@@ -19,8 +19,8 @@ from prefnav.ui import summary
 
 log = logging.getLogger(__name__)
 
-MEDIA_VERSION = 1
-MAX_FRAMES = 60
+MEDIA_VERSION = 2
+MAX_FRAMES = 120  # per view: a 1000-step drive plays at 1.2 frames per simulated second
 SPRITE_COLS = 10
 PATH_VIEW_PX = 240
 
@@ -28,16 +28,14 @@ PATH_VIEW_PX = 240
 Renderer = Callable[[TrajectorySet, int], tuple[np.ndarray | None, np.ndarray | None] | None]
 
 
-def frame_indices(n_steps: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
-    """Evenly strided step indices, first and last included, at most max_frames of them."""
+def frame_indices(n_steps: int, max_frames: int | None = None) -> np.ndarray:
+    """Evenly spaced step indices, first and last included, at most max_frames (MAX_FRAMES) of them."""
+    max_frames = MAX_FRAMES if max_frames is None else max_frames
     if n_steps <= 0:
         return np.zeros(0, dtype=np.int64)
-    stride = max(1, math.ceil(n_steps / max_frames))
-    idx = np.arange(0, n_steps, stride)
-    if idx[-1] != n_steps - 1:
-        idx = np.append(idx[: max_frames - 1], n_steps - 1)
-    return idx
-
+    if n_steps <= max_frames:
+        return np.arange(n_steps)
+    return np.unique(np.round(np.linspace(0, n_steps - 1, max_frames)).astype(np.int64))
 
 def sprite_sheet(frames: np.ndarray, cols: int = SPRITE_COLS) -> tuple[np.ndarray, int]:
     """Tile (n, h, w, 3) frames row-major into one image; returns (image, cols)."""
@@ -78,7 +76,7 @@ def _as_frames(frames: Any) -> np.ndarray | None:
 
 # ----------------------------------------------------------------------------- renderers
 TOWN_KEYS = ("town", "town_config", "town_cfg", "env_config", "env")
-TOPDOWN_PX = 300
+TOPDOWN_PX = 280
 CAMERA_HW = (128, 128)
 
 

@@ -35,18 +35,25 @@ function say(text, kind = "info") {
   if (kind === "info") sayTimer = setTimeout(() => { m.hidden = true; }, 4000);  // errors stay
 }
 
-// ------------------------------------------------------------------ images (sprite sheets), cached by URL
-const images = new Map();
+// ------------------------------------------------------------------ images (sprite sheets), a few kept decoded
+const images = new Map();  // url -> Promise<HTMLImageElement>, most recent last
+const KEEP_IMAGES = 8;     // a sprite sheet decodes to tens of MB: keep the current and the last few only
 function loadImage(url) {
-  if (!images.has(url)) {
-    images.set(url, new Promise((resolve, reject) => {
-      const img = new Image();
-      img.onload = () => resolve(img);
-      img.onerror = () => { images.delete(url); reject(new Error(`could not load ${url}`)); };
-      img.src = url;
-    }));
+  if (images.has(url)) {
+    const p = images.get(url);
+    images.delete(url);
+    images.set(url, p);
+    return p;
   }
-  return images.get(url);
+  const p = new Promise((resolve, reject) => {
+    const img = new Image();
+    img.onload = () => resolve(img);
+    img.onerror = () => { images.delete(url); reject(new Error(`could not load ${url}`)); };
+    img.src = url;
+  });
+  images.set(url, p);
+  while (images.size > KEEP_IMAGES) images.delete(images.keys().next().value);
+  return p;
 }
 
 // ------------------------------------------------------------------ synchronised player
