@@ -80,6 +80,13 @@ def test_padding_does_not_change_the_posterior():
     np.testing.assert_allclose(a, b, atol=1e-6)
 
 
+def test_nuts_any_sample_count():
+    data = _problem(4, 8)
+    cfg = belief.BeliefConfig(n_samples=301, n_chains=8)
+    state = belief.update(belief.init(data.d, jax.random.key(0), cfg), data, jax.random.key(1), cfg)
+    assert state.samples.shape == (301, data.d)
+
+
 def test_capacity_doubles():
     assert belief.capacity_for(1) == 64 and belief.capacity_for(64) == 64
     assert belief.capacity_for(65) == 128 and belief.capacity_for(200) == 256
@@ -88,7 +95,7 @@ def test_capacity_doubles():
 def test_config_validation():
     with pytest.raises(ValueError, match="unknown belief"):
         belief.BeliefConfig(method="gibbs")
-    with pytest.raises(ValueError, match="multiple"):
-        belief.BeliefConfig(n_samples=1001)
+    with pytest.raises(ValueError, match="n_samples"):
+        belief.BeliefConfig(n_samples=0)
     with pytest.raises(ValueError, match="beta"):
         belief.BeliefConfig(beta=0)

@@ -77,8 +77,8 @@ class BeliefConfig:
     delta: float = 0.0  # weak-comparison threshold; 0 = strict answers only
     n_samples: int = 1000
     # NUTS
-    n_chains: int = 4
-    n_burnin: int = 60  # per chain, after the warm start
+    n_chains: int = 8
+    n_burnin: int = 25  # per chain, after the warm start
     target_accept: float = 0.8
     max_doublings: int = 6
     rhat_max: float = 1.05
@@ -102,8 +102,6 @@ class BeliefConfig:
         for name in ("n_samples", "n_chains", "mh_samples", "mh_thin", "ref_proposals", "max_doublings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1")
-        if self.n_samples % self.n_chains:
-            raise ValueError(f"n_samples ({self.n_samples}) must be a multiple of n_chains ({self.n_chains})")
         if not 0 < self.target_accept < 1:
             raise ValueError("target_accept must be in (0, 1)")
 

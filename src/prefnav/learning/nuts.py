@@ -108,7 +108,7 @@ def _bad(ess: float, rhat: float, ndiv: int, n_total: int, config: BeliefConfig)
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     d = data.d
-    n_draws = config.n_samples // config.n_chains
+    n_draws = -(-config.n_samples // config.n_chains)  # per chain; the total is cut to n_samples
     positions = np.asarray(state.positions, np.float32)
     if positions.shape[0] != config.n_chains:  # e.g. a state from another sampler: spread chains over samples
         idx = np.linspace(0, len(state.z) - 1, config.n_chains).astype(int)
@@ -126,7 +126,7 @@ def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: Bel
                            n_adapt=config.fallback_steps, **static)
         z, last, log_eps, inv_mass, ess2, rhat, ndiv, macc, ngrad2 = jax.device_get(out)
         ess, ngrad = ess2, ngrad + ngrad2
-    z = np.asarray(z, np.float64).reshape(-1, d)  # (n_draws * C, d), draw-major
+    z = np.asarray(z, np.float64).reshape(-1, d)[: config.n_samples]  # draw-major: chains stay balanced
     return BeliefState(
         samples=z / np.linalg.norm(z, axis=1, keepdims=True),
         z=z,

@@ -34,32 +34,43 @@ def pair_differences(phi_scaled: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return np.asarray(phi_scaled[pairs[:, 0]] - phi_scaled[pairs[:, 1]], np.float32)
 
 
-def _outcome_probs(w, x, beta: float, delta: float):
-    """(M, Q, K) answer probabilities and their logs; K = 2 for strict answers, 3 with weak ones."""
-    r = beta * (w @ x.T)
+def _binary(r):
+    """p = σ(r), log p, log q for q = 1 − p, with one exp and one log1p per element: e = exp(−|r|)."""
+    e = jnp.exp(-jnp.abs(r))
+    lp = jnp.minimum(r, 0.0) - jnp.log1p(e)
+    p = jnp.where(r >= 0, 1.0, e) / (1.0 + e)
+    return p, lp, lp - r  # log q = log p − r
+
+
+def _entropy_terms(w, x, beta: float, delta: float):
+    """(H of the mean prediction, mean over samples of H of each sample's prediction), both (Q,) in nats."""
+    r = beta * (w @ x.T)  # (M, Q)
     if delta == 0.0:
-        lp = jax.nn.log_sigmoid(r)
-        logs = jnp.stack([lp, lp - r], axis=-1)  # log q = log p − r
-    else:
-        logs = answer_logprobs(r, delta)
-    return jnp.exp(logs), logs
+        p, lp, lq = _binary(r)
+        h_user = -jnp.mean(p * lp + (1.0 - p) * lq, axis=0)
+        pbar = jnp.mean(p, axis=0)
+        qbar = 1.0 - pbar
+        h_pred = -(pbar * jnp.log(pbar) + qbar * jnp.log(qbar))
+        return h_pred, h_user, jnp.stack([pbar, qbar], axis=-1)
+    logs = answer_logprobs(r, delta)  # (M, Q, 3)
+    p = jnp.exp(logs)
+    pbar = jnp.mean(p, axis=0)
+    h_pred = -jnp.sum(jnp.where(pbar > 0, pbar * jnp.log(pbar), 0.0), axis=-1)
+    h_user = -jnp.mean(jnp.sum(jnp.where(p > 0, p * logs, 0.0), axis=-1), axis=0)
+    return h_pred, h_user, pbar
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta"))
 def mutual_information(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
     """MI in bits for every query: w (M, d) float32 samples, x (Q, d) differences → (Q,)."""
-    p, logp = _outcome_probs(w, x, beta, delta)
-    pbar = jnp.mean(p, axis=0)  # (Q, K)
-    h_pred = -jnp.sum(jnp.where(pbar > 0, pbar * jnp.log(pbar), 0.0), axis=-1)
-    h_user = -jnp.mean(jnp.sum(jnp.where(p > 0, p * logp, 0.0), axis=-1), axis=0)
+    h_pred, h_user, _ = _entropy_terms(w, x, beta, delta)
     return (h_pred - h_user) / _LOG2
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta"))
 def volume_removal(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
     """Negative expected remaining volume Σ_r (mean_m P_r)² (higher = removes more volume)."""
-    p, _ = _outcome_probs(w, x, beta, delta)
-    pbar = jnp.mean(p, axis=0)
+    _, _, pbar = _entropy_terms(w, x, beta, delta)
     return -jnp.sum(pbar**2, axis=-1)
 
 
