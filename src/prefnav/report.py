@@ -117,7 +117,8 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
     ev = _json(out / "evaluate" / "evaluation.json")
     lines += ["## 4. Evaluation on fixed seeded start/goal pairs", ""]
     if ev:
-        lines += ["| episodes | mean_length | mean_reward | success_rate | response_time (ms) |", "|---|---|---|---|---|",
+        lines += ["| episodes | mean_length | mean_reward | success_rate | response_time (ms) |",
+                  "|---|---|---|---|---|",
                   f"| {ev['n_episodes']} | {ev['mean_length']:.1f} | {ev['mean_reward']:.3f} | "
                   f"{ev['success_rate']:.3f} | {1e3 * ev['response_time']:.3f} |", ""]
         for v in ev.get("videos", []):
