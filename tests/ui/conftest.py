@@ -12,8 +12,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 @pytest.fixture(scope="session")
 def town_trajset():
+    """Ten trajectories from the real generator (modular, special and random policies) in the town."""
     pytest.importorskip("cv2")
-    pytest.importorskip("gymnasium")
-    from ui_sets import town_set
-
-    return town_set(10, 150)
+    generation = pytest.importorskip("prefnav.generation")
+    return generation.generate_set(generation.GenerationConfig(n=10, town={"max_steps": 200}), seed=1)

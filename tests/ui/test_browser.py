@@ -286,6 +286,7 @@ def test_round_trip_median(browser, new_study):
             page.keyboard.press("a" if k % 3 else "b")
             wait_answered(page, k + 1)
         timings = page.evaluate("window.prefnav.timings")
+        split = page.evaluate("window.prefnav.breakdown")
         page.close()
     assert len(timings) == 10
     median = statistics.median(timings)
@@ -295,12 +296,15 @@ def test_round_trip_median(browser, new_study):
         "min_ms": round(min(timings), 1),
         "max_ms": round(max(timings), 1),
         "timings_ms": [round(t, 1) for t in timings],
+        "median_server_ms": round(statistics.median(b["server_ms"] for b in split), 1),
+        "median_display_ms": round(statistics.median(b["display_ms"] for b in split), 1),
     }
     ARTIFACTS.mkdir(exist_ok=True)
     (ARTIFACTS / "roundtrip.json").write_text(json.dumps(report, indent=2) + "\n")
     print(
         f"\nanswer-to-next-query round trip (browser, headless Chromium): median {median:.0f} ms "
-        f"over {len(timings)} answers (min {min(timings):.0f}, max {max(timings):.0f})"
+        f"over {len(timings)} answers (min {min(timings):.0f}, max {max(timings):.0f}; median request "
+        f"{report['median_server_ms']:.0f} ms, images + paint {report['median_display_ms']:.0f} ms)"
     )
     logged = [json.loads(line) for line in (run_dir / "ui_timings.jsonl").read_text().splitlines()]
     assert (

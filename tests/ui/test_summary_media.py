@@ -23,11 +23,9 @@ def decode(data_or_path) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def generated():
-    """A small set from the real generator (its meta names the town, start and goal spawn indices)."""
-    pytest.importorskip("cv2")
-    generation = pytest.importorskip("prefnav.generation")
-    return generation.generate_set(generation.GenerationConfig(n=6, town={"max_steps": 120}), seed=3)
+def generated(town_trajset):
+    """The real generator's set (its meta names the town, start and goal spawn indices)."""
+    return town_trajset
 
 
 def test_frame_indices():
@@ -81,8 +79,9 @@ def test_town_media_rendered_once_and_read_back(generated, tmp_path):
     cache = MediaCache(generated, tmp_path, counting)
     m = cache.manifest(0)
     assert set(m["views"]) == {"topdown", "camera"}
-    n = min(generated.length(0), media.MAX_FRAMES)
-    assert m["n_frames"] == n and m["duration_s"] == pytest.approx(generated.length(0) * 0.1)
+    n = min(generated.length(0), media.TOPDOWN_MAX_FRAMES)
+    assert m["views"]["camera"]["n"] == min(generated.length(0), media.MAX_FRAMES)
+    assert m["duration_s"] == pytest.approx(generated.length(0) * 0.1)
     top = decode(cache.file(0, "topdown.png"))
     v = m["views"]["topdown"]
     assert top.shape[1] == v["cols"] * v["w"] and top.shape[0] == -(-n // v["cols"]) * v["h"]
@@ -108,6 +107,8 @@ def test_resimulated_frames_when_only_actions_are_stored(generated):
                          actions=ts.actions, meta={k: v for k, v in ts.meta.items() if k != "state_names"})
     top, cam = media.DefaultRenderer(bare)(bare, 1)
     assert len(top) == len(cam) == min(ts.length(1) + 1, media.MAX_FRAMES)  # frame 0 is the start pose
+    m = MediaCache(bare, None).manifest(1)
+    assert m["views"]["topdown"]["n"] == min(ts.length(1) + 1, media.TOPDOWN_MAX_FRAMES)
 
 
 def test_bare_paths_and_features_only(tmp_path):

@@ -19,8 +19,9 @@ from prefnav.ui import summary
 
 log = logging.getLogger(__name__)
 
-MEDIA_VERSION = 2
-MAX_FRAMES = 120  # per view: a 1000-step drive plays at 1.2 frames per simulated second
+MEDIA_VERSION = 3
+MAX_FRAMES = 120  # camera frames per drive: a 1000-step drive plays at 1.2 frames per simulated second
+TOPDOWN_MAX_FRAMES = 60  # the top-down view changes slowly and its sheet is the big one to decode
 SPRITE_COLS = 10
 PATH_VIEW_PX = 240
 
@@ -339,8 +340,9 @@ class MediaCache:
             frames = _as_frames(frames)
             if frames is None:
                 continue
-            if len(frames) > MAX_FRAMES:  # a renderer gave one frame per step: subsample like the path
-                frames = frames[frame_indices(len(frames))]
+            limit = TOPDOWN_MAX_FRAMES if name == "topdown" else MAX_FRAMES
+            if len(frames) > limit:
+                frames = frames[frame_indices(len(frames), limit)]
             sheet, cols = sprite_sheet(frames)
             self._put(i, fname, encode(sheet, fmt))
             views[name] = {

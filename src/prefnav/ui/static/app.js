@@ -8,6 +8,7 @@ const prefnav = (window.prefnav = {
   state: null,      // the last /api/state the page shows
   busy: false,      // a request is in flight: answers and undo are ignored
   timings: [],      // answer-to-next-query round trips, ms (click -> new query painted)
+  breakdown: [],    // the same split: request + response (server_ms), images + paint (display_ms)
   shownAt: 0,       // performance.now() when the current query was painted
   ready: false,     // true once a state is displayed (tests wait on it)
 });
@@ -118,7 +119,10 @@ function fillSummary(article, traj) {
   const s = traj.summary;  // the policy kind is not shown: it could sway the answer
   const ul = $(".summary", article);
   ul.replaceChildren();
+  const outcome = { success: "reached the goal", collision: "collided", long_time: "ran out of time",
+    timeout: "stood still too long" }[s.outcome] || "—";
   const facts = [
+    ["Ending", outcome, s.outcome === "success" ? "good" : "bad"],
     ["Reached goal", s.reached_goal === null ? "—" : (s.reached_goal ? "yes" : "no"), s.reached_goal ? "good" : "bad"],
     ["Collision", s.collision === null ? "—" : (s.collision ? "yes" : "no"), s.collision ? "bad" : "good"],
     ["Time", s.time_s === null ? "—" : `${fmt(s.time_s)} s`, ""],
@@ -160,7 +164,11 @@ async function showQuery(q) {
   }
   // Both drives' frames must be loaded before the query is shown, so that they start in sync.
   await Promise.all(panels.flatMap((p) => Object.entries(p.media.views || {}).map(async ([name, v]) => {
-    try { p.images[name] = await loadImage(v.url); } catch (e) { console.warn(e.message); }
+    try {
+      const img = await loadImage(v.url);
+      if (img.decode) await img.decode();  // decode off the main thread before the first draw
+      p.images[name] = img;
+    } catch (e) { console.warn(e.message); }
   })));
   player.panels = panels;
   for (const p of panels) drawPanel(p, 0);
@@ -178,6 +186,7 @@ function showProgress(st) {
 function drawChart(svg, est, nAnswered) {
   svg.replaceChildren();
   $("#chart-empty").hidden = Boolean(est && nAnswered > 0);
+  svg.style.display = est && nAnswered > 0 ? "" : "none";
   if (!est || nAnswered === 0) return;  // before any answer the mean direction is noise: show nothing
   const ns = "http://www.w3.org/2000/svg";
   const rowH = 26, labelW = 110, width = 580, plotW = width - labelW - 110, top = 18;
@@ -295,6 +304,7 @@ async function answer(value) {
   setBusy(true);
   try {
     const r = await api("api/answer", { query_id: qid, answer: value });
+    const tServer = performance.now();
     if (!r.ok) {
       say(r.data.detail, "error");
       if (r.status === 409) await refresh();
@@ -303,6 +313,7 @@ async function answer(value) {
     await render(r.data);
     const ms = performance.now() - t0;
     prefnav.timings.push(ms);
+    prefnav.breakdown.push({ server_ms: tServer - t0, display_ms: performance.now() - tServer });
     console.log(`prefnav: query ${qid} answered; next query shown after ${ms.toFixed(1)} ms`);
     const choice = value === 1 ? "A" : value === -1 ? "B" : "about the same";
     say(`Recorded “${choice}” for query ${st.n_answered + 1}. Press U to undo.`, "info");
