@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import fnmatch
 import math
 import threading
@@ -89,6 +90,18 @@ class VehicleControl:
                  reverse: bool = False, manual_gear_shift: bool = False, gear: int = 0) -> None:
         self.throttle, self.steer, self.brake = float(throttle), float(steer), float(brake)
         self.hand_brake, self.reverse, self.manual_gear_shift, self.gear = hand_brake, reverse, manual_gear_shift, gear
+
+
+class WheelPhysicsControl:
+    def __init__(self, max_steer_angle: float = 70.0, position: Vector3D | None = None) -> None:
+        self.max_steer_angle = float(max_steer_angle)
+        self.position = position if position is not None else Vector3D()
+
+
+class VehiclePhysicsControl:
+    def __init__(self, wheels: list[WheelPhysicsControl] | None = None, mass: float = 1845.0) -> None:
+        self.wheels = list(wheels or [])
+        self.mass = mass
 
 
 class WorldSettings:
@@ -197,13 +210,180 @@ class BlueprintLibrary:
 
 # --- the server ------------------------------------------------------------------------------------------------------
 
-def default_spawn_points() -> list[Transform]:
-    """A 4×3 grid of points 40 m apart with varied headings (z 0.6 m above the road, like CARLA's)."""
-    pts = []
-    for i in range(4):
-        for j in range(3):
-            pts.append(Transform(Location(40.0 * i, 40.0 * j, 0.6), Rotation(yaw=90.0 * ((i + j) % 4))))
-    return pts
+class LaneType:
+    """The subset of carla.LaneType used here (a flag enum in CARLA)."""
+
+    NONE = 1
+    Driving = 2
+    Any = -2
+
+
+class _Lane:
+    """One lane of one road (a single lane section) as a polyline in driving direction, CARLA coordinates."""
+
+    def __init__(self, road_id: int, lane_id: int, pts: list[tuple[float, float]], junction_id: int = -1,
+                 width_m: float = 3.5) -> None:
+        self.road_id, self.lane_id, self.junction_id, self.width_m = road_id, lane_id, junction_id, width_m
+        self.pts = pts
+        self.cum = [0.0]
+        for (ax, ay), (bx, by) in zip(pts, pts[1:], strict=False):
+            self.cum.append(self.cum[-1] + math.hypot(bx - ax, by - ay))
+        self.length = self.cum[-1]
+        self.successors: list[_Lane] = []
+
+    def pose(self, u: float) -> tuple[float, float, float]:
+        """(x, y, yaw_deg) at driven distance u along the lane."""
+        u = min(max(u, 0.0), self.length)
+        k = max(0, min(bisect.bisect_right(self.cum, u) - 1, len(self.pts) - 2))
+        (ax, ay), (bx, by) = self.pts[k], self.pts[k + 1]
+        seg = self.cum[k + 1] - self.cum[k]
+        t = 0.0 if seg <= 0 else (u - self.cum[k]) / seg
+        return ax + t * (bx - ax), ay + t * (by - ay), math.degrees(math.atan2(by - ay, bx - ax))
+
+    def s_of(self, u: float) -> float:
+        """OpenDRIVE s: along the road's reference line, so it decreases while driving a positive (left) lane."""
+        return self.length - u if self.lane_id > 0 else u
+
+
+class Waypoint:
+    """A point on a lane centre (carla.Waypoint): road/section/lane ids, s, transform, next/previous."""
+
+    def __init__(self, lane: _Lane, u: float) -> None:
+        self._lane, self._u = lane, min(max(u, 0.0), lane.length)
+        x, y, yaw = lane.pose(self._u)
+        self.transform = Transform(Location(x, y, 0.0), Rotation(yaw=yaw))
+        self.road_id, self.section_id, self.lane_id = lane.road_id, 0, lane.lane_id
+        self.s = lane.s_of(self._u)
+        self.junction_id = lane.junction_id
+        self.is_junction = lane.junction_id >= 0
+        self.lane_width = lane.width_m
+        self.lane_type = LaneType.Driving
+        self.id = hash((self.road_id, self.section_id, self.lane_id, round(self.s, 3))) & 0xFFFFFFFFFFFF
+
+    def next(self, distance: float) -> list[Waypoint]:
+        """Waypoints about `distance` ahead, one per branch; empty where the lane ends without a successor."""
+        if not distance > 0:
+            raise RuntimeError("distance must be positive")
+        return _advance(self._lane, self._u + distance)
+
+    def previous(self, distance: float) -> list[Waypoint]:
+        if not distance > 0:
+            raise RuntimeError("distance must be positive")
+        return _retreat(self._lane, self._u - distance)
+
+    def next_until_lane_end(self, distance: float) -> list[Waypoint]:
+        out, u = [], self._u + distance
+        while u < self._lane.length:
+            out.append(Waypoint(self._lane, u))
+            u += distance
+        out.append(Waypoint(self._lane, self._lane.length))
+        return out
+
+    def __repr__(self) -> str:
+        return f"Waypoint(road_id={self.road_id}, lane_id={self.lane_id}, s={self.s:.2f})"
+
+
+def _advance(lane: _Lane, u: float, depth: int = 0) -> list[Waypoint]:
+    if u <= lane.length or depth > 20:
+        return [Waypoint(lane, u)]
+    return [w for nxt in lane.successors for w in _advance(nxt, u - lane.length, depth + 1)]
+
+
+def _retreat(lane: _Lane, u: float, depth: int = 0) -> list[Waypoint]:
+    if u >= 0 or depth > 20:
+        return [Waypoint(lane, u)]
+    preds = [ln for ln in SERVER.road_map.lanes if lane in ln.successors]
+    return [w for p in preds for w in _retreat(p, p.length + u, depth + 1)]
+
+
+class RoadMap:
+    """A grid town of two-lane roads (right-hand traffic) meeting at junctions of connecting lanes (no U-turns).
+
+    Junction nodes lie at (i, j)·block_m; each road runs between two neighbouring nodes, starting and ending
+    junction_m from their centres. Lane −1 drives along the road's reference line, lane +1 against it (as in
+    OpenDRIVE); every connecting lane inside a junction is its own road with is_junction True.
+    """
+
+    def __init__(self, nx: int = 3, ny: int = 3, block_m: float = 60.0, junction_m: float = 10.0,
+                 lane_width_m: float = 3.5) -> None:
+        self.lanes: list[_Lane] = []
+        self.road_lanes: list[tuple[_Lane, _Lane]] = []
+        road_id = 0
+        ends: dict[tuple[int, int], tuple[list[_Lane], list[_Lane]]] = {}  # node -> (lanes in, lanes out)
+        half = lane_width_m / 2
+        for i in range(nx):
+            for j in range(ny):
+                for di, dj in ((1, 0), (0, 1)):
+                    if i + di >= nx or j + dj >= ny:
+                        continue
+                    ux, uy = float(di), float(dj)
+                    rx, ry = -uy, ux  # CARLA's right of the reference direction
+                    ax, ay = i * block_m + junction_m * ux, j * block_m + junction_m * uy
+                    bx, by = (i + di) * block_m - junction_m * ux, (j + dj) * block_m - junction_m * uy
+                    fwd = _Lane(road_id, -1, _line(ax + half * rx, ay + half * ry, bx + half * rx, by + half * ry))
+                    back = _Lane(road_id, 1, _line(bx - half * rx, by - half * ry, ax - half * rx, ay - half * ry))
+                    road_id += 1
+                    self.lanes += [fwd, back]
+                    self.road_lanes.append((fwd, back))
+                    for node, lane_in, lane_out in (((i + di, j + dj), fwd, back), ((i, j), back, fwd)):
+                        ins, outs = ends.setdefault(node, ([], []))
+                        ins.append(lane_in)
+                        outs.append(lane_out)
+        for (i, j), (ins, outs) in sorted(ends.items()):
+            junction_id = 1000 + i * ny + j
+            for lane_in in ins:
+                for lane_out in outs:
+                    if lane_out.road_id == lane_in.road_id:
+                        continue  # no U-turns
+                    conn = _Lane(road_id, -1, _connector(lane_in, lane_out), junction_id=junction_id)
+                    road_id += 1
+                    conn.successors = [lane_out]
+                    lane_in.successors.append(conn)
+                    self.lanes.append(conn)
+
+    def spawn_points(self) -> list[Transform]:
+        """Mid-road on every lane, 0.6 m above the road (CARLA's spawn points are lifted the same way)."""
+        out = []
+        for fwd, back in self.road_lanes:
+            for lane in (fwd, back):
+                x, y, yaw = lane.pose(lane.length / 2)
+                out.append(Transform(Location(x, y, 0.6), Rotation(yaw=yaw)))
+        return out
+
+    def nearest(self, x: float, y: float) -> tuple[_Lane, float, float]:
+        """(lane, u, distance) of the lane-centre point nearest to (x, y) (projected onto the polylines)."""
+        best = (self.lanes[0], 0.0, math.inf)
+        for lane in self.lanes:
+            for k, ((ax, ay), (bx, by)) in enumerate(zip(lane.pts, lane.pts[1:], strict=False)):
+                dx, dy = bx - ax, by - ay
+                n2 = dx * dx + dy * dy
+                t = 0.0 if n2 == 0 else min(max(((x - ax) * dx + (y - ay) * dy) / n2, 0.0), 1.0)
+                d = math.hypot(ax + t * dx - x, ay + t * dy - y)
+                if d < best[2] - 1e-9:
+                    best = (lane, lane.cum[k] + t * (lane.cum[k + 1] - lane.cum[k]), d)
+        return best
+
+
+def _line(ax: float, ay: float, bx: float, by: float, step_m: float = 5.0) -> list[tuple[float, float]]:
+    n = max(1, int(math.ceil(math.hypot(bx - ax, by - ay) / step_m)))
+    return [(ax + (bx - ax) * k / n, ay + (by - ay) * k / n) for k in range(n + 1)]
+
+
+def _connector(lane_in: _Lane, lane_out: _Lane, n: int = 24) -> list[tuple[float, float]]:
+    """A straight line or a quadratic Bezier turn from lane_in's end to lane_out's start."""
+    (ax, ay), (px, py) = lane_in.pts[-1], lane_in.pts[-2]
+    (bx, by), (qx, qy) = lane_out.pts[0], lane_out.pts[1]
+    dax, day = ax - px, ay - py
+    dbx, dby = qx - bx, qy - by
+    na, nb = math.hypot(dax, day), math.hypot(dbx, dby)
+    dax, day, dbx, dby = dax / na, day / na, dbx / nb, dby / nb
+    cross = dax * dby - day * dbx
+    if abs(cross) < 1e-6:
+        return _line(ax, ay, bx, by, step_m=1.0)
+    t = ((bx - ax) * dby - (by - ay) * dbx) / cross  # a + t·da meets b + s·db
+    cx, cy = ax + t * dax, ay + t * day
+    return [((1 - k / n) ** 2 * ax + 2 * (1 - k / n) * (k / n) * cx + (k / n) ** 2 * bx,
+             (1 - k / n) ** 2 * ay + 2 * (1 - k / n) * (k / n) * cy + (k / n) ** 2 * by) for k in range(n + 1)]
 
 
 @dataclass
@@ -216,7 +396,8 @@ class FakeServer:
     client_version: str = "0.9.16"
     map_name: str = "Carla/Maps/Town10HD_Opt"
     available_maps: tuple[str, ...] = DEFAULT_MAPS
-    spawn_points: list[Transform] = field(default_factory=default_spawn_points)
+    road_map: RoadMap = field(default_factory=lambda: RoadMap())
+    spawn_points: list[Transform] | None = None  # None: two per road (one per lane, mid-road) of road_map
     # injections
     fail_spawns: int = 0                     # the next k try_spawn_actor calls for vehicles return None
     fail_sensor_spawn: bool = False          # spawn_actor for sensors raises RuntimeError
@@ -239,6 +420,10 @@ class FakeServer:
     load_log: list[str] = field(default_factory=list)
     destroyed_ids: list[int] = field(default_factory=list)
     threads: list[threading.Thread] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.spawn_points is None:
+            self.spawn_points = self.road_map.spawn_points()
 
     def disconnect(self) -> None:
         self.connected = False
@@ -360,6 +545,18 @@ class Vehicle(Actor):
     def get_control(self) -> VehicleControl:
         return self._control
 
+    def get_physics_control(self) -> VehiclePhysicsControl:
+        """Four wheels (front ones steering MAX_STEER_RAD); positions in world centimetres as in CARLA 0.9."""
+        self._server.check()
+        t = self._transform
+        wheels = []
+        for fwd_m, steer in ((WHEELBASE_M / 2, math.degrees(MAX_STEER_RAD)), (-WHEELBASE_M / 2, 0.0)):
+            for side_m in (-0.8, 0.8):
+                loc = t.transform(Location(fwd_m, side_m, 0.3))
+                wheels.append(WheelPhysicsControl(max_steer_angle=steer,
+                                                  position=Vector3D(loc.x * 100, loc.y * 100, loc.z * 100)))
+        return VehiclePhysicsControl(wheels=wheels)
+
     def _integrate(self, dt: float) -> None:
         """Kinematic bicycle; positive steer turns right (yaw increases) as in CARLA."""
         c = self._control
@@ -461,6 +658,39 @@ class Map:
         return [Transform(Location(t.location.x, t.location.y, t.location.z),
                           Rotation(t.rotation.pitch, t.rotation.yaw, t.rotation.roll))
                 for t in self._server.spawn_points]
+
+    def get_topology(self) -> list[tuple[Waypoint, Waypoint]]:
+        """(lane entry, successor lane entry) for every lane and successor, as carla.Map.get_topology."""
+        self._server.check()
+        out = []
+        for lane in self._server.road_map.lanes:
+            for nxt in lane.successors:
+                out.append((Waypoint(lane, 0.0), Waypoint(nxt, 0.0)))
+            if not lane.successors:
+                out.append((Waypoint(lane, 0.0), Waypoint(lane, lane.length)))
+        return out
+
+    def get_waypoint(self, location: Location, project_to_road: bool = True,
+                     lane_type: int = LaneType.Driving) -> Waypoint | None:
+        """The nearest lane-centre waypoint; without projection None unless the location is on that lane."""
+        self._server.check()
+        lane, u, d = self._server.road_map.nearest(location.x, location.y)
+        if not project_to_road and d > lane.width_m / 2:
+            return None
+        return Waypoint(lane, u)
+
+    def generate_waypoints(self, distance: float) -> list[Waypoint]:
+        self._server.check()
+        return [w for lane in self._server.road_map.lanes for w in [Waypoint(lane, 0.0)]
+                + lane_waypoints(lane, distance)]
+
+
+def lane_waypoints(lane: _Lane, distance: float) -> list[Waypoint]:
+    out, u = [], distance
+    while u < lane.length:
+        out.append(Waypoint(lane, u))
+        u += distance
+    return out
 
 
 class WorldSnapshot:

@@ -1,5 +1,8 @@
 """The conventional modular driver: route search on the road graph (Dijkstra, no U-turns), a lane-centre path
-with smoothed junction turns, pure-pursuit steering and PID speed control near 35 km/h."""
+with smoothed junction turns, pure-pursuit steering and PID speed control near 35 km/h.
+
+The route source depends on the env: the town's road graph (TownEnv, `env.town`) or the CARLA map's lane
+topology (CarlaEnv, prefnav.sim.carla_route); PathFollower, the controller, is the same for both."""
 
 from __future__ import annotations
 
@@ -231,6 +234,37 @@ class PathFollower:
         return np.array([steer, max(-1.0, min(1.0, u))], dtype=np.float32)
 
 
+def is_town(env) -> bool:
+    """True for the embedded town (its road graph is `env.town`), False for a CARLA env."""
+    return getattr(env, "town", None) is not None
+
+
+def goal_arc_length_m(path: np.ndarray, goal_xy) -> float:
+    """Arc length along `path` of its point nearest to the goal."""
+    d = np.linalg.norm(path - np.asarray(goal_xy, dtype=np.float64)[:2], axis=1)
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    return float(s[int(np.argmin(d))])
+
+
+def extend_straight(path: np.ndarray, extend_m: float = 15.0) -> np.ndarray:
+    """Append 1 m steps along the last segment (room for the lookahead past the goal)."""
+    d = path[-1] - path[-2]
+    d = d / (np.linalg.norm(d) + 1e-12)
+    return np.vstack([path, path[-1] + np.arange(1, int(extend_m) + 1)[:, None] * d])
+
+
+def vehicle_geometry(env) -> tuple[float, float, float]:
+    """(wheelbase_m, max_steer_rad, dt_s) of the env's car."""
+    if is_town(env):
+        vp = env.vehicle
+        return vp.wheelbase_m, vp.max_steer_rad, vp.dt_s
+    from prefnav.sim.carla_route import env_vehicle_geometry
+
+    g = env_vehicle_geometry(env)
+    return g.wheelbase_m, g.max_steer_rad, g.dt_s
+
+
 class ModularDriver:
     """Plans the shortest no-U-turn route to the goal and follows it (kind "modular")."""
 
@@ -241,18 +275,20 @@ class ModularDriver:
         self.follower: PathFollower | None = None
 
     def plan(self, env) -> tuple[np.ndarray, float | None]:
+        if not is_town(env):
+            from prefnav.sim.carla_route import plan_route
+
+            path = extend_straight(plan_route(env))
+            return path, goal_arc_length_m(path, env.goal_xy)
         town = env.town
         seq = route_edges(town, env.start_index, env.goal_index)
         path = lane_path(town, env.start_index, seq, env.goal_index)
-        d = np.linalg.norm(path - town.spawn[env.goal_index, :2], axis=1)
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        return path, float(s[int(np.argmin(d))])
+        return path, goal_arc_length_m(path, town.spawn[env.goal_index, :2])
 
     def reset(self, env) -> None:
         path, goal_s = self.plan(env)
-        vp = env.vehicle
-        self.follower = PathFollower(path, vp.wheelbase_m, vp.max_steer_rad, vp.dt_s, self.params, goal_s)
+        wheelbase_m, max_steer_rad, dt_s = vehicle_geometry(env)
+        self.follower = PathFollower(path, wheelbase_m, max_steer_rad, dt_s, self.params, goal_s)
 
     def act(self, obs, env) -> np.ndarray:
         x, y, yaw, v = env.car_state

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prefnav.policies.modular import DriverParams, ModularDriver, lane_path
+from prefnav.policies.modular import DriverParams, ModularDriver, extend_straight, is_town, lane_path
 
 
 class UniformRandom:
@@ -95,6 +95,12 @@ class RandomRoute(ModularDriver):
         super().__init__(rng)
 
     def plan(self, env):
+        if not is_town(env):  # CARLA: a random walk over the map's lane graph, 40 lanes
+            from prefnav.sim.carla_route import random_route
+
+            path = extend_straight(random_route(env, self.rng, n_lanes=40))
+            self.params = DriverParams(target_speed_kmh=float(self.rng.uniform(20.0, 45.0)))
+            return path, None
         town = env.town
         e, f = int(town.spawn_edge[env.start_index]), bool(town.spawn_forward[env.start_index])
         seq = [(e, f)]

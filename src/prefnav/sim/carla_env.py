@@ -195,8 +195,17 @@ class CarlaEnv(gym.Env):
         self.goal_xy = (0.0, 0.0)
         self.frame = -1
         self.path: list[tuple[float, float]] = []
+        self.map_cache: dict[str, Any] = {}  # per-connection map data for policies (e.g. the road graph)
+        self.dt_s = FIXED_DELTA_S
         self._reset_counters()
         self._done = True
+
+    @property
+    def carla_map(self) -> Any:
+        """The connected server's carla.Map (privileged state for query-generating policies)."""
+        if self.session is None or self.session.map is None:
+            raise RuntimeError("the env is not connected; call reset() first")
+        return self.session.map
 
     @property
     def car_state(self) -> tuple[float, float, float, float]:
@@ -217,6 +226,7 @@ class CarlaEnv(gym.Env):
             session = CarlaSession(self.config.session_spec())
             session.connect()
             self.session = session
+            self.map_cache = {}
             self._finalizer = weakref.finalize(self, session.close)  # restores the server if close() is forgotten
             xy = np.array([pose_rh(t)[:2] for t in session.spawn_points], dtype=np.float64)
             d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])

@@ -100,6 +100,7 @@ class CarlaSession:
         self.camera: Any = None
         self.collision_sensor: Any = None
         self.spawn_points: list[Any] = []
+        self.map: Any = None
         self._images: queue.Queue = queue.Queue()
         self._collisions: queue.Queue = queue.Queue()
         self._pending_images: dict[int, Any] = {}
@@ -142,7 +143,8 @@ class CarlaSession:
                 settings.synchronous_mode = True
                 settings.fixed_delta_seconds = FIXED_DELTA_S
                 self.world.apply_settings(settings)
-                self.spawn_points = list(self.world.get_map().get_spawn_points())
+                self.map = self.world.get_map()
+                self.spawn_points = list(self.map.get_spawn_points())
             if len(self.spawn_points) < 2:
                 raise CarlaSpawnError(f"map {self.spec.town} has {len(self.spawn_points)} spawn points, need 2")
         except BaseException:
