@@ -1,4 +1,5 @@
-"""Collect a query-trajectory set in the town: modular, special and random policies over random start/goal pairs."""
+"""Collect a query-trajectory set in the town or on a CARLA server: modular, special and random policies over
+random start/goal pairs."""
 
 from __future__ import annotations
 
@@ -12,18 +13,23 @@ from prefnav.features import FEATURE_NAMES, trajectory_features
 from prefnav.trajectory import TrajectorySet
 
 STATE_NAMES: tuple[str, ...] = ("x_m", "y_m", "yaw_rad", "speed_kmh", "accel_mps2", "dist_to_goal_m")
+SIMS: tuple[str, ...] = ("town", "carla")
 
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """How many trajectories of which kinds, in which town."""
+    """How many trajectories of which kinds, in which simulator (the town, or a CARLA server)."""
 
     n: int = 50
     modular_frac: float = 0.20
     special_frac: float = 0.05
     town: dict | None = None  # TownConfig fields (camera is forced off while generating)
+    sim: str = "town"
+    carla: dict | None = None  # CarlaConfig fields when sim == "carla" (camera forced off)
 
     def __post_init__(self) -> None:
+        if self.sim not in SIMS:
+            raise ValueError(f"sim must be one of {SIMS}, got {self.sim!r}")
         if self.n < 2:
             raise ValueError(f"n must be >= 2, got {self.n}")
         if not (0 <= self.modular_frac <= 1 and 0 <= self.special_frac <= 1
@@ -48,59 +54,82 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
     from prefnav.policies import make_policy
-    from prefnav.sim.env import TownConfig, TownEnv
+    from prefnav.sim.env import EGO_NAMES
 
     config = config or GenerationConfig()
-    town_cfg = TownConfig.from_dict({**(config.town or {}), "camera": False})
-    env = TownEnv(town_cfg)
+    env, sim_meta = _make_env(config)
+    accel_i = EGO_NAMES.index("accel_mps2")
     kinds = plan_kinds(config.n, config.modular_frac, config.special_frac)
     children = np.random.SeedSequence(seed).spawn(config.n)
     states, actions, step_phi, offsets = [], [], [], [0]
-    outcomes, starts, goals, ep_seeds, lengths = [], [], [], [], []
-    for i, (kind, ss) in enumerate(zip(kinds, children, strict=True)):
-        rng = np.random.default_rng(ss)
-        ep_seed = int(rng.integers(2**31))
-        policy = make_policy(kind, rng)
-        obs, info = env.reset(seed=ep_seed)
-        policy.reset(env)
-        done = False
-        while not done:
-            a = np.asarray(policy.act(obs, env), dtype=np.float32)
-            obs, _, term, trunc, info = env.step(a)
-            done = term or trunc
-            x, y = info["pos_m"]
-            states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(obs["ego"][2]), info["dist_to_goal_m"]))
-            actions.append(a)
-            step_phi.append(info["phi"])
-        offsets.append(len(actions))
-        outcomes.append(info["outcome"])
-        starts.append(env.start_index)
-        goals.append(env.goal_index)
-        ep_seeds.append(ep_seed)
-        lengths.append(offsets[-1] - offsets[-2])
-        if progress is not None:
-            progress(i + 1, config.n)
-    env.close()
+    outcomes, starts, goals, ep_seeds, lengths, goal_xy = [], [], [], [], [], []
+    try:
+        for i, (kind, ss) in enumerate(zip(kinds, children, strict=True)):
+            rng = np.random.default_rng(ss)
+            ep_seed = int(rng.integers(2**31))
+            policy = make_policy(kind, rng)
+            obs, info = env.reset(seed=ep_seed)
+            policy.reset(env)
+            done = False
+            while not done:
+                a = np.asarray(policy.act(obs, env), dtype=np.float32)
+                obs, _, term, trunc, info = env.step(a)
+                done = term or trunc
+                x, y = info["pos_m"]
+                states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(obs["ego"][accel_i]),
+                               info["dist_to_goal_m"]))
+                actions.append(a)
+                step_phi.append(info["phi"])
+            offsets.append(len(actions))
+            outcomes.append(info["outcome"])
+            starts.append(env.start_index)
+            goals.append(env.goal_index)
+            goal_xy.append([float(v) for v in env.goal_xy] if config.sim == "carla" else None)
+            ep_seeds.append(ep_seed)
+            lengths.append(offsets[-1] - offsets[-2])
+            if progress is not None:
+                progress(i + 1, config.n)
+        if config.sim == "carla":
+            sim_meta["carla_map"] = str(env.carla_map.name)
+    finally:
+        env.close()  # on CARLA: destroys the actors and restores the server's settings
     step_phi_arr = np.array(step_phi, dtype=np.float64).reshape(-1, len(FEATURE_NAMES))
     off = np.array(offsets, dtype=np.int64)
     phi = np.stack([trajectory_features(step_phi_arr[off[i]:off[i + 1]]) for i in range(config.n)])
     meta = {
-        "source": "town",
+        **sim_meta,
         "seed": int(seed),
-        "town_config": town_cfg.to_dict(),
-        "generation": {"n": config.n, "modular_frac": config.modular_frac, "special_frac": config.special_frac},
+        "generation": {"n": config.n, "modular_frac": config.modular_frac, "special_frac": config.special_frac,
+                       "sim": config.sim},
         "state_names": list(STATE_NAMES),
         "action_names": ["steer", "throttle_brake"],
         "start": starts,
         "goal": goals,
         "episode_seed": ep_seeds,
         "length": lengths,
-        "resimulate": "prefnav.sim.render.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
-                      "actions[offsets[i]:offsets[i+1]])",
     }
+    if config.sim == "town":
+        meta["resimulate"] = ("prefnav.sim.render.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
+                              "actions[offsets[i]:offsets[i+1]])")
+    else:  # replaying needs the server (and CARLA physics is not bit-exact): draw from the recorded states
+        meta["resimulate"] = None
+        meta["goal_xy"] = goal_xy
     return TrajectorySet(phi=phi, feature_names=FEATURE_NAMES, kinds=tuple(kinds), outcomes=tuple(outcomes),
                          offsets=off, states=np.array(states, dtype=np.float32).reshape(-1, len(STATE_NAMES)),
                          actions=np.array(actions, dtype=np.float32).reshape(-1, 2), step_phi=step_phi_arr, meta=meta)
+
+
+def _make_env(config: GenerationConfig):
+    """(env with the camera off, meta describing the simulator) for config.sim."""
+    if config.sim == "carla":
+        from prefnav.sim.carla_env import CarlaConfig, CarlaEnv
+
+        carla_cfg = CarlaConfig.from_dict({**(config.carla or {}), "camera": False})
+        return CarlaEnv(carla_cfg), {"source": "carla", "carla_config": carla_cfg.to_dict()}
+    from prefnav.sim.env import TownConfig, TownEnv
+
+    town_cfg = TownConfig.from_dict({**(config.town or {}), "camera": False})
+    return TownEnv(town_cfg), {"source": "town", "town_config": town_cfg.to_dict()}
 
 
 def summary_rows(ts: TrajectorySet) -> list[dict]:

@@ -1,13 +1,19 @@
-"""`prefnav bench sim`: town env steps per CPU-second (camera on / off, resets included) and modular success rate."""
+"""`prefnav bench sim`: env steps per second (camera on / off, resets included) and modular success rate, on the
+embedded town (per CPU-second) or, with `--sim carla`, against a CARLA server (wall and client CPU)."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "simulator speed: env steps per CPU-second with and without the camera; modular driver success rate"
+from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
+
+HELP = "simulator speed: env steps per CPU-second (town) or per second (CARLA), with and without the camera"
 
 PRESETS = {"smoke": {"steps": 1500, "repeats": 2, "episodes": 4},
            "full": {"steps": 20000, "repeats": 5, "episodes": 100}}
+# A CARLA server steps in tens to hundreds per second: fewer steps, or the full preset would take hours.
+CARLA_PRESETS = {"smoke": {"steps": 200, "repeats": 1, "episodes": 1},
+                 "full": {"steps": 2000, "repeats": 3, "episodes": 10}}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,47 +23,77 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=None, help="modular-driver episodes (0 skips)")
     parser.add_argument("--camera-hw", type=int, nargs=2, default=(64, 64), metavar=("H", "W"))
     parser.add_argument("--town-seed", type=int, default=0)
+    add_sim_arguments(parser)
 
 
-def measure_steps_per_cpu_s(config, steps: int, seed: int = 0) -> float:
-    """Steps per CPU-second of TownEnv under smoothed random actions (drawn beforehand), resets included."""
-    import time
-
+def bench_actions(steps: int, seed: int = 0):
+    """Smoothed random actions, drawn beforehand: AR(1) noise with a forward bias (episodes of tens to hundreds
+    of steps)."""
     import numpy as np
 
-    from prefnav.sim.env import TownEnv
-
-    env = TownEnv(config)
     rng = np.random.default_rng(seed)
     noise = rng.standard_normal((steps, 2))
     actions = np.empty((steps, 2), dtype=np.float32)
     state = np.zeros(2)
-    for t in range(steps):  # AR(1) noise with forward bias: episodes of tens to hundreds of steps
+    for t in range(steps):
         state = 0.95 * state + 0.31 * noise[t] * np.array([0.6, 0.4])
         actions[t] = np.clip(state + np.array([0.0, 0.45]), -1, 1)
+    return actions
+
+
+def measure_rates(env, actions, seed: int = 0) -> tuple[float, float]:
+    """(steps per wall-second, steps per CPU-second of this process) over `actions`, resets included."""
+    import time
+
     env.reset(seed=seed)
-    t0 = time.process_time()
+    w0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    dt = time.process_time() - t0
-    env.close()
-    return steps / max(dt, 1e-9)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    return len(actions) / max(wall, 1e-9), len(actions) / max(cpu, 1e-9)
 
 
-def modular_success(town_seed: int, episodes: int, seed: int = 0) -> tuple[float, dict]:
+def measure_steps_per_cpu_s(config, steps: int, seed: int = 0) -> float:
+    """Steps per CPU-second of TownEnv under smoothed random actions (drawn beforehand), resets included."""
+    from prefnav.sim.env import TownEnv
+
+    env = TownEnv(config)
+    try:
+        return measure_rates(env, bench_actions(steps, seed), seed)[1]
+    finally:
+        env.close()
+
+
+def measure_carla(config, steps: int, seed: int = 0) -> tuple[float, float]:
+    """(steps per wall-second, client steps per CPU-second) of CarlaEnv against its server, resets included."""
+    from prefnav.sim.carla_env import CarlaEnv
+
+    env = CarlaEnv(config)
+    try:
+        return measure_rates(env, bench_actions(steps, seed), seed)
+    finally:
+        env.close()
+
+
+def modular_success_on(env, episodes: int, seed: int = 0) -> tuple[float, dict]:
+    """Success rate and outcome counts of the modular driver over `episodes` seeded episodes of `env`."""
     from collections import Counter
 
     import numpy as np
 
     from prefnav.policies import make_policy, run_episode
-    from prefnav.sim.env import TownEnv
 
-    env = TownEnv(town_seed=town_seed, camera=False)
     policy = make_policy("modular", np.random.default_rng(seed))
     c = Counter(run_episode(env, policy, seed=seed + ep)[2] for ep in range(episodes))
     return c["success"] / max(episodes, 1), dict(c)
+
+
+def modular_success(town_seed: int, episodes: int, seed: int = 0) -> tuple[float, dict]:
+    from prefnav.sim.env import TownEnv
+
+    return modular_success_on(TownEnv(town_seed=town_seed, camera=False), episodes, seed)
 
 
 def _other_simulators() -> list[tuple[str, str]]:
@@ -65,6 +101,57 @@ def _other_simulators() -> list[tuple[str, str]]:
 
     return [(name, "installed (not benchmarked here)" if importlib.util.find_spec(mod) else "not installed")
             for name, mod in (("MetaDrive", "metadrive"), ("highway-env", "highway_env"))]
+
+
+def _counts(args: argparse.Namespace, presets: dict) -> tuple[int, int, int]:
+    from prefnav.cli import CliError
+
+    p = presets[args.preset]
+    steps = args.steps if args.steps is not None else p["steps"]
+    repeats = args.repeats if args.repeats is not None else p["repeats"]
+    episodes = args.episodes if args.episodes is not None else p["episodes"]
+    if steps < 1 or repeats < 1 or episodes < 0:
+        raise CliError("--steps and --repeats must be >= 1, --episodes >= 0")
+    return steps, repeats, episodes
+
+
+def run_carla(args: argparse.Namespace) -> int:
+    """The CARLA variant: wall and client-CPU rates with and without the camera, then the modular driver."""
+    import statistics
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from prefnav.cli import CliError
+    from prefnav.sim.carla_env import CarlaEnv
+    from prefnav.sim.carla_session import CarlaError
+
+    steps, repeats, episodes = _counts(args, CARLA_PRESETS)
+    cam_cfg = carla_config(args, camera=True, camera_hw=tuple(args.camera_hw))
+    console = Console()
+    table = Table(title=f"CarlaEnv on {cam_cfg.host}:{cam_cfg.port} ({cam_cfg.town}), median of {repeats} x "
+                        f"{steps} steps, resets included")
+    for col in ("config", "steps/s (wall)", "steps per client CPU-s", "wall min", "wall max"):
+        table.add_column(col, justify="left" if col == "config" else "right")
+    try:
+        for label, cfg in ((f"camera {cam_cfg.camera_hw[0]}x{cam_cfg.camera_hw[1]}", cam_cfg),
+                           ("no camera", cam_cfg.replace(camera=False))):
+            rates = [measure_carla(cfg, steps, seed=r) for r in range(repeats)]
+            wall = [r[0] for r in rates]
+            table.add_row(label, f"{statistics.median(wall):,.1f}", f"{statistics.median(r[1] for r in rates):,.0f}",
+                          f"{min(wall):,.1f}", f"{max(wall):,.1f}")
+        console.print(table)
+        if episodes:
+            env = CarlaEnv(cam_cfg.replace(camera=False))
+            try:
+                rate, counts = modular_success_on(env, episodes)
+            finally:
+                env.close()
+            console.print(f"modular driver: success rate {rate:.0%} over {episodes} episodes {counts} "
+                          f"(success radius {cam_cfg.success_radius_m} m)")
+    except (CarlaError, ImportError) as exc:
+        raise CliError(str(exc)) from exc
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,12 +164,9 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.cli import CliError
     from prefnav.sim.env import TownConfig
 
-    p = PRESETS[args.preset]
-    steps = args.steps if args.steps is not None else p["steps"]
-    repeats = args.repeats if args.repeats is not None else p["repeats"]
-    episodes = args.episodes if args.episodes is not None else p["episodes"]
-    if steps < 1 or repeats < 1 or episodes < 0:
-        raise CliError("--steps and --repeats must be >= 1, --episodes >= 0")
+    if uses_carla(args):
+        return run_carla(args)
+    steps, repeats, episodes = _counts(args, PRESETS)
     try:
         cam_cfg = TownConfig(town_seed=args.town_seed, camera=True, camera_hw=tuple(args.camera_hw))
     except ValueError as exc:

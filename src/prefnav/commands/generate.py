@@ -1,10 +1,13 @@
-"""`prefnav generate`: roll the town's policies into a query-trajectory set (trajectories.npz, config, summary)."""
+"""`prefnav generate`: roll the policies into a query-trajectory set (trajectories.npz, config, summary, PNG)
+in the embedded town or, with `--sim carla`, on a CARLA server."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "generate a query-trajectory set in the town (modular, special and random policies)"
+from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
+
+HELP = "generate a query-trajectory set in the town or on CARLA (modular, special and random policies)"
 
 PRESETS = {"smoke": {"n": 6, "max_steps": 150}}
 
@@ -13,10 +16,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--n", type=int, default=None, help="number of trajectories (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the policies and start/goal draws")
-    parser.add_argument("--town-seed", type=int, default=0, help="seed of the procedural town")
+    parser.add_argument("--town-seed", type=int, default=0, help="seed of the procedural town (town only)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode length n (long_time); default 1000")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="smoke: a tiny, quick set")
     parser.add_argument("--png-trajectories", type=int, default=8, help="how many paths to draw in the PNG")
+    add_sim_arguments(parser)
 
 
 def _resolve(args: argparse.Namespace) -> tuple[int, int]:
@@ -50,23 +54,30 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.cli import CliError
     from prefnav.fsio import atomic_write_bytes
     from prefnav.generation import GenerationConfig, generate_set, modular_success_rate, summary_rows
-    from prefnav.sim.render import trajectories_image
-    from prefnav.sim.town import build_town
+    from prefnav.sim.carla_session import CarlaError
 
     n, max_steps = _resolve(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a folder")
-    town = {"town_seed": args.town_seed, "max_steps": max_steps}
-    cfg = GenerationConfig(n=n, town=town)
+    if uses_carla(args):
+        carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
+        cfg = GenerationConfig(n=n, sim="carla", carla=carla)
+    else:
+        cfg = GenerationConfig(n=n, town={"town_seed": args.town_seed, "max_steps": max_steps})
     console = Console()
-    with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("rolling trajectories", total=n)
-        ts = generate_set(cfg, seed=args.seed, progress=lambda i, total: bar.update(task, completed=i))
+    try:
+        with Progress(console=console, transient=True) as bar:
+            task = bar.add_task("rolling trajectories", total=n)
+            ts = generate_set(cfg, seed=args.seed, progress=lambda i, total: bar.update(task, completed=i))
+    except (CarlaError, ImportError) as exc:  # server unreachable or failing, no `carla` client installed
+        raise CliError(str(exc)) from exc
     out.mkdir(parents=True, exist_ok=True)
     ts.save(out / "trajectories.npz")
-    config = {"command": "generate", "n": n, "seed": args.seed, "town_seed": args.town_seed, "max_steps": max_steps,
-              "preset": args.preset, "generation": ts.meta["generation"], "town_config": ts.meta["town_config"],
+    town_seed = None if cfg.sim == "carla" else args.town_seed
+    config = {"command": "generate", "sim": cfg.sim, "n": n, "seed": args.seed, "town_seed": town_seed,
+              "max_steps": max_steps, "preset": args.preset, "generation": ts.meta["generation"],
+              "town_config": ts.meta.get("town_config"), "carla_config": ts.meta.get("carla_config"),
               "fingerprint": ts.fingerprint()}
     atomic_write_bytes(out / "config.json", (json.dumps(config, indent=2) + "\n").encode())
     rows = summary_rows(ts)
@@ -75,14 +86,8 @@ def run(args: argparse.Namespace) -> int:
         w.writeheader()
         w.writerows(rows)
 
-    from prefnav.sim.env import TownConfig
-
-    town_obj = build_town(TownConfig.from_dict(ts.meta["town_config"]).town_spec)
     picks = list(range(min(args.png_trajectories, ts.n)))
-    paths = [ts.states[ts.steps(i), :2] for i in picks]
-    starts = [town_obj.spawn[ts.meta["start"][i], :2] for i in picks]
-    goals = [town_obj.spawn[ts.meta["goal"][i], :2] for i in picks]
-    img = trajectories_image(town_obj, paths, starts, goals)
+    img = _trajectories_png(ts, picks)
     cv2.imwrite(str(out / "trajectories.png"), img[:, :, ::-1])
 
     table = Table(title=f"{n} trajectories -> {out}")
@@ -95,3 +100,49 @@ def run(args: argparse.Namespace) -> int:
     rate = modular_success_rate(ts)
     console.print(f"modular success rate: {rate:.0%}" if np.isfinite(rate) else "no modular trajectories")
     return 0
+
+
+def _trajectories_png(ts, picks: list[int]):
+    """RGB image of the picked paths: over the town map, or (CARLA) on a plain canvas fitted to the paths."""
+    import numpy as np
+
+    from prefnav.sim.render import trajectories_image
+
+    paths = [ts.states[ts.steps(i), :2] for i in picks]
+    if ts.meta.get("source") != "carla":
+        from prefnav.sim.env import TownConfig
+        from prefnav.sim.town import build_town
+
+        town_obj = build_town(TownConfig.from_dict(ts.meta["town_config"]).town_spec)
+        starts = [town_obj.spawn[ts.meta["start"][i], :2] for i in picks]
+        goals = [town_obj.spawn[ts.meta["goal"][i], :2] for i in picks]
+        return trajectories_image(town_obj, paths, starts, goals)
+    starts = [p[0] for p in paths if len(p)]
+    goals = [np.asarray(ts.meta["goal_xy"][i]) for i in picks]
+    return paths_canvas(paths, starts, goals)
+
+
+def paths_canvas(paths, starts, goals, width_px: int = 768, margin_m: float = 10.0):
+    """Paths (metres, right-handed) drawn on a dark canvas, y up, with start and goal markers."""
+    import cv2
+    import numpy as np
+
+    from prefnav.sim.render import GOAL_COLOR, START_COLOR, TRAJ_COLORS
+
+    pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in [*paths, *starts, *goals]]
+    allp = np.vstack(pts) if pts else np.zeros((1, 2))
+    lo, hi = allp.min(axis=0) - margin_m, allp.max(axis=0) + margin_m
+    scale = width_px / max(hi[0] - lo[0], 1.0)
+    h = int(np.clip((hi[1] - lo[1]) * scale, 64, 4 * width_px))
+    img = np.full((h, width_px, 3), 40, dtype=np.uint8)
+
+    def px(xy):
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return np.stack([(xy[:, 0] - lo[0]) * scale, h - (xy[:, 1] - lo[1]) * scale], axis=1).astype(np.int32)
+
+    for k, p in enumerate(paths):
+        if len(p) > 1:
+            cv2.polylines(img, [px(p)], False, TRAJ_COLORS[k % len(TRAJ_COLORS)], 2, cv2.LINE_AA)
+    for xy, color in [*((s, START_COLOR) for s in starts), *((g, GOAL_COLOR) for g in goals)]:
+        cv2.circle(img, tuple(int(v) for v in px(xy)[0]), 6, color, -1, cv2.LINE_AA)
+    return img
