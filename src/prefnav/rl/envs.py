@@ -11,7 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.rl.wrappers import HistoryObservation, LinearReward, StateObservation
+from prefnav.rl.wrappers import BoundedPairs, HistoryObservation, LinearReward, PixelEncoder, StateObservation, ThrottleRange
 
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 
@@ -71,6 +71,10 @@ class EnvSpec:
     vae_path: str | None = None
     history_len: int = 0  # 0: flat [latent, ego] for SAC; n > 0: DRLNDT window of n frames
     factory: str = DEFAULT_FACTORY
+    pixels: int = 0  # > 0 (and no VAE): the camera as a pixels x pixels grayscale grid (PixelEncoder)
+    max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
+    min_route_m: float = 0.0
+    min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
 
     def __post_init__(self) -> None:
         if len(self.w_raw) != 6 or not np.all(np.isfinite(self.w_raw)):
@@ -79,13 +83,26 @@ class EnvSpec:
             raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.history_len < 0:
             raise ValueError(f"history_len must be >= 0, got {self.history_len}")
+        if self.pixels < 0 or (self.pixels and self.vae_path is not None):
+            raise ValueError("pixels must be >= 0 and cannot be combined with a VAE")
 
 
 def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None) -> gym.Env:
     """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
-    town = {**spec.town, "camera": spec.vae_path is not None}
-    env: gym.Env = RecordCamera(resolve(spec.factory)(town, render_mode=render_mode))
+    import cv2
+
+    cv2.setNumThreads(1)
+    town = {**spec.town, "camera": spec.vae_path is not None or spec.pixels > 0}
+    env: gym.Env = resolve(spec.factory)(town, render_mode=render_mode)
+    if spec.max_route_m is not None:
+        env = BoundedPairs(env, spec.max_route_m, spec.min_route_m)
+    if spec.min_throttle != -1.0:
+        env = ThrottleRange(env, spec.min_throttle)
+    env = RecordCamera(env)
     encoder, latent_dim = None, 0
+    if spec.pixels > 0:
+        encoder = PixelEncoder(spec.pixels)
+        latent_dim = encoder.latent_dim
     if spec.vae_path is not None:
         import torch
 

@@ -63,6 +63,10 @@ class TrainConfig:
     town: Mapping[str, Any] = field(default_factory=dict)
     vae_path: str | None = None
     env_factory: str = DEFAULT_FACTORY
+    pixels: int = 0
+    max_route_m: float | None = None
+    min_route_m: float = 0.0
+    min_throttle: float = -1.0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -101,7 +105,9 @@ class TrainConfig:
 
     def env_spec(self, w_raw: Sequence[float]) -> EnvSpec:
         return EnvSpec(w_raw=tuple(float(x) for x in w_raw), town=self.town, reward_scale=self.reward_scale,
-                       vae_path=self.vae_path, history_len=self.history_len, factory=self.env_factory)
+                       vae_path=self.vae_path, history_len=self.history_len, factory=self.env_factory,
+                       pixels=self.pixels, max_route_m=self.max_route_m, min_route_m=self.min_route_m,
+                       min_throttle=self.min_throttle)
 
 
 def build_model(config: TrainConfig, env, tensorboard_log: str | None = None) -> SAC:

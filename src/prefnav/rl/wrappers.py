@@ -92,3 +92,100 @@ class HistoryObservation(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         a = np.clip(np.asarray(action, dtype=np.float32), self.action_space.low, self.action_space.high)
         return self._push(obs, a), reward, terminated, truncated, info
+
+
+def route_lengths(town) -> np.ndarray:
+    """(n, n) lane-path length in metres from spawn i to spawn j without U-turns (the modular driver's route);
+    inf where no route exists and on the diagonal."""
+    from prefnav.policies.modular import lane_path, route_edges
+
+    n = town.n_spawn
+    out = np.full((n, n), np.inf)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            same_lane = (town.spawn_edge[i] == town.spawn_edge[j] and town.spawn_forward[i] == town.spawn_forward[j])
+            ahead = (town.spawn_s_m[j] - town.spawn_s_m[i]) * (1.0 if town.spawn_forward[i] else -1.0)
+            if same_lane and ahead > 0:
+                out[i, j] = float(ahead)
+                continue
+            edges = route_edges(town, i, j)
+            if edges is None:
+                continue
+            path = lane_path(town, i, edges, goal=j, extend_m=0.0)
+            out[i, j] = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    return out
+
+
+class BoundedPairs(gym.Wrapper):
+    """Reset draws (start, goal) uniformly from the spawn pairs whose route length is in [lo, hi] metres.
+
+    The draw uses the env's own seeded `np_random` (so `reset(seed=k)` is reproducible); explicit
+    `options={"start", "goal"}` pass through unchanged. Used by the cpu preset to bound task difficulty; the
+    same bound applies to every policy and to its evaluation.
+    """
+
+    def __init__(self, env: gym.Env, max_route_m: float, min_route_m: float = 0.0):
+        super().__init__(env)
+        if not 0 <= min_route_m < max_route_m:
+            raise ValueError(f"need 0 <= min_route_m < max_route_m, got {min_route_m}, {max_route_m}")
+        lengths = route_lengths(env.unwrapped.town)
+        self.pairs = np.argwhere((lengths >= min_route_m) & (lengths <= max_route_m))
+        if len(self.pairs) == 0:
+            raise ValueError(f"no spawn pair has a route of {min_route_m}..{max_route_m} m in this town")
+        self.route_m = lengths[self.pairs[:, 0], self.pairs[:, 1]]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options and ("start" in options or "goal" in options):
+            return self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self.env.unwrapped.np_random, _ = gym.utils.seeding.np_random(seed)
+        k = int(self.env.unwrapped.np_random.integers(len(self.pairs)))
+        start, goal = (int(v) for v in self.pairs[k])
+        return self.env.reset(options={**(options or {}), "start": start, "goal": goal})
+
+
+class PixelEncoder:
+    """Camera frame → its lower `rows` fraction, grayscale, area-downsampled to size×size, in [0, 1], flattened.
+
+    A training-free alternative to the VAE latent for CPU budgets (the road edges are what matter).
+    """
+
+    def __init__(self, size: int = 12, rows: float = 0.5):
+        if size < 2 or not 0 < rows <= 1:
+            raise ValueError(f"need size >= 2 and 0 < rows <= 1, got {size}, {rows}")
+        self.size, self.rows = int(size), float(rows)
+        self.latent_dim = self.size * self.size
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray:
+        import cv2
+
+        img = np.asarray(frame)
+        h = img.shape[0]
+        img = img[h - max(1, int(round(h * self.rows))):]
+        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        small = cv2.resize(gray, (self.size, self.size), interpolation=cv2.INTER_AREA)
+        return small.astype(np.float32).reshape(-1) / 255.0
+
+
+class ThrottleRange(gym.ActionWrapper):
+    """Map the agent's throttle_brake a in [-1, 1] linearly onto [min_tb, 1] (steer unchanged).
+
+    With min_tb = -0.5 the centre of the action range (a = 0, where a fresh SAC policy and uniform random
+    warm-up actions sit) is a mild throttle (+0.25) instead of a standstill: TownEnv brakes at 7 m/s² but
+    accelerates at 3.5 m/s², so uniform random throttle_brake keeps the car near 0 km/h and never explores
+    the goal. min_tb = -1 is the identity.
+    """
+
+    def __init__(self, env: gym.Env, min_tb: float = -0.5):
+        super().__init__(env)
+        if not -1.0 <= min_tb < 1.0:
+            raise ValueError(f"min_tb must be in [-1, 1), got {min_tb}")
+        self.min_tb = float(min_tb)
+
+    def action(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        out = a.copy()
+        out[1] = self.min_tb + (a[1] + 1.0) * 0.5 * (1.0 - self.min_tb)
+        return out

@@ -1,0 +1,57 @@
+"""Bounded start-goal route lengths (the cpu preset's task) and the training-free pixel camera state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prefnav.features import PAPER_LEARNED_WEIGHTS
+from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.wrappers import BoundedPairs, PixelEncoder, route_lengths
+from prefnav.sim.env import TownConfig, TownEnv
+
+
+def test_route_lengths_are_at_least_the_straight_line_distance(small_town):
+    town = TownEnv(TownConfig(**{**small_town, "camera": False})).town
+    lengths = route_lengths(town)
+    sp = town.spawn[:, :2]
+    straight = np.linalg.norm(sp[:, None] - sp[None], axis=-1)
+    ok = np.isfinite(lengths)
+    assert ok.sum() > town.n_spawn  # most pairs are routable
+    assert not ok[np.eye(town.n_spawn, dtype=bool)].any()
+    assert np.all(lengths[ok] >= 0.95 * straight[ok])  # same-lane pairs use the centreline arc length
+
+
+def test_bounded_pairs_draws_only_bounded_routes_reproducibly(small_town):
+    env = BoundedPairs(TownEnv(TownConfig(**{**small_town, "camera": False})), max_route_m=60.0)
+    lengths = route_lengths(env.unwrapped.town)
+    draws = []
+    for k in range(20):
+        _, info = env.reset(seed=k)
+        assert lengths[info["start"], info["goal"]] <= 60.0
+        draws.append((info["start"], info["goal"]))
+    again = [(i["start"], i["goal"]) for i in (env.reset(seed=k)[1] for k in range(20))]
+    assert draws == again
+    assert len(set(draws)) > 3
+    _, info = env.reset(seed=0, options={"start": 0, "goal": 5})  # explicit options pass through
+    assert (info["start"], info["goal"]) == (0, 5)
+    with pytest.raises(ValueError):
+        BoundedPairs(TownEnv(TownConfig(**{**small_town, "camera": False})), max_route_m=1.0)
+
+
+def test_pixel_encoder_grid():
+    enc = PixelEncoder(size=4, rows=0.5)
+    frame = np.zeros((8, 8, 3), dtype=np.uint8)
+    frame[4:, :4] = 255  # lower-left quarter white
+    z = enc(frame).reshape(4, 4)
+    assert z.shape == (4, 4) and enc.latent_dim == 16
+    np.testing.assert_allclose(z[:, :2], 1.0)
+    np.testing.assert_allclose(z[:, 2:], 0.0)
+
+
+def test_make_env_with_pixels_and_bounds(small_town):
+    env = make_env(EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town, pixels=6, max_route_m=80.0))
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (36 + 8,) and np.all(obs[:36] >= 0) and np.all(obs[:36] <= 1)
+    with pytest.raises(ValueError):
+        EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), pixels=4, vae_path="x.pt")
