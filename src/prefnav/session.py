@@ -229,7 +229,17 @@ class PreferenceSession:
         x = self._phi_scaled[a] - self._phi_scaled[b]
         return x, np.array([r.answer for r in ans], np.float64)
 
+    def warm_up(self) -> None:
+        """Compile the belief update (every path it may take) for the next answer, so that answer is fast.
+
+        Pure: touches neither the session nor its folder, so callers may run it outside their lock."""
+        belief_mod.warm_up(self.trajset.d, self.n_answered + 1, self._bcfg)
+
     # ------------------------------------------------------------------ state
+    @property
+    def run_dir(self) -> Path:
+        return self.folder.path
+
     @property
     def n_answered(self) -> int:
         return len(self._answers)

@@ -126,8 +126,13 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"[bold]prefnav learn[/] run folder {out}  ({session.n_answered}/{session.n_queries} answered)")
     if user_kind == "web":
         from prefnav.ui.app import serve
+        from prefnav.commands.serve import LOCAL_HOSTS
 
-        serve(session, host=args.host, port=args.port)
+        if args.host not in LOCAL_HOSTS:
+            console.print(f"[yellow]warning:[/] binding to {args.host}: anyone who can reach it and has the link can "
+                          "answer")
+        serve(session, host=args.host, port=args.port,
+              on_ready=lambda url: print(f"answer the queries at {url}", flush=True))
     else:
         w_true = np.asarray(study["w_true_scaled"], np.float64)
         user = SoftmaxUser(w_true, beta=session.config.beta, delta=session.config.delta if session.config.weak else 0.0)

@@ -139,6 +139,19 @@ def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: Bel
     return reference.update(state, data, key, config)
 
 
+def warm_up(d: int, n: int, config: BeliefConfig) -> None:
+    """Compile the update for data of n answers (its padded capacity) ahead of time; nothing is returned or kept."""
+    x = np.zeros((max(n, 1), d))
+    x[:, 0] = 1.0
+    data = make_data(x, np.ones(max(n, 1)), d)
+    if config.method == "nuts":
+        from prefnav.learning import nuts
+
+        nuts.warm_up(data, config)
+    else:
+        update(init(d, jax.random.key(0), config), data, jax.random.key(1), config)
+
+
 def posterior_mean_direction(state: BeliefState) -> np.ndarray:
     m = state.samples.mean(axis=0)
     return m / np.linalg.norm(m)

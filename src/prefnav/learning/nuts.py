@@ -106,17 +106,31 @@ def _bad(ess: float, rhat: float, ndiv: int, n_total: int, config: BeliefConfig)
     return (not np.isfinite(ess)) or ess < config.ess_min or not (rhat <= config.rhat_max) or ndiv > 0.02 * n_total
 
 
+def _static(config: BeliefConfig) -> dict:
+    return dict(beta=float(config.beta), delta=float(config.delta), n_draws=-(-config.n_samples // config.n_chains),
+                max_doublings=config.max_doublings, target=float(config.target_accept))
+
+
+def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
+    """Compile both paths (warm-started run and the adaptive fallback) for this data capacity; results dropped."""
+    positions = np.tile(np.eye(1, data.d, dtype=np.float32), (config.n_chains, 1))
+    key = jax.random.key(0)
+    jax.block_until_ready(_warm_run(key, positions, jnp.float32(0.0), np.eye(data.d, dtype=np.float32), data.x,
+                                    data.y, data.mask, n_burnin=config.n_burnin, **_static(config)))
+    jax.block_until_ready(_adapted_run(key, positions, data.x, data.y, data.mask, n_adapt=config.fallback_steps,
+                                       **_static(config)))
+
+
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     d = data.d
     n_draws = -(-config.n_samples // config.n_chains)  # per chain; the total is cut to n_samples
+    static = _static(config)
     positions = np.asarray(state.positions, np.float32)
     if positions.shape[0] != config.n_chains:  # e.g. a state from another sampler: spread chains over samples
         idx = np.linspace(0, len(state.z) - 1, config.n_chains).astype(int)
         positions = np.asarray(state.z[idx], np.float32)
     inv_mass = _mass_from(np.asarray(state.z), d).astype(np.float32)
     k_warm, k_fallback = jax.random.split(key)
-    static = dict(beta=float(config.beta), delta=float(config.delta), n_draws=n_draws,
-                  max_doublings=config.max_doublings, target=float(config.target_accept))
     out = _warm_run(k_warm, positions, jnp.float32(np.log(state.step_size)), inv_mass, data.x, data.y, data.mask,
                     n_burnin=config.n_burnin, **static)
     z, last, log_eps, ess, rhat, ndiv, macc, ngrad = jax.device_get(out)

@@ -84,25 +84,13 @@ class Study:
             threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True).start()
 
     def _warm_belief(self) -> None:
-        """Compile the belief update before the first answer (a pure call on dummy data; nothing kept)."""
-        try:
-            import jax
-            import numpy as np
-
-            from prefnav.learning.belief import make_data, update
-        except ImportError:
-            return
-        with self.lock:  # only to read the session; the compile runs outside the lock (pages keep loading)
-            s = self.session
-            belief = getattr(s, "belief", None)
-            if belief is None or s.done:
+        """Compile the belief update before the first answer (session.warm_up is pure; it runs outside the lock)."""
+        with self.lock:
+            if self.session.done:
                 return
-            d, n, cfg = s.trajset.d, max(1, s.n_answered + 1), s.config.belief_config()
         t = time.perf_counter()
         try:
-            x, y = np.zeros((n, d)), np.ones(n)
-            x[:, 0] = 1.0
-            update(belief, make_data(x, y, d), jax.random.key(0), cfg)
+            self.session.warm_up()
         except Exception:  # only a warm-up: the real update reports its own errors
             log.exception("warming up the belief update failed")
             return
