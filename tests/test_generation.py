@@ -69,3 +69,8 @@ def test_config_validation():
         GenerationConfig(modular_frac=0.9, special_frac=0.2)
     with pytest.raises(ValueError):
         generate_set(GenerationConfig(n=3, town={"bogus": 1}))
+
+
+def test_sim_must_be_known():
+    with pytest.raises(ValueError, match="sim"):
+        GenerationConfig(sim="metadrive")
