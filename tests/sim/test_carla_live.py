@@ -68,3 +68,13 @@ def test_short_episode_on_a_live_server(live_config):
     assert restored.fixed_delta_seconds == original.fixed_delta_seconds
     alive = {a.id for a in world.get_actors()}
     assert alive.isdisjoint(ours)
+
+
+def test_generate_a_tiny_set_on_a_live_server(live_config):
+    from prefnav.generation import GenerationConfig, generate_set
+
+    carla = live_config.replace(max_steps=40, success_radius_m=2.0).to_dict()
+    ts = generate_set(GenerationConfig(n=3, modular_frac=0.34, sim="carla", carla=carla), seed=0)
+    assert ts.n == 3 and ts.meta["source"] == "carla" and ts.meta["resimulate"] is None
+    assert ts.kinds[0] == "modular" and all(ts.length(i) <= 40 for i in range(ts.n))
+    assert np.isfinite(ts.states).all() and np.isfinite(ts.phi).all()
