@@ -22,6 +22,7 @@ HELP = "Fig. 6 (cosine similarity vs queries, 4 configurations, paired seeds) an
 
 CONFIGS = (("random", "metropolis"), ("random", "nuts"), ("mutual_information", "metropolis"),
            ("mutual_information", "nuts"))
+REFERENCE = ("mutual_information", "reference")  # exact (importance-sampled) posterior: the sampler's known answer
 REPORT_AT = (5, 10, 20, 40)
 
 
@@ -36,6 +37,11 @@ class PreferenceBenchConfig:
     workers: int = 2
     timing_answers: tuple[int, ...] = (40, 200)
     timing_repeats: int = 15
+    reference: bool = True  # also run MI on the exact importance-sampling posterior
+
+    @property
+    def configs(self) -> tuple[tuple[str, str], ...]:
+        return CONFIGS + ((REFERENCE,) if self.reference else ())
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.queries < 1 or self.n_trajectories < 2 or self.dim < 1 or self.workers < 1:
@@ -45,7 +51,7 @@ class PreferenceBenchConfig:
 PRESETS = {
     "paper": PreferenceBenchConfig(),
     "smoke": PreferenceBenchConfig(seeds=2, queries=4, n_trajectories=12, n_samples=200, workers=1,
-                                   timing_answers=(10,), timing_repeats=2),
+                                   timing_answers=(10,), timing_repeats=2, reference=False),
 }
 
 
@@ -54,6 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, help="number of paired seeds (default 20)")
     p.add_argument("--queries", type=int, help="queries per study (default 40)")
     p.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    p.add_argument("--no-reference", action="store_true", help="skip MI on the exact (importance-sampled) posterior")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-preference-TIMESTAMP)")
 
 
@@ -81,7 +88,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     user = SoftmaxUser(w_true, beta=cfg.beta)
     rows = []
     with tempfile.TemporaryDirectory(prefix="prefnav-bench-") as tmp:
-        for k, (optimizer, belief) in enumerate(CONFIGS):
+        for k, (optimizer, belief) in enumerate(cfg.configs):
             sc = SessionConfig(n_queries=cfg.queries, optimizer=optimizer, belief=belief, beta=cfg.beta,
                                n_samples=cfg.n_samples, seed=seed, scale_features=False)
             session = PreferenceSession.create(Path(tmp) / f"{k}", trajset, sc)
@@ -151,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
     base = PRESETS[args.preset]
     over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers))
             if v is not None}
+    if args.no_reference:
+        over["reference"] = False
     try:
         cfg = PreferenceBenchConfig(**{**asdict(base), **over})
     except ValueError as exc:
@@ -177,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     _write_csv(out / "timing.csv", timing)
 
     curves, table_rows = {}, []
-    for optimizer, belief in CONFIGS:
+    for optimizer, belief in cfg.configs:
         sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
         arr = np.full((cfg.seeds, cfg.queries), np.nan)
         for r in sel:
@@ -191,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
                            np.median([r["ess"] for r in later or sel])))
     cosine_curves(curves, out / "fig6.png", title=f"Fig. 6: {cfg.seeds} seeds, N={cfg.n_trajectories}, d={cfg.dim}")
     mean_cos = {}
-    for optimizer, belief in CONFIGS:
+    for optimizer, belief in cfg.configs:
         arr = np.full((cfg.seeds, cfg.queries), np.nan)
         for r in rows:
             if r["optimizer"] == optimizer and r["belief"] == belief:
