@@ -70,16 +70,23 @@ PRESETS: dict[str, Preset] = {
     ),
     "cpu": Preset(
         name="cpu",
-        # Measured on the 2 shared cores: about 60 (SAC) and 21 (DRLNDT) env steps/s with one update per step;
-        # one update every 2 steps and n = 8 keep 4 policies x 3 seeds x 20k steps near the 90-minute budget.
-        train=TrainConfig(steps=20_000, learning_starts=2_000, batch_size=128, buffer_size=65_536,
-                          learning_rate=3e-4, net_arch=(256, 256), train_freq=2, gradient_steps=1,
-                          transformer=TransformerConfig(history_len=8, n_heads=2, head_dim=32, mlp_dim=128),
-                          reward_scale=0.1, eval_freq=5_000, eval_episodes=10, checkpoint_freq=5_000),
-        vae=VaeConfig(image_size=64, latent_dim=32, n_frames=4_096, batch_size=64, lr=1e-3, epochs=4),
-        final_eval_episodes=30, videos=2,
-        # A smaller town than the paper's and a 2 m goal radius, so that a CPU budget can show learning.
-        town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 300},
+        # Sized by measurement on the 2 shared cores (see train_cpu notes in DESIGN-rl / the report):
+        # - state: ego + the camera as a 12x12 grayscale grid of its lower half (PixelEncoder), no VAE;
+        # - task: the 2x2 town, start/goal pairs whose no-U-turn route is <= 70 m (76 of its 992 pairs;
+        #   BoundedPairs), 2 m goal radius, 200 steps; applied identically to all four policies and their
+        #   evaluation (the final evaluation also reports the unbounded >= 40 m draw of the town);
+        # - actions: throttle_brake mapped onto [-0.5, 1] (ThrottleRange), else uniform random warm-up and a
+        #   fresh policy never leave standstill (brake 7 m/s² vs throttle 3.5 m/s²);
+        # - reward_scale 10 (the learned w_raw gives +1.6 for success and ~1e-3 per step: at 0.1 SAC's
+        #   entropy term swamps it), the same scale for every policy.
+        train=TrainConfig(steps=15_000, learning_starts=1_000, batch_size=128, buffer_size=65_536,
+                          learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
+                          transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
+                          reward_scale=10.0, eval_freq=2_500, eval_episodes=10, checkpoint_freq=2_500,
+                          pixels=12, max_route_m=70.0, min_throttle=-0.5),
+        vae=None,
+        final_eval_episodes=30, videos=1,
+        town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 200, "camera_hw": (32, 32)},
     ),
     "paper": Preset(
         name="paper",
@@ -162,6 +169,15 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
                                 config.reward_scale, videos=preset.videos, video_dir=folder / "videos")
     finally:
         env.close()
+    if config.max_route_m is not None:  # the same policy on the town's own (unbounded) start/goal draw
+        spec = replace(config.env_spec(record["w_raw"]), max_route_m=None)
+        env = make_env(spec)
+        try:
+            free = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
+                                  config.reward_scale)
+        finally:
+            env.close()
+        result["unbounded"] = {k: free[k] for k in ("mean_length", "mean_reward", "success_rate")}
     atomic_write_json(folder / "eval_final.json", result)
     return result
 
@@ -183,6 +199,9 @@ def write_tables(out: Path, seeds: Sequence[int]) -> dict[str, list[dict[str, An
         row4: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
         for key in ("mean_length", "mean_reward", "success_rate", "response_time"):
             row4[key], row4[f"{key}_std"] = _mean_std([e[key] for e in evals])
+        if all("unbounded" in e for e in evals):
+            row4["success_rate_unbounded"], row4["success_rate_unbounded_std"] = _mean_std(
+                [e["unbounded"]["success_rate"] for e in evals])
         t3.append(row3)
         t4.append(row4)
     for stem, rows, title in (("table3_training", t3, "Table 3: training (last 100 episodes; success over all)"),
