@@ -11,7 +11,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.rl.wrappers import BoundedPairs, HistoryObservation, LinearReward, PixelEncoder, StateObservation, ThrottleRange
+from prefnav.rl.wrappers import (
+    BoundedPairs,
+    HistoryObservation,
+    LinearReward,
+    PixelEncoder,
+    StateObservation,
+    ThrottleRange,
+)
 
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 
