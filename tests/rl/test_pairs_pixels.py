@@ -55,3 +55,28 @@ def test_make_env_with_pixels_and_bounds(small_town):
     assert obs.shape == (36 + 8,) and np.all(obs[:36] >= 0) and np.all(obs[:36] <= 1)
     with pytest.raises(ValueError):
         EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), pixels=4, vae_path="x.pt")
+
+
+def test_throttle_range_maps_the_action_centre_to_mild_throttle(small_town):
+    from prefnav.rl.wrappers import ThrottleRange
+
+    env = ThrottleRange(TownEnv(TownConfig(**{**small_town, "camera": False})), min_tb=-0.5)
+    np.testing.assert_allclose(env.action(np.array([0.3, -1.0])), [0.3, -0.5])
+    np.testing.assert_allclose(env.action(np.array([-0.2, 0.0])), [-0.2, 0.25])
+    np.testing.assert_allclose(env.action(np.array([0.0, 1.0])), [0.0, 1.0])
+    env.reset(seed=0)
+    for _ in range(10):
+        _, _, term, trunc, info = env.step(np.zeros(2))
+    assert info["speed_kmh"] > 1.0  # action 0 drives forward
+    with pytest.raises(ValueError):
+        ThrottleRange(env, min_tb=1.0)
+
+
+def test_cpu_preset_bounds_training_and_reports_unbounded_eval():
+    from prefnav.rl.experiment import get_preset
+
+    preset = get_preset("cpu")
+    cfg = preset.train_config(__import__("prefnav.rl.experiment", fromlist=["POLICIES"]).POLICIES[0], 1, None)
+    spec = cfg.env_spec(tuple(PAPER_LEARNED_WEIGHTS))
+    assert spec.max_route_m == 70.0 and spec.pixels == 12 and spec.vae_path is None and cfg.seed == 1
+    assert cfg.town["success_radius_m"] == 2.0

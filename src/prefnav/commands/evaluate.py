@@ -13,6 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=50_000, help="episode k starts from reset(seed=seed + k)")
     parser.add_argument("--videos", type=int, default=2, help="episodes to write as GIFs")
     parser.add_argument("--out", help="output folder (default: <run>/evaluate)")
+    parser.add_argument("--unbounded", action="store_true",
+                        help="draw start/goal pairs from the whole town, ignoring the run's max_route_m bound")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,14 +42,20 @@ def run(args: argparse.Namespace) -> int:
     record = json.loads(record_path.read_text())
     config = TrainConfig.from_dict(record["train"])
     out = Path(args.out) if args.out else model_path.parent / "evaluate"
-    env = make_env(config.env_spec(record["w_raw"]), render_mode="rgb_array" if args.videos else None)
+    spec = config.env_spec(record["w_raw"])
+    if args.unbounded:
+        from dataclasses import replace
+
+        spec = replace(spec, max_route_m=None)
+    env = make_env(spec, render_mode="rgb_array" if args.videos else None)
     try:
         model = SAC.load(model_path, device="cpu")
         result = evaluate_model(model, env, args.episodes, args.seed, config.reward_scale, videos=args.videos,
                                 video_dir=out)
     finally:
         env.close()
-    atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed, **result})
+    atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed,
+                                                "unbounded": bool(args.unbounded), **result})
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
           f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, response_time "
           f"{result['response_time'] * 1e3:.3f} ms (median per decision, 1 thread)")

@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
         preset = get_preset(args.preset)
         config = with_overrides(preset.train, algo=args.algo, steps=args.steps, seed=args.seed,
                                 n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),
+                                pixels=0 if args.vae else None,
                                 eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
