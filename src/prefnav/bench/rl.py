@@ -87,7 +87,7 @@ def encode_time(image_size: int, latent_dim: int, n: int = 50) -> float:
 
 
 def throughput(preset_name: str, steps: int, folder) -> dict[str, float]:
-    """Env steps/s with SAC updates for SAC and DRLNDT at a preset's sizes (camera + untrained VAE encoder)."""
+    """Env steps/s with SAC updates for SAC and DRLNDT at a preset's sizes and state (pixels, or an untrained VAE)."""
     from dataclasses import replace
     from pathlib import Path
 

@@ -39,7 +39,8 @@ POLICIES: tuple[Policy, ...] = (
 
 @dataclass(frozen=True)
 class Preset:
-    """Sizes of one experiment. `vae=None` drives on the ego state alone (no camera)."""
+    """Sizes of one experiment. `vae=None`: no VAE; the state is then the ego vector plus, when the train config
+    sets `pixels`, the PixelEncoder camera grid."""
 
     name: str
     train: TrainConfig
