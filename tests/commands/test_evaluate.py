@@ -13,3 +13,20 @@ def test_evaluate_command_smoke(tmp_path, capsys):
     result = json.loads((run / "evaluate" / "evaluation.json").read_text())
     assert result["n_episodes"] == 2 and result["response_time"] > 0 and len(result["videos"]) == 1
     assert main(["evaluate", "--model", str(tmp_path / "missing.zip")]) == 2
+
+
+def test_evaluate_unbounded_drops_the_route_bound(tmp_path, capsys):
+    from prefnav.rl.train import TrainConfig, train
+
+    run = tmp_path / "run"
+    town = {"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 30}
+    cfg = TrainConfig(steps=80, learning_starts=40, batch_size=16, buffer_size=200, net_arch=(16, 16),
+                      eval_freq=80, eval_episodes=1, checkpoint_freq=80, town=town, pixels=4, max_route_m=60.0,
+                      min_throttle=-0.5)
+    train(cfg, (1.0, 0.2, 0.9, 0.4, 0.01, 0.001), run)
+    for flag in ([], ["--unbounded"]):
+        out = tmp_path / f"eval{len(flag)}"
+        assert main(["evaluate", "--model", str(run / "best_model.zip"), "--episodes", "2", "--videos", "0",
+                     "--out", str(out), *flag]) == 0
+        result = json.loads((out / "evaluation.json").read_text())
+        assert result["unbounded"] is bool(flag) and result["n_episodes"] == 2

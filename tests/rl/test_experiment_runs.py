@@ -38,3 +38,22 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
     assert (run_dir(out, POLICIES[0], 0) / "final.json").read_bytes() == before
     resumed = json.loads((run_dir(out, POLICIES[3], 0) / "final.json").read_text())
     assert resumed["resumed_from"] == preset.train.steps
+
+
+def test_table4_reports_unbounded_success_when_present(tmp_path):
+    import json
+
+    from prefnav.rl.experiment import POLICIES, run_dir, write_tables
+
+    for policy in POLICIES:
+        for seed, sr in ((0, 0.5), (1, 1.0)):
+            folder = run_dir(tmp_path, policy, seed)
+            folder.mkdir(parents=True)
+            final = {"mean_length": 10.0, "mean_reward": 1.0, "success_rate": sr}
+            (folder / "final.json").write_text(json.dumps({"final": final}))
+            (folder / "eval_final.json").write_text(json.dumps({**final, "response_time": 1e-3,
+                                                               "unbounded": {**final, "success_rate": sr / 2}}))
+    tables = write_tables(tmp_path, [0, 1])
+    row = tables["table4"][0]
+    assert row["success_rate"] == 0.75 and row["success_rate_unbounded"] == 0.375
+    assert "success_rate_unbounded" in (tmp_path / "table4_evaluation.md").read_text()
