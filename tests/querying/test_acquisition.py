@@ -63,6 +63,22 @@ def test_weak_mi_three_outcomes(problem):
     assert np.all(np.isfinite(mi)) and np.all(mi >= -1e-6) and mi.max() <= np.log2(3) + 1e-6
 
 
+def test_expected_cosine_matches_bayes_update_loop(problem):
+    _, _, x, w = problem
+    fast = acq.scores("expected_cosine", w, x[:40], 1.0, 0.0, np.random.default_rng(0))
+    for q in range(40):
+        p = 1 / (1 + np.exp(-(w @ x[q])))
+        want = 0.0
+        for lik in (p, 1 - p):  # P(answer) · ‖E[w | answer]‖ by an explicit reweighting
+            post = lik / lik.sum()
+            want += lik.mean() * np.linalg.norm(post @ w)
+        assert fast[q] == pytest.approx(want, abs=1e-5)
+    # a certain belief gains nothing from any question: the expected cosine stays 1
+    w1 = np.tile([[0.6, 0.8, 0, 0, 0, 0]], (30, 1))
+    np.testing.assert_allclose(acq.scores("expected_cosine", w1, x, 1.0, 0.0, np.random.default_rng(0)), 1.0,
+                               atol=1e-5)
+
+
 def test_thompson_excludes(problem):
     phi, _, _, w = problem
     rng = np.random.default_rng(1)

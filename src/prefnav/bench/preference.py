@@ -23,6 +23,7 @@ HELP = "Fig. 6 (cosine similarity vs queries, 4 configurations, paired seeds) an
 CONFIGS = (("random", "metropolis"), ("random", "nuts"), ("mutual_information", "metropolis"),
            ("mutual_information", "nuts"))
 REFERENCE = ("mutual_information", "reference")  # exact (importance-sampled) posterior: the sampler's known answer
+BEYOND = ("expected_cosine", "nuts")  # beyond the paper: one-step Bayes-optimal queries for the cosine measure
 REPORT_AT = (5, 10, 20, 40)
 
 
@@ -38,10 +39,11 @@ class PreferenceBenchConfig:
     timing_answers: tuple[int, ...] = (40, 200)
     timing_repeats: int = 15
     reference: bool = True  # also run MI on the exact importance-sampling posterior
+    beyond: bool = True  # also run the expected-cosine optimizer with NUTS
 
     @property
     def configs(self) -> tuple[tuple[str, str], ...]:
-        return CONFIGS + ((REFERENCE,) if self.reference else ())
+        return CONFIGS + ((REFERENCE,) if self.reference else ()) + ((BEYOND,) if self.beyond else ())
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.queries < 1 or self.n_trajectories < 2 or self.dim < 1 or self.workers < 1:
@@ -51,7 +53,8 @@ class PreferenceBenchConfig:
 PRESETS = {
     "paper": PreferenceBenchConfig(),
     "smoke": PreferenceBenchConfig(seeds=2, queries=4, n_trajectories=12, n_samples=200, workers=1,
-                                   timing_answers=(10,), timing_repeats=2, reference=False),
+                                   timing_answers=(10,), timing_repeats=2, reference=False,
+                                   beyond=False),
 }
 
 
@@ -61,6 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--queries", type=int, help="queries per study (default 40)")
     p.add_argument("--workers", type=int, help="parallel processes (default 2)")
     p.add_argument("--no-reference", action="store_true", help="skip MI on the exact (importance-sampled) posterior")
+    p.add_argument("--paper-only", action="store_true", help="only the four configurations of Fig. 6")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-preference-TIMESTAMP)")
 
 
@@ -160,6 +164,8 @@ def run(args: argparse.Namespace) -> int:
             if v is not None}
     if args.no_reference:
         over["reference"] = False
+    if args.paper_only:
+        over["reference"] = over["beyond"] = False
     try:
         cfg = PreferenceBenchConfig(**{**asdict(base), **over})
     except ValueError as exc:
@@ -235,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
     mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
     ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
     console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
-                  + ("" if ahead.all() else f" (behind at {list(np.flatnonzero(~ahead) + 1)})"), markup=False)
+                  + ("" if ahead.all() else f" (behind at {[int(k) + 1 for k in np.flatnonzero(~ahead)]})"),
+                  markup=False)
 
     tt = Table(title="one whole iteration (MI over all pairs + NUTS update), CPU ms, fresh process")
     for col in ("answers", "select median", "update median", "total median", "first (compile)", "ESS median"):

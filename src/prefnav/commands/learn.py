@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="run folder (default runs/learn-TIMESTAMP)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument("--optimizer", default="mutual_information",
-                   choices=["mutual_information", "random", "volume_removal", "thompson"])
+                   choices=["mutual_information", "random", "volume_removal", "thompson", "expected_cosine"])
     p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"])
     p.add_argument("--queries", type=int, default=40)
     p.add_argument("--batch-size", type=int, default=1)

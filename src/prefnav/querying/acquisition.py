@@ -4,6 +4,9 @@ mutual_information (Eq. 3):  MI(q) = H(mean_m P(·|w_m, q)) − mean_m H(P(·|w_
   which equals (1/M) Σ_m Σ_r P_r log2(M · P_r / Σ_m' P_r) of the paper.
 volume_removal: −Σ_r (mean_m P_r)², i.e. minimising the expected remaining volume (higher score is better).
 random: uniform scores. thompson: the pair of argmax trajectories under two posterior draws.
+expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expected cosine similarity between the
+  posterior-mean estimate and w after the answer, under the current belief — one-step Bayes-optimal for the
+  Fig. 6 measure: with unit w, E[cos(ŵ, w)] = ‖E[w]‖ when ŵ is the normalised posterior mean.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from prefnav.learning.likelihood import answer_logprobs
 
 jaxcache.enable()
 
-OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson")
+OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson", "expected_cosine")
 
 _LOG2 = float(np.log(2.0))
 
@@ -74,6 +77,20 @@ def volume_removal(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float =
     return -jnp.sum(pbar**2, axis=-1)
 
 
+@functools.partial(jax.jit, static_argnames=("beta", "delta"))
+def expected_cosine(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
+    """Σ_answers ‖(1/M) Σ_m P(answer | w_m, q) w_m‖ for every query q → (Q,)."""
+    r = beta * (w @ x.T)
+    if delta == 0.0:
+        p, _, _ = _binary(r)
+        probs = (p, 1.0 - p)
+    else:
+        lps = answer_logprobs(r, delta)
+        probs = tuple(jnp.exp(lps[..., k]) for k in range(3))
+    m = w.shape[0]
+    return sum(jnp.linalg.norm(pk.T @ w, axis=-1) for pk in probs) / m
+
+
 def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
     """Eq. 3 literally, as a slow loop over queries and answers (for tests)."""
     m = w.shape[0]
@@ -99,6 +116,8 @@ def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float, delta: flo
         return np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
     if optimizer == "volume_removal":
         return np.asarray(volume_removal(wj, xj, float(beta), float(delta)), np.float64)
+    if optimizer == "expected_cosine":
+        return np.asarray(expected_cosine(wj, xj, float(beta), float(delta)), np.float64)
     raise ValueError(f"unknown optimizer {optimizer!r}; choose from {OPTIMIZERS}")
 
 
