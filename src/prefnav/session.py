@@ -23,6 +23,7 @@ import jax
 import numpy as np
 
 from prefnav import __version__
+from prefnav.config import strict_from_dict
 from prefnav.features import FeatureScaling, fit_scaling, identity_scaling
 from prefnav.learning import belief as belief_mod
 from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
@@ -74,11 +75,7 @@ class SessionConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SessionConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown session config keys: {unknown}")
-        return cls(**d)
+        return strict_from_dict(cls, d, "session config", list_known=False)
 
 
 class Query(NamedTuple):

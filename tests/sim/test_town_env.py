@@ -152,8 +152,8 @@ def test_success_driving_straight_to_a_goal_ahead():
 def test_features_match_step_features_and_reward_is_w_dot_phi():
     w = np.array([0.3, -0.1, 0.2, 0.4, 0.5, 0.01])
     e = TownEnv(camera=False, reward_weights=w)
-    e.reset(seed=3)
-    prev = e._dist
+    _, info = e.reset(seed=3)
+    prev = info["dist_to_goal_m"]
     for t in range(60):
         _, r, term, trunc, info = e.step(np.array([0.05, 0.8 if t < 30 else -0.5]))
         ref = step_features(prev_dist_m=prev, dist_m=info["dist_to_goal_m"], speed_kmh=info["speed_kmh"],

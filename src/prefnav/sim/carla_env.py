@@ -18,17 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.features import (
-    FEATURE_NAMES,
-    HAND_DESIGNED_WEIGHTS,
-    R_COLLISION,
-    R_LONG_TIME,
-    R_SUCCESS,
-    R_TIMEOUT,
-    FeatureConfig,
-    features_dict,
-    velocity_reward,
-)
+from prefnav.config import resolve_config, strict_from_dict
+from prefnav.features import FeatureConfig
 from prefnav.sim.carla_session import (
     FIXED_DELTA_S,
     CarlaConnectionError,
@@ -39,7 +30,22 @@ from prefnav.sim.carla_session import (
     CarlaVersionError,
     SessionSpec,
 )
-from prefnav.sim.env import EGO_NAMES
+from prefnav.sim.episode import (
+    EGO_NAMES,
+    MPS_TO_KMH,
+    EpisodeState,
+    check_index_range,
+    clip_action,
+    draw_start_goal,
+    ego_vector,
+    env_spaces,
+    episode_info,
+    pair_ok_matrix,
+    parse_reset_options,
+    reset_state,
+    reward_weights_tuple,
+    step_state,
+)
 
 __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "CarlaSensorError", "CarlaSpawnError",
            "CarlaVersionError", "ENV_ID", "make_carla", "register"]
@@ -47,7 +53,6 @@ __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "Car
 ENV_ID = "prefnav/Carla-v0"
 ENV_VARS: tuple[tuple[str, str, Any], ...] = (("CARLA_HOST", "host", str), ("CARLA_PORT", "port", int),
                                               ("CARLA_TOWN", "town", str), ("CARLA_TIMEOUT_S", "timeout_s", float))
-MPS_TO_KMH = 3.6
 # Generous physical bounds (the ego vector is clipped to them); the goal direction and actions lie in [-1, 1].
 _EGO_LOW = {"speed_kmh": 0.0, "displacement_m": 0.0, "accel_mps2": -100.0, "dist_to_goal_m": 0.0}
 _EGO_HIGH = {"speed_kmh": 400.0, "displacement_m": 50.0, "accel_mps2": 100.0, "dist_to_goal_m": 20_000.0}
@@ -116,11 +121,7 @@ class CarlaConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> CarlaConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown CarlaConfig keys {unknown}; known: {sorted(known)}")
-        return cls(**dict(d))
+        return strict_from_dict(cls, d)
 
     def replace(self, **changes: Any) -> CarlaConfig:
         return dataclasses.replace(self, **changes)
@@ -147,13 +148,6 @@ def pose_rh(transform: Any) -> tuple[float, float, float]:
     return float(loc.x), -float(loc.y), (yaw_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _seg_point_dist(ax: float, ay: float, bx: float, by: float, px: float, py: float) -> float:
-    dx, dy = bx - ax, by - ay
-    n2 = dx * dx + dy * dy
-    t = 0.0 if n2 < 1e-12 else min(max(((px - ax) * dx + (py - ay) * dy) / n2, 0.0), 1.0)
-    return math.hypot(ax + t * dx - px, ay + t * dy - py)
-
-
 class CarlaEnv(gym.Env):
     """Drive between two spawn points of a CARLA map; see the module docstring and prefnav.sim.env for the contract.
 
@@ -166,28 +160,16 @@ class CarlaEnv(gym.Env):
 
     def __init__(self, config: CarlaConfig | Mapping[str, Any] | None = None,
                  reward_weights: np.ndarray | None = None, render_mode: str | None = None, **overrides: Any):
-        if config is None:
-            config = CarlaConfig(**overrides)
-        elif isinstance(config, Mapping):
-            config = CarlaConfig.from_dict({**config, **overrides})
-        elif overrides:
-            config = config.replace(**overrides)
+        config = resolve_config(CarlaConfig, config, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.config, self.render_mode = config, render_mode
-        w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)
-        if w.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(w)):
-            raise ValueError(f"reward_weights must be {len(FEATURE_NAMES)} finite numbers, got {w}")
-        self.reward_weights = w.copy()
+        self.reward_weights, self._w = reward_weights_tuple(reward_weights)
         self.ego_names = EGO_NAMES
         self._ego_low = np.array([_EGO_LOW.get(n, -1.0) for n in EGO_NAMES], dtype=np.float32)
         self._ego_high = np.array([_EGO_HIGH.get(n, 1.0) for n in EGO_NAMES], dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        spaces: dict[str, gym.Space] = {}
-        if config.camera:
-            spaces["camera"] = gym.spaces.Box(0, 255, shape=(*config.camera_hw, 3), dtype=np.uint8)
-        spaces["ego"] = gym.spaces.Box(self._ego_low, self._ego_high, dtype=np.float32)
-        self.observation_space = gym.spaces.Dict(spaces)
+        self.action_space, self.observation_space = env_spaces(config.camera_hw if config.camera else None,
+                                                               self._ego_low, self._ego_high)
         self.session: CarlaSession | None = None
         self._camera: np.ndarray | None = None
         self._state = (0.0, 0.0, 0.0, 0.0)
@@ -197,8 +179,7 @@ class CarlaEnv(gym.Env):
         self.path: list[tuple[float, float]] = []
         self.map_cache: dict[str, Any] = {}  # per-connection map data for policies (e.g. the road graph)
         self.dt_s = FIXED_DELTA_S
-        self._reset_counters()
-        self._done = True
+        self._episode = EpisodeState(done=True)
 
     @property
     def carla_map(self) -> Any:
@@ -212,13 +193,6 @@ class CarlaEnv(gym.Env):
         """(x_m, y_m, yaw_rad, speed_mps) of the vehicle's origin, right-handed frame."""
         return self._state
 
-    def _reset_counters(self) -> None:
-        self._steps = 0
-        self._slow = 0
-        self._prev_action = (0.0, 0.0)
-        self._accel = 0.0
-        self._disp = 0.0
-
     # --- connection and spawning ----------------------------------------------------------------------------------
 
     def _ensure_session(self) -> CarlaSession:
@@ -229,9 +203,8 @@ class CarlaEnv(gym.Env):
             self.map_cache = {}
             self._finalizer = weakref.finalize(self, session.close)  # restores the server if close() is forgotten
             xy = np.array([pose_rh(t)[:2] for t in session.spawn_points], dtype=np.float64)
-            d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
             self._spawn_xy = xy
-            self._pair_ok = d >= max(self.config.min_start_goal_dist_m, 1e-6)
+            self._pair_ok = pair_ok_matrix(xy, self.config.min_start_goal_dist_m)
         return self.session
 
     def _fail(self) -> None:
@@ -239,48 +212,21 @@ class CarlaEnv(gym.Env):
         if self.session is not None:
             self._finalizer()  # session.close(), at most once
             self.session = None
-        self._done = True
+        self._episode = self._episode._replace(done=True)
 
     def _draw_pair(self, start: int | None, goal: int | None) -> tuple[int, int]:
         """(start, goal) spawn indices: the given ones, else drawn from np_random among pairs far enough apart."""
-        if start is not None and goal is not None:
-            return start, goal
-        if start is None and goal is None:
-            starts, goals = np.nonzero(self._pair_ok)
-            if len(starts) == 0:
-                raise CarlaSpawnError(f"no spawn pair is {self.config.min_start_goal_dist_m} m apart on this map")
-            k = int(self.np_random.integers(len(starts)))
-            return int(starts[k]), int(goals[k])
-        fixed = start if start is not None else goal
-        cands = np.flatnonzero(self._pair_ok[fixed] if start is not None else self._pair_ok[:, fixed])
-        if len(cands) == 0:
-            raise CarlaSpawnError(f"no spawn point is {self.config.min_start_goal_dist_m} m from point {fixed}")
-        other = int(cands[self.np_random.integers(len(cands))])
-        return (fixed, other) if start is not None else (other, fixed)
-
-    @staticmethod
-    def _parse_options(options: Mapping[str, Any] | None) -> tuple[int | None, int | None]:
-        opts = dict(options or {})
-        unknown = set(opts) - {"start", "goal"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['goal', 'start']")
-        start = None if opts.get("start") is None else int(opts["start"])
-        goal = None if opts.get("goal") is None else int(opts["goal"])
-        if start is not None and start == goal:
-            raise ValueError("start and goal must differ")
-        return start, goal
+        return draw_start_goal(self.np_random, self._pair_ok, start, goal, self.config.min_start_goal_dist_m,
+                               CarlaSpawnError)
 
     # --- gymnasium API --------------------------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        req_start, req_goal = self._parse_options(options)
+        req_start, req_goal = parse_reset_options(options)  # before connecting: a bad option leaves the server be
         try:
             session = self._ensure_session()
-            n = len(session.spawn_points)
-            for name, v in (("start", req_start), ("goal", req_goal)):
-                if v is not None and not 0 <= v < n:
-                    raise ValueError(f"{name} index {v} out of range [0, {n})")
+            check_index_range(req_start, req_goal, len(session.spawn_points))
             session.destroy_actors()
             self.start_index, self.goal_index = self._draw_pair(req_start, req_goal)
 
@@ -302,22 +248,16 @@ class CarlaEnv(gym.Env):
         self.goal_xy = tuple(self._spawn_xy[self.goal_index])
         x, y, yaw = pose_rh(transform)
         self._state = (x, y, yaw, float(velocity.length()))
-        self._dist = math.hypot(self.goal_xy[0] - x, self.goal_xy[1] - y)
-        self._reset_counters()
-        self._done = False
+        self._episode = ep = reset_state(x, y, self.goal_xy)
         self.path = [(x, y)]
-        info = {"outcome": "", "pos_m": np.array([x, y]), "yaw_rad": yaw, "speed_kmh": self._state[3] * MPS_TO_KMH,
-                "dist_to_goal_m": self._dist, "start": self.start_index, "goal": self.goal_index, "step": 0}
+        info = episode_info("", x, y, yaw, self._state[3] * MPS_TO_KMH, ep.dist_to_goal_m, self.start_index,
+                            self.goal_index, 0)
         return self._obs(), info
 
     def step(self, action):
-        if self._done or self.session is None:
+        if self._episode.done or self.session is None:
             raise RuntimeError("step() called after the episode ended (or the env failed); call reset()")
-        a0, a1 = float(action[0]), float(action[1])
-        if not (math.isfinite(a0) and math.isfinite(a1)):
-            raise ValueError(f"action must be finite, got {action}")
-        steer = min(max(a0, -1.0), 1.0)
-        tb = min(max(a1, -1.0), 1.0)
+        steer, tb = act = clip_action(action)
         session = self.session
         try:
             session.apply_control(steer=-steer, throttle=max(tb, 0.0), brake=max(-tb, 0.0))
@@ -329,57 +269,22 @@ class CarlaEnv(gym.Env):
         except BaseException:
             self._fail()
             raise
-        cfg = self.config
         self.frame = frame
         x, y, _, v = self._state
         nx, ny, nyaw = pose_rh(transform)
         nv = float(velocity.length())
         self._state = (nx, ny, nyaw, nv)
-        self._disp = math.hypot(nx - x, ny - y)
-        self._accel = (nv - v) / FIXED_DELTA_S
-        self._prev_action = (steer, tb)
-        gx, gy = self.goal_xy
-        prev_dist, dist = self._dist, math.hypot(gx - nx, gy - ny)
-        self._dist = dist
-        self._steps += 1
-        speed_kmh = nv * MPS_TO_KMH
-        self._slow = self._slow + 1 if speed_kmh < cfg.timeout_speed_kmh else 0
         self.path.append((nx, ny))
-
-        collision = bool(collisions)
-        success = not collision and _seg_point_dist(x, y, nx, ny, gx, gy) < cfg.success_radius_m
-        timeout = not (collision or success) and self._slow >= cfg.timeout_steps
-        long_time = not (collision or success or timeout) and self._steps >= cfg.max_steps
-        outcome = ("collision" if collision else "success" if success else "timeout" if timeout
-                   else "long_time" if long_time else "")
-        phi = np.array([R_SUCCESS * float(success), R_COLLISION * float(collision), R_LONG_TIME * float(long_time),
-                        R_TIMEOUT * float(timeout), prev_dist - dist,
-                        float(velocity_reward(speed_kmh, cfg.v_low_kmh, cfg.v_high_kmh))])
-        reward = float(self.reward_weights @ phi)
-        terminated = collision or success
-        truncated = timeout or long_time
-        self._done = terminated or truncated
-        info = {"features": features_dict(phi), "phi": phi, "outcome": outcome, "pos_m": np.array([nx, ny]),
-                "yaw_rad": nyaw, "speed_kmh": speed_kmh, "dist_to_goal_m": dist, "start": self.start_index,
-                "goal": self.goal_index, "step": self._steps,
-                "collision_with": [getattr(e.other_actor, "type_id", "") for e in collisions]}
+        self._episode, outcome, terminated, truncated, phi, reward = step_state(
+            self._episode, x, y, v, nx, ny, nv, act, self.goal_xy, bool(collisions), FIXED_DELTA_S, self.config,
+            self._w)
+        info = episode_info(outcome, nx, ny, nyaw, nv * MPS_TO_KMH, self._episode.dist_to_goal_m, self.start_index,
+                            self.goal_index, self._episode.steps, phi)
+        info["collision_with"] = [getattr(e.other_actor, "type_id", "") for e in collisions]
         return self._obs(), reward, terminated, truncated, info
 
     def _ego(self) -> np.ndarray:
-        x, y, yaw, v = self._state
-        dx, dy = self.goal_xy[0] - x, self.goal_xy[1] - y
-        d = self._dist
-        if d > 1e-9:
-            c, s = math.cos(yaw), math.sin(yaw)
-            gc, gs = (dx * c + dy * s) / d, (-dx * s + dy * c) / d
-        else:
-            gc, gs = 1.0, 0.0
-        values = {"speed_kmh": v * MPS_TO_KMH, "displacement_m": self._disp, "accel_mps2": self._accel,
-                  "dist_to_goal_m": d, "goal_cos": gc, "goal_sin": gs, "prev_steer": self._prev_action[0],
-                  "prev_throttle_brake": self._prev_action[1]}
-        ego = np.array([values[n] for n in EGO_NAMES], dtype=np.float32)
-        np.clip(ego, self._ego_low, self._ego_high, out=ego)
-        return ego
+        return ego_vector(self._state, self.goal_xy, self._episode, self._ego_low, self._ego_high)
 
     def _obs(self) -> dict[str, np.ndarray]:
         if not self.config.camera:

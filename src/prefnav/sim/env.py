@@ -20,24 +20,29 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.features import (
-    FEATURE_NAMES,
-    HAND_DESIGNED_WEIGHTS,
-    R_COLLISION,
-    R_LONG_TIME,
-    R_SUCCESS,
-    R_TIMEOUT,
-    FeatureConfig,
-    features_dict,
-)
+from prefnav.config import resolve_config, strict_from_dict
+from prefnav.features import FeatureConfig
 from prefnav.sim.camera import CameraParams, ForwardCamera
+from prefnav.sim.episode import (
+    EGO_NAMES,
+    MPS_TO_KMH,
+    OUTCOMES,
+    EpisodeState,
+    clip_action,
+    draw_start_goal,
+    ego_vector,
+    env_spaces,
+    episode_info,
+    pair_ok_matrix,
+    parse_reset_options,
+    reset_state,
+    reward_weights_tuple,
+    step_state,
+)
 from prefnav.sim.town import Town, TownSpec, build_town, footprint_blocked
 from prefnav.sim.vehicle import DEFAULT_VEHICLE, VehicleParams, footprint_offsets, step_scalar
 
-EGO_NAMES: tuple[str, ...] = ("speed_kmh", "displacement_m", "accel_mps2", "dist_to_goal_m", "goal_cos",
-                              "goal_sin", "prev_steer", "prev_throttle_brake")
-OUTCOMES: tuple[str, ...] = ("", "success", "collision", "long_time", "timeout")
-MPS_TO_KMH = 3.6
+__all__ = ["EGO_NAMES", "MPS_TO_KMH", "OUTCOMES", "TownConfig", "TownEnv"]
 
 
 @dataclass(frozen=True)
@@ -92,25 +97,10 @@ class TownConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TownConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown TownConfig keys {unknown}; known: {sorted(known)}")
-        return cls(**d)
+        return strict_from_dict(cls, d)
 
     def replace(self, **changes: Any) -> TownConfig:
         return dataclasses.replace(self, **changes)
-
-
-def _velocity(v: float, lo: float, hi: float) -> float:
-    return v - lo if v < lo else (hi - v if v > hi else 0.0)
-
-
-def _seg_point_dist(ax: float, ay: float, bx: float, by: float, px: float, py: float) -> float:
-    dx, dy = bx - ax, by - ay
-    n2 = dx * dx + dy * dy
-    t = 0.0 if n2 < 1e-12 else min(max(((px - ax) * dx + (py - ay) * dy) / n2, 0.0), 1.0)
-    return math.hypot(ax + t * dx - px, ay + t * dy - py)
 
 
 class TownEnv(gym.Env):
@@ -120,48 +110,32 @@ class TownEnv(gym.Env):
 
     def __init__(self, config: TownConfig | dict | None = None, reward_weights: np.ndarray | None = None,
                  render_mode: str | None = None, vehicle: VehicleParams = DEFAULT_VEHICLE, **overrides: Any):
-        if config is None:
-            config = TownConfig(**overrides)
-        elif isinstance(config, dict):
-            config = TownConfig.from_dict({**config, **overrides})
-        elif overrides:
-            config = config.replace(**overrides)
+        config = resolve_config(TownConfig, config, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.config, self.vehicle, self.render_mode = config, vehicle, render_mode
-        w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)
-        if w.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(w)):
-            raise ValueError(f"reward_weights must be {len(FEATURE_NAMES)} finite numbers, got {w}")
-        self.reward_weights = w.copy()
-        self._w = tuple(float(v) for v in w)
+        self.reward_weights, self._w = reward_weights_tuple(reward_weights)
         self.town: Town = build_town(config.town_spec)
         self._footprint = footprint_offsets(vehicle)
         self.camera = ForwardCamera(self.town, config.camera_hw, CameraParams(fov_deg=config.camera_fov_deg)) \
             if config.camera else None
 
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         diag = float(math.hypot(*self.town.extent_m))
         vmax = vehicle.max_speed_mps
         self._ego_low = np.array([0.0, 0.0, -vehicle.max_brake_mps2 - 1.0, 0.0, -1.0, -1.0, -1.0, -1.0],
                                  dtype=np.float32)
         self._ego_high = np.array([vmax * MPS_TO_KMH + 1.0, vmax * vehicle.dt_s + 1.0,
                                    vehicle.max_accel_mps2 + 1.0, diag + 1.0, 1.0, 1.0, 1.0, 1.0], dtype=np.float32)
-        spaces: dict[str, gym.Space] = {}
-        if config.camera:
-            spaces["camera"] = gym.spaces.Box(0, 255, shape=(*config.camera_hw, 3), dtype=np.uint8)
-        spaces["ego"] = gym.spaces.Box(self._ego_low, self._ego_high, dtype=np.float32)
-        self.observation_space = gym.spaces.Dict(spaces)
-
-        spawn = self.town.spawn
-        d = np.hypot(spawn[:, None, 0] - spawn[None, :, 0], spawn[:, None, 1] - spawn[None, :, 1])
-        self._pair_ok = d >= max(config.min_start_goal_dist_m, 1e-6)
+        self.action_space, self.observation_space = env_spaces(config.camera_hw if config.camera else None,
+                                                               self._ego_low, self._ego_high)
+        self._pair_ok = pair_ok_matrix(self.town.spawn, config.min_start_goal_dist_m)
         if not self._pair_ok.any():
             raise ValueError(f"no spawn pair is {config.min_start_goal_dist_m} m apart in this town")
         self._state = (0.0, 0.0, 0.0, 0.0)
         self.start_index = self.goal_index = -1
         self.goal_xy = (0.0, 0.0)
         self.path: list[tuple[float, float]] = []
-        self._reset_counters()
+        self._episode = EpisodeState(done=True)  # step() before reset() is refused
 
     # ------------------------------------------------------------------ privileged state (policies, renderers)
     @property
@@ -169,69 +143,21 @@ class TownEnv(gym.Env):
         """(x_m, y_m, yaw_rad, speed_mps) of the rear axle."""
         return self._state
 
-    def _reset_counters(self) -> None:
-        self._steps = 0
-        self._slow = 0
-        self._prev_action = (0.0, 0.0)
-        self._accel = 0.0
-        self._disp = 0.0
-        self._done = False
-
-    def _draw_pair(self, options: dict | None) -> tuple[int, int]:
-        n = self.town.n_spawn
-        opts = dict(options or {})
-        unknown = set(opts) - {"start", "goal"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['goal', 'start']")
-        start, goal = opts.get("start"), opts.get("goal")
-        for name, v in (("start", start), ("goal", goal)):
-            if v is not None and not 0 <= int(v) < n:
-                raise ValueError(f"{name} index {v} out of range [0, {n})")
-        if start is not None and goal is not None:
-            if int(start) == int(goal):
-                raise ValueError("start and goal must differ")
-            return int(start), int(goal)
-        if start is None and goal is None:
-            starts, goals = np.nonzero(self._pair_ok)
-            k = int(self.np_random.integers(len(starts)))
-            return int(starts[k]), int(goals[k])
-        if start is not None:
-            cands = np.flatnonzero(self._pair_ok[int(start)])
-            fixed, free_is_goal = int(start), True
-        else:
-            cands = np.flatnonzero(self._pair_ok[:, int(goal)])
-            fixed, free_is_goal = int(goal), False
-        if len(cands) == 0:
-            raise ValueError(f"no spawn point is {self.config.min_start_goal_dist_m} m from point {fixed}")
-        other = int(cands[self.np_random.integers(len(cands))])
-        return (fixed, other) if free_is_goal else (other, fixed)
-
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.start_index, self.goal_index = self._draw_pair(options)
+        start, goal = parse_reset_options(options, self.town.n_spawn)
+        self.start_index, self.goal_index = draw_start_goal(self.np_random, self._pair_ok, start, goal,
+                                                            self.config.min_start_goal_dist_m)
         sx, sy, syaw = (float(v) for v in self.town.spawn[self.start_index])
         gx, gy, _ = (float(v) for v in self.town.spawn[self.goal_index])
         self._state = (sx, sy, syaw, 0.0)
         self.goal_xy = (gx, gy)
-        self._dist = math.hypot(gx - sx, gy - sy)
-        self._reset_counters()
+        self._episode = ep = reset_state(sx, sy, self.goal_xy)
         self.path = [(sx, sy)]
-        info = {"outcome": "", "pos_m": np.array([sx, sy]), "yaw_rad": syaw, "speed_kmh": 0.0,
-                "dist_to_goal_m": self._dist, "start": self.start_index, "goal": self.goal_index, "step": 0}
-        return self._obs(), info
+        return self._obs(), episode_info("", sx, sy, syaw, 0.0, ep.dist_to_goal_m, self.start_index, self.goal_index, 0)
 
     def _ego(self) -> np.ndarray:
-        x, y, yaw, v = self._state
-        dx, dy = self.goal_xy[0] - x, self.goal_xy[1] - y
-        d = self._dist
-        if d > 1e-9:
-            c, s = math.cos(yaw), math.sin(yaw)
-            gc, gs = (dx * c + dy * s) / d, (-dx * s + dy * c) / d
-        else:
-            gc, gs = 1.0, 0.0
-        ego = np.array([v * MPS_TO_KMH, self._disp, self._accel, d, gc, gs, *self._prev_action], dtype=np.float32)
-        np.minimum(np.maximum(ego, self._ego_low, out=ego), self._ego_high, out=ego)
-        return ego
+        return ego_vector(self._state, self.goal_xy, self._episode, self._ego_low, self._ego_high)
 
     def _obs(self) -> dict[str, np.ndarray]:
         if self.camera is None:
@@ -240,47 +166,18 @@ class TownEnv(gym.Env):
         return {"camera": self.camera.render(x, y, yaw), "ego": self._ego()}
 
     def step(self, action):
-        if self._done:
+        if self._episode.done:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a0, a1 = float(action[0]), float(action[1])
-        if not (math.isfinite(a0) and math.isfinite(a1)):
-            raise ValueError(f"action must be finite, got {action}")
-        steer = -1.0 if a0 < -1.0 else (1.0 if a0 > 1.0 else a0)
-        tb = -1.0 if a1 < -1.0 else (1.0 if a1 > 1.0 else a1)
+        steer, tb = act = clip_action(action)
         x, y, yaw, v = self._state
-        cfg = self.config
-        nx, ny, nyaw, nv = step_scalar(x, y, yaw, v, steer, tb, self.vehicle)
-        self._state = (nx, ny, nyaw, nv)
-        self._disp = math.hypot(nx - x, ny - y)
-        self._accel = (nv - v) / self.vehicle.dt_s
-        self._prev_action = (steer, tb)
-        gx, gy = self.goal_xy
-        prev_dist = self._dist
-        dist = math.hypot(gx - nx, gy - ny)
-        self._dist = dist
-        self._steps += 1
-        speed_kmh = nv * MPS_TO_KMH
-        self._slow = self._slow + 1 if speed_kmh < cfg.timeout_speed_kmh else 0
+        nx, ny, nyaw, nv = self._state = step_scalar(x, y, yaw, v, steer, tb, self.vehicle)
         self.path.append((nx, ny))
-
         collision = footprint_blocked(self.town.blocked, self.town.mpp, nx, ny, nyaw, self._footprint)
-        success = not collision and _seg_point_dist(x, y, nx, ny, gx, gy) < cfg.success_radius_m
-        timeout = not (collision or success) and self._slow >= cfg.timeout_steps
-        long_time = not (collision or success or timeout) and self._steps >= cfg.max_steps
-        outcome = ("collision" if collision else "success" if success else "timeout" if timeout
-                   else "long_time" if long_time else "")
-        phi = np.array([R_SUCCESS * float(success), R_COLLISION * float(collision), R_LONG_TIME * float(long_time),
-                        R_TIMEOUT * float(timeout), prev_dist - dist,
-                        _velocity(speed_kmh, cfg.v_low_kmh, cfg.v_high_kmh)])
-        w = self._w
-        reward = (w[0] * phi[0] + w[1] * phi[1] + w[2] * phi[2] + w[3] * phi[3] + w[4] * phi[4] + w[5] * phi[5])
-        terminated = collision or success
-        truncated = timeout or long_time
-        self._done = terminated or truncated
-        info = {"features": features_dict(phi), "phi": phi, "outcome": outcome, "pos_m": np.array([nx, ny]),
-                "yaw_rad": nyaw, "speed_kmh": speed_kmh, "dist_to_goal_m": dist, "start": self.start_index,
-                "goal": self.goal_index, "step": self._steps}
-        return self._obs(), float(reward), terminated, truncated, info
+        self._episode, outcome, terminated, truncated, phi, reward = step_state(
+            self._episode, x, y, v, nx, ny, nv, act, self.goal_xy, collision, self.vehicle.dt_s, self.config, self._w)
+        info = episode_info(outcome, nx, ny, nyaw, nv * MPS_TO_KMH, self._episode.dist_to_goal_m, self.start_index,
+                            self.goal_index, self._episode.steps, phi)
+        return self._obs(), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":
