@@ -63,32 +63,47 @@ def _entropy_terms(w, x, beta: float, delta: float):
     return h_pred, h_user, pbar
 
 
+QUERY_BLOCK = 64  # queries per block: keeps the (M, block) intermediates in cache (5x faster at M = 3000)
+
+
+def _by_blocks(fn, x: jax.Array, block: int = QUERY_BLOCK) -> jax.Array:
+    """fn over x (Q, d) in blocks of queries (zero-padded), concatenated back to (Q,)."""
+    q = x.shape[0]
+    nb = -(-q // block)
+    xb = jnp.pad(x, ((0, nb * block - q), (0, 0))).reshape(nb, block, x.shape[1])
+    return jax.lax.map(fn, xb).reshape(-1)[:q]
+
+
 @functools.partial(jax.jit, static_argnames=("beta", "delta"))
 def mutual_information(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
     """MI in bits for every query: w (M, d) float32 samples, x (Q, d) differences → (Q,)."""
-    h_pred, h_user, _ = _entropy_terms(w, x, beta, delta)
-    return (h_pred - h_user) / _LOG2
+    def block(xk):
+        h_pred, h_user, _ = _entropy_terms(w, xk, beta, delta)
+        return h_pred - h_user
+
+    return _by_blocks(block, x) / _LOG2
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta"))
 def volume_removal(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
     """Negative expected remaining volume Σ_r (mean_m P_r)² (higher = removes more volume)."""
-    _, _, pbar = _entropy_terms(w, x, beta, delta)
-    return -jnp.sum(pbar**2, axis=-1)
+    return _by_blocks(lambda xk: -jnp.sum(_entropy_terms(w, xk, beta, delta)[2] ** 2, axis=-1), x)
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta"))
 def expected_cosine(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0) -> jax.Array:
     """Σ_answers ‖(1/M) Σ_m P(answer | w_m, q) w_m‖ for every query q → (Q,)."""
-    r = beta * (w @ x.T)
-    if delta == 0.0:
-        p, _, _ = _binary(r)
-        probs = (p, 1.0 - p)
-    else:
-        lps = answer_logprobs(r, delta)
-        probs = tuple(jnp.exp(lps[..., k]) for k in range(3))
-    m = w.shape[0]
-    return sum(jnp.linalg.norm(pk.T @ w, axis=-1) for pk in probs) / m
+    def block(xk):
+        r = beta * (w @ xk.T)
+        if delta == 0.0:
+            p, _, _ = _binary(r)
+            probs = (p, 1.0 - p)
+        else:
+            lps = answer_logprobs(r, delta)
+            probs = tuple(jnp.exp(lps[..., k]) for k in range(3))
+        return sum(jnp.linalg.norm(pk.T @ w, axis=-1) for pk in probs) / w.shape[0]
+
+    return _by_blocks(block, x)
 
 
 def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
