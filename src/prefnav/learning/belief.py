@@ -77,7 +77,7 @@ class BeliefConfig:
     delta: float = 0.0  # weak-comparison threshold; 0 = strict answers only
     n_samples: int = 1000
     # NUTS
-    n_chains: int = 8
+    n_chains: int = 16  # vmapped: 16 short chains cost less per independent draw than 4-8 long ones
     n_burnin: int = 25  # per chain, after the warm start
     target_accept: float = 0.8
     max_doublings: int = 6
