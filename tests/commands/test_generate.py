@@ -42,33 +42,6 @@ def test_out_is_a_file(tmp_path):
 
 # --- --sim carla, against the fake `carla` module (tests/sim/fake_carla.py) -------------------------------------------
 
-def load_fake():
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    name = "prefnav_tests_fake_carla"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "sim" / "fake_carla.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
-
-
-@pytest.fixture
-def fake_server(monkeypatch):
-    import sys
-
-    fake = load_fake()
-    srv = fake.reset_server()
-    monkeypatch.setitem(sys.modules, "carla", fake)
-    for var in ("CARLA_HOST", "CARLA_PORT", "CARLA_TOWN", "CARLA_TIMEOUT_S"):
-        monkeypatch.delenv(var, raising=False)
-    yield srv
-    fake.SERVER.join_threads()
-
-
 CARLA = ["--sim", "carla", "--carla-timeout-s", "0.5"]
 
 

@@ -11,6 +11,8 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from prefnav.commands.simargs import add_sim_arguments, sim_argv
+
 HELP = "the main job: generate trajectories, learn weights (MI + NUTS), train SAC, evaluate, write report.md"
 
 
@@ -39,6 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="default", choices=sorted(PRESETS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train-steps", type=int, help="override the SAC training budget (env steps)")
+    add_sim_arguments(p)
 
 
 def _stage(console, name: str, done: bool) -> bool:
@@ -59,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     t0 = time.perf_counter()
     seed = str(args.seed)
+    sim = sim_argv(args)  # generate, train and evaluate run on the same simulator
 
     def call(argv: list[str]) -> None:
         rc = main(argv)
@@ -68,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     gen, pref, sac, ev = out / "trajectories", out / "preference", out / "sac", out / "evaluate"
     if _stage(console, "1/4 generate query trajectories in the town", (gen / "trajectories.npz").is_file()):
         argv = ["generate", "--out", str(gen), "--n", str(preset.n_trajectories), "--seed", seed]
-        call(argv + (["--preset", preset.generate_preset] if preset.generate_preset else []))
+        call(argv + (["--preset", preset.generate_preset] if preset.generate_preset else []) + sim)
     if _stage(console, "2/4 learn reward weights (MI + NUTS, simulated user)", (pref / "weights.json").is_file()):
         resume = (pref / "config.json").is_file()
         call(["learn", "--trajectories", str(gen), "--out", str(pref), "--queries", str(preset.queries),
@@ -78,11 +82,11 @@ def run(args: argparse.Namespace) -> int:
         resume = (sac / "checkpoints" / "latest.json").is_file()
         call(["train", "--algo", "sac", "--weights", str(pref / "weights.json"), "--preset", preset.train_preset,
               "--out", str(sac), "--seed", seed] + (["--steps", str(steps)] if steps else [])
-             + (["--resume"] if resume else []))
+             + (["--resume"] if resume else []) + sim)
     model = sac / "best_model.zip" if (sac / "best_model.zip").is_file() else sac / "final_model.zip"
     if _stage(console, "4/4 evaluate", (ev / "evaluation.json").is_file()):
         call(["evaluate", "--model", str(model), "--episodes", str(preset.eval_episodes), "--videos",
-              str(preset.videos), "--out", str(ev)])
+              str(preset.videos), "--out", str(ev)] + sim)
     from prefnav.report import write_demo_report
 
     report = write_demo_report(out, wall_s=time.perf_counter() - t0)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from prefnav.commands.simargs import add_sim_arguments
+
 HELP = "evaluate a trained policy: mean_length, mean_reward, success_rate, response_time, episode GIFs"
 
 
@@ -13,6 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=50_000, help="episode k starts from reset(seed=seed + k)")
     parser.add_argument("--videos", type=int, default=2, help="episodes to write as GIFs")
     parser.add_argument("--out", help="output folder (default: <run>/evaluate)")
+    add_sim_arguments(parser)
     parser.add_argument("--unbounded", action="store_true",
                         help="draw start/goal pairs from the whole town, ignoring the run's max_route_m bound")
 
@@ -43,10 +46,15 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig.from_dict(record["train"])
     out = Path(args.out) if args.out else model_path.parent / "evaluate"
     spec = config.env_spec(record["w_raw"])
-    if args.unbounded:
-        from dataclasses import replace
+    from dataclasses import replace
 
+    from prefnav.commands.simargs import rl_env_overrides
+
+    if args.unbounded:
         spec = replace(spec, max_route_m=None)
+    over = rl_env_overrides(args, dict(config.town))
+    if over:  # evaluate on a CARLA server, whatever the model was trained on
+        spec = replace(spec, town=over["town"], factory=over["env_factory"], max_route_m=None, min_route_m=0.0)
     env = make_env(spec, render_mode="rgb_array" if args.videos else None)
     try:
         model = SAC.load(model_path, device="cpu")

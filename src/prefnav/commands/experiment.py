@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from prefnav.commands.simargs import add_sim_arguments
+
 HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (resumable)"
 
 
@@ -12,15 +14,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", required=True, help="the learned weights.json (or 'paper')")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
+    add_sim_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
     from pathlib import Path
 
     from rich.console import Console
     from rich.progress import Progress
 
     from prefnav.cli import CliError
+    from prefnav.commands.simargs import rl_env_overrides
     from prefnav.rl.experiment import get_preset, run_experiment
     from prefnav.rl.weights_io import load_weights
 
@@ -31,6 +36,13 @@ def run(args: argparse.Namespace) -> int:
         preset = get_preset(args.preset)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
+    over = rl_env_overrides(args, dict(preset.town))
+    if over:
+        if preset.vae is not None:
+            raise CliError(f"the {args.preset} preset trains a VAE on frames from the town; on CARLA use --preset cpu "
+                           "(camera as a pixel grid) or smoke")
+        town = over.pop("town")
+        preset = replace(preset, town=town, train=replace(preset.train, **over))
     console = Console()
     with Progress(console=console) as bar:
         task = bar.add_task("steps", total=preset.train.steps)

@@ -42,3 +42,33 @@ def carla_config(args: argparse.Namespace, environ: Any = None, **overrides: Any
 
 def uses_carla(args: argparse.Namespace) -> bool:
     return getattr(args, "sim", "town") == "carla"
+
+
+CARLA_FACTORY = "prefnav.sim.carla_env:make_carla"
+# episode settings of an RL preset's town that mean the same on a CARLA server
+CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_steps", "timeout_speed_kmh")
+
+
+def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str, Any]:
+    """TrainConfig fields that move an RL preset onto a CARLA server (empty for the town).
+
+    The preset's episode settings (goal radius, step limit, camera size) carry over; town-only settings (blocks,
+    the route-length bound, which needs the town's road graph) do not.
+    """
+    if not uses_carla(args):
+        return {}
+    shared = {k: v for k, v in town.items() if k in CARLA_SHARED_KEYS}
+    return {"town": carla_config(args, **shared).to_dict(), "env_factory": CARLA_FACTORY, "max_route_m": None,
+            "min_route_m": 0.0}
+
+
+def sim_argv(args: argparse.Namespace) -> list[str]:
+    """The simulator flags of parsed args as a command line (for a driver that calls other commands)."""
+    if not uses_carla(args):
+        return []
+    argv = ["--sim", "carla"]
+    for flag, name in (("--carla-host", "carla_host"), ("--carla-port", "carla_port"), ("--carla-town", "carla_town"),
+                       ("--carla-timeout-s", "carla_timeout_s")):
+        if getattr(args, name, None) is not None:
+            argv += [flag, str(getattr(args, name))]
+    return argv

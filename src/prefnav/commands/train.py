@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from prefnav.commands.simargs import add_sim_arguments
+
 HELP = "train SAC or DRLNDT on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
 
 
@@ -19,14 +21,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--eval-freq", type=int)
     parser.add_argument("--checkpoint-freq", type=int)
+    add_sim_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
     from pathlib import Path
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from prefnav.cli import CliError
+    from prefnav.commands.simargs import rl_env_overrides
     from prefnav.rl.experiment import get_preset
     from prefnav.rl.train import train, with_overrides
     from prefnav.rl.weights_io import load_weights
@@ -38,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
                                 n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),
                                 pixels=0 if args.vae else None,
                                 eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq)
+        config = replace(config, **rl_env_overrides(args, dict(preset.town)))
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     if args.vae is not None and not Path(args.vae).is_file():

@@ -21,6 +21,8 @@ from prefnav.rl.wrappers import (
 )
 
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
+# factories whose envs share one world per server (CARLA): never two of them open at once
+ONE_WORLD_FACTORIES = ("prefnav.sim.carla_env:make_carla",)
 
 
 def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:

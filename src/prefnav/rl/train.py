@@ -27,7 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
 from prefnav.rl import drlndt
 from prefnav.rl.drlndt import TransformerConfig
-from prefnav.rl.envs import DEFAULT_FACTORY, EnvSpec, make_env, make_vec_env
+from prefnav.rl.envs import DEFAULT_FACTORY, ONE_WORLD_FACTORIES, EnvSpec, make_env, make_vec_env
 from prefnav.rl.replay import HistoryReplayBuffer
 
 ALGOS = ("sac", "drlndt")
@@ -234,6 +234,8 @@ class PeriodicEval(StatefulCallback):
         self.rows: list[dict[str, Any]] = []
 
     def _on_step(self) -> bool:
+        if self.eval_env is None:  # one-world simulator: evaluated once, after training (see train())
+            return True
         if self.num_timesteps >= self.next_eval:
             while self.next_eval <= self.num_timesteps:
                 self.next_eval += self.eval_freq
@@ -349,8 +351,13 @@ def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: boo
     torch.set_num_threads(1)
 
     spec = config.env_spec(w_raw)
+    # On a one-world simulator (a CARLA server) a second env would share the training car's world: evaluate only
+    # after training, once the training env is closed.
+    one_world = spec.factory in ONE_WORLD_FACTORIES
+    if one_world and config.n_envs > 1:
+        raise ValueError("a CARLA server has one world: train with n_envs = 1")
     env = make_vec_env(spec, config.n_envs)
-    eval_env = make_env(spec)
+    eval_env = None if one_world else make_env(spec)
     try:
         metrics = EpisodeMetrics(out, config.reward_scale, config.metrics_window)
         evaluator = PeriodicEval(out, eval_env, config.eval_freq, config.eval_episodes, config.eval_seed,
@@ -379,6 +386,9 @@ def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: boo
                         tb_log_name="run", log_interval=10)
         wall = time.perf_counter() - t0
         done_steps = int(model.num_timesteps) - resumed_from
+        if one_world:
+            env.close()
+            evaluator.eval_env = eval_env = make_env(spec)
         if remaining > 0:
             if not evaluator.rows or evaluator.rows[-1]["timestep"] != model.num_timesteps:
                 evaluator.evaluate()
@@ -395,7 +405,8 @@ def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: boo
         return result
     finally:
         env.close()
-        eval_env.close()
+        if eval_env is not None:
+            eval_env.close()
 
 
 class _Progress(BaseCallback):

@@ -301,9 +301,9 @@ class CarlaEnv(gym.Env):
         super().close()
 
 
-def make_carla(config: Mapping[str, Any]) -> CarlaEnv:
+def make_carla(config: Mapping[str, Any], render_mode: str | None = None) -> CarlaEnv:
     """Env factory for prefnav.rl.envs (`factory="prefnav.sim.carla_env:make_carla"`): CarlaConfig keywords."""
-    return CarlaEnv(CarlaConfig.from_dict(config))
+    return CarlaEnv(CarlaConfig.from_dict(dict(config)), render_mode=render_mode)
 
 
 def register() -> None:
