@@ -39,6 +39,14 @@ class _Unavailable:
                        "Install the extras: pip install -e '.[dev]' (or ./scripts/bootstrap)")
 
 
+def _simulator_error(exc: Exception) -> bool:
+    """A CARLA server that failed or went away, or a missing `carla` client: a user-facing error, not a bug."""
+    carla = sys.modules.get("prefnav.sim.carla_session")
+    if carla is None:
+        return False
+    return isinstance(exc, carla.CarlaError) or (isinstance(exc, ImportError) and carla.INSTALL_HINT in str(exc))
+
+
 def _available(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
@@ -70,6 +78,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._module.run(args) or 0)
     except CliError as exc:
+        print(f"prefnav {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        if not _simulator_error(exc):
+            raise
         print(f"prefnav {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

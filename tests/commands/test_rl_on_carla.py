@@ -30,3 +30,11 @@ def test_unreachable_server_is_a_clear_error(tmp_path, capsys, monkeypatch):
     assert main(argv) == 2
     assert "bad CARLA settings" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_lost_server_during_training_is_a_clear_error(tmp_path, capsys, fake_server):
+    fake_server.disconnect()  # the server is gone before the first reset
+    argv = ["train", "--weights", "paper", "--preset", "smoke", "--out", str(tmp_path / "x"), *CARLA]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "Traceback" not in err
