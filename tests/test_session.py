@@ -180,6 +180,15 @@ def test_every_optimizer_runs_batches(tmp_path, trajset, optimizer, batch_method
     assert len(w["w_raw"]) == 6 and w["complete"]
 
 
+def test_no_pair_is_asked_twice_in_either_order(tmp_path):
+    ts = synthetic_set(6, 6, np.random.default_rng(3))  # 15 pairs, all of them asked
+    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=15, optimizer="random", **FAST))
+    run_simulated(s, SoftmaxUser(np.ones(6)), seed=2)
+    pairs = [frozenset((q.a, q.b)) for q, _ in s.answers]
+    assert len(set(pairs)) == 15
+    assert any(q.a > q.b for q, _ in s.answers)  # some are shown in reverse order
+
+
 def test_kill_and_resume(tmp_path):
     """SIGKILL a `prefnav learn` mid-study; --resume keeps every answer and ends as an uninterrupted run."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

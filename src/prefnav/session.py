@@ -276,8 +276,9 @@ class PreferenceSession:
 
     def _new_round(self) -> list[Query]:
         b = min(self.config.batch_size, self.config.n_queries - self.n_answered)
-        taken = {(q.a, q.b) for q in self._asked.values()} if not self.config.allow_repeats else set()
-        taken |= {(min(q.a, q.b), max(q.a, q.b)) for q in self.pending()}
+        # pairs as (low, high) index: a query may show them in either order
+        asked = self._asked.values() if not self.config.allow_repeats else self.pending()
+        taken = {(min(q.a, q.b), max(q.a, q.b)) for q in asked}
         round_no = len(self._asked)
         rng = np.random.default_rng([self.config.seed, 7, round_no])
         t = time.process_time()
