@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -121,8 +122,11 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
                   "|---|---|---|---|---|",
                   f"| {ev['n_episodes']} | {ev['mean_length']:.1f} | {ev['mean_reward']:.3f} | "
                   f"{ev['success_rate']:.3f} | {1e3 * ev['response_time']:.3f} |", ""]
-        for v in ev.get("videos", []):
-            lines.append(f"![episode]({_rel(v, out)})")
+        outcomes = Counter(e.get("outcome") or "none" for e in ev.get("episodes", []))
+        if outcomes:
+            lines += ["Episode endings: " + ", ".join(f"{k} × {v}" for k, v in outcomes.most_common()) + ".", ""]
+        for v in ev.get("videos", []):  # stored relative to the cwd of the run: find them beside evaluation.json
+            lines.append(f"![episode]({_rel(out / 'evaluate' / Path(v).name, out)})")
     lines.append("")
     path = out / "report.md"
     atomic_write_bytes(path, "\n".join(lines).encode())

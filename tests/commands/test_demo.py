@@ -7,7 +7,7 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     out = tmp_path / "demo"
     assert main(["demo", "--preset", "smoke", "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
-    for section in ("Query trajectories", "Learned reward weights", "SAC trained", "Evaluation"):
+    for section in ("Query trajectories", "Learned reward weights", "SAC trained", "Evaluation", "Episode endings"):
         assert section in report
     weights = json.loads((out / "preference" / "weights.json").read_text())
     assert weights["n_answers"] == 4
