@@ -26,3 +26,15 @@ def test_corrupt_middle_line_raises(tmp_path):
 def test_atomic_json_leaves_no_temp(tmp_path):
     atomic_write_json(tmp_path / "c.json", {"x": 1})
     assert [p.name for p in tmp_path.iterdir()] == ["c.json"]
+
+
+def test_atomic_csv_header_and_columns(tmp_path):
+    import csv
+
+    from prefnav.fsio import atomic_write_csv
+
+    atomic_write_csv(tmp_path / "t.csv", [{"a": 1, "b": 2}, {"a": 3, "b": 4}])
+    assert list(csv.DictReader(open(tmp_path / "t.csv"))) == [{"a": "1", "b": "2"}, {"a": "3", "b": "4"}]
+    atomic_write_csv(tmp_path / "u.csv", [{"a": 1, "x": 9}], ["a"], lineterminator="\n", extrasaction="ignore")
+    assert (tmp_path / "u.csv").read_text() == "a\n1\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "u.csv"]

@@ -9,8 +9,6 @@ w* uniform on the sphere, a SoftmaxUser with β = 1, 40 queries.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import multiprocessing as mp
 import os
 import tempfile
@@ -140,23 +138,13 @@ def _timing(cfgd: dict) -> list[dict]:
     return out
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    from prefnav.fsio import atomic_write_bytes
-
-    buf = io.StringIO()
-    wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    wr.writeheader()
-    wr.writerows(rows)
-    atomic_write_bytes(path, buf.getvalue().encode())
-
-
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table
 
-    from prefnav.fsio import atomic_write_json
+    from prefnav.fsio import atomic_write_csv, atomic_write_json
     from prefnav.plotting import cosine_curves
 
     base = PRESETS[args.preset]
@@ -188,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
         timing = pool.apply(_timing, (cfgd,))
     wall = time.perf_counter() - wall0
     rows.sort(key=lambda r: (r["optimizer"], r["belief"], r["seed"], r["n_answers"]))
-    _write_csv(out / "results.csv", rows)
-    _write_csv(out / "timing.csv", timing)
+    atomic_write_csv(out / "results.csv", rows)
+    atomic_write_csv(out / "timing.csv", timing)
 
     curves, table_rows = {}, []
     for optimizer, belief in cfg.configs:

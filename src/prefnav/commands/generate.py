@@ -41,7 +41,6 @@ def _resolve(args: argparse.Namespace) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import csv
     import json
     from pathlib import Path
 
@@ -52,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from prefnav.cli import CliError
-    from prefnav.fsio import atomic_write_bytes
+    from prefnav.fsio import atomic_write_bytes, atomic_write_csv
     from prefnav.generation import GenerationConfig, generate_set, modular_success_rate, summary_rows
     from prefnav.sim.carla_session import CarlaError
 
@@ -81,10 +80,7 @@ def run(args: argparse.Namespace) -> int:
               "fingerprint": ts.fingerprint()}
     atomic_write_bytes(out / "config.json", (json.dumps(config, indent=2) + "\n").encode())
     rows = summary_rows(ts)
-    with open(out / "summary.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    atomic_write_csv(out / "summary.csv", rows)
 
     picks = list(range(min(args.png_trajectories, ts.n)))
     img = _trajectories_png(ts, picks)

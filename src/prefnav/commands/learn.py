@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.cli import CliError
     from prefnav.features import FeatureScaling, unit
-    from prefnav.fsio import append_jsonl, atomic_write_json, read_jsonl
+    from prefnav.fsio import append_jsonl, atomic_write_csv, atomic_write_json, read_jsonl
     from prefnav.learning.users import SoftmaxUser
     from prefnav.plotting import cosine_curves
     from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
@@ -149,16 +149,7 @@ def run(args: argparse.Namespace) -> int:
         last = {r["n_answers"]: r for r in rows}  # after an undo or a resume the newest row per count wins
         rows = [last[k] for k in sorted(last)]
         if rows:
-            import csv
-            import io
-
-            buf = io.StringIO()
-            wr = csv.DictWriter(buf, fieldnames=list(rows[0]))
-            wr.writeheader()
-            wr.writerows(rows)
-            from prefnav.fsio import atomic_write_bytes
-
-            atomic_write_bytes(out / METRICS, buf.getvalue().encode())
+            atomic_write_csv(out / METRICS, rows)
             cosine_curves({f"{session.config.optimizer} + {session.config.belief}":
                            np.array([[r["cos_mean"] for r in rows]])}, out / "cosine.png")
     path = session.write_weights()

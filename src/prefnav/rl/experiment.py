@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from prefnav.fsio import atomic_write_bytes, atomic_write_json
+from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.train import TrainConfig
 from prefnav.rl.vae import VaeConfig
@@ -212,13 +212,7 @@ def write_tables(out: Path, seeds: Sequence[int]) -> dict[str, list[dict[str, An
 
 
 def _write_table(stem: Path, rows: list[dict[str, Any]], title: str) -> None:
-    import csv
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_bytes(stem.with_suffix(".csv"), buf.getvalue().encode())
+    atomic_write_csv(stem.with_suffix(".csv"), rows, lineterminator="\n")
     metrics = [k for k in rows[0] if k not in ("policy", "seeds") and not k.endswith("_std")]
     lines = [f"# {title}", "", "| policy | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
     for r in rows:

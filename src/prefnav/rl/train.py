@@ -9,7 +9,6 @@ fixed seeded start/goal draws), best_model.zip (best evaluation reward), tb/ (Te
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import shutil
@@ -24,7 +23,7 @@ import numpy as np
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
+from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
 from prefnav.rl import drlndt
 from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.envs import DEFAULT_FACTORY, ONE_WORLD_FACTORIES, EnvSpec, make_env, make_vec_env
@@ -134,11 +133,7 @@ def window_metrics(lengths: Sequence[float], rewards: Sequence[float], successes
 
 
 def _write_csv(path: Path, names: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(names), extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_csv(path, rows, names, lineterminator="\n", extrasaction="ignore")
 
 
 def _append_csv(path: Path, names: Sequence[str], row: Mapping[str, Any]) -> None:
