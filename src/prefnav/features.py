@@ -25,6 +25,12 @@ V_HIGH_KMH = 50.0
 # Table 2 of the paper, in the order of FEATURE_NAMES.
 PAPER_LEARNED_WEIGHTS = np.array([0.4099, 0.038, 0.5687, -0.1763, 0.6869, 0.0643])
 HAND_DESIGNED_WEIGHTS = np.array([0.20, 0.40, 0.50, 0.50, 0.40, 0.30])
+# A simulated person who wants to arrive (scaled units, the demo's default w*): success matters most, then avoiding
+# crashes, stalls and progress, then the time limit and the speed band. The paper's Table 2 weights, read in scaled
+# units, *reward* a timeout (−0.1763 × −1), so SAC trained on weights learned from them stands still; read in raw
+# units their velocity term outweighs the rest by two orders of magnitude and 40 answers leave the terminal terms
+# unidentified (their learned signs flip from seed to seed).
+NAVIGATOR_WEIGHTS = np.array([0.6, 0.45, 0.25, 0.35, 0.45, 0.2])
 
 
 @dataclass(frozen=True)

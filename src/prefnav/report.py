@@ -77,7 +77,9 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
     if weights:
         names = weights["feature_names"]
         w_true = np.asarray(study.get("w_true_scaled", [np.nan] * len(names)))
-        lines += [f"{weights['n_answers']} answers. Weights on the unit sphere in scaled-feature units "
+        lines += [f"{weights['n_answers']} answers from a simulated user whose w* is "
+                  f"`{study.get('true_weights_spec', '?')}` (given in {study.get('true_units', '?')} units). "
+                  "Weights on the unit sphere in scaled-feature units "
                   "(each feature divided by its spread over the set); the RL reward uses `w_raw`.", "",
                   "| feature | learned w ± std | simulated user's w* | w_raw (RL) | paper learned | hand |",
                   "|---|---|---|---|---|---|"]

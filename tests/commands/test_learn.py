@@ -43,3 +43,23 @@ def test_learn_bad_input(tmp_path, capsys, argv, msg):
     assert main(["learn", "--out", str(out), "--queries", "2"] + argv) == 2
     assert msg in capsys.readouterr().err
     assert not (out / "answers.jsonl").exists()
+
+
+def test_true_weights_presets_and_units(tmp_path):
+    """navigator / paper w* are unit vectors in scaled units; --true-units raw rescales by the set's feature spread."""
+    from prefnav.features import NAVIGATOR_WEIGHTS, PAPER_LEARNED_WEIGHTS, unit
+    from prefnav.trajectory import TrajectorySet
+
+    phi = synthetic_set(12, 6, np.random.default_rng(1)).phi * np.array([1.0, 3.0, 1.0, 1.0, 50.0, 4000.0])
+    TrajectorySet(phi=phi).save(tmp_path / "set.npz")
+    studies = {}
+    for spec, units in (("navigator", "scaled"), ("paper", "raw")):
+        out = tmp_path / f"{spec}-{units}"
+        assert main(["learn", "--trajectories", str(tmp_path / "set.npz"), "--out", str(out), "--queries", "2",
+                     "--samples", "200", "--true-weights", spec, "--true-units", units]) == 0
+        studies[spec] = json.loads((out / "study.json").read_text())
+        assert studies[spec]["true_units"] == units
+    assert np.allclose(studies["navigator"]["w_true_scaled"], unit(NAVIGATOR_WEIGHTS))
+    scale = np.asarray(json.loads((tmp_path / "paper-raw" / "weights.json").read_text())["scale"])
+    assert np.allclose(studies["paper"]["w_true_scaled"], unit(PAPER_LEARNED_WEIGHTS * scale))
+    assert not np.allclose(studies["paper"]["w_true_scaled"], unit(PAPER_LEARNED_WEIGHTS))

@@ -38,14 +38,29 @@ class PreferenceBenchConfig:
     timing_repeats: int = 15
     reference: bool = True  # also run MI on the exact importance-sampling posterior
     beyond: bool = True  # also run the expected-cosine optimizer with NUTS
+    only: tuple[str, ...] = ()  # run just these "optimizer+belief" configurations (default: all of the above)
+    first_seed: int = 0  # seeds first_seed .. first_seed + seeds - 1 (disjoint runs can be pooled)
+    allow_repeats: bool = False  # let the optimizer ask an answered pair again
 
     @property
     def configs(self) -> tuple[tuple[str, str], ...]:
+        if self.only:
+            return tuple(tuple(c.split("+")) for c in self.only)  # type: ignore[misc]
         return CONFIGS + ((REFERENCE,) if self.reference else ()) + ((BEYOND,) if self.beyond else ())
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.queries < 1 or self.n_trajectories < 2 or self.dim < 1 or self.workers < 1:
             raise ValueError("seeds, queries, workers >= 1; n_trajectories >= 2; dim >= 1")
+        if self.first_seed < 0 or self.n_samples < 10:
+            raise ValueError("first_seed >= 0; n_samples >= 10")
+        from prefnav.learning.belief import METHODS
+        from prefnav.querying.acquisition import OPTIMIZERS
+
+        for c in self.only:
+            parts = c.split("+")
+            if len(parts) != 2 or parts[0] not in OPTIMIZERS or parts[1] not in METHODS:
+                raise ValueError(f"configuration {c!r} is not optimizer+belief with an optimizer from "
+                                 f"{OPTIMIZERS} and a belief from {METHODS}")
 
 
 PRESETS = {
@@ -63,6 +78,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, help="parallel processes (default 2)")
     p.add_argument("--no-reference", action="store_true", help="skip MI on the exact (importance-sampled) posterior")
     p.add_argument("--paper-only", action="store_true", help="only the four configurations of Fig. 6")
+    p.add_argument("--configs", help="comma-separated optimizer+belief list, e.g. "
+                   "mutual_information+nuts,mutual_information+metropolis (default: all)")
+    p.add_argument("--first-seed", type=int, help="first seed (default 0); disjoint seed ranges can be pooled")
+    p.add_argument("--n-samples", type=int, help="belief samples M used by the optimizers (default 1000)")
+    p.add_argument("--allow-repeats", action="store_true", help="let the optimizer ask an answered pair again")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-preference-TIMESTAMP)")
 
 
@@ -92,7 +112,8 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="prefnav-bench-") as tmp:
         for k, (optimizer, belief) in enumerate(cfg.configs):
             sc = SessionConfig(n_queries=cfg.queries, optimizer=optimizer, belief=belief, beta=cfg.beta,
-                               n_samples=cfg.n_samples, seed=seed, scale_features=False)
+                               n_samples=cfg.n_samples, seed=seed, scale_features=False,
+                               allow_repeats=cfg.allow_repeats)
             session = PreferenceSession.create(Path(tmp) / f"{k}", trajset, sc)
             for i, r in enumerate(run_simulated(session, user, seed)):
                 rows.append({"seed": seed, "optimizer": optimizer, "belief": belief, "first": int(i == 0), **r})
@@ -148,8 +169,12 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.plotting import cosine_curves
 
     base = PRESETS[args.preset]
-    over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers))
-            if v is not None}
+    over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers),
+                              ("first_seed", args.first_seed), ("n_samples", args.n_samples)) if v is not None}
+    if args.configs:
+        over["only"] = tuple(c.strip() for c in args.configs.split(",") if c.strip())
+    if args.allow_repeats:
+        over["allow_repeats"] = True
     if args.no_reference:
         over["reference"] = False
     if args.paper_only:
@@ -170,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     with ctx.Pool(cfg.workers, maxtasksperchild=1) as pool, Progress(console=console) as bar:
         task = bar.add_task("seeds", total=cfg.seeds)
-        for res in pool.imap_unordered(_one_seed, [(s, cfgd) for s in range(cfg.seeds)]):
+        for res in pool.imap_unordered(_one_seed, [(s, cfgd) for s in range(cfg.first_seed,
+                                                                              cfg.first_seed + cfg.seeds)]):
             rows.extend(res)
             bar.advance(task)
         timing = pool.apply(_timing, (cfgd,))
@@ -184,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
         sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
         arr = np.full((cfg.seeds, cfg.queries), np.nan)
         for r in sel:
-            arr[r["seed"], r["n_answers"] - 1] = r["cos_mean"]
+            arr[r["seed"] - cfg.first_seed, r["n_answers"] - 1] = r["cos_mean"]
         curves[f"{optimizer} + {belief}"] = arr
         later = [r for r in sel if not r["first"]]
         firsts = [r for r in sel if r["first"]]
@@ -198,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         arr = np.full((cfg.seeds, cfg.queries), np.nan)
         for r in rows:
             if r["optimizer"] == optimizer and r["belief"] == belief:
-                arr[r["seed"], r["n_answers"] - 1] = r["mean_cos"]
+                arr[r["seed"] - cfg.first_seed, r["n_answers"] - 1] = r["mean_cos"]
         mean_cos[f"{optimizer} + {belief}"] = arr
     cosine_curves(mean_cos, out / "fig6_mean_of_cosines.png", ylabel="mean_m cos(w_m, w*)",
                   title="mean of per-sample cosines")
@@ -224,13 +250,15 @@ def run(args: argparse.Namespace) -> int:
                         "select_cpu_ms_median": float(sel_ms), "update_cpu_ms_median": float(upd_ms),
                         "first_iteration_cpu_ms_median": float(first_ms), "ess_median": float(ess)})
     console.print(t)
-    nuts = next(s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "nuts")
-    mh = next(s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "metropolis")
-    mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
-    ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
-    console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
-                  + ("" if ahead.all() else f" (behind at {[int(k) + 1 for k in np.flatnonzero(~ahead)]})"),
-                  markup=False)
+    nuts = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "nuts"), None)
+    mh = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "metropolis"), None)
+    ahead = None
+    if nuts and mh:
+        mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
+        ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
+        console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
+                      + ("" if ahead.all() else f" (behind at {[int(k) + 1 for k in np.flatnonzero(~ahead)]})"),
+                      markup=False)
 
     tt = Table(title="one whole iteration (MI over all pairs + NUTS update), CPU ms, fresh process")
     for col in ("answers", "select median", "update median", "total median", "first (compile)", "ESS median"):
@@ -247,8 +275,9 @@ def run(args: argparse.Namespace) -> int:
                    f"{rowd['total_cpu_ms']:.1f}", f"{rowd['first_total_cpu_ms']:.0f}" if first else "-",
                    f"{rowd['ess']:.0f}")
     console.print(tt)
+    ahead_all = None if ahead is None else bool(ahead.all())
     atomic_write_json(out / "summary.json", {"configs": summary, "timing": timing_summary,
-                                             "mi_nuts_ahead_of_mi_metropolis_all": bool(ahead.all()),
+                                             "mi_nuts_ahead_of_mi_metropolis_all": ahead_all,
                                              "wall_s": wall, "mi_nuts": nuts, "mi_metropolis": mh})
     console.print(f"wrote {out}/results.csv, timing.csv, fig6.png, summary.json  (wall {wall:.0f} s)")
     return 0

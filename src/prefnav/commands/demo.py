@@ -41,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="default", choices=sorted(PRESETS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train-steps", type=int, help="override the SAC training budget (env steps)")
+    p.add_argument("--true-weights", default="navigator",
+                   help="the simulated person's w* (see `prefnav learn --help`); default navigator: a person who "
+                        "wants to arrive (the paper's Table 2 weights reward a timeout: SAC learns to stand still)")
     add_sim_arguments(p)
 
 
@@ -76,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     if _stage(console, "2/4 learn reward weights (MI + NUTS, simulated user)", (pref / "weights.json").is_file()):
         resume = (pref / "config.json").is_file()
         call(["learn", "--trajectories", str(gen), "--out", str(pref), "--queries", str(preset.queries),
-              "--samples", str(preset.samples), "--seed", seed] + (["--resume"] if resume else []))
+              "--samples", str(preset.samples), "--seed", seed, "--true-weights", args.true_weights]
+             + (["--resume"] if resume else []))
     steps = args.train_steps if args.train_steps is not None else preset.train_steps
     if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
         resume = (sac / "checkpoints" / "latest.json").is_file()

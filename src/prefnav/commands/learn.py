@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-scaling", action="store_true", help="learn on raw features (no per-feature scaling)")
     p.add_argument("--user", default="sim", choices=["sim", "web"])
     p.add_argument("--true-weights", default="paper",
-                   help="simulated user's w*: paper (Table 2 learned), hand, random, or comma-separated numbers")
+                   help="simulated user's w*: paper (Table 2 learned), hand, navigator (a person who wants to "
+                        "arrive, raw units), random, or comma-separated numbers")
     p.add_argument("--true-units", default="scaled", choices=["scaled", "raw"],
                    help="whether --true-weights are in scaled-feature or raw-feature units")
     p.add_argument("--host", default="127.0.0.1", help="web user: address to bind")
@@ -42,12 +43,14 @@ def parse_weights(spec: str, d: int, seed: int):
     import numpy as np
 
     from prefnav.cli import CliError
-    from prefnav.features import HAND_DESIGNED_WEIGHTS, PAPER_LEARNED_WEIGHTS
+    from prefnav.features import HAND_DESIGNED_WEIGHTS, NAVIGATOR_WEIGHTS, PAPER_LEARNED_WEIGHTS
 
     if spec == "paper":
         w = PAPER_LEARNED_WEIGHTS
     elif spec == "hand":
         w = HAND_DESIGNED_WEIGHTS
+    elif spec == "navigator":
+        w = NAVIGATOR_WEIGHTS
     elif spec == "random":
         w = np.random.default_rng([seed, 3]).standard_normal(d)
     else:
@@ -115,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(str(exc)) from exc
             w = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
             session = PreferenceSession.create(out, trajset, config)
-            w_scaled = unit(w) if args.true_units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": args.true_units,
+            units = args.true_units
+            w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
+            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
                      "w_true_scaled": w_scaled.tolist(), "seed": args.seed}
             atomic_write_json(out / "study.json", study)
     except (RunFolderError, ValueError) as exc:

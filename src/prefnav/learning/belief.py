@@ -68,6 +68,9 @@ class BeliefState(NamedTuple):
     n_data: int
 
 
+METHODS = ("nuts", "metropolis", "reference")
+
+
 @dataclass(frozen=True)
 class BeliefConfig:
     """Sampler settings. Defaults: NUTS as DESIGN §3, Metropolis with the peer library's settings."""
@@ -93,7 +96,7 @@ class BeliefConfig:
     ref_proposals: int = 200_000
 
     def __post_init__(self) -> None:
-        if self.method not in ("nuts", "metropolis", "reference"):
+        if self.method not in METHODS:
             raise ValueError(f"unknown belief method {self.method!r}; use nuts, metropolis or reference")
         if not (self.beta > 0 and np.isfinite(self.beta)):
             raise ValueError(f"beta must be a positive number, got {self.beta}")
