@@ -22,10 +22,15 @@ def test_presets_are_valid_and_frozen():
 
 
 def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
-    preset = replace(get_preset("smoke"), vae=None, videos=0)
+    smoke = get_preset("smoke")
+    preset = replace(smoke, vae=None, videos=0, town={**smoke.town, "success_radius_m": 2.0})
     out = tmp_path / "exp"
     tables = run_experiment(preset, PAPER_LEARNED_WEIGHTS, "paper", [0], out)
     assert [r["policy"] for r in tables["table4"]] == [p.label for p in POLICIES]
+    # a preset with its own goal radius is also judged by the paper's 0.5 m
+    ev = json.loads((run_dir(out, POLICIES[0], 0) / "eval_final.json").read_text())
+    assert ev["paper_radius"]["success_radius_m"] == 0.5 and 0 <= ev["paper_radius"]["success_rate"] <= 1
+    assert "success_rate_r0.5m" in tables["table4"][0]
     for name in ("table3_training.csv", "table3_training.md", "table4_evaluation.csv", "fig8.png"):
         assert (out / name).is_file()
     hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())

@@ -18,6 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_sim_arguments(parser)
     parser.add_argument("--unbounded", action="store_true",
                         help="draw start/goal pairs from the whole town, ignoring the run's max_route_m bound")
+    parser.add_argument("--success-radius-m", type=float,
+                        help="goal radius for success (default: the run's; the paper's is 0.5 m)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"{record_path} not found: --model must lie in a `prefnav train` run folder")
     if args.episodes < 1 or not 0 <= args.videos <= args.episodes:
         raise CliError("need --episodes >= 1 and 0 <= --videos <= --episodes")
+    if args.success_radius_m is not None and not args.success_radius_m > 0:
+        raise CliError("--success-radius-m must be > 0")
 
     from stable_baselines3 import SAC
 
@@ -52,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.unbounded:
         spec = replace(spec, max_route_m=None)
+    if args.success_radius_m is not None:
+        spec = replace(spec, town={**dict(spec.town), "success_radius_m": args.success_radius_m})
     over = rl_env_overrides(args, dict(config.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
         spec = replace(spec, town=over["town"], factory=over["env_factory"], max_route_m=None, min_route_m=0.0)
@@ -63,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         env.close()
     atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed,
-                                                "unbounded": bool(args.unbounded), **result})
+                                                "unbounded": bool(args.unbounded),
+                                                "success_radius_m": dict(spec.town).get("success_radius_m"), **result})
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
           f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, response_time "
           f"{result['response_time'] * 1e3:.3f} ms (median per decision, 1 thread)")

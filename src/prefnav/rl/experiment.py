@@ -20,6 +20,8 @@ from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.train import TrainConfig
 from prefnav.rl.vae import VaeConfig
 
+PAPER_SUCCESS_RADIUS_M = 0.5  # the paper's goal radius; a preset with another one is also judged by this
+
 
 @dataclass(frozen=True)
 class Policy:
@@ -179,6 +181,17 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
         finally:
             env.close()
         result["unbounded"] = {k: free[k] for k in ("mean_length", "mean_reward", "success_rate")}
+    radius = dict(config.town).get("success_radius_m", PAPER_SUCCESS_RADIUS_M)
+    if radius != PAPER_SUCCESS_RADIUS_M:  # the same policy and draws, judged by the paper's 0.5 m goal radius
+        spec = config.env_spec(record["w_raw"])
+        env = make_env(replace(spec, town={**dict(spec.town), "success_radius_m": PAPER_SUCCESS_RADIUS_M}))
+        try:
+            tight = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
+                                   config.reward_scale)
+        finally:
+            env.close()
+        result["paper_radius"] = {"success_radius_m": PAPER_SUCCESS_RADIUS_M,
+                                  **{k: tight[k] for k in ("mean_length", "mean_reward", "success_rate")}}
     atomic_write_json(folder / "eval_final.json", result)
     return result
 
@@ -203,6 +216,9 @@ def write_tables(out: Path, seeds: Sequence[int]) -> dict[str, list[dict[str, An
         if all("unbounded" in e for e in evals):
             row4["success_rate_unbounded"], row4["success_rate_unbounded_std"] = _mean_std(
                 [e["unbounded"]["success_rate"] for e in evals])
+        if all("paper_radius" in e for e in evals):
+            row4["success_rate_r0.5m"], row4["success_rate_r0.5m_std"] = _mean_std(
+                [e["paper_radius"]["success_rate"] for e in evals])
         t3.append(row3)
         t4.append(row4)
     for stem, rows, title in (("table3_training", t3, "Table 3: training (last 100 episodes; success over all)"),
