@@ -247,3 +247,49 @@ def test_timing_is_logged(study):
     assert client.post("/api/timing", json={"query_id": 0, "roundtrip_ms": -1}, headers=H).status_code == 422
     rec = json.loads((run_dir / "ui_timings.jsonl").read_text())
     assert rec["roundtrip_ms"] == 12.5
+
+
+def test_host_names():
+    from prefnav.ui.app import host_name
+
+    assert host_name("127.0.0.1:8000") == "127.0.0.1"
+    assert host_name("LocalHost") == "localhost"
+    assert host_name("[::1]:80") == "::1"
+    assert host_name("::1") == "::1"
+    assert host_name("") == ""
+
+
+def test_other_host_headers_are_refused_reads_included(tmp_path):
+    """DNS rebinding: a page that re-resolves its own name to 127.0.0.1 sends that name as Host."""
+    run_dir = tmp_path / "run"
+    app = create_app(make_session(run_dir), TOKEN, allowed_hosts=frozenset({"127.0.0.1", "localhost"}))
+    with TestClient(app, base_url="http://127.0.0.1:8123") as client:
+        assert client.get("/api/state").status_code == 200
+        assert client.get("/api/state", headers={"host": "localhost:8123"}).status_code == 200
+        qid = client.get("/api/state").json()["query"]["id"]
+        for path in ("/", "/api/state", "/api/weights.json", "/api/media/0"):
+            r = client.get(path, headers={"host": "rebind.example:8123"})
+            assert r.status_code == 403 and "Host" in r.json()["detail"], path
+        r = client.post("/api/answer", json={"query_id": qid, "answer": 1}, headers={**H, "host": "rebind.example"})
+        assert r.status_code == 403
+    assert records(run_dir) == []
+    app.state.study.media.stop()
+
+
+def test_served_on_loopback_checks_the_host_header(tmp_path):
+    import http.client
+
+    from prefnav.ui.app import start_server
+
+    run_dir = tmp_path / "run"
+    server = start_server(make_session(run_dir), "127.0.0.1", 0, run_dir=run_dir)
+    try:
+        for host, status in ((f"127.0.0.1:{server.port}", 200), (f"localhost:{server.port}", 200),
+                             ("rebind.example", 403)):
+            conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
+            conn.request("GET", "/api/state", headers={"Host": host})
+            assert conn.getresponse().status == status, host
+            conn.close()
+    finally:
+        server.stop()
+        server.app.state.study.media.stop()

@@ -26,6 +26,15 @@ log = logging.getLogger(__name__)
 
 STATIC = Path(__file__).parent / "static"
 TOKEN_HEADER = "X-Prefnav-Token"
+LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
+
+
+def host_name(host_header: str) -> str:
+    """The name part of a Host header: "127.0.0.1:8000" → "127.0.0.1", "[::1]:80" → "::1"."""
+    h = host_header.strip().lower()
+    if h.startswith("["):
+        return h[1:h.find("]")] if "]" in h else h
+    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
 
 
 class AnswerBody(BaseModel):
@@ -219,11 +228,25 @@ class Study:
             append_jsonl(Path(self.run_dir) / "ui_timings.jsonl", {**body.model_dump(), "t": time.time()})
 
 
-def create_app(session: Any, token: str, run_dir: Path | None = None) -> FastAPI:
-    """The app for one session; each state-changing request must carry `token` in X-Prefnav-Token."""
+def create_app(session: Any, token: str, run_dir: Path | None = None,
+               allowed_hosts: frozenset[str] | None = None) -> FastAPI:
+    """The app for one session; each state-changing request must carry `token` in X-Prefnav-Token.
+
+    With `allowed_hosts`, a request whose Host header names another host is refused (403) before it reaches any
+    route, reads included: a page on another site that re-resolves its own name to 127.0.0.1 (DNS rebinding)
+    sends its own name as Host, so it can neither read the current query nor the weights.
+    """
     study = Study(session, token, run_dir)
     app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.study = study
+
+    if allowed_hosts is not None:
+        @app.middleware("http")
+        async def check_host(request: Request, call_next: Callable[..., Any]) -> Response:
+            if host_name(request.headers.get("host", "")) not in allowed_hosts:
+                return JSONResponse(status_code=403, content={
+                    "detail": "unexpected Host header: open the address that `prefnav serve` printed"})
+            return await call_next(request)
 
     def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
         if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
@@ -365,7 +388,9 @@ def start_server(
     import uvicorn
 
     token = token or secrets.token_urlsafe(16)
-    app = create_app(session, token, run_dir)
+    # bound to a loopback address: only loopback names in Host (no DNS rebinding); otherwise the token guards writes
+    allowed = LOOPBACK_NAMES | {host.strip("[]").lower()} if host.strip("[]").lower() in LOOPBACK_NAMES else None
+    app = create_app(session, token, run_dir, allowed_hosts=allowed)
     sock = _bind(host, port)
     port = sock.getsockname()[1]
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
