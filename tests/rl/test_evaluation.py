@@ -38,3 +38,15 @@ def test_evaluate_model_writes_gifs(tmp_path, small_town):
     assert len(result["videos"]) == 1 and result["response_time"] > 0
     assert (tmp_path / result["videos"][0].split("/")[-1]).stat().st_size > 1000
     assert response_time(StraightAhead(), np.zeros(3), n=10, warmup=1) > 0
+
+
+def test_video_episodes_show_a_success_and_each_ending():
+    from prefnav.rl.evaluate import pick_video_episodes
+
+    eps = [{"success": o == "success", "outcome": o} for o in
+           ("collision", "collision", "timeout", "success", "collision", "success")]
+    assert pick_video_episodes(eps, 2) == [0, 3]
+    assert pick_video_episodes(eps, 3) == [0, 2, 3]
+    assert pick_video_episodes(eps, 4) == [0, 1, 2, 3]
+    assert pick_video_episodes(eps, 0) == []
+    assert pick_video_episodes(eps[:1], 3) == [0]

@@ -108,22 +108,45 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: int = 10) -> Path
     return Path(path)
 
 
+def pick_video_episodes(episodes: Sequence[dict[str, Any]], n: int) -> list[int]:
+    """Which episodes to film: a success first when there is one, then one of each other ending, then in order."""
+    picked: list[int] = []
+    seen: set[str] = set()
+    order = sorted(range(len(episodes)), key=lambda k: (not episodes[k]["success"], k))
+    for k in order:
+        if len(picked) < n and episodes[k]["outcome"] not in seen:
+            picked.append(k)
+            seen.add(episodes[k]["outcome"])
+    picked += [k for k in range(len(episodes)) if k not in picked][: n - len(picked)]
+    return sorted(picked)
+
+
 def evaluate_model(model, env, n_episodes: int, seed: int, reward_scale: float = 1.0, videos: int = 0,
                    video_dir: Path | None = None) -> dict[str, Any]:
-    """Run `n_episodes` (decisions timed on one torch thread) and write `videos` episode GIFs to video_dir."""
+    """Run `n_episodes` (decisions timed on one torch thread), then film `videos` of them as GIFs in video_dir.
+
+    The filmed episodes (a success and each other ending where there are some) are replayed from their seeds; the
+    policy is deterministic and the env seeded, so a replay is the same drive (its outcome is checked).
+    """
     import torch
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        episodes = run_episodes(model, env, n_episodes, seed, reward_scale, time_decisions=True, record=videos)
+        episodes = run_episodes(model, env, n_episodes, seed, reward_scale, time_decisions=True)
+        paths = []
+        if video_dir is not None:
+            for k in pick_video_episodes(episodes, videos):
+                replay = run_episodes(model, env, 1, episodes[k]["seed"], reward_scale, record=1)[0]
+                if (replay["outcome"], replay["length"]) != (episodes[k]["outcome"], episodes[k]["length"]):
+                    raise RuntimeError(f"episode {k} replayed differently ({replay['outcome']}, {replay['length']} "
+                                       f"steps vs {episodes[k]['outcome']}, {episodes[k]['length']}): "
+                                       "the env or policy is not deterministic")
+                if replay.get("frames"):
+                    name = f"episode_{k:02d}_{episodes[k]['outcome'] or 'none'}.gif"
+                    paths.append(str(write_video(Path(video_dir) / name, replay["frames"])))
     finally:
         torch.set_num_threads(threads)
     summary = summarize(episodes)
-    paths = []
-    for k, ep in enumerate(episodes[:videos]):
-        if ep.get("frames") and video_dir is not None:
-            paths.append(str(write_video(Path(video_dir) / f"episode_{k:02d}_{ep['outcome'] or 'none'}.gif",
-                                         ep["frames"])))
     rows = [{k: v for k, v in ep.items() if k not in ("frames", "decision_s")} for ep in episodes]
     return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths}
