@@ -9,12 +9,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def load_fake_carla():
-    """The faithful fake `carla` module of tests/sim/fake_carla.py, imported once."""
+    """The faithful fake `carla` module of tests/sim/fake_carla.py, imported once (as `fake_carla`, the name the
+    tests in tests/sim import it by, so that there is one fake server)."""
     import importlib.util
     import sys
     from pathlib import Path
 
-    name = "prefnav_tests_fake_carla"
+    name = "fake_carla"
     if name not in sys.modules:
         spec = importlib.util.spec_from_file_location(name, Path(__file__).parent / "sim" / "fake_carla.py")
         mod = importlib.util.module_from_spec(spec)

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
+import fake_carla as FAKE  # tests/sim is on sys.path (rootdir-less test folders); one fake server
 import numpy as np
 import pytest
 
@@ -20,25 +18,10 @@ from prefnav.sim.carla_route import (
 )
 
 
-def load_fake():
-    name = "prefnav_tests_fake_carla"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("fake_carla.py"))
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
-
-
-FAKE = load_fake()
-
-
 @pytest.fixture
-def server(monkeypatch):
-    srv = FAKE.reset_server()
-    monkeypatch.setitem(sys.modules, "carla", FAKE)
-    yield srv
-    FAKE.SERVER.join_threads()
+def server(fake_server):
+    """conftest's fresh fake server, installed as `carla`."""
+    return fake_server
 
 
 def fake_map(server):
