@@ -11,3 +11,36 @@ def test_experiment_command_smoke(tmp_path, capsys):
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "vae" / "vae.pt").is_file()
     assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "0", "--out", str(out)]) == 2
+
+
+def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, capsys):
+    import csv
+    import json
+
+    gen, out = tmp_path / "gen", tmp_path / "exp"
+    assert main(["generate", "--out", str(gen), "--preset", "smoke", "--seed", "1"]) == 0
+    argv = ["experiment", "--preset", "smoke", "--learn-from", str(gen), "--queries", "3", "--seeds", "2",
+            "--out", str(out)]
+    assert main(argv) == 0
+    rows = list(csv.DictReader(open(out / "learned_weights.csv")))
+    assert [r["seed"] for r in rows] == ["0", "1"] and all(-1 <= float(r["cosine_with_w_true"]) <= 1 for r in rows)
+    w = {s: json.loads((out / "preference" / f"seed_{s}" / "weights.json").read_text())["w_raw"] for s in (0, 1)}
+    assert w[0] != w[1]  # each seed answered its own study
+    for s in (0, 1):  # and its APRL runs were trained on that seed's weights
+        assert json.loads((out / "runs" / "sac_aprl" / f"seed_{s}" / "config.json").read_text())["w_raw"] == w[s]
+    assert json.loads((out / "config.json").read_text())["learned_per_seed"] is True
+    # a rerun resumes (nothing to do); the same folder with other weights is refused, nothing retrained
+    before = (out / "runs" / "sac_aprl" / "seed_0" / "final.json").read_bytes()
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "1", "--out", str(out)]) == 2
+    assert "trained with w_raw" in capsys.readouterr().err
+    assert (out / "runs" / "sac_aprl" / "seed_0" / "final.json").read_bytes() == before
+
+
+def test_experiment_needs_one_weight_source(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        main(["experiment", "--preset", "smoke", "--seeds", "1", "--out", str(tmp_path / "x")])
+    assert "--weights" in capsys.readouterr().err

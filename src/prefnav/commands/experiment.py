@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from prefnav.commands.simargs import add_sim_arguments
 
@@ -11,7 +12,14 @@ HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (r
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"))
-    parser.add_argument("--weights", required=True, help="the learned weights.json (or 'paper')")
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--weights", help="one learned weights.json (or 'paper') for every seed")
+    src.add_argument("--learn-from", type=Path, metavar="TRAJECTORIES",
+                     help="a trajectory set (`prefnav generate` folder): each seed learns its own weights from a "
+                          "simulated user (MI + NUTS) into OUT/preference/seed_K, so the seeds cover both stages")
+    parser.add_argument("--true-weights", default="navigator",
+                        help="with --learn-from: the simulated user's w* (see `prefnav learn --help`)")
+    parser.add_argument("--queries", type=int, default=40, help="with --learn-from: answers per study")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
     add_sim_arguments(parser)
@@ -19,21 +27,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
-    from pathlib import Path
 
     from rich.console import Console
     from rich.progress import Progress
 
     from prefnav.cli import CliError
     from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.rl.experiment import get_preset, run_experiment
+    from prefnav.rl.experiment import StaleRunError, get_preset, run_experiment
     from prefnav.rl.weights_io import load_weights
 
     if args.seeds < 1:
         raise CliError("--seeds must be >= 1")
+    seeds = list(range(args.seeds))
     try:
-        weights = load_weights(args.weights)
         preset = get_preset(args.preset)
+        if args.weights is not None:
+            weights = load_weights(args.weights)
+            learned, source = weights.array, weights.source
+        else:
+            learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     over = rl_env_overrides(args, dict(preset.town))
@@ -46,9 +58,12 @@ def run(args: argparse.Namespace) -> int:
     console = Console()
     with Progress(console=console) as bar:
         task = bar.add_task("steps", total=preset.train.steps)
-        tables = run_experiment(preset, weights.array, weights.source, list(range(args.seeds)), Path(args.out),
-                                log=lambda s: (console.log(s), bar.reset(task)),
-                                progress=lambda n, total: bar.update(task, completed=n))
+        try:
+            tables = run_experiment(preset, learned, source, seeds, Path(args.out),
+                                    log=lambda s: (console.log(s), bar.reset(task)),
+                                    progress=lambda n, total: bar.update(task, completed=n))
+        except StaleRunError as exc:
+            raise CliError(str(exc)) from exc
     for name in ("table3", "table4"):
         console.print(name)
         for row in tables[name]:
@@ -56,3 +71,42 @@ def run(args: argparse.Namespace) -> int:
                                            for k, v in row.items() if not k.endswith("_std")))
     console.print(f"wrote {args.out}/table3_training.md, table4_evaluation.md, fig8.png")
     return 0
+
+
+def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, list[float]]:
+    """`prefnav learn` per seed (resumed when cut off, skipped when done); returns each seed's w_raw and writes
+    OUT/learned_weights.csv (each seed's w_raw and its cosine with w*)."""
+    import json
+
+    import numpy as np
+
+    from prefnav.cli import CliError, main
+    from prefnav.fsio import atomic_write_csv
+    from prefnav.rl.weights_io import load_weights
+
+    out, rows = {}, []
+    for seed in seeds:
+        folder = Path(args.out) / "preference" / f"seed_{seed}"
+        if not (folder / "weights.json").is_file() or not _complete(folder / "weights.json"):
+            resume = (folder / "config.json").is_file()
+            argv = ["learn", "--trajectories", str(args.learn_from), "--out", str(folder), "--seed", str(seed),
+                    "--queries", str(args.queries), "--true-weights", args.true_weights]
+            if main(argv + (["--resume"] if resume else [])) != 0:
+                raise CliError(f"the preference study of seed {seed} failed (see above)")
+        out[seed] = load_weights(folder / "weights.json").array.tolist()
+        w = json.loads((folder / "weights.json").read_text())
+        w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
+        cosine = float(np.dot(w["w_scaled"], w_true) / np.linalg.norm(w_true))
+        rows.append({"seed": seed, "cosine_with_w_true": cosine,
+                     **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})
+    atomic_write_csv(Path(args.out) / "learned_weights.csv", rows)
+    return out
+
+
+def _complete(path) -> bool:
+    import json
+
+    try:
+        return bool(json.loads(path.read_text()).get("complete"))
+    except (OSError, ValueError):
+        return False

@@ -23,6 +23,10 @@ from prefnav.rl.vae import VaeConfig
 PAPER_SUCCESS_RADIUS_M = 0.5  # the paper's goal radius; a preset with another one is also judged by this
 
 
+class StaleRunError(ValueError):
+    """A run folder holds a run trained with other weights than the experiment would give it now."""
+
+
 @dataclass(frozen=True)
 class Policy:
     key: str
@@ -113,19 +117,26 @@ def run_dir(out: Path, policy: Policy, seed: int) -> Path:
     return Path(out) / "runs" / policy.key / f"seed_{seed}"
 
 
-def run_experiment(preset: Preset, learned_w_raw: Sequence[float], learned_source: str, seeds: Sequence[int],
-                   out: Path, *, log: Callable[[str], None] = lambda s: None,
+def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Sequence[float]], learned_source: str,
+                   seeds: Sequence[int], out: Path, *, log: Callable[[str], None] = lambda s: None,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Train and evaluate the four policies on every seed; write tables and figures; returns the table rows."""
+    """Train and evaluate the four policies on every seed; write tables and figures; returns the table rows.
+
+    `learned` is one w_raw for every seed, or a w_raw per seed (each seed's own preference study). A run folder
+    that was trained with other weights than the ones it would get now is an error, never silently reused.
+    """
     import torch
 
     from prefnav.features import HAND_DESIGNED_WEIGHTS
     from prefnav.rl.train import train
 
     out = Path(out)
+    per_seed = isinstance(learned, Mapping)
+    learned_by_seed = {int(s): [float(x) for x in (learned[s] if per_seed else learned)] for s in seeds}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
-                                            "learned_w_raw": list(map(float, learned_w_raw)),
+                                            "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
+                                                int(seeds[0])], "learned_per_seed": per_seed,
                                             "learned_source": learned_source})
     vae_path = None
     if preset.vae is not None:
@@ -135,15 +146,20 @@ def run_experiment(preset: Preset, learned_w_raw: Sequence[float], learned_sourc
             from prefnav.rl.vae import vae_run
 
             vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town)
-    weights = {"learned": (list(map(float, learned_w_raw)), learned_source),
-               "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
     for seed in seeds:
+        weights = {"learned": (learned_by_seed[int(seed)], learned_source),
+                   "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
         for policy in POLICIES:
             folder = run_dir(out, policy, seed)
+            w, source = weights[policy.weights]
+            if (folder / "config.json").exists():
+                trained = json.loads((folder / "config.json").read_text()).get("w_raw")
+                if trained is None or not np.allclose(trained, w, rtol=1e-12, atol=0):
+                    raise StaleRunError(f"{folder} was trained with w_raw {trained}, not {w}: use another --out, "
+                                     "or remove that run folder to train it again")
             if (folder / "final.json").exists():
                 log(f"{policy.label} seed {seed}: done, skipped")
             else:
-                w, source = weights[policy.weights]
                 resume = (folder / "config.json").exists()
                 log(f"{policy.label} seed {seed}: {'resuming' if resume else 'training'}")
                 train(preset.train_config(policy, seed, vae_path), w, folder, resume=resume,
@@ -255,7 +271,13 @@ def _curves(out: Path, policy: Policy, seeds: Sequence[int], stem: str, key: str
         return None, None
     grid = np.linspace(0, max(t[-1] for t, _ in series), 200)
     ys = [np.interp(grid, t, y, left=np.nan) for t, y in series]
-    return grid, np.nanmean(np.stack(ys), axis=0) if len(ys) > 1 else ys[0]
+    if len(ys) == 1:
+        return grid, ys[0]
+    import warnings
+
+    with warnings.catch_warnings():  # grid points before any seed's first record are NaN for all seeds
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return grid, np.nanmean(np.stack(ys), axis=0)
 
 
 def plot_fig8(out: Path, seeds: Sequence[int]) -> Path:
