@@ -20,7 +20,7 @@ def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, cap
     gen, out = tmp_path / "gen", tmp_path / "exp"
     assert main(["generate", "--out", str(gen), "--preset", "smoke", "--seed", "1"]) == 0
     argv = ["experiment", "--preset", "smoke", "--learn-from", str(gen), "--queries", "3", "--seeds", "2",
-            "--out", str(out)]
+            "--success-radius-m", "1.5", "--out", str(out)]
     assert main(argv) == 0
     rows = list(csv.DictReader(open(out / "learned_weights.csv")))
     assert [r["seed"] for r in rows] == ["0", "1"] and all(-1 <= float(r["cosine_with_w_true"]) <= 1 for r in rows)
@@ -28,7 +28,8 @@ def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, cap
     assert w[0] != w[1]  # each seed answered its own study
     for s in (0, 1):  # and its APRL runs were trained on that seed's weights
         assert json.loads((out / "runs" / "sac_aprl" / f"seed_{s}" / "config.json").read_text())["w_raw"] == w[s]
-    assert json.loads((out / "config.json").read_text())["learned_per_seed"] is True
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["learned_per_seed"] is True and cfg["preset"]["town"]["success_radius_m"] == 1.5
     # a rerun resumes (nothing to do); the same folder with other weights is refused, nothing retrained
     before = (out / "runs" / "sac_aprl" / "seed_0" / "final.json").read_bytes()
     assert main(argv) == 0

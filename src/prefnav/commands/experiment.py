@@ -20,6 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--true-weights", default="navigator",
                         help="with --learn-from: the simulated user's w* (see `prefnav learn --help`)")
     parser.add_argument("--queries", type=int, default=40, help="with --learn-from: answers per study")
+    parser.add_argument("--success-radius-m", type=float,
+                        help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
     add_sim_arguments(parser)
@@ -39,8 +41,12 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise CliError("--seeds must be >= 1")
     seeds = list(range(args.seeds))
+    if args.success_radius_m is not None and not args.success_radius_m > 0:
+        raise CliError("--success-radius-m must be > 0")
     try:
         preset = get_preset(args.preset)
+        if args.success_radius_m is not None:
+            preset = replace(preset, town={**preset.town, "success_radius_m": args.success_radius_m})
         if args.weights is not None:
             weights = load_weights(args.weights)
             learned, source = weights.array, weights.source
