@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     if args.unbounded:
         spec = replace(spec, max_route_m=None)
     if args.success_radius_m is not None:
-        spec = replace(spec, town={**dict(spec.town), "success_radius_m": args.success_radius_m})
+        spec = spec.with_town(success_radius_m=args.success_radius_m)
     over = rl_env_overrides(args, dict(config.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
         spec = replace(spec, town=over["town"], factory=over["env_factory"], max_route_m=None, min_route_m=0.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -84,6 +84,10 @@ class EnvSpec:
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
+
+    def with_town(self, **overrides: Any) -> EnvSpec:
+        """The same spec with some town settings changed (e.g. success_radius_m)."""
+        return replace(self, town={**dict(self.town), **overrides})
 
     def __post_init__(self) -> None:
         if len(self.w_raw) != 6 or not np.all(np.isfinite(self.w_raw)):

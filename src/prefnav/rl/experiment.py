@@ -181,33 +181,27 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
 
     record = json.loads((folder / "config.json").read_text())
     config = TrainConfig.from_dict(record["train"])
-    env = make_env(config.env_spec(record["w_raw"]), render_mode="rgb_array" if preset.videos else None)
-    try:
-        model = SAC.load(folder / "best_model.zip", device="cpu")
-        result = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
-                                config.reward_scale, videos=preset.videos, video_dir=folder / "videos")
-    finally:
-        env.close()
+    spec = config.env_spec(record["w_raw"])
+    model = SAC.load(folder / "best_model.zip", device="cpu")
+
+    def run(env_spec, videos: int = 0) -> dict[str, Any]:
+        env = make_env(env_spec, render_mode="rgb_array" if videos else None)
+        try:
+            return evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
+                                  config.reward_scale, videos=videos, video_dir=folder / "videos")
+        finally:
+            env.close()
+
+    def headline(r: dict[str, Any]) -> dict[str, Any]:
+        return {k: r[k] for k in ("mean_length", "mean_reward", "success_rate")}
+
+    result = run(spec, videos=preset.videos)
     if config.max_route_m is not None:  # the same policy on the town's own (unbounded) start/goal draw
-        spec = replace(config.env_spec(record["w_raw"]), max_route_m=None)
-        env = make_env(spec)
-        try:
-            free = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
-                                  config.reward_scale)
-        finally:
-            env.close()
-        result["unbounded"] = {k: free[k] for k in ("mean_length", "mean_reward", "success_rate")}
-    radius = dict(config.town).get("success_radius_m", PAPER_SUCCESS_RADIUS_M)
-    if radius != PAPER_SUCCESS_RADIUS_M:  # the same policy and draws, judged by the paper's 0.5 m goal radius
-        spec = config.env_spec(record["w_raw"])
-        env = make_env(replace(spec, town={**dict(spec.town), "success_radius_m": PAPER_SUCCESS_RADIUS_M}))
-        try:
-            tight = evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
-                                   config.reward_scale)
-        finally:
-            env.close()
+        result["unbounded"] = headline(run(replace(spec, max_route_m=None)))
+    if dict(spec.town).get("success_radius_m", PAPER_SUCCESS_RADIUS_M) != PAPER_SUCCESS_RADIUS_M:
+        # the same policy and draws, judged by the paper's 0.5 m goal radius
         result["paper_radius"] = {"success_radius_m": PAPER_SUCCESS_RADIUS_M,
-                                  **{k: tight[k] for k in ("mean_length", "mean_reward", "success_rate")}}
+                                  **headline(run(spec.with_town(success_radius_m=PAPER_SUCCESS_RADIUS_M)))}
     atomic_write_json(folder / "eval_final.json", result)
     return result
 
