@@ -53,6 +53,10 @@ class PreferenceBenchConfig:
             raise ValueError("seeds, queries, workers >= 1; n_trajectories >= 2; dim >= 1")
         if self.first_seed < 0 or self.n_samples < 10:
             raise ValueError("first_seed >= 0; n_samples >= 10")
+        if self.only:  # (these modules import JAX: only when there is something to check)
+            self._check_only()
+
+    def _check_only(self) -> None:
         from prefnav.learning.belief import METHODS
         from prefnav.querying.acquisition import OPTIMIZERS
 

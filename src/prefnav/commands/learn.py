@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--user", default="sim", choices=["sim", "web"])
     p.add_argument("--true-weights", default="paper",
                    help="simulated user's w*: paper (Table 2 learned), hand, navigator (a person who wants to "
-                        "arrive, raw units), random, or comma-separated numbers")
+                        "arrive), random, or comma-separated numbers")
     p.add_argument("--true-units", default="scaled", choices=["scaled", "raw"],
                    help="whether --true-weights are in scaled-feature or raw-feature units")
     p.add_argument("--host", default="127.0.0.1", help="web user: address to bind")
@@ -118,9 +118,8 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(str(exc)) from exc
             w = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
             session = PreferenceSession.create(out, trajset, config)
-            units = args.true_units
-            w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
+            w_scaled = unit(w) if args.true_units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
+            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": args.true_units,
                      "w_true_scaled": w_scaled.tolist(), "seed": args.seed}
             atomic_write_json(out / "study.json", study)
     except (RunFolderError, ValueError) as exc:
