@@ -34,3 +34,22 @@ def test_bench_preference_rejects_unknown_config(tmp_path, capsys):
     assert main(["bench", "preference", "--preset", "smoke", "--configs", "mutual_information+gibbs",
                  "--out", str(tmp_path / "b")]) == 2
     assert "optimizer+belief" in capsys.readouterr().err
+
+
+def test_bench_preference_pools_disjoint_runs(tmp_path, capsys):
+    a, b, pooled = tmp_path / "a", tmp_path / "b", tmp_path / "p"
+    for out, first in ((a, 0), (b, 1)):
+        assert main(["bench", "preference", "--preset", "smoke", "--configs", "mutual_information+nuts",
+                     "--seeds", "1", "--first-seed", str(first), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["bench", "preference", "--pool", str(a), str(b), str(a), "--out", str(pooled)]) == 0
+    assert "over 2 seeds" in capsys.readouterr().out
+    rows = list(csv.DictReader(open(pooled / "results.csv")))
+    assert sorted({r["seed"] for r in rows}) == ["0", "1"] and len(rows) == 2 * 4  # a given twice counts once
+    assert json.loads((pooled / "summary.json").read_text())["n_seeds"] == 2
+    assert (pooled / "fig6.png").stat().st_size > 1000
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "results.csv").write_text("seed,optimizer\nx,y\n")
+    assert main(["bench", "preference", "--pool", str(tmp_path / "bad"), "--out", str(tmp_path / "q")]) == 2
+    assert "not a bench preference results.csv" in capsys.readouterr().err
+    assert main(["bench", "preference", "--pool", str(tmp_path / "none"), "--out", str(tmp_path / "q")]) == 2

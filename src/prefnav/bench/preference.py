@@ -87,6 +87,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-seed", type=int, help="first seed (default 0); disjoint seed ranges can be pooled")
     p.add_argument("--n-samples", type=int, help="belief samples M used by the optimizers (default 1000)")
     p.add_argument("--allow-repeats", action="store_true", help="let the optimizer ask an answered pair again")
+    p.add_argument("--pool", type=Path, nargs="+", metavar="RUN",
+                   help="run nothing: pool the results.csv of earlier runs (disjoint --first-seed ranges; a seed "
+                        "measured twice for a configuration counts once) into one table and Fig. 6")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-preference-TIMESTAMP)")
 
 
@@ -170,8 +173,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from prefnav.fsio import atomic_write_csv, atomic_write_json
-    from prefnav.plotting import cosine_curves
 
+    if args.pool:
+        return _pool(args)
     base = PRESETS[args.preset]
     over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers),
                               ("first_seed", args.first_seed), ("n_samples", args.n_samples)) if v is not None}
@@ -208,61 +212,7 @@ def run(args: argparse.Namespace) -> int:
     rows.sort(key=lambda r: (r["optimizer"], r["belief"], r["seed"], r["n_answers"]))
     atomic_write_csv(out / "results.csv", rows)
     atomic_write_csv(out / "timing.csv", timing)
-
-    curves, table_rows = {}, []
-    for optimizer, belief in cfg.configs:
-        sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
-        arr = np.full((cfg.seeds, cfg.queries), np.nan)
-        for r in sel:
-            arr[r["seed"] - cfg.first_seed, r["n_answers"] - 1] = r["cos_mean"]
-        curves[f"{optimizer} + {belief}"] = arr
-        later = [r for r in sel if not r["first"]]
-        firsts = [r for r in sel if r["first"]]
-        table_rows.append((optimizer, belief, arr, np.median([r["select_cpu_ms"] for r in later or sel]),
-                           np.median([r["update_cpu_ms"] for r in later or sel]),
-                           np.median([r["select_cpu_ms"] + r["update_cpu_ms"] for r in firsts]),
-                           np.median([r["ess"] for r in later or sel])))
-    cosine_curves(curves, out / "fig6.png", title=f"Fig. 6: {cfg.seeds} seeds, N={cfg.n_trajectories}, d={cfg.dim}")
-    mean_cos = {}
-    for optimizer, belief in cfg.configs:
-        arr = np.full((cfg.seeds, cfg.queries), np.nan)
-        for r in rows:
-            if r["optimizer"] == optimizer and r["belief"] == belief:
-                arr[r["seed"] - cfg.first_seed, r["n_answers"] - 1] = r["mean_cos"]
-        mean_cos[f"{optimizer} + {belief}"] = arr
-    cosine_curves(mean_cos, out / "fig6_mean_of_cosines.png", ylabel="mean_m cos(w_m, w*)",
-                  title="mean of per-sample cosines")
-
-    at = sorted({q for q in REPORT_AT if q <= cfg.queries} | {cfg.queries})
-    t = Table(title=f"cos(normalised posterior mean, w*), mean ± s.e. over {cfg.seeds} seeds; CPU ms medians")
-    t.add_column("optimizer")
-    t.add_column("belief")
-    for q in at:
-        t.add_column(f"@{q}", justify="right")
-    for col in ("select ms", "update ms", "1st answer ms", "ESS"):
-        t.add_column(col, justify="right")
-    summary = []
-    for optimizer, belief, arr, sel_ms, upd_ms, first_ms, ess in table_rows:
-        cells = []
-        for q in at:
-            col = arr[:, q - 1]
-            se = np.nanstd(col, ddof=1) / np.sqrt(np.sum(np.isfinite(col))) if cfg.seeds > 1 else 0.0
-            cells.append(f"{np.nanmean(col):.3f}±{se:.3f}")
-        t.add_row(optimizer, belief, *cells, f"{sel_ms:.1f}", f"{upd_ms:.1f}", f"{first_ms:.0f}", f"{ess:.0f}")
-        summary.append({"optimizer": optimizer, "belief": belief,
-                        **{f"cos_at_{q}": float(np.nanmean(arr[:, q - 1])) for q in at},
-                        "select_cpu_ms_median": float(sel_ms), "update_cpu_ms_median": float(upd_ms),
-                        "first_iteration_cpu_ms_median": float(first_ms), "ess_median": float(ess)})
-    console.print(t)
-    nuts = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "nuts"), None)
-    mh = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "metropolis"), None)
-    ahead = None
-    if nuts and mh:
-        mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
-        ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
-        console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
-                      + ("" if ahead.all() else f" (behind at {[int(k) + 1 for k in np.flatnonzero(~ahead)]})"),
-                      markup=False)
+    summary = _report(rows, cfg.configs, cfg.queries, f"N={cfg.n_trajectories}, d={cfg.dim}", out, console)
 
     tt = Table(title="one whole iteration (MI over all pairs + NUTS update), CPU ms, fresh process")
     for col in ("answers", "select median", "update median", "total median", "first (compile)", "ESS median"):
@@ -279,9 +229,114 @@ def run(args: argparse.Namespace) -> int:
                    f"{rowd['total_cpu_ms']:.1f}", f"{rowd['first_total_cpu_ms']:.0f}" if first else "-",
                    f"{rowd['ess']:.0f}")
     console.print(tt)
-    ahead_all = None if ahead is None else bool(ahead.all())
-    atomic_write_json(out / "summary.json", {"configs": summary, "timing": timing_summary,
-                                             "mi_nuts_ahead_of_mi_metropolis_all": ahead_all,
-                                             "wall_s": wall, "mi_nuts": nuts, "mi_metropolis": mh})
+    atomic_write_json(out / "summary.json", {**summary, "timing": timing_summary, "wall_s": wall})
     console.print(f"wrote {out}/results.csv, timing.csv, fig6.png, summary.json  (wall {wall:.0f} s)")
+    return 0
+
+
+def _report(rows: list[dict], configs: tuple[tuple[str, str], ...], queries: int, problem: str, out: Path,
+            console) -> dict:
+    """Fig. 6 PNGs and the cosine table of per-query rows (any set of seeds); returns summary.json's content."""
+    import numpy as np
+    from rich.table import Table
+
+    from prefnav.plotting import cosine_curves
+
+    seeds = sorted({r["seed"] for r in rows})
+    index = {s: k for k, s in enumerate(seeds)}
+    curves, table_rows = {}, []
+    for optimizer, belief in configs:
+        sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
+        arr = np.full((len(seeds), queries), np.nan)
+        for r in sel:
+            arr[index[r["seed"]], r["n_answers"] - 1] = r["cos_mean"]
+        curves[f"{optimizer} + {belief}"] = arr
+        later = [r for r in sel if not r["first"]]
+        firsts = [r for r in sel if r["first"]]
+        table_rows.append((optimizer, belief, arr, np.median([r["select_cpu_ms"] for r in later or sel]),
+                           np.median([r["update_cpu_ms"] for r in later or sel]),
+                           np.median([r["select_cpu_ms"] + r["update_cpu_ms"] for r in firsts]),
+                           np.median([r["ess"] for r in later or sel])))
+    cosine_curves(curves, out / "fig6.png", title=f"Fig. 6: {len(seeds)} seeds, {problem}")
+    mean_cos = {}
+    for optimizer, belief in configs:
+        arr = np.full((len(seeds), queries), np.nan)
+        for r in rows:
+            if r["optimizer"] == optimizer and r["belief"] == belief:
+                arr[index[r["seed"]], r["n_answers"] - 1] = r["mean_cos"]
+        mean_cos[f"{optimizer} + {belief}"] = arr
+    cosine_curves(mean_cos, out / "fig6_mean_of_cosines.png", ylabel="mean_m cos(w_m, w*)",
+                  title="mean of per-sample cosines")
+
+    at = sorted({q for q in REPORT_AT if q <= queries} | {queries})
+    t = Table(title=f"cos(normalised posterior mean, w*), mean ± s.e. over {len(seeds)} seeds; CPU ms medians")
+    t.add_column("optimizer")
+    t.add_column("belief")
+    t.add_column("seeds", justify="right")
+    for q in at:
+        t.add_column(f"@{q}", justify="right")
+    for col in ("select ms", "update ms", "1st answer ms", "ESS"):
+        t.add_column(col, justify="right")
+    summary = []
+    for optimizer, belief, arr, sel_ms, upd_ms, first_ms, ess in table_rows:
+        cells = []
+        for q in at:
+            col = arr[:, q - 1]
+            se = np.nanstd(col, ddof=1) / np.sqrt(np.sum(np.isfinite(col))) if len(seeds) > 1 else 0.0
+            cells.append(f"{np.nanmean(col):.3f}±{se:.3f}")
+        n_seeds = str(int(np.isfinite(arr[:, -1]).sum()))
+        t.add_row(optimizer, belief, n_seeds, *cells, f"{sel_ms:.1f}", f"{upd_ms:.1f}", f"{first_ms:.0f}",
+                  f"{ess:.0f}")
+        summary.append({"optimizer": optimizer, "belief": belief,
+                        **{f"cos_at_{q}": float(np.nanmean(arr[:, q - 1])) for q in at},
+                        "select_cpu_ms_median": float(sel_ms), "update_cpu_ms_median": float(upd_ms),
+                        "first_iteration_cpu_ms_median": float(first_ms), "ess_median": float(ess)})
+    console.print(t)
+    nuts = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "nuts"), None)
+    mh = next((s for s in summary if s["optimizer"] == "mutual_information" and s["belief"] == "metropolis"), None)
+    ahead = None
+    if nuts and mh:
+        mi_nuts, mi_mh = curves["mutual_information + nuts"], curves["mutual_information + metropolis"]
+        ahead = np.nanmean(mi_nuts, axis=0) >= np.nanmean(mi_mh, axis=0)
+        console.print(f"MI+NUTS ≥ MI+Metropolis at {int(ahead.sum())}/{len(ahead)} query counts"
+                      + ("" if ahead.all() else f" (behind at {[int(k) + 1 for k in np.flatnonzero(~ahead)]})"),
+                      markup=False)
+
+    return {"configs": summary, "n_seeds": len(seeds), "mi_nuts_ahead_of_mi_metropolis_all":
+            None if ahead is None else bool(ahead.all()), "mi_nuts": nuts, "mi_metropolis": mh}
+
+
+def _pool(args: argparse.Namespace) -> int:
+    """--pool: one table and Fig. 6 over the results.csv of several runs."""
+    import csv
+
+    from rich.console import Console
+
+    from prefnav.cli import CliError
+    from prefnav.fsio import atomic_write_csv, atomic_write_json
+
+    ints, texts = {"seed", "first", "n_answers", "divergences", "fallback"}, {"optimizer", "belief"}
+    by_key: dict[tuple, dict] = {}
+    for run_dir in args.pool:
+        path = run_dir / "results.csv"
+        try:
+            with open(path, newline="") as f:
+                for rec in csv.DictReader(f):
+                    row = {k: v if k in texts else int(v) if k in ints else float(v) for k, v in rec.items()}
+                    by_key.setdefault((row["optimizer"], row["belief"], row["seed"], row["n_answers"]), row)
+        except OSError as exc:
+            raise CliError(f"--pool {run_dir}: cannot read {path}: {exc.strerror}") from exc
+        except (KeyError, ValueError) as exc:
+            raise CliError(f"--pool {run_dir}: {path} is not a bench preference results.csv ({exc})") from exc
+    if not by_key:
+        raise CliError("--pool: no results")
+    rows = sorted(by_key.values(), key=lambda r: (r["optimizer"], r["belief"], r["seed"], r["n_answers"]))
+    configs = tuple(dict.fromkeys((r["optimizer"], r["belief"]) for r in rows))
+    out = args.out or Path("runs") / time.strftime("bench-preference-pooled-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_csv(out / "results.csv", rows)
+    console = Console(width=max(150, Console().width))
+    summary = _report(rows, configs, max(r["n_answers"] for r in rows), "pooled", out, console)
+    atomic_write_json(out / "summary.json", {**summary, "pooled_from": [str(d) for d in args.pool]})
+    console.print(f"wrote {out}/results.csv, fig6.png, summary.json  ({summary['n_seeds']} seeds)")
     return 0
