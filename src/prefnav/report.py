@@ -13,6 +13,7 @@ import numpy as np
 
 from prefnav.features import FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, PAPER_LEARNED_WEIGHTS, unit
 from prefnav.fsio import atomic_write_bytes
+from prefnav.metrics import cosine
 
 
 def _csv(path: Path) -> list[dict[str, str]]:
@@ -89,7 +90,7 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
             lines.append(f"| {name} | {weights['w_scaled'][j]:+.4f} ± {weights['w_scaled_std'][j]:.4f} | "
                          f"{w_true[j]:+.4f} | {weights['w_raw'][j]:+.4g} | {paper.get(name, float('nan')):+.4f} | "
                          f"{hand.get(name, float('nan')):.2f} |")
-        cos = float(np.dot(weights["w_scaled"], w_true) / np.linalg.norm(w_true))
+        cos = cosine(weights["w_scaled"], w_true)
         d = weights["diagnostics"]
         lines += ["", f"Cosine similarity of the learned weights with w*: **{cos:.4f}**. Last NUTS update: ESS "
                   f"{d['ess']:.0f}, R-hat {d['rhat']:.3f}, {d['divergences']} divergences."]

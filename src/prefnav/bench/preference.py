@@ -244,13 +244,16 @@ def _report(rows: list[dict], configs: tuple[tuple[str, str], ...], queries: int
 
     seeds = sorted({r["seed"] for r in rows})
     index = {s: k for k, s in enumerate(seeds)}
-    curves, table_rows = {}, []
+    curves, mean_cos, table_rows = {}, {}, []
     for optimizer, belief in configs:
         sel = [r for r in rows if r["optimizer"] == optimizer and r["belief"] == belief]
         arr = np.full((len(seeds), queries), np.nan)
+        arr_mc = np.full((len(seeds), queries), np.nan)
         for r in sel:
             arr[index[r["seed"]], r["n_answers"] - 1] = r["cos_mean"]
+            arr_mc[index[r["seed"]], r["n_answers"] - 1] = r["mean_cos"]
         curves[f"{optimizer} + {belief}"] = arr
+        mean_cos[f"{optimizer} + {belief}"] = arr_mc
         later = [r for r in sel if not r["first"]]
         firsts = [r for r in sel if r["first"]]
         table_rows.append((optimizer, belief, arr, np.median([r["select_cpu_ms"] for r in later or sel]),
@@ -258,13 +261,6 @@ def _report(rows: list[dict], configs: tuple[tuple[str, str], ...], queries: int
                            np.median([r["select_cpu_ms"] + r["update_cpu_ms"] for r in firsts]),
                            np.median([r["ess"] for r in later or sel])))
     cosine_curves(curves, out / "fig6.png", title=f"Fig. 6: {len(seeds)} seeds, {problem}")
-    mean_cos = {}
-    for optimizer, belief in configs:
-        arr = np.full((len(seeds), queries), np.nan)
-        for r in rows:
-            if r["optimizer"] == optimizer and r["belief"] == belief:
-                arr[index[r["seed"]], r["n_answers"] - 1] = r["mean_cos"]
-        mean_cos[f"{optimizer} + {belief}"] = arr
     cosine_curves(mean_cos, out / "fig6_mean_of_cosines.png", ylabel="mean_m cos(w_m, w*)",
                   title="mean of per-sample cosines")
 

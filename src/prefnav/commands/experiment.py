@@ -84,35 +84,32 @@ def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, lis
     OUT/learned_weights.csv (each seed's w_raw and its cosine with w*)."""
     import json
 
-    import numpy as np
-
     from prefnav.cli import CliError, main
     from prefnav.fsio import atomic_write_csv
+    from prefnav.metrics import cosine
     from prefnav.rl.weights_io import load_weights
+
+    def complete_weights(path: Path) -> dict | None:
+        try:
+            w = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        return w if isinstance(w, dict) and w.get("complete") else None
 
     out, rows = {}, []
     for seed in seeds:
         folder = Path(args.out) / "preference" / f"seed_{seed}"
-        if not (folder / "weights.json").is_file() or not _complete(folder / "weights.json"):
+        w = complete_weights(folder / "weights.json")
+        if w is None:
             resume = (folder / "config.json").is_file()
             argv = ["learn", "--trajectories", str(args.learn_from), "--out", str(folder), "--seed", str(seed),
                     "--queries", str(args.queries), "--true-weights", args.true_weights]
             if main(argv + (["--resume"] if resume else [])) != 0:
                 raise CliError(f"the preference study of seed {seed} failed (see above)")
-        out[seed] = load_weights(folder / "weights.json").array.tolist()
-        w = json.loads((folder / "weights.json").read_text())
+            w = json.loads((folder / "weights.json").read_text())
+        out[seed] = load_weights(folder / "weights.json").array.tolist()  # (validated as `prefnav train` does)
         w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
-        cosine = float(np.dot(w["w_scaled"], w_true) / np.linalg.norm(w_true))
-        rows.append({"seed": seed, "cosine_with_w_true": cosine,
+        rows.append({"seed": seed, "cosine_with_w_true": cosine(w["w_scaled"], w_true),
                      **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})
     atomic_write_csv(Path(args.out) / "learned_weights.csv", rows)
     return out
-
-
-def _complete(path) -> bool:
-    import json
-
-    try:
-        return bool(json.loads(path.read_text()).get("complete"))
-    except (OSError, ValueError):
-        return False

@@ -128,10 +128,10 @@ def run(args: argparse.Namespace) -> int:
     user_kind = study.get("user", args.user)
     console.print(f"[bold]prefnav learn[/] run folder {out}  ({session.n_answered}/{session.n_queries} answered)")
     if user_kind == "web":
-        from prefnav.commands.serve import LOCAL_HOSTS
+        from prefnav.ui import LOOPBACK_NAMES
         from prefnav.ui.app import serve
 
-        if args.host not in LOCAL_HOSTS:
+        if args.host not in LOOPBACK_NAMES:
             console.print(f"[yellow]warning:[/] binding to {args.host}: anyone who can reach it and has the link can "
                           "answer")
         serve(session, host=args.host, port=args.port,

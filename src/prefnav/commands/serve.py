@@ -5,12 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from prefnav.ui import LOOPBACK_NAMES
+
 HELP = (
     "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given)"
 )
-
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -48,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         session = PreferenceSession.open(run_dir)
     except RunFolderError as exc:
         raise CliError(str(exc)) from exc
-    if args.host not in LOCAL_HOSTS:
+    if args.host not in LOOPBACK_NAMES:
         print(
             f"warning: binding {args.host}: anyone who can reach this address and has the link can answer; "
             "the token in the link is the only protection",

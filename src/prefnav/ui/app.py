@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from prefnav.fsio import append_jsonl
+from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
 from prefnav.ui.summary import summarize
 
@@ -26,7 +27,6 @@ log = logging.getLogger(__name__)
 
 STATIC = Path(__file__).parent / "static"
 TOKEN_HEADER = "X-Prefnav-Token"
-LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
 
 
 def host_name(host_header: str) -> str:
@@ -389,7 +389,7 @@ def start_server(
 
     token = token or secrets.token_urlsafe(16)
     # bound to a loopback address: only loopback names in Host (no DNS rebinding); otherwise the token guards writes
-    allowed = LOOPBACK_NAMES | {host.strip("[]").lower()} if host.strip("[]").lower() in LOOPBACK_NAMES else None
+    allowed = LOOPBACK_NAMES if host.strip("[]").lower() in LOOPBACK_NAMES else None
     app = create_app(session, token, run_dir, allowed_hosts=allowed)
     sock = _bind(host, port)
     port = sock.getsockname()[1]
