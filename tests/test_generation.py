@@ -74,3 +74,33 @@ def test_config_validation():
 def test_sim_must_be_known():
     with pytest.raises(ValueError, match="sim"):
         GenerationConfig(sim="metadrive")
+
+
+def test_designed_protocol_groups_share_start_and_goal():
+    from prefnav.generation import plan_episodes
+    from prefnav.policies.designed import DESIGNED_KINDS
+
+    cfg = GenerationConfig(n=20, protocol="designed", town={"max_steps": 300})
+    plan = plan_episodes(cfg)
+    assert [k for k, g in plan[:12]] == list(DESIGNED_KINDS) * 2 and [g for _, g in plan[:12]] == [0] * 6 + [1] * 6
+    assert all(g == -1 for _, g in plan[12:]) and "modular" in [k for k, _ in plan[12:]]
+    ts = generate_set(cfg, seed=3)
+    groups = ts.meta["group"]
+    for g in (0, 1):
+        idx = [i for i in range(ts.n) if groups[i] == g]
+        assert len({ts.meta["start"][i] for i in idx}) == 1 and len({ts.meta["goal"][i] for i in idx}) == 1
+        by_kind = {ts.kinds[i]: ts.outcomes[i] for i in idx}
+        assert by_kind["designed_arrive"] == "success" and by_kind["designed_crash"] == "collision"
+        assert by_kind["designed_stop_short"] == "timeout" and by_kind["designed_out_of_time"] == "long_time"
+    assert ts.meta["generation"]["protocol"] == "designed"
+
+
+def test_paper_protocol_is_the_paper_mix():
+    from prefnav.generation import plan_episodes
+
+    plan = plan_episodes(GenerationConfig(n=50, protocol="paper"))
+    assert [k for k, _ in plan] == plan_kinds(50, 0.2, 0.05) and all(g == -1 for _, g in plan)
+    with pytest.raises(ValueError):
+        GenerationConfig(protocol="clever")
+    with pytest.raises(ValueError):
+        GenerationConfig(designed_route_m=(50.0, 10.0))

@@ -25,12 +25,32 @@ V_HIGH_KMH = 50.0
 # Table 2 of the paper, in the order of FEATURE_NAMES.
 PAPER_LEARNED_WEIGHTS = np.array([0.4099, 0.038, 0.5687, -0.1763, 0.6869, 0.0643])
 HAND_DESIGNED_WEIGHTS = np.array([0.20, 0.40, 0.50, 0.50, 0.40, 0.30])
-# A simulated person who wants to arrive (scaled units, the demo's default w*): success matters most, then avoiding
-# crashes, stalls and progress, then the time limit and the speed band. The paper's Table 2 weights, read in scaled
-# units, *reward* a timeout (−0.1763 × −1), so SAC trained on weights learned from them stands still; read in raw
-# units their velocity term outweighs the rest by two orders of magnitude and 40 answers leave the terminal terms
-# unidentified (their learned signs flip from seed to seed).
-NAVIGATOR_WEIGHTS = np.array([0.6, 0.45, 0.25, 0.35, 0.45, 0.2])
+# Simulated people, in raw units (reward per unit of each feature; the features carry their signs), so a person is
+# the same person whatever pool or scaling a study uses. Per drive: arriving, a crash (feature −3), running out of
+# steps, timing out, each metre of progress, each km/h·step outside the 25-50 km/h band. Only differences between
+# the endings reach a preference (prefnav.identify); for each person a crash is the worst ending.
+# navigator wants to arrive: +1 for arriving, −1 a crash, −0.5 the step limit, −0.7 a timeout, +1 per 100 m.
+# cautious fears a crash above all (−2.5) and hardly minds slowness; hurried wants progress and hates stalling.
+# The paper's Table 2 weights, read in scaled units, *reward* a timeout (−0.1763 × −1): SAC trained on weights
+# learned from them stands still.
+PERSONAS_RAW: dict[str, np.ndarray] = {
+    "navigator": np.array([1.0, 1.0 / 3.0, 0.5, 0.7, 0.01, 4e-5]),
+    "cautious": np.array([0.6, 2.5 / 3.0, 0.2, 0.5, 0.005, 1e-4]),
+    "hurried": np.array([1.0, 0.5, 1.0, 1.2, 0.02, 1e-4]),
+}
+
+
+# The sign each weight must have for the reward to mean what the feature definitions say (every feature already
+# carries its sign: a positive collision weight penalises a crash), and what a reward with the opposite sign does.
+IMPLIED_SIGNS: dict[str, int] = {name: 1 for name in FEATURE_NAMES}
+WRONG_SIGN_MEANS: dict[str, str] = {
+    "success": "does not reward arriving",
+    "collision": "pays for a crash",
+    "long_time": "pays for running out of time",
+    "timeout": "pays for standing still",
+    "potential": "pays for driving away from the goal",
+    "velocity": "pays for driving outside the 25-50 km/h band",
+}
 
 
 @dataclass(frozen=True)
@@ -97,13 +117,34 @@ class FeatureScaling(NamedTuple):
         return w / np.linalg.norm(w)
 
 
-def fit_scaling(phi: np.ndarray) -> FeatureScaling:
-    """Scale each feature by its standard deviation over the set (1 where a feature is constant)."""
+SCALINGS: tuple[str, ...] = ("std", "terminal_max_std")
+
+
+def is_terminal(column: np.ndarray) -> bool:
+    """A terminal indicator over a set: every Φ value is 0 or one other value (e.g. collision: 0 or −3)."""
+    vals = np.unique(np.asarray(column, dtype=np.float64))
+    return len(vals) <= 2 and bool(np.any(vals == 0.0))
+
+
+def fit_scaling(phi: np.ndarray, method: str = "std") -> FeatureScaling:
+    """Per-feature divisors over the set (1 where a feature is constant).
+
+    std: each feature's standard deviation over the set. terminal_max_std: the same for continuous features; a
+    terminal indicator (values 0 or c only) is divided by |c|/2, the largest standard deviation it can have (an
+    event in half the drives), which does not shrink when the event is rare. (Its std, |c|·sqrt(p(1 − p)), is
+    0.14 |c| for a 1-in-50 event: its raw weight, and that weight's uncertainty, would be multiplied by 7.)
+    """
     phi = np.asarray(phi, dtype=np.float64)
     if phi.ndim != 2:
         raise ValueError(f"Φ must be (N, d), got shape {phi.shape}")
-    std = phi.std(axis=0)
-    return FeatureScaling(scale=np.where(std > 1e-12, std, 1.0))
+    if method not in SCALINGS:
+        raise ValueError(f"unknown scaling {method!r}; choose from {SCALINGS}")
+    scale = phi.std(axis=0)
+    if method == "terminal_max_std":
+        for j in range(phi.shape[1]):
+            if is_terminal(phi[:, j]):
+                scale[j] = np.abs(phi[:, j]).max() / 2.0
+    return FeatureScaling(scale=np.where(scale > 1e-12, scale, 1.0))
 
 
 def identity_scaling(d: int) -> FeatureScaling:

@@ -1,5 +1,9 @@
-"""Collect a query-trajectory set in the town or on a CARLA server: modular, special and random policies over
-random start/goal pairs."""
+"""Collect a query-trajectory set in the town or on a CARLA server.
+
+Protocols: `paper` (20% modular, 5% special, the rest random policies, each over its own random start/goal pair)
+and `designed` (the default): groups of counterfactual variants of one modular route (policies.designed: arrive
+inside / below / above the speed band, crash, stop short, run out of steps) that share their start and goal, so
+that pairs differ in one or two sub-rewards, plus the paper's kinds for the rest of the set."""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from prefnav.trajectory import TrajectorySet
 
 STATE_NAMES: tuple[str, ...] = ("x_m", "y_m", "yaw_rad", "speed_kmh", "accel_mps2", "dist_to_goal_m")
 SIMS: tuple[str, ...] = ("town", "carla")
+PROTOCOLS: tuple[str, ...] = ("designed", "paper")
 
 
 @dataclass(frozen=True)
@@ -21,8 +26,11 @@ class GenerationConfig:
     """How many trajectories of which kinds, in which simulator (the town, or a CARLA server)."""
 
     n: int = 50
-    modular_frac: float = 0.20
+    modular_frac: float = 0.20  # of the paper-kind part of the set
     special_frac: float = 0.05
+    protocol: str = "designed"
+    designed_frac: float = 0.6  # designed protocol: the share of the set in groups of route variants
+    designed_route_m: tuple[float, float] = (40.0, 120.0)  # route length of a group (short clips cost less time)
     town: dict | None = None  # TownConfig fields (camera is forced off while generating)
     sim: str = "town"
     carla: dict | None = None  # CarlaConfig fields when sim == "carla" (camera forced off)
@@ -32,6 +40,13 @@ class GenerationConfig:
             raise ValueError(f"sim must be one of {SIMS}, got {self.sim!r}")
         if self.n < 2:
             raise ValueError(f"n must be >= 2, got {self.n}")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if not 0 <= self.designed_frac <= 1:
+            raise ValueError(f"designed_frac must be in [0, 1], got {self.designed_frac}")
+        lo, hi = self.designed_route_m
+        if not 0 <= lo < hi:
+            raise ValueError(f"designed_route_m must be (min, max) with 0 <= min < max, got {self.designed_route_m}")
         if not (0 <= self.modular_frac <= 1 and 0 <= self.special_frac <= 1
                 and self.modular_frac + self.special_frac <= 1):
             raise ValueError(f"bad fractions modular={self.modular_frac}, special={self.special_frac}")
@@ -50,6 +65,18 @@ def plan_kinds(n: int, modular_frac: float, special_frac: float) -> list[str]:
     return kinds
 
 
+def plan_episodes(config: GenerationConfig) -> list[tuple[str, int]]:
+    """(kind, group) per trajectory: members of one group >= 0 share the first member's start and goal; -1 alone.
+
+    designed: floor(n · designed_frac / 6) groups of the six route variants first, then the paper's kinds."""
+    from prefnav.policies.designed import DESIGNED_KINDS
+
+    n_groups = int(config.n * config.designed_frac) // len(DESIGNED_KINDS) if config.protocol == "designed" else 0
+    plan = [(kind, g) for g in range(n_groups) for kind in DESIGNED_KINDS]
+    rest = plan_kinds(config.n - len(plan), config.modular_frac, config.special_frac)
+    return plan + [(kind, -1) for kind in rest]
+
+
 def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
@@ -59,16 +86,21 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     config = config or GenerationConfig()
     env, sim_meta = _make_env(config)
     accel_i = EGO_NAMES.index("accel_mps2")
-    kinds = plan_kinds(config.n, config.modular_frac, config.special_frac)
+    plan = plan_episodes(config)
+    kinds = [k for k, _ in plan]
+    groups = [g for _, g in plan]
+    group_pair: dict[int, dict[str, int]] = {}
     children = np.random.SeedSequence(seed).spawn(config.n)
     states, actions, step_phi, offsets = [], [], [], [0]
     outcomes, starts, goals, ep_seeds, lengths, goal_xy = [], [], [], [], [], []
     try:
-        for i, (kind, ss) in enumerate(zip(kinds, children, strict=True)):
+        for i, (kind, group, ss) in enumerate(zip(kinds, groups, children, strict=True)):
             rng = np.random.default_rng(ss)
             ep_seed = int(rng.integers(2**31))
             policy = make_policy(kind, rng)
-            obs, info = env.reset(seed=ep_seed)
+            if group >= 0 and group not in group_pair:
+                group_pair[group] = route_pair(env, ep_seed, config.designed_route_m)
+            obs, info = env.reset(seed=ep_seed, options=group_pair.get(group))
             policy.reset(env)
             done = False
             while not done:
@@ -100,7 +132,8 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
         **sim_meta,
         "seed": int(seed),
         "generation": {"n": config.n, "modular_frac": config.modular_frac, "special_frac": config.special_frac,
-                       "sim": config.sim},
+                       "sim": config.sim, "protocol": config.protocol, "designed_frac": config.designed_frac},
+        "group": groups,
         "state_names": list(STATE_NAMES),
         "action_names": ["steer", "throttle_brake"],
         "start": starts,
@@ -117,6 +150,35 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     return TrajectorySet(phi=phi, feature_names=FEATURE_NAMES, kinds=tuple(kinds), outcomes=tuple(outcomes),
                          offsets=off, states=np.array(states, dtype=np.float32).reshape(-1, len(STATE_NAMES)),
                          actions=np.array(actions, dtype=np.float32).reshape(-1, 2), step_phi=step_phi_arr, meta=meta)
+
+
+ROUTE_TRIES = 100
+
+
+def route_pair(env, seed: int, route_m: tuple[float, float]) -> dict[str, int]:
+    """A start/goal pair whose modular route is route_m long and which the modular driver drives to the goal
+    (the first of ROUTE_TRIES draws that fits; else the one whose length comes closest, or any driven one)."""
+    from prefnav.policies import run_episode
+    from prefnav.policies.modular import ModularDriver
+
+    planner = ModularDriver(np.random.default_rng(seed))
+    best, best_gap = None, (True, np.inf)
+    for k in range(ROUTE_TRIES):
+        env.reset(seed=seed + k)
+        pair = {"start": int(env.start_index), "goal": int(env.goal_index)}
+        _, goal_s = planner.plan(env)
+        length = float(goal_s or 0.0)
+        gap = (False, max(route_m[0] - length, length - route_m[1], 0.0))  # (not driven?, length gap)
+        if gap >= best_gap:
+            continue
+        if run_episode(env, planner, seed=seed + k, options=pair)[2] != "success":
+            gap = (True, gap[1])
+            if gap >= best_gap:
+                continue
+        best, best_gap = pair, gap
+        if gap == (False, 0.0):
+            break
+    return best
 
 
 def _make_env(config: GenerationConfig):

@@ -74,21 +74,33 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
 
     pref = out / "preference"
     weights, study = _json(pref / "weights.json"), _json(pref / "study.json")
-    lines += ["## 2. Learned reward weights (MI queries, NUTS belief, simulated user)", ""]
+    cfg = _json(pref / "config.json").get("session", {})
+    lines += [f"## 2. Learned reward weights ({cfg.get('optimizer', '?')} queries, {cfg.get('belief', '?')} belief, "
+              "simulated person)", ""]
     if weights:
         names = weights["feature_names"]
         w_true = np.asarray(study.get("w_true_scaled", [np.nan] * len(names)))
+        verdict = weights.get("verdict", {})
+        if verdict:
+            lines += ["**Verdict.** " + " ".join(verdict["lines"]), ""]
+            if "human_seconds" in weights:
+                lines += [f"A person's time for these answers (time model): {weights['human_seconds'] / 60:.1f} "
+                          "min.", ""]
         lines += [f"{weights['n_answers']} answers from a simulated user whose w* is "
                   f"`{study.get('true_weights_spec', '?')}` (given in {study.get('true_units', '?')} units). "
                   "Weights on the unit sphere in scaled-feature units "
                   "(each feature divided by its spread over the set); the RL reward uses `w_raw`.", "",
-                  "| feature | learned w ± std | simulated user's w* | w_raw (RL) | paper learned | hand |",
-                  "|---|---|---|---|---|---|"]
+                  "| feature | learned w ± std | P(sign) | simulated user's w* | w_raw (RL) | paper learned | hand |",
+                  "|---|---|---|---|---|---|---|"]
         paper = dict(zip(FEATURE_NAMES, unit(PAPER_LEARNED_WEIGHTS), strict=True))
         hand = dict(zip(FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, strict=True))
         for j, name in enumerate(names):
+            sign_p = weights.get("sign_probability", [None] * len(names))[j]
+            sign = "reference" if name in weights.get("reference_features", []) else \
+                ("-" if sign_p is None else f"{sign_p:.2f}")
             lines.append(f"| {name} | {weights['w_scaled'][j]:+.4f} ± {weights['w_scaled_std'][j]:.4f} | "
-                         f"{w_true[j]:+.4f} | {weights['w_raw'][j]:+.4g} | {paper.get(name, float('nan')):+.4f} | "
+                         f"{sign} | {w_true[j]:+.4f} | {weights['w_raw'][j]:+.4g} | "
+                         f"{paper.get(name, float('nan')):+.4f} | "
                          f"{hand.get(name, float('nan')):.2f} |")
         cos = cosine(weights["w_scaled"], w_true)
         d = weights["diagnostics"]

@@ -24,10 +24,12 @@ import numpy as np
 
 from prefnav import __version__
 from prefnav.config import strict_from_dict
-from prefnav.features import FeatureScaling, fit_scaling, identity_scaling
+from prefnav.features import IMPLIED_SIGNS, SCALINGS, FeatureScaling, fit_scaling, identity_scaling
+from prefnav.identify import find_gauge
 from prefnav.learning import belief as belief_mod
 from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
 from prefnav.querying import acquisition, batch
+from prefnav.querying.human_time import TimeModel, pair_seconds
 from prefnav.store import ANSWERS, QUERIES, TRAJECTORIES, RunFolder, RunFolderError, history_tag
 from prefnav.trajectory import TrajectorySet
 
@@ -38,10 +40,16 @@ class AnswerError(ValueError):
     """An answer that cannot be accepted (unknown, stale or duplicate query; bad value). Nothing was written."""
 
 
+STOP_REASONS = ("target", "budget", "fixed_count")
+
+
 @dataclass(frozen=True)
 class SessionConfig:
+    """A study's settings. n_queries is the fixed count of the paper, or with stop_at the budget: the study ends
+    once the posterior's own expected cosine ‖E[w]‖ reaches stop_at, or after n_queries answers."""
+
     n_queries: int = 40
-    optimizer: str = "mutual_information"  # random | mutual_information | volume_removal | thompson
+    optimizer: str = "mutual_information"  # see acquisition.OPTIMIZERS
     belief: str = "nuts"  # nuts | metropolis | reference
     batch_size: int = 1
     batch_method: str = "greedy"  # greedy | medoids
@@ -52,10 +60,24 @@ class SessionConfig:
     seed: int = 0
     scale_features: bool = True
     allow_repeats: bool = False  # ask a pair again after it was answered
+    scaling: str = "terminal_max_std"  # how features are scaled for learning (features.SCALINGS)
+    stop_at: float | None = None  # stop once the expected cosine ‖E[w]‖ reaches this (None: n_queries answers)
+    max_appearances: int = 0  # a drive is shown in at most this many queries while other pairs remain (0: no bound)
+    playback_speed: float = 2.0  # the person's time model (querying.human_time.TimeModel)
+    decision_s: float = 4.0
+    identify: bool = True  # learn only the weights preferences can identify (prefnav.identify); False: all d
+    prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s = IMPLIED_SIGNS
 
     def __post_init__(self) -> None:
         if self.n_queries < 1:
             raise ValueError("n_queries must be >= 1")
+        if self.scaling not in SCALINGS:
+            raise ValueError(f"unknown scaling {self.scaling!r}; choose from {SCALINGS}")
+        if self.stop_at is not None and not 0 < self.stop_at < 1:
+            raise ValueError(f"stop_at must be in (0, 1), got {self.stop_at}")
+        if self.max_appearances < 0:
+            raise ValueError("max_appearances must be >= 0")
+        self.time_model()  # validates playback_speed, decision_s
         if self.optimizer not in acquisition.OPTIMIZERS:
             raise ValueError(f"unknown optimizer {self.optimizer!r}; choose from {acquisition.OPTIMIZERS}")
         if self.batch_method not in batch.BATCH_METHODS:
@@ -66,9 +88,12 @@ class SessionConfig:
             raise ValueError("weak comparisons need delta > 0")
         self.belief_config()  # validates belief, beta, n_samples
 
+    def time_model(self) -> TimeModel:
+        return TimeModel(playback_speed=self.playback_speed, decision_s=self.decision_s)
+
     def belief_config(self) -> BeliefConfig:
         return BeliefConfig(method=self.belief, beta=self.beta, delta=self.delta if self.weak else 0.0,
-                            n_samples=self.n_samples)
+                            n_samples=self.n_samples, prior_kappa=self.prior_kappa)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -90,12 +115,16 @@ class Estimate(NamedTuple):
     std: np.ndarray  # per-feature posterior std of the samples
     w_raw: np.ndarray  # mean mapped to raw-feature units (for RL: r_t = w_raw · φ_t)
     n_answers: int
+    expected_cosine: float  # ‖E[w]‖: the posterior's own expectation of cos(mean, w)
+    sign_probability: np.ndarray  # (d,) P(sign w_i = sign of the mean's w_i)
+    implied_sign_probability: np.ndarray  # (d,) P(w_i has the sign the feature definition implies; nan if none)
 
 
 class _Answer(NamedTuple):
     query_id: int
     answer: int
     seq: int  # position in answers.jsonl: the update's random key
+    seconds: float | None = None  # the person's measured seconds on this query (None: not measured)
 
 
 class PreferenceSession:
@@ -108,8 +137,16 @@ class PreferenceSession:
         self.scaling = scaling
         self._bcfg = config.belief_config()
         self._phi_scaled = scaling.apply(trajset.phi)
+        self.gauge = find_gauge(self._phi_scaled, tuple(trajset.feature_names))
+        # the belief lives on the unit sphere over the learned features (all of them without `identify`)
+        self._learned = self.gauge.keep if config.identify else np.ones(trajset.d, dtype=bool)
+        self._phi_learn = self._phi_scaled[:, self._learned]
+        names = [n for n, k in zip(trajset.feature_names, self._learned, strict=True) if k]
+        self._sign = np.array([IMPLIED_SIGNS.get(n, 0) for n in names], np.float32)  # the sign prior's s
         self._pairs = acquisition.all_pairs(trajset.n)
-        self._pair_x = acquisition.pair_differences(self._phi_scaled, self._pairs)
+        self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
+        self.time_model = config.time_model()
+        self._pair_s = pair_seconds(trajset, self._pairs, self.time_model)  # modelled human seconds per pair
         self._key = jax.random.key(config.seed)
         self._asked: dict[int, Query] = {}
         self._answers: list[_Answer] = []
@@ -126,7 +163,7 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path} already holds a study; open it to resume, or choose a new folder")
         if trajset.n < 2:
             raise ValueError("a study needs at least two trajectories")
-        scaling = fit_scaling(trajset.phi) if config.scale_features else identity_scaling(trajset.d)
+        scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
         folder.path.mkdir(parents=True, exist_ok=True)
         trajset.save(folder.path / TRAJECTORIES)
         folder.write_config({
@@ -147,7 +184,9 @@ class PreferenceSession:
         if cfg.get("kind") != "preference_session":
             raise RunFolderError(f"{folder.path}/config.json is not a preference session")
         try:
-            config = SessionConfig.from_dict(cfg["session"])
+            # a study made before `identify` and `scaling` existed learned every weight on std-scaled features:
+            # it resumes as it was made
+            config = SessionConfig.from_dict({"identify": False, "scaling": "std", **cfg["session"]})
             scale = np.asarray(cfg["scale"], np.float64)
             trajset = TrajectorySet.load(folder.path / TRAJECTORIES)
         except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
@@ -176,7 +215,9 @@ class PreferenceSession:
             if qid not in self._asked:
                 raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
             if kind == "answer":
-                self._answers.append(_Answer(int(qid), int(rec["answer"]), int(rec["seq"])))
+                sec = rec.get("seconds")
+                self._answers.append(_Answer(int(qid), int(rec["answer"]), int(rec["seq"]),
+                                             None if sec is None else float(sec)))
             elif kind == "undo":
                 if not self._answers or self._answers[-1].query_id != qid:
                     raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
@@ -205,7 +246,7 @@ class PreferenceSession:
         return state
 
     def _prior(self) -> BeliefState:
-        return belief_mod.init(self.trajset.d, jax.random.fold_in(self._key, 2**31 - 1), self._bcfg)
+        return belief_mod.init(self.d_learned, jax.random.fold_in(self._key, 2**31 - 1), self._bcfg, self._sign)
 
     def _tag(self, n: int) -> str:
         return history_tag([(a.query_id, a.answer) for a in self._answers[:n]])
@@ -213,7 +254,7 @@ class PreferenceSession:
     def _update(self, state: BeliefState, n: int) -> BeliefState:
         x, y = self._data(n)
         t = time.process_time()
-        state = belief_mod.update(state, make_data(x, y, self.trajset.d),
+        state = belief_mod.update(state, make_data(x, y, self.d_learned, self._sign),
                                   jax.random.fold_in(self._key, self._answers[n - 1].seq), self._bcfg)
         self.last_update_cpu_s = time.process_time() - t
         self.folder.save_belief(state, self._tag(n))
@@ -223,19 +264,42 @@ class PreferenceSession:
         ans = self._answers[:n]
         a = np.array([self._asked[r.query_id].a for r in ans], int)
         b = np.array([self._asked[r.query_id].b for r in ans], int)
-        x = self._phi_scaled[a] - self._phi_scaled[b]
+        x = self._phi_learn[a] - self._phi_learn[b]
         return x, np.array([r.answer for r in ans], np.float64)
 
     def warm_up(self) -> None:
         """Compile the belief update (every path it may take) for the next answer, so that answer is fast.
 
         Pure: touches neither the session nor its folder, so callers may run it outside their lock."""
-        belief_mod.warm_up(self.trajset.d, self.n_answered + 1, self._bcfg)
+        belief_mod.warm_up(self.d_learned, self.n_answered + 1, self._bcfg)
 
     # ------------------------------------------------------------------ state
     @property
     def run_dir(self) -> Path:
         return self.folder.path
+
+    @property
+    def d_learned(self) -> int:
+        """How many weights the belief samples (the identifiable ones, or all d without `identify`)."""
+        return int(self._learned.sum())
+
+    def reference_samples(self) -> np.ndarray:
+        """(M, d) belief samples in the reference gauge: unit vectors, 0 on the reference features, each giving
+        the same preferences as its sample (identify.Gauge.fix). With nothing to fix, the samples themselves."""
+        s = self._belief.samples
+        if self.gauge.trivial and self._learned.all():
+            return s
+        w = self.gauge.fix(self.gauge.expand(s) if not self._learned.all() else s)
+        return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+    def reference_weights(self, w_scaled: np.ndarray) -> np.ndarray:
+        """A person's w (scaled units) in the reference gauge (a unit vector with the same preferences; w itself when
+        there is nothing to fix)."""
+        w = np.asarray(w_scaled, dtype=np.float64)
+        if self.gauge.trivial:
+            return w
+        w = self.gauge.fix(w)
+        return w / np.linalg.norm(w)
 
     @property
     def n_answered(self) -> int:
@@ -247,7 +311,36 @@ class PreferenceSession:
 
     @property
     def done(self) -> bool:
-        return self.n_answered >= self.config.n_queries
+        return self.stopped_because is not None
+
+    @property
+    def stopped_because(self) -> str | None:
+        """Why the study is over (STOP_REASONS), or None while it goes on."""
+        stop = self.config.stop_at
+        if stop is not None and self.n_answered > 0 and self.expected_cosine >= stop:
+            return "target"
+        if self.n_answered >= self.config.n_queries:
+            return "fixed_count" if stop is None else "budget"
+        return None
+
+    @property
+    def expected_cosine(self) -> float:
+        """‖E[w]‖ over the belief samples (reference gauge): for unit w, the expected cosine of the normalised
+        mean with w."""
+        return float(np.linalg.norm(self.reference_samples().mean(axis=0)))
+
+    def modelled_seconds(self, q: Query) -> float:
+        """The time model's seconds for a person to watch and answer query q."""
+        lo, hi = min(q.a, q.b), max(q.a, q.b)
+        n = self.trajset.n
+        return float(self._pair_s[lo * n - lo * (lo + 1) // 2 + hi - lo - 1])  # index of (lo, hi) in all_pairs
+
+    def human_seconds(self) -> dict[str, float | int]:
+        """Seconds the answers took: measured where the page measured them, else modelled."""
+        measured = [a.seconds for a in self._answers if a.seconds is not None]
+        modelled = [self.modelled_seconds(self._asked[a.query_id]) for a in self._answers if a.seconds is None]
+        return {"total_s": float(sum(measured) + sum(modelled)), "measured_s": float(sum(measured)),
+                "n_measured": len(measured), "modelled_s": float(sum(modelled)), "n_modelled": len(modelled)}
 
     @property
     def belief(self) -> BeliefState:
@@ -285,7 +378,7 @@ class PreferenceSession:
         if self.config.optimizer == "thompson":
             pairs = []
             for _ in range(b):
-                pair = acquisition.thompson_pair(self._belief.samples, self._phi_scaled, rng, taken)
+                pair = acquisition.thompson_pair(self._belief.samples, self._phi_learn, rng, taken)
                 taken.add(pair)
                 pairs.append(pair)
         else:
@@ -296,8 +389,15 @@ class PreferenceSession:
                 available &= ~np.isin(flat, idx)
             if not available.any():
                 available[:] = True  # every pair asked: allow repeats rather than stall
-            s = acquisition.scores(self.config.optimizer, self._belief.samples, self._pair_x,
-                                   self.config.beta, self._bcfg.delta, rng)
+            if self.config.max_appearances:
+                shown = np.bincount([i for q in self._asked.values() for i in (q.a, q.b)], minlength=self.trajset.n)
+                fresh = (shown < self.config.max_appearances)
+                fresh_pairs = available & fresh[self._pairs[:, 0]] & fresh[self._pairs[:, 1]]
+                if fresh_pairs.sum() >= b:  # else every drive has been shown enough: the bound gives way
+                    available = fresh_pairs
+            w_sel = acquisition.selection_samples(self._belief.samples, len(self._pair_x))
+            s = acquisition.scores(self.config.optimizer, w_sel, self._pair_x,
+                                   self.config.beta, self._bcfg.delta, rng, cost_s=self._pair_s)
             chosen = batch.select(self.config.batch_method, s, self._pair_x, b, available, rng)
             pairs = [tuple(int(v) for v in self._pairs[i]) for i in chosen]
         self.last_select_cpu_s = time.process_time() - t
@@ -313,8 +413,10 @@ class PreferenceSession:
             out.append(q)
         return out
 
-    def tell(self, query_id: int, answer: int) -> None:
-        """Record an answer to a pending query and update the belief. AnswerError (nothing written) if invalid."""
+    def tell(self, query_id: int, answer: int, seconds: float | None = None) -> None:
+        """Record an answer to a pending query and update the belief. AnswerError (nothing written) if invalid.
+
+        `seconds`: how long the person took on this query, as measured by the page (stored beside the answer)."""
         if isinstance(answer, bool) or not isinstance(answer, int | np.integer) or answer not in self.allowed_answers():
             raise AnswerError(f"answer must be one of {self.allowed_answers()} (+1: A, -1: B"
                               f"{', 0: about the same' if self.config.weak else ''}), got {answer!r}")
@@ -324,12 +426,18 @@ class PreferenceSession:
             raise AnswerError(f"query {query_id} was not asked")
         if any(a.query_id == query_id for a in self._answers):
             raise AnswerError(f"query {query_id} was already answered")
+        if seconds is not None and (isinstance(seconds, bool) or not isinstance(seconds, int | float | np.floating)
+                                    or not 0 <= float(seconds) < 86400):
+            raise AnswerError(f"seconds must be a number in [0, 86400), got {seconds!r}")
         if self.done:
             raise AnswerError("the study is complete")
         q = self._asked[int(query_id)]
-        rec = _Answer(q.id, int(answer), self._seq)
-        self.folder.append(ANSWERS, {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b,
-                                     "answer": rec.answer, "time": time.time()})
+        rec = _Answer(q.id, int(answer), self._seq, None if seconds is None else float(seconds))
+        record = {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "answer": rec.answer,
+                  "time": time.time()}
+        if rec.seconds is not None:
+            record["seconds"] = round(rec.seconds, 3)
+        self.folder.append(ANSWERS, record)
         self._seq += 1
         self._answers.append(rec)
         self._belief = self._update(self._belief, len(self._answers))
@@ -348,21 +456,41 @@ class PreferenceSession:
 
     # ------------------------------------------------------------------ results
     def estimate(self) -> Estimate:
-        s = self._belief.samples
-        mean = belief_mod.posterior_mean_direction(self._belief)
-        return Estimate(tuple(self.trajset.feature_names), mean, s.std(axis=0), self.scaling.to_raw(mean),
-                        self.n_answered)
+        """The posterior in the reference gauge: a reference feature's weight is 0 and its sign probabilities nan."""
+        s = self.reference_samples()
+        m = s.mean(axis=0)
+        mean = m / np.linalg.norm(m)
+        names = tuple(self.trajset.feature_names)
+        ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(names), dtype=bool)
+        sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
+        implied = np.array([IMPLIED_SIGNS.get(n, 0) for n in names], dtype=np.float64)
+        implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
+        return Estimate(names, mean, s.std(axis=0), self.scaling.to_raw(mean), self.n_answered,
+                        self.expected_cosine, sign_p, implied_p)
 
     def weights_json(self) -> dict[str, Any]:
+        from prefnav.verdict import verdict
+
         est = self.estimate()
+        seconds = self.human_seconds()
         return {
             "feature_names": list(est.names),
             "w_scaled": est.mean.tolist(),
             "w_scaled_std": est.std.tolist(),
             "w_raw": est.w_raw.tolist(),
             "scale": self.scaling.scale.tolist(),
+            "scaling": self.config.scaling if self.config.scale_features else "none",
             "n_answers": est.n_answers,
             "complete": self.done,
+            "stopped_because": self.stopped_because,
+            "stop_at": self.config.stop_at,
+            "expected_cosine": est.expected_cosine,
+            "sign_probability": [None if np.isnan(p) else float(p) for p in est.sign_probability],
+            "reference_features": [n for n, k in zip(est.names, self.gauge.keep, strict=True) if not k],
+            "implied_sign_probability": [None if np.isnan(p) else float(p) for p in est.implied_sign_probability],
+            "human_seconds": seconds["total_s"],
+            "human_seconds_detail": seconds,
+            "verdict": verdict(est, self.stopped_because, self.config.stop_at)._asdict(),
             "belief": self.config.belief,
             "optimizer": self.config.optimizer,
             "beta": self.config.beta,

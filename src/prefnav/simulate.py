@@ -19,11 +19,13 @@ def metrics_row(session: PreferenceSession, w_true: np.ndarray) -> dict[str, Any
     st = session.belief
     est = session.estimate()
     diag = st.diagnostics
+    samples, w_ref = session.reference_samples(), session.reference_weights(w_true)  # what preferences identify
     return {
         "n_answers": session.n_answered,
-        "cos_mean": metrics.cosine_of_mean(st.samples, w_true),
-        "mean_cos": metrics.mean_cosine(st.samples, w_true),
-        "regret": metrics.regret(est.mean, w_true, session.scaling.apply(session.trajset.phi)),
+        "cos_mean": metrics.cosine_of_mean(samples, w_ref),
+        "mean_cos": metrics.mean_cosine(samples, w_ref),
+        "expected_cosine": est.expected_cosine,
+        "regret": metrics.regret(est.mean, w_ref, session.scaling.apply(session.trajset.phi)),
         "select_cpu_ms": 1e3 * session.last_select_cpu_s,
         "update_cpu_ms": 1e3 * session.last_update_cpu_s,
         "ess": diag.ess,

@@ -10,7 +10,11 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     for section in ("Query trajectories", "Learned reward weights", "SAC trained", "Evaluation", "Episode endings"):
         assert section in report
     weights = json.loads((out / "preference" / "weights.json").read_text())
-    assert weights["n_answers"] == 4
+    assert weights["n_answers"] <= 4 and weights["stopped_because"] in ("target", "budget")
+    assert "**Verdict.**" in report and "A person's time" in report
+    gen = json.loads((out / "trajectories" / "config.json").read_text())
+    assert gen["protocol"] == "designed"
+    assert json.loads((out / "preference" / "config.json").read_text())["session"]["optimizer"] == "information_rate"
     assert json.loads((out / "evaluate" / "evaluation.json").read_text())["n_episodes"] == 2
     assert (out / "training.png").is_file()
     before = (out / "preference" / "answers.jsonl").read_bytes()

@@ -46,20 +46,53 @@ def test_learn_bad_input(tmp_path, capsys, argv, msg):
 
 
 def test_true_weights_presets_and_units(tmp_path):
-    """navigator / paper w* are unit vectors in scaled units; --true-units raw rescales by the set's feature spread."""
-    from prefnav.features import NAVIGATOR_WEIGHTS, PAPER_LEARNED_WEIGHTS, unit
+    """A person (navigator, cautious, hurried) is given in raw units by default, paper/hand in scaled units;
+    --true-units overrides; raw weights are rescaled by the set's feature spread."""
+    from prefnav.features import PAPER_LEARNED_WEIGHTS, PERSONAS_RAW, unit
     from prefnav.trajectory import TrajectorySet
 
     phi = synthetic_set(12, 6, np.random.default_rng(1)).phi * np.array([1.0, 3.0, 1.0, 1.0, 50.0, 4000.0])
     TrajectorySet(phi=phi).save(tmp_path / "set.npz")
     studies = {}
-    for spec, units in (("navigator", "scaled"), ("paper", "raw")):
+    for spec, units in (("navigator", None), ("cautious", "scaled"), ("paper", "raw"), ("hand", None)):
         out = tmp_path / f"{spec}-{units}"
         assert main(["learn", "--trajectories", str(tmp_path / "set.npz"), "--out", str(out), "--queries", "2",
-                     "--samples", "200", "--true-weights", spec, "--true-units", units]) == 0
+                     "--samples", "200", "--true-weights", spec] + (["--true-units", units] if units else [])) == 0
         studies[spec] = json.loads((out / "study.json").read_text())
-        assert studies[spec]["true_units"] == units
-    assert np.allclose(studies["navigator"]["w_true_scaled"], unit(NAVIGATOR_WEIGHTS))
+    assert studies["navigator"]["true_units"] == "raw" and studies["hand"]["true_units"] == "scaled"
     scale = np.asarray(json.loads((tmp_path / "paper-raw" / "weights.json").read_text())["scale"])
+    assert np.allclose(studies["navigator"]["w_true_scaled"], unit(PERSONAS_RAW["navigator"] * scale))
+    assert np.allclose(studies["cautious"]["w_true_scaled"], unit(PERSONAS_RAW["cautious"]))
     assert np.allclose(studies["paper"]["w_true_scaled"], unit(PAPER_LEARNED_WEIGHTS * scale))
     assert not np.allclose(studies["paper"]["w_true_scaled"], unit(PAPER_LEARNED_WEIGHTS))
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["--stop-at", "0.9", "--queries", "5"], "--queries is a fixed count"),
+    (["--max-queries", "5"], "--max-queries is the budget of --stop-at"),
+    (["--stop-at", "1.5"], "--stop-at must be in (0, 1)"),
+    (["--user", "web"], "a person needs real drives"),
+])
+def test_learn_study_limits_are_validated(tmp_path, capsys, argv, msg):
+    out = tmp_path / "run"
+    assert main(["learn", "--out", str(out)] + argv) == 2
+    assert msg in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_learn_stop_at_with_information_rate_writes_the_verdict(tmp_path, capsys):
+    from prefnav.generation import GenerationConfig, generate_set
+
+    generate_set(GenerationConfig(n=14, town={"max_steps": 150}), seed=1).save(tmp_path / "set.npz")
+    out = tmp_path / "run"
+    assert main(["learn", "--trajectories", str(tmp_path / "set.npz"), "--out", str(out), "--optimizer",
+                 "information_rate", "--stop-at", "0.6", "--max-queries", "12", "--samples", "200",
+                 "--true-weights", "navigator", "--max-appearances", "4"]) == 0
+    w = json.loads((out / "weights.json").read_text())
+    assert w["stopped_because"] in ("target", "budget") and w["n_answers"] <= 12
+    assert w["reference_features"] == ["long_time"] and w["w_raw"][2] == 0.0
+    assert 0 < w["expected_cosine"] <= 1 and w["human_seconds"] > 4.0 * w["n_answers"]
+    err = capsys.readouterr().err
+    assert "A person's time:" in err and "Reference (weight 0): long_time" in err
+    cfg = json.loads((out / "config.json").read_text())["session"]
+    assert cfg["stop_at"] == 0.6 and cfg["optimizer"] == "information_rate" and cfg["scaling"] == "terminal_max_std"

@@ -99,3 +99,29 @@ def test_config_validation():
         belief.BeliefConfig(n_samples=0)
     with pytest.raises(ValueError, match="beta"):
         belief.BeliefConfig(beta=0)
+
+
+def test_sign_prior_nuts_and_prior_draws_match_the_reference():
+    """With prior_kappa > 0 the NUTS posterior matches the importance-sampled one under the same prior, and init's
+    rejection draws match the prior (Π σ(κ s w) on the sphere) reweighted from uniform draws."""
+    sign = np.array([1, 1, 0, 1, 1, 1], np.float32)
+    data = belief.make_data(_problem(3, 8).x[:8], _problem(3, 8).y[:8], sign=sign)
+    cfg = belief.BeliefConfig(n_samples=1000, prior_kappa=4.0, ref_proposals=200_000)
+    w, logw = reference.weighted_posterior(data, jax.random.key(7), cfg)
+    p = np.exp(logw)
+    mean, sd = p @ w, np.sqrt(p @ (w - p @ w) ** 2)
+    state = belief.update(belief.init(6, jax.random.key(1), cfg, sign), data, jax.random.key(2), cfg)
+    state = belief.update(state, data, jax.random.key(3), cfg)
+    se = sd / np.sqrt(state.diagnostics.ess)
+    assert np.all(np.abs(state.samples.mean(0) - mean) < 4.5 * se + 0.01), (state.samples.mean(0), mean)
+    flat_cfg = belief.BeliefConfig(n_samples=1000)
+    flat = belief.update(belief.init(6, jax.random.key(1), flat_cfg), belief.make_data(data.x[:8], data.y[:8]),
+                         jax.random.key(2), flat_cfg)
+    assert np.all(state.samples.mean(0)[sign > 0] > flat.samples.mean(0)[sign > 0] - 0.02)  # pulled toward +
+    prior = belief.init(6, jax.random.key(4), cfg, sign).samples
+    z = np.asarray(jax.random.normal(jax.random.key(5), (100_000, 6)))
+    u = z / np.linalg.norm(z, axis=1, keepdims=True)
+    q = np.prod(1 / (1 + np.exp(-4.0 * sign * u)), axis=1)
+    expected = (q / q.sum()) @ u
+    np.testing.assert_allclose(prior.mean(0), expected, atol=0.05)
+    assert abs(prior.mean(0)[2]) < 0.05  # no sign expected: symmetric

@@ -54,3 +54,25 @@ def test_modular_driver_succeeds_on_most_episodes():
     policy = make_policy("modular", np.random.default_rng(0))
     outcomes = [run_episode(env, policy, seed=100 + k)[2] for k in range(12)]
     assert np.mean([o == "success" for o in outcomes]) >= 0.8, outcomes
+
+
+def test_designed_variants_change_what_they_should():
+    """On one start/goal pair: the arrive variant succeeds inside the speed band, slow drives below it, fast
+    faster, crash / stop_short / out_of_time end as named, and all share the modular route's first steps."""
+    from prefnav.generation import route_pair
+    from prefnav.policies.designed import DESIGNED_KINDS
+
+    env = TownEnv(camera=False, max_steps=400)
+    pair = route_pair(env, 2, (40.0, 120.0))
+    res = {}
+    for kind in DESIGNED_KINDS:
+        acts, infos, outcome, s, g = run_episode(env, make_policy(kind, np.random.default_rng(1)), seed=2,
+                                                 options=pair)
+        assert (s, g) == (pair["start"], pair["goal"])
+        res[kind] = (outcome, np.array([i["speed_kmh"] for i in infos]), acts)
+    assert res["designed_crash"][0] == "collision" and res["designed_stop_short"][0] == "timeout"
+    assert res["designed_out_of_time"][0] == "long_time"
+    assert res["designed_arrive"][0] == "success" and res["designed_slow"][0] == "success"
+    assert res["designed_slow"][1].max() < 25.0 < res["designed_arrive"][1].max() < 50.0
+    assert res["designed_fast"][1].max() > res["designed_arrive"][1].max() + 1.0  # above the band where it can
+    np.testing.assert_array_equal(res["designed_arrive"][2][:10], res["designed_crash"][2][:10])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from ui_sets import TOKEN, make_session
@@ -293,3 +294,90 @@ def test_served_on_loopback_checks_the_host_header(tmp_path):
     finally:
         server.stop()
         server.app.state.study.media.stop()
+
+
+def test_measured_seconds_are_recorded_beside_the_answer(study):
+    client, session, run_dir = study
+    qid = client.get("/api/state").json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": qid, "answer": 1, "seconds": 7.25}, headers=H)
+    assert r.status_code == 200, r.text
+    qid = r.json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": qid, "answer": -1, "seconds": 12}, headers=H)  # an int is fine
+    assert r.status_code == 200, r.text
+    qid = r.json()["query"]["id"]
+    assert client.post("/api/answer", json={"query_id": qid, "answer": 1}, headers=H).status_code == 200
+    assert [rec.get("seconds") for rec in records(run_dir)] == [7.25, 12, None]
+    assert session.human_seconds()["n_measured"] == 2 and session.human_seconds()["measured_s"] == 19.25
+
+
+@pytest.mark.parametrize(
+    "seconds, why",
+    [
+        (-0.5, "greater than or equal to 0"),
+        (86400, "less than 86400"),
+        (1e12, "less than 86400"),
+        ("3", "valid number"),
+        (True, "valid number"),
+    ],
+)
+def test_bad_seconds_are_refused_and_nothing_is_written(study, seconds, why):
+    client, session, run_dir = study
+    qid = client.get("/api/state").json()["query"]["id"]
+    r = client.post("/api/answer", json={"query_id": qid, "answer": 1, "seconds": seconds}, headers=H)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert "malformed" in detail and "seconds" in detail and why in detail
+    assert records(run_dir) == [] and session.n_answered == 0
+
+
+def test_non_finite_seconds_are_refused(study):
+    client, _, run_dir = study
+    qid = client.get("/api/state").json()["query"]["id"]
+    for raw in ("NaN", "Infinity", "-Infinity"):
+        body = f'{{"query_id": {qid}, "answer": 1, "seconds": {raw}}}'.encode()
+        r = client.post("/api/answer", content=body, headers={**H, "Content-Type": "application/json"})
+        assert r.status_code == 422 and "seconds" in r.json()["detail"], raw
+    assert records(run_dir) == []
+
+
+def test_state_says_when_the_study_stops_and_what_the_query_costs(study):
+    client, session, _ = study
+    st = client.get("/api/state").json()
+    assert st["stop_at"] is None and st["stopped_because"] is None
+    assert st["expected_cosine"] == pytest.approx(session.expected_cosine, abs=1e-4)
+    assert st["fast_forward"] == session.time_model.fast_forward
+    q = session.ask()
+    assert st["query"]["modelled_seconds"] == pytest.approx(session.modelled_seconds(q), abs=0.01)
+    while not st["done"]:
+        st = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": 1}, headers=H).json()
+    assert st["n_answered"] == 4 and st["stopped_because"] == "fixed_count" and st["query"] is None
+    assert st["weights"]["stopped_because"] == "fixed_count"
+
+
+@pytest.mark.parametrize("stop_at, n_queries, why, n_answers", [(0.01, 10, "target", 1), (0.99, 2, "budget", 2)])
+def test_stop_at_target_or_budget(tmp_path, stop_at, n_queries, why, n_answers):
+    run_dir = tmp_path / "run"
+    app = create_app(make_session(run_dir, n_queries=n_queries, stop_at=stop_at), TOKEN)
+    with TestClient(app) as client:
+        st = client.get("/api/state").json()
+        assert st["stop_at"] == stop_at and st["stopped_because"] is None and st["n_queries"] == n_queries
+        while not st["done"]:
+            r = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": 1}, headers=H)
+            assert r.status_code == 200, r.text
+            st = r.json()
+        assert st["stopped_because"] == why and st["n_answered"] == n_answers
+        assert (st["expected_cosine"] >= stop_at) == (why == "target")
+    app.state.study.media.stop()
+
+
+def test_media_manifest_has_crawl_intervals(tmp_path):
+    from ui_sets import speed_set
+
+    run_dir = tmp_path / "run"
+    ts = speed_set([np.zeros(30), np.r_[np.full(10, 8.0), np.zeros(20)], np.full(20, 8.0)])
+    app = create_app(make_session(run_dir, ts), TOKEN)
+    with TestClient(app) as client:
+        got = [client.get(f"/api/media/{i}").json() for i in range(3)]
+    app.state.study.media.stop()
+    assert [m["crawl_s"] for m in got] == [[[0.0, 3.0]], [[1.0, 3.0]], []]
+    assert [m["duration_s"] for m in got] == [3.0, 3.0, 2.0]

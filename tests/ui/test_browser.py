@@ -13,8 +13,9 @@ import statistics
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pytest
-from ui_sets import make_session
+from ui_sets import make_session, speed_set
 
 from prefnav.session import PreferenceSession
 from prefnav.ui.app import start_server
@@ -100,11 +101,13 @@ def shown(page) -> dict | None:
     return None if q is None else {k: q[k] for k in ("id", "a", "b")}
 
 
+def answer_lines(run_dir: Path) -> list[dict]:
+    p = run_dir / "answers.jsonl"
+    return [json.loads(line) for line in p.read_text().splitlines()] if p.exists() else []
+
+
 def answer_records(run_dir: Path) -> list[tuple]:
-    lines = (
-        (run_dir / "answers.jsonl").read_text().splitlines() if (run_dir / "answers.jsonl").exists() else []
-    )
-    return [(r["type"], r["query_id"], r.get("answer")) for r in map(json.loads, lines)]
+    return [(r["type"], r["query_id"], r.get("answer")) for r in answer_lines(run_dir)]
 
 
 def test_study_by_clicks_keys_and_undo(browser, new_study):
@@ -311,3 +314,103 @@ def test_round_trip_median(browser, new_study):
         len(logged) >= 9
     )  # the page reports each round trip to the server (the last may still be in flight)
     assert median < 3000
+
+
+def test_measured_seconds_are_recorded_beside_the_answers(browser, new_study):
+    run_dir = new_study(n_queries=3)
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        page.wait_for_timeout(1500)  # the person watches for 1.5 s, then answers
+        page.click("#answer-a")
+        wait_answered(page, 1)
+        page.keyboard.press("b")  # at once
+        wait_answered(page, 2)
+        page.click("#undo")  # the query shows again: its clock starts again
+        wait_answered(page, 1)
+        page.wait_for_timeout(700)
+        page.keyboard.press("a")
+        wait_answered(page, 2)
+        page.close()
+    answers = [r for r in answer_lines(run_dir) if r["type"] == "answer"]
+    assert len(answers) == 3 and all(isinstance(r.get("seconds"), float | int) for r in answers)
+    first, quick, again = (r["seconds"] for r in answers)
+    assert 1.5 <= first < 10 and 0 <= quick < first and 0.7 <= again < 10
+    detail = PreferenceSession.open(run_dir).human_seconds()
+    assert detail["n_measured"] == 2 and detail["measured_s"] == pytest.approx(first + again, abs=0.01)
+
+
+STILL, MOVING = 0.0, 8.0  # m/s: standing still, and 29 km/h (above the 5 km/h crawl speed)
+PAIRS = {  # per-step speeds of two drives (0.1 s steps), each drive's crawl_s, and whether the page fast-forwards
+    "both_still": ([STILL] * 160, [STILL] * 120, [[[0.0, 16.0]], [[0.0, 12.0]]], True),
+    "one_stops_later": ([STILL] * 80, [MOVING] * 40 + [STILL] * 40, [[[0.0, 8.0]], [[4.0, 8.0]]], True),
+    "both_moving": ([MOVING] * 40, [MOVING] * 30, [[], []], False),
+}
+
+
+@pytest.mark.parametrize("name", list(PAIRS))
+def test_player_fast_forwards_as_the_time_model_says(browser, tmp_path, name):
+    """The clock runs fast_forward × faster while every drive crawls or has ended, and says so: the clip
+    takes the time model's watching time (modelled seconds − decision seconds at the page's default 2×)."""
+    v0, v1, crawl_s, fast = PAIRS[name]
+    run_dir = tmp_path / name
+    session = make_session(run_dir, speed_set([np.array(v0), np.array(v1)]), n_queries=1)
+    model = session.time_model
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        st = page.evaluate("window.prefnav.state")
+        if fast:
+            page.wait_for_function("!document.querySelector('#fast-forward').hidden", timeout=5_000)
+            assert "both cars stand still or crawl" in page.locator("#fast-forward").inner_text()
+            if name == "both_still":
+                ARTIFACTS.mkdir(exist_ok=True)
+                page.screenshot(path=str(ARTIFACTS / "serve-fast-forward.png"))
+        page.wait_for_function("window.prefnav.player.endedAt > 0", timeout=15_000)
+        player = page.evaluate("(({start, endedAt, ffShown}) => ({start, endedAt, ffShown}))(window.prefnav.player)")
+        clock = page.locator("#clock").inner_text()
+        ff_hidden_at_end = page.locator("#fast-forward").is_hidden()
+        page.close()
+    q = st["query"]
+    assert st["fast_forward"] == model.fast_forward
+    by_index = {q["a"]: q["trajectories"][0], q["b"]: q["trajectories"][1]}
+    assert [by_index[i]["media"]["crawl_s"] for i in (0, 1)] == crawl_s
+    total = max(len(v0), len(v1)) * 0.1
+    assert clock == f"{total:.1f} / {total:.1f} s" and ff_hidden_at_end
+    wall = (player["endedAt"] - player["start"]) / 1000
+    watch = q["modelled_seconds"] - model.decision_s
+    assert player["ffShown"] is fast
+    assert wall == pytest.approx(watch, abs=0.35)
+    if fast:
+        assert wall < 0.6 * total / 2  # much sooner than duration / speed
+    else:
+        assert wall == pytest.approx(total / 2, abs=0.35)
+
+
+def test_progress_and_done_page_say_when_and_why_the_study_stops(browser, new_study):
+    run_dir = new_study("budget", n_queries=2, stop_at=0.99)
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        assert page.locator("#progress-text").inner_text() == "Query 1 of up to 2"
+        detail = page.locator("#progress-detail").inner_text()
+        assert detail.startswith("stops when the weights are determined (expected cosine 0.")
+        assert detail.endswith("of target 0.99)")
+        page.click("#answer-a")
+        wait_answered(page, 1)
+        page.click("#answer-b")
+        wait_answered(page, 2)
+        assert page.locator("#progress-text").inner_text() == "All 2 queries answered (the budget)"
+        assert not page.locator("#progress-detail").is_visible()
+        assert "the budget of this study" in page.locator("#done-text").inner_text()
+        page.close()
+
+    run_dir = new_study("target", n_queries=10, stop_at=0.01)  # any answer determines the weights this well
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        assert page.locator("#progress-text").inner_text() == "Query 1 of up to 10"
+        page.keyboard.press("a")
+        wait_answered(page, 1)
+        assert page.locator("#done").is_visible()
+        assert page.locator("#progress-text").inner_text() == "Done after 1 query: the weights are determined"
+        text = page.locator("#done-text").inner_text()
+        assert "determined after 1 of up to 10 queries" in text and "stopped early" in text
+        page.close()
+    assert json.loads((run_dir / "weights.json").read_text())["stopped_because"] == "target"

@@ -124,3 +124,37 @@ def test_a_failing_renderer_leaves_features_only(tmp_path, caplog):
 
     m = MediaCache(path_set(2), tmp_path, broken).manifest(0)
     assert m["views"] == {} and "boom" in caplog.text
+
+
+def test_crawl_intervals_follow_the_time_model(generated, tmp_path):
+    from prefnav.querying.human_time import TimeModel, crawl_intervals_s, crawl_masks
+    from prefnav.states import step_dt
+
+    cache = MediaCache(generated, tmp_path)
+    masks = crawl_masks(generated, TimeModel())
+    for i in range(generated.n):
+        m = cache.manifest(i)
+        assert m["version"] == media.MEDIA_VERSION and m["crawl_speed_kmh"] == TimeModel().crawl_speed_kmh
+        assert m["crawl_s"] == crawl_intervals_s(masks[i], step_dt(generated))
+        assert all(0 <= t0 < t1 <= m["duration_s"] + 1e-9 for t0, t1 in m["crawl_s"])
+    assert any(m["crawl_s"] for m in map(cache.manifest, range(generated.n)))  # drives start from rest
+
+
+def test_crawl_speed_and_version_changes_rerender(tmp_path):
+    from ui_sets import speed_set
+
+    from prefnav.querying.human_time import TimeModel
+
+    ts = speed_set([np.r_[np.zeros(5), np.full(10, 1.0), np.full(10, 8.0)], np.full(20, 8.0)])
+    assert MediaCache(ts, tmp_path).manifest(0)["crawl_s"] == [[0.0, 1.5]]  # 1 m/s = 3.6 km/h crawls
+    calls = []
+    slow = MediaCache(ts, tmp_path, lambda t, i: calls.append(i) or media.path_frames(t, i),
+                      time_model=TimeModel(crawl_speed_kmh=1.0))
+    assert slow.manifest(0)["crawl_s"] == [[0.0, 0.5]] and calls == [0]
+    path = tmp_path / "0000" / "manifest.json"
+    old = {**json.loads(path.read_text()), "version": media.MEDIA_VERSION - 1}
+    path.write_text(json.dumps(old))
+    assert MediaCache(ts, tmp_path, lambda t, i: calls.append(i) or media.path_frames(t, i),
+                      time_model=TimeModel(crawl_speed_kmh=1.0)).manifest(0)["version"] == media.MEDIA_VERSION
+    assert calls == [0, 0]
+    assert MediaCache(synthetic_set(3, 6, np.random.default_rng(0)), None).manifest(0)["crawl_s"] == []

@@ -20,10 +20,12 @@ def make_session(
     weak: bool = False,
     n_samples: int = 200,
     seed: int = 0,
+    stop_at: float | None = None,
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
         n_queries=n_queries,
+        stop_at=stop_at,
         optimizer="mutual_information",
         belief="nuts",
         batch_size=1,
@@ -54,4 +56,24 @@ def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:
         states=np.concatenate(states).astype(np.float32),
         outcomes=("timeout",) * n,
         meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "goals": goals},
+    )
+
+
+def speed_set(profiles: list[np.ndarray], dt: float = 0.1, seed: int = 0) -> TrajectorySet:
+    """Straight drives with the given per-step speeds (m/s), no town: for the page's fast-forward."""
+    rng = np.random.default_rng(seed)
+    states, offsets = [], [0]
+    for k, v in enumerate(profiles):
+        v = np.asarray(v, dtype=np.float64)
+        x = np.cumsum(v * dt)
+        y = np.full(len(v), 5.0 * k)
+        states.append(np.stack([x, y, np.zeros(len(v)), v], 1))
+        offsets.append(offsets[-1] + len(v))
+    return TrajectorySet(
+        phi=rng.standard_normal((len(profiles), 6)),
+        offsets=np.asarray(offsets),
+        states=np.concatenate(states).astype(np.float32),
+        outcomes=("timeout",) * len(profiles),
+        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "dt": dt,
+              "goals": [[float(s[-1, 0]) + 3.0, float(s[-1, 1])] for s in states]},
     )

@@ -35,6 +35,7 @@ class PreferenceBenchConfig:
     n_samples: int = 1000
     workers: int = 2
     timing_answers: tuple[int, ...] = (40, 200)
+    timing_pools: tuple[int, ...] = (50, 200)  # pool sizes (trajectories) the per-iteration cost is timed at
     timing_repeats: int = 15
     reference: bool = True  # also run MI on the exact importance-sampling posterior
     beyond: bool = True  # also run the expected-cosine optimizer with NUTS
@@ -70,7 +71,7 @@ class PreferenceBenchConfig:
 PRESETS = {
     "paper": PreferenceBenchConfig(),
     "smoke": PreferenceBenchConfig(seeds=2, queries=4, n_trajectories=12, n_samples=200, workers=1,
-                                   timing_answers=(10,), timing_repeats=2, reference=False,
+                                   timing_answers=(10,), timing_pools=(12,), timing_repeats=2, reference=False,
                                    beyond=False),
 }
 
@@ -128,7 +129,8 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
 
 
 def _timing(cfgd: dict) -> list[dict]:
-    """CPU ms of MI over all pairs + NUTS update at a fixed number of answers, in a fresh process."""
+    """CPU ms of one selection over all pairs (the session's sample subset) + NUTS update, at fixed numbers of
+    answers and pool sizes, in a fresh process."""
     _single_thread_env()
     cfg = PreferenceBenchConfig(**cfgd)
     import jax
@@ -139,30 +141,33 @@ def _timing(cfgd: dict) -> list[dict]:
     from prefnav.querying import acquisition
 
     rng = np.random.default_rng(99)
-    phi = rng.standard_normal((cfg.n_trajectories, cfg.dim))
-    pairs = acquisition.all_pairs(cfg.n_trajectories)
-    x_pairs = acquisition.pair_differences(phi, pairs)
     w_true = unit(rng.standard_normal(cfg.dim))
     bcfg = belief.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta)
     out = []
     first = True
-    for n in cfg.timing_answers:
-        idx = rng.integers(len(pairs), size=n)
-        x = x_pairs[idx].astype(np.float64)
-        y = np.where(rng.random(n) < 1 / (1 + np.exp(-cfg.beta * x @ w_true)), 1.0, -1.0)
-        data = belief.make_data(x, y)
-        state = belief.init(cfg.dim, jax.random.key(0), bcfg)
-        for rep in range(cfg.timing_repeats + 1):
-            t0 = time.process_time()
-            s = acquisition.scores("mutual_information", state.samples, x_pairs, cfg.beta, 0.0, rng)
-            t1 = time.process_time()
-            state = belief.update(state, data, jax.random.key(rep + 1), bcfg)
-            t2 = time.process_time()
-            assert np.isfinite(s).all()
-            out.append({"n_answers": n, "rep": rep, "first_in_process": int(first), "select_cpu_ms": 1e3 * (t1 - t0),
-                        "update_cpu_ms": 1e3 * (t2 - t1), "total_cpu_ms": 1e3 * (t2 - t0),
-                        "ess": state.diagnostics.ess, "fallback": int(state.diagnostics.fallback)})
-            first = False
+    for n_traj in cfg.timing_pools:
+        phi = rng.standard_normal((n_traj, cfg.dim))
+        pairs = acquisition.all_pairs(n_traj)
+        x_pairs = acquisition.pair_differences(phi, pairs)
+        for n in cfg.timing_answers:
+            idx = rng.integers(len(pairs), size=n)
+            x = x_pairs[idx].astype(np.float64)
+            y = np.where(rng.random(n) < 1 / (1 + np.exp(-cfg.beta * x @ w_true)), 1.0, -1.0)
+            data = belief.make_data(x, y)
+            state = belief.init(cfg.dim, jax.random.key(0), bcfg)
+            for rep in range(cfg.timing_repeats + 1):
+                t0 = time.process_time()
+                w_sel = acquisition.selection_samples(state.samples, len(x_pairs))
+                s = acquisition.scores("mutual_information", w_sel, x_pairs, cfg.beta, 0.0, rng)
+                t1 = time.process_time()
+                state = belief.update(state, data, jax.random.key(rep + 1), bcfg)
+                t2 = time.process_time()
+                assert np.isfinite(s).all()
+                out.append({"n_trajectories": n_traj, "n_answers": n, "rep": rep, "first_in_process": int(first),
+                            "select_cpu_ms": 1e3 * (t1 - t0), "update_cpu_ms": 1e3 * (t2 - t1),
+                            "total_cpu_ms": 1e3 * (t2 - t0), "ess": state.diagnostics.ess,
+                            "fallback": int(state.diagnostics.fallback)})
+                first = False
     return out
 
 
@@ -215,19 +220,23 @@ def run(args: argparse.Namespace) -> int:
     summary = _report(rows, cfg.configs, cfg.queries, f"N={cfg.n_trajectories}, d={cfg.dim}", out, console)
 
     tt = Table(title="one whole iteration (MI over all pairs + NUTS update), CPU ms, fresh process")
-    for col in ("answers", "select median", "update median", "total median", "first (compile)", "ESS median"):
+    for col in ("pool", "pairs", "answers", "select median", "update median", "total median", "first (compile)",
+                "ESS median"):
         tt.add_column(col, justify="right")
     timing_summary = []
-    for n in cfg.timing_answers:
-        sel = [r for r in timing if r["n_answers"] == n and not r["first_in_process"]]
-        first = [r for r in timing if r["n_answers"] == n and r["first_in_process"]]
-        rowd = {"n_answers": n, **{k: float(np.median([r[k] for r in sel]))
-                                   for k in ("select_cpu_ms", "update_cpu_ms", "total_cpu_ms", "ess")}}
-        rowd["first_total_cpu_ms"] = float(first[0]["total_cpu_ms"]) if first else float("nan")
-        timing_summary.append(rowd)
-        tt.add_row(str(n), f"{rowd['select_cpu_ms']:.1f}", f"{rowd['update_cpu_ms']:.1f}",
-                   f"{rowd['total_cpu_ms']:.1f}", f"{rowd['first_total_cpu_ms']:.0f}" if first else "-",
-                   f"{rowd['ess']:.0f}")
+    for n_traj in cfg.timing_pools:
+        for n in cfg.timing_answers:
+            at = [r for r in timing if r["n_answers"] == n and r["n_trajectories"] == n_traj]
+            sel = [r for r in at if not r["first_in_process"]]
+            first = [r for r in at if r["first_in_process"]]
+            rowd = {"n_trajectories": n_traj, "n_answers": n,
+                    **{k: float(np.median([r[k] for r in sel]))
+                       for k in ("select_cpu_ms", "update_cpu_ms", "total_cpu_ms", "ess")}}
+            rowd["first_total_cpu_ms"] = float(first[0]["total_cpu_ms"]) if first else float("nan")
+            timing_summary.append(rowd)
+            tt.add_row(str(n_traj), str(n_traj * (n_traj - 1) // 2), str(n), f"{rowd['select_cpu_ms']:.1f}",
+                       f"{rowd['update_cpu_ms']:.1f}", f"{rowd['total_cpu_ms']:.1f}",
+                       f"{rowd['first_total_cpu_ms']:.0f}" if first else "-", f"{rowd['ess']:.0f}")
     console.print(tt)
     atomic_write_json(out / "summary.json", {**summary, "timing": timing_summary, "wall_s": wall})
     console.print(f"wrote {out}/results.csv, timing.csv, fig6.png, summary.json  (wall {wall:.0f} s)")

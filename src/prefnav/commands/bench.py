@@ -9,10 +9,12 @@ import argparse
 import importlib
 import importlib.util
 
-HELP = "benchmarks: preference (Fig. 6 and timings), sim (simulator steps per CPU-second), rl (throughput)"
+HELP = ("benchmarks: preference (Fig. 6 and timings), study (simulated studies: the paper's protocol vs designed pools "
+        "and a stopping rule), sim (simulator steps per CPU-second), rl (throughput)")
 
 BENCHES: dict[str, str] = {
     "preference": "prefnav.bench.preference",
+    "study": "prefnav.bench.study",
     "sim": "prefnav.bench.sim",
     "rl": "prefnav.bench.rl",
 }

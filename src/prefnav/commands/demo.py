@@ -1,5 +1,6 @@
-"""`prefnav demo`: the main job on the embedded town — generate a query-trajectory set, learn reward weights from a
-simulated user (MI + NUTS, 40 queries), train SAC on them briefly, evaluate, and write report.md.
+"""`prefnav demo`: the main job on the embedded town — generate a designed query pool, learn reward weights from a
+simulated person (information-rate queries, NUTS belief, stopping once the expected cosine reaches 0.95), train
+SAC on them briefly, evaluate, and write report.md with the study's verdict.
 
 Each stage writes its own sub-folder of the run folder and is skipped when it has finished, so running the same
 command again after an interruption resumes where it stopped.
@@ -19,7 +20,8 @@ HELP = "the main job: generate trajectories, learn weights (MI + NUTS), train SA
 @dataclass(frozen=True)
 class DemoPreset:
     n_trajectories: int
-    queries: int
+    max_queries: int  # the budget; the study stops earlier once the expected cosine reaches stop_at
+    stop_at: float
     samples: int
     train_preset: str
     train_steps: int | None  # None: the train preset's own budget
@@ -29,10 +31,10 @@ class DemoPreset:
 
 
 PRESETS = {
-    "default": DemoPreset(n_trajectories=50, queries=40, samples=1000, train_preset="cpu", train_steps=None,
-                          eval_episodes=20, videos=2),
-    "smoke": DemoPreset(n_trajectories=10, queries=4, samples=200, train_preset="smoke", train_steps=None,
-                        eval_episodes=2, videos=1, generate_preset="smoke"),
+    "default": DemoPreset(n_trajectories=50, max_queries=150, stop_at=0.95, samples=1000, train_preset="cpu",
+                          train_steps=None, eval_episodes=20, videos=2),
+    "smoke": DemoPreset(n_trajectories=14, max_queries=4, stop_at=0.95, samples=200, train_preset="smoke",
+                        train_steps=None, eval_episodes=2, videos=1, generate_preset="smoke"),
 }
 
 
@@ -44,6 +46,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--true-weights", default="navigator",
                    help="the simulated person's w* (see `prefnav learn --help`); default navigator: a person who "
                         "wants to arrive (the paper's Table 2 weights reward a timeout: SAC learns to stand still)")
+    p.add_argument("--protocol", default="designed", choices=["designed", "paper"],
+                   help="query pool (see `prefnav generate --help`)")
+    p.add_argument("--stop-at", type=float, default=None, metavar="COS",
+                   help="stop the study once the expected cosine reaches COS (default: the preset's 0.95)")
+    p.add_argument("--max-queries", type=int, default=None, help="the study's budget (default: the preset's)")
     add_sim_arguments(p)
 
 
@@ -73,14 +80,20 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"stage `prefnav {' '.join(argv)}` failed with exit code {rc}")
 
     gen, pref, sac, ev = out / "trajectories", out / "preference", out / "sac", out / "evaluate"
+    stop_at = args.stop_at if args.stop_at is not None else preset.stop_at
+    max_queries = args.max_queries if args.max_queries is not None else preset.max_queries
+    if not 0 < stop_at < 1 or max_queries < 1:
+        raise CliError("--stop-at must be in (0, 1) and --max-queries >= 1")
     if _stage(console, "1/4 generate query trajectories in the town", (gen / "trajectories.npz").is_file()):
-        argv = ["generate", "--out", str(gen), "--n", str(preset.n_trajectories), "--seed", seed]
+        argv = ["generate", "--out", str(gen), "--n", str(preset.n_trajectories), "--seed", seed,
+                "--protocol", args.protocol]
         call(argv + (["--preset", preset.generate_preset] if preset.generate_preset else []) + sim)
-    if _stage(console, "2/4 learn reward weights (MI + NUTS, simulated user)", (pref / "weights.json").is_file()):
+    if _stage(console, "2/4 learn reward weights (information rate + NUTS, simulated person)",
+              (pref / "weights.json").is_file()):
         resume = (pref / "config.json").is_file()
-        call(["learn", "--trajectories", str(gen), "--out", str(pref), "--queries", str(preset.queries),
-              "--samples", str(preset.samples), "--seed", seed, "--true-weights", args.true_weights]
-             + (["--resume"] if resume else []))
+        call(["learn", "--trajectories", str(gen), "--out", str(pref), "--optimizer", "information_rate",
+              "--stop-at", str(stop_at), "--max-queries", str(max_queries), "--samples", str(preset.samples),
+              "--seed", seed, "--true-weights", args.true_weights] + (["--resume"] if resume else []))
     steps = args.train_steps if args.train_steps is not None else preset.train_steps
     if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
         resume = (sac / "checkpoints" / "latest.json").is_file()

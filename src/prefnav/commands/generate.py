@@ -7,7 +7,8 @@ import argparse
 
 from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
 
-HELP = "generate a query-trajectory set in the town or on CARLA (modular, special and random policies)"
+HELP = ("generate a query-trajectory set in the town or on CARLA: designed route variants (default) or the paper's "
+        "modular, special and random policies")
 
 PRESETS = {"smoke": {"n": 6, "max_steps": 150}}
 
@@ -16,6 +17,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--n", type=int, default=None, help="number of trajectories (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the policies and start/goal draws")
+    parser.add_argument("--protocol", choices=["designed", "paper"], default="designed",
+                        help="designed (default): groups of counterfactual variants of one modular route sharing "
+                             "start and goal (arrive inside/below/above the speed band, crash, stop short, run out "
+                             "of steps) plus the paper's kinds; paper: 20%% modular, 5%% special, the rest random")
     parser.add_argument("--town-seed", type=int, default=0, help="seed of the procedural town (town only)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode length n (long_time); default 1000")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="smoke: a tiny, quick set")
@@ -61,9 +66,10 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--out {out} exists and is not a folder")
     if uses_carla(args):
         carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
-        cfg = GenerationConfig(n=n, sim="carla", carla=carla)
+        cfg = GenerationConfig(n=n, sim="carla", carla=carla, protocol=args.protocol)
     else:
-        cfg = GenerationConfig(n=n, town={"town_seed": args.town_seed, "max_steps": max_steps})
+        cfg = GenerationConfig(n=n, town={"town_seed": args.town_seed, "max_steps": max_steps},
+                               protocol=args.protocol)
     console = Console()
     try:
         with Progress(console=console, transient=True) as bar:
@@ -74,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     ts.save(out / "trajectories.npz")
     town_seed = None if cfg.sim == "carla" else args.town_seed
-    config = {"command": "generate", "sim": cfg.sim, "n": n, "seed": args.seed, "town_seed": town_seed,
+    config = {"command": "generate", "sim": cfg.sim, "protocol": cfg.protocol, "n": n, "seed": args.seed,
+              "town_seed": town_seed,
               "max_steps": max_steps, "preset": args.preset, "generation": ts.meta["generation"],
               "town_config": ts.meta.get("town_config"), "carla_config": ts.meta.get("carla_config"),
               "fingerprint": ts.fingerprint()}

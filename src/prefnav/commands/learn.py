@@ -18,9 +18,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="run folder (default runs/learn-TIMESTAMP)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument("--optimizer", default="mutual_information",
-                   choices=["mutual_information", "random", "volume_removal", "thompson", "expected_cosine"])
+                   choices=["mutual_information", "information_rate", "random", "volume_removal", "thompson",
+                            "expected_cosine"],
+                   help="query optimizer: mutual_information (Eq. 3, the paper's), information_rate (bits per "
+                        "modelled second of the person's time), ...")
     p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"])
-    p.add_argument("--queries", type=int, default=40)
+    add_study_arguments(p)
     p.add_argument("--batch-size", type=int, default=1)
     p.add_argument("--batch-method", default="greedy", choices=["greedy", "medoids"])
     p.add_argument("--beta", type=float, default=1.0, help="rationality of the answer model (Eq. 7)")
@@ -29,28 +32,73 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=int, default=1000, help="belief samples M")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-scaling", action="store_true", help="learn on raw features (no per-feature scaling)")
+    p.add_argument("--scaling", default="terminal_max_std", choices=["terminal_max_std", "std"],
+                   help="feature scale for learning: terminal_max_std (default; a terminal event is divided by "
+                        "the largest spread it can have, |c|/2, which does not shrink when it is rare) or std (each "
+                        "feature's spread over the set, the paper's)")
+    p.add_argument("--sign-prior", type=float, default=0.0, metavar="KAPPA",
+                   help="prior: uniform on the sphere (0, the default and the paper's) or times Π σ(KAPPA·w_i) for "
+                        "the weights whose sign the feature definitions imply (e.g. 4: a crash should cost)")
+    p.add_argument("--no-identify", action="store_true",
+                   help="learn all d weights, including a direction no preference can see (the paper's learner)")
     p.add_argument("--user", default="sim", choices=["sim", "web"])
     p.add_argument("--true-weights", default="paper",
-                   help="simulated user's w*: paper (Table 2 learned), hand, navigator (a person who wants to "
-                        "arrive), random, or comma-separated numbers")
-    p.add_argument("--true-units", default="scaled", choices=["scaled", "raw"],
-                   help="whether --true-weights are in scaled-feature or raw-feature units")
+                   help="simulated user's w*: a person (navigator: wants to arrive; cautious: fears a crash; "
+                        "hurried: wants progress), paper (Table 2 learned), hand, random, or comma-separated numbers")
+    p.add_argument("--true-units", default=None, choices=["scaled", "raw"],
+                   help="whether --true-weights are in scaled-feature or raw-feature units (default: raw for a "
+                        "person, scaled otherwise)")
     p.add_argument("--host", default="127.0.0.1", help="web user: address to bind")
     p.add_argument("--port", type=int, default=0, help="web user: port (0 = any free port)")
 
 
+def add_study_arguments(p: argparse.ArgumentParser) -> None:
+    """How long a study runs and what a person's time costs: shared by learn, serve and demo."""
+    g = p.add_argument_group("stopping and the person's time")
+    g.add_argument("--queries", type=int, default=None,
+                   help="a fixed count of answers (the paper's 40; the default without --stop-at)")
+    g.add_argument("--stop-at", type=float, default=None, metavar="COS",
+                   help="stop once the posterior's expected cosine ||E[w]|| reaches COS (e.g. 0.95), or after "
+                        "--max-queries answers")
+    g.add_argument("--max-queries", type=int, default=None, help="with --stop-at: the budget (default 150)")
+    g.add_argument("--max-appearances", type=int, default=0,
+                   help="show one drive in at most this many queries while other pairs remain (0: no bound)")
+    g.add_argument("--decision-s", type=float, default=4.0, help="time model: seconds to decide after watching")
+    g.add_argument("--playback-speed", type=float, default=2.0, help="time model: the page's playback speed")
+
+
+def study_limits(args: argparse.Namespace) -> dict:
+    """SessionConfig fields from add_study_arguments' flags (CliError on a contradiction)."""
+    from prefnav.cli import CliError
+
+    if args.stop_at is not None and args.queries is not None:
+        raise CliError("--queries is a fixed count; with --stop-at give the budget as --max-queries")
+    if args.stop_at is None and args.max_queries is not None:
+        raise CliError("--max-queries is the budget of --stop-at; for a fixed count use --queries")
+    if args.stop_at is not None and not 0 < args.stop_at < 1:
+        raise CliError(f"--stop-at must be in (0, 1), got {args.stop_at}")
+    n = args.queries if args.stop_at is None else args.max_queries
+    n = (40 if args.stop_at is None else 150) if n is None else n
+    if n < 1:
+        raise CliError(f"the number of queries must be >= 1, got {n}")
+    return {"n_queries": n, "stop_at": args.stop_at, "max_appearances": args.max_appearances,
+            "decision_s": args.decision_s, "playback_speed": args.playback_speed}
+
+
 def parse_weights(spec: str, d: int, seed: int):
+    """The simulated person's w* and the units it is given in by default ("raw" for a person, else "scaled")."""
     import numpy as np
 
     from prefnav.cli import CliError
-    from prefnav.features import HAND_DESIGNED_WEIGHTS, NAVIGATOR_WEIGHTS, PAPER_LEARNED_WEIGHTS
+    from prefnav.features import HAND_DESIGNED_WEIGHTS, PAPER_LEARNED_WEIGHTS, PERSONAS_RAW
 
+    units = "scaled"
     if spec == "paper":
         w = PAPER_LEARNED_WEIGHTS
     elif spec == "hand":
         w = HAND_DESIGNED_WEIGHTS
-    elif spec == "navigator":
-        w = NAVIGATOR_WEIGHTS
+    elif spec in PERSONAS_RAW:
+        w, units = PERSONAS_RAW[spec], "raw"
     elif spec == "random":
         w = np.random.default_rng([seed, 3]).standard_normal(d)
     else:
@@ -63,7 +111,7 @@ def parse_weights(spec: str, d: int, seed: int):
         raise CliError(f"--true-weights has {w.size} numbers but the trajectory set has {d} features")
     if not np.all(np.isfinite(w)) or np.linalg.norm(w) == 0:
         raise CliError("--true-weights must be finite and not all zero")
-    return w
+    return w, units
 
 
 def load_trajectories(args):
@@ -109,17 +157,25 @@ def run(args: argparse.Namespace) -> int:
             study = json.loads((out / "study.json").read_text()) if (out / "study.json").is_file() else {}
         else:
             trajset = load_trajectories(args)
+            if args.user == "web" and args.trajectories is None:
+                raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
+                               "folder); synthetic features have no drives to show")
             try:
-                config = SessionConfig(n_queries=args.queries, optimizer=args.optimizer, belief=args.belief,
+                config = SessionConfig(optimizer=args.optimizer, belief=args.belief,
                                        batch_size=args.batch_size, batch_method=args.batch_method, beta=args.beta,
                                        weak=args.weak, delta=args.delta, n_samples=args.samples, seed=args.seed,
-                                       scale_features=not args.no_scaling)
+                                       scale_features=not args.no_scaling, scaling=args.scaling,
+                                       prior_kappa=args.sign_prior, identify=not args.no_identify,
+                                       **study_limits(args))
             except ValueError as exc:
                 raise CliError(str(exc)) from exc
-            w = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
+            w, units = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
+            units = args.true_units or units
             session = PreferenceSession.create(out, trajset, config)
-            w_scaled = unit(w) if args.true_units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": args.true_units,
+            w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
+            if session.config.identify:  # the same preferences, answered with β = 1 in the weights learned
+                w_scaled = session.reference_weights(w_scaled)
+            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
                      "w_true_scaled": w_scaled.tolist(), "seed": args.seed}
             atomic_write_json(out / "study.json", study)
     except (RunFolderError, ValueError) as exc:
@@ -158,8 +214,21 @@ def run(args: argparse.Namespace) -> int:
     path = session.write_weights()
     est = session.estimate()
     console.print(f"weights.json written: {path}")
-    for name, m, s, r in zip(est.names, est.mean, est.std, est.w_raw, strict=True):
-        console.print(f"  {name:>10s}  w = {m:+.4f} ± {s:.4f}   (raw units {r:+.4g})")
+    for name, m, s, r, p in zip(est.names, est.mean, est.std, est.w_raw, est.sign_probability, strict=True):
+        sign = "reference" if np.isnan(p) else f"P(sign) {p:.2f}"
+        console.print(f"  {name:>10s}  w = {m:+.4f} ± {s:.4f}   (raw units {r:+.4g})   {sign}")
+    print_verdict(console, session)
     if user_kind != "web":
         console.print(f"cosine similarity to w*: {float(np.dot(est.mean, study['w_true_scaled'])):.4f}")
     return 0
+
+
+def print_verdict(console, session) -> None:
+    """The study's verdict in plain words, warnings highlighted, and the person's time."""
+    w = session.weights_json()
+    for line in w["verdict"]["lines"]:
+        style = "bold red" if line.startswith("Warning") else ""
+        console.print(f"[{style}]{line}[/]" if style else line, highlight=False)
+    hs = w["human_seconds_detail"]
+    how = "measured" if hs["n_modelled"] == 0 else ("modelled" if hs["n_measured"] == 0 else "measured and modelled")
+    console.print(f"A person's time: {hs['total_s'] / 60:.1f} min ({how}).", highlight=False)

@@ -58,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
     already_done = session.done
-    state = "complete" if already_done else f"{session.n_answered} of {session.n_queries} answered"
+    limit = (f"up to {session.n_queries}, stopping at expected cosine {session.config.stop_at}"
+             if session.config.stop_at is not None else str(session.n_queries))
+    state = "complete" if already_done else f"{session.n_answered} of {limit} answered"
     print(f"prefnav serve: {run_dir} ({state})")
     print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
     if already_done:
@@ -66,4 +68,9 @@ def run(args: argparse.Namespace) -> int:
     server.wait(until_done=not (args.keep_open or already_done))
     if session.done:
         print(f"study complete; weights written to {run_dir / 'weights.json'}")
+        from rich.console import Console
+
+        from prefnav.commands.learn import print_verdict
+
+        print_verdict(Console(), session)
     return 0

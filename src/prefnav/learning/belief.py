@@ -22,6 +22,7 @@ class PreferenceData(NamedTuple):
     y: np.ndarray  # (capacity,) float32 in {+1, −1, 0}
     mask: np.ndarray  # (capacity,) bool
     n: int
+    sign: np.ndarray | None = None  # (d,) float32: the sign each weight is expected to have (0: none), for the prior
 
     @property
     def d(self) -> int:
@@ -36,7 +37,7 @@ def capacity_for(n: int) -> int:
     return cap
 
 
-def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None) -> PreferenceData:
+def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None, sign: np.ndarray | None = None) -> PreferenceData:
     x = np.asarray(x, dtype=np.float32).reshape(-1, d if d is not None else np.shape(x)[-1])
     y = np.asarray(y, dtype=np.float32).reshape(-1)
     n = x.shape[0]
@@ -45,7 +46,13 @@ def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None) -> PreferenceD
     yp = np.zeros(cap, np.float32)
     mask = np.zeros(cap, bool)
     xp[:n], yp[:n], mask[:n] = x, y, True
-    return PreferenceData(xp, yp, mask, n)
+    sign = np.zeros(x.shape[1], np.float32) if sign is None else np.asarray(sign, np.float32).reshape(x.shape[1])
+    return PreferenceData(xp, yp, mask, n, sign)
+
+
+def signs_of(data: PreferenceData) -> np.ndarray:
+    """The data's prior sign vector (zeros when none was given)."""
+    return np.zeros(data.d, np.float32) if data.sign is None else np.asarray(data.sign, np.float32)
 
 
 class Diagnostics(NamedTuple):
@@ -73,12 +80,15 @@ METHODS = ("nuts", "metropolis", "reference")
 
 @dataclass(frozen=True)
 class BeliefConfig:
-    """Sampler settings. Defaults: NUTS as DESIGN §3, Metropolis with the peer library's settings."""
+    """Sampler settings. Defaults: NUTS as docs/architecture.md describes, Metropolis with the settings of the
+    public active-preference-learning library it is compared with."""
 
     method: str = "nuts"  # "nuts" | "metropolis" | "reference"
     beta: float = 1.0
     delta: float = 0.0  # weak-comparison threshold; 0 = strict answers only
     n_samples: int = 1000
+    # prior: uniform on the sphere, times Π_i σ(prior_kappa · s_i · w_i) with the data's expected signs s (0: uniform)
+    prior_kappa: float = 0.0
     # NUTS
     n_chains: int = 16  # vmapped: 16 short chains cost less per independent draw than 4-8 long ones
     n_burnin: int = 25  # per chain, after the warm start
@@ -87,7 +97,7 @@ class BeliefConfig:
     rhat_max: float = 1.05
     ess_min: float = 100.0
     fallback_steps: int = 400
-    # Metropolis (peer library defaults)
+    # Metropolis (a public active-preference-learning library's defaults)
     mh_sigma: float = 0.05
     mh_burnin: int = 200
     mh_thin: int = 20
@@ -102,6 +112,8 @@ class BeliefConfig:
             raise ValueError(f"beta must be a positive number, got {self.beta}")
         if not (self.delta >= 0 and np.isfinite(self.delta)):
             raise ValueError(f"delta must be >= 0, got {self.delta}")
+        if not (self.prior_kappa >= 0 and np.isfinite(self.prior_kappa)):
+            raise ValueError(f"prior_kappa must be >= 0, got {self.prior_kappa}")
         for name in ("n_samples", "n_chains", "mh_samples", "mh_thin", "ref_proposals", "max_doublings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1")
@@ -109,10 +121,22 @@ class BeliefConfig:
             raise ValueError("target_accept must be in (0, 1)")
 
 
-def init(d: int, key: jax.Array, config: BeliefConfig) -> BeliefState:
-    """The prior: exact draws uniform on the sphere."""
+def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
+    """The prior: exact draws uniform on the sphere (with the sign prior of config.prior_kappa and `sign`, by
+    rejection: a uniform draw w is kept with probability Π_i σ(κ s_i w_i))."""
     m = config.mh_samples if config.method == "metropolis" else config.n_samples
     z = np.asarray(jax.random.normal(key, (m, d)), dtype=np.float64)
+    if config.prior_kappa > 0 and sign is not None and np.any(sign):
+        s = np.asarray(sign, np.float64)
+        kept: list[np.ndarray] = []
+        k = key
+        while sum(len(b) for b in kept) < m:
+            k, k_z, k_u = jax.random.split(k, 3)
+            cand = np.asarray(jax.random.normal(k_z, (8 * m, d)), dtype=np.float64)
+            w = cand / np.linalg.norm(cand, axis=1, keepdims=True)
+            p_keep = np.prod(1.0 / (1.0 + np.exp(-config.prior_kappa * s * w)), axis=1)
+            kept.append(cand[np.asarray(jax.random.uniform(k_u, (8 * m,))) < p_keep])
+        z = np.concatenate(kept)[:m]
     chains = config.n_chains if config.method == "nuts" else 1
     return BeliefState(
         samples=z / np.linalg.norm(z, axis=1, keepdims=True),
@@ -128,7 +152,7 @@ def init(d: int, key: jax.Array, config: BeliefConfig) -> BeliefState:
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     """The posterior given all of `data` (not only the newest answer), warm-started from `state`."""
     if data.n == 0:
-        return init(data.d, key, config)
+        return init(data.d, key, config, data.sign)
     if config.method == "nuts":
         from prefnav.learning import nuts
 

@@ -47,3 +47,10 @@ def loglik(w: jax.Array, x: jax.Array, y: jax.Array, mask: jax.Array, beta: floa
         lps = answer_logprobs(r, delta)
         ll = jnp.take_along_axis(lps, answer_index(y)[:, None], axis=-1)[:, 0]
     return jnp.sum(jnp.where(mask, ll, 0.0))
+
+
+def log_sign_prior(w: jax.Array, sign: jax.Array, kappa: float) -> jax.Array:
+    """Σ_i log σ(κ · s_i · w_i): a soft preference for the expected signs s (s_i = 0: none); 0 when κ = 0."""
+    if kappa == 0.0:
+        return jnp.zeros(())
+    return jnp.sum(jax.nn.log_sigmoid(kappa * sign * w))

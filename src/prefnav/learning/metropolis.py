@@ -1,5 +1,6 @@
-"""Metropolis baseline with the peer library's settings: Gaussian proposal (σ = 0.05) projected onto the sphere,
-burn-in 200, thin 20, 100 samples, one chain started at the current posterior mean. Jitted as one scan.
+"""Metropolis baseline with a public active-preference-learning library's settings: Gaussian proposal (σ = 0.05)
+projected onto the sphere, burn-in 200, thin 20, 100 samples, one chain started at the current posterior mean.
+Jitted as one scan.
 """
 
 from __future__ import annotations
@@ -11,16 +12,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from prefnav.learning import jaxcache
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData
-from prefnav.learning.likelihood import loglik
+from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning.likelihood import log_sign_prior, loglik
 
 jaxcache.enable()
 
 
-@functools.partial(jax.jit, static_argnames=("beta", "delta", "sigma", "n_burnin", "thin", "n_samples"))
-def _chain(key, w0, x, y, mask, *, beta, delta, sigma, n_burnin, thin, n_samples):
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "sigma", "n_burnin", "thin", "n_samples"))
+def _chain(key, w0, x, y, mask, sign, *, beta, delta, kappa, sigma, n_burnin, thin, n_samples):
     def ll(w):
-        return loglik(w, x, y, mask, beta, delta)
+        return loglik(w, x, y, mask, beta, delta) + log_sign_prior(w, sign, kappa)
 
     def step(carry, k):
         w, lw = carry
@@ -41,8 +42,9 @@ def _chain(key, w0, x, y, mask, *, beta, delta, sigma, n_burnin, thin, n_samples
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     m = state.samples.mean(axis=0)
     w0 = (m / np.linalg.norm(m)).astype(np.float32)
-    kept, acc = jax.device_get(_chain(key, w0, data.x, data.y, data.mask, beta=float(config.beta),
-                                      delta=float(config.delta), sigma=float(config.mh_sigma),
+    kept, acc = jax.device_get(_chain(key, w0, data.x, data.y, data.mask, signs_of(data), beta=float(config.beta),
+                                      delta=float(config.delta), kappa=float(config.prior_kappa),
+                                      sigma=float(config.mh_sigma),
                                       n_burnin=config.mh_burnin, thin=config.mh_thin, n_samples=config.mh_samples))
     w = np.asarray(kept, np.float64)
     from prefnav.learning.diagnostics import ess_single_chain

@@ -17,17 +17,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from prefnav.learning import jaxcache
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData
-from prefnav.learning.likelihood import loglik
+from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning.likelihood import log_sign_prior, loglik
 
 jaxcache.enable()
 
 
-def _logdensity_fn(x, y, mask, beta: float, delta: float):
+def _logdensity_fn(x, y, mask, sign, beta: float, delta: float, kappa: float):
     def logdensity(z):
         r2 = z @ z
         w = z * jax.lax.rsqrt(r2)
-        return -0.5 * r2 + loglik(w, x, y, mask, beta, delta)
+        return -0.5 * r2 + loglik(w, x, y, mask, beta, delta) + log_sign_prior(w, sign, kappa)
 
     return logdensity
 
@@ -54,10 +54,11 @@ def _summarise(z_draws, acc, div, nsteps):
     return ess, rhat, jnp.sum(div), jnp.mean(acc), jnp.sum(nsteps)
 
 
-@functools.partial(jax.jit, static_argnames=("beta", "delta", "n_burnin", "n_draws", "max_doublings", "target"))
-def _warm_run(key, positions, log_step, inv_mass, x, y, mask, *, beta, delta, n_burnin, n_draws,
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_burnin", "n_draws", "max_doublings",
+                                             "target"))
+def _warm_run(key, positions, log_step, inv_mass, x, y, mask, sign, *, beta, delta, kappa, n_burnin, n_draws,
               max_doublings, target):
-    logdensity = _logdensity_fn(x, y, mask, beta, delta)
+    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa)
     kernel = blackjax.nuts.build_kernel()
     states = jax.vmap(lambda p: blackjax.nuts.init(p, logdensity))(positions)
     n_chains = positions.shape[0]
@@ -81,10 +82,11 @@ def _warm_run(key, positions, log_step, inv_mass, x, y, mask, *, beta, delta, n_
     return z, states.position, log_eps, ess, rhat, ndiv, macc, ngrad + jnp.sum(burn_steps)
 
 
-@functools.partial(jax.jit, static_argnames=("beta", "delta", "n_adapt", "n_draws", "max_doublings", "target"))
-def _adapted_run(key, positions, x, y, mask, *, beta, delta, n_adapt, n_draws, max_doublings, target):
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_adapt", "n_draws", "max_doublings",
+                                             "target"))
+def _adapted_run(key, positions, x, y, mask, sign, *, beta, delta, kappa, n_adapt, n_draws, max_doublings, target):
     """Fallback: Stan-style window adaptation (dense mass) on the first chain, then draws on all chains."""
-    logdensity = _logdensity_fn(x, y, mask, beta, delta)
+    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa)
     k_adapt, k_draw = jax.random.split(key)
     warmup = blackjax.window_adaptation(blackjax.nuts, logdensity, is_mass_matrix_diagonal=False,
                                         target_acceptance_rate=target, max_num_doublings=max_doublings)
@@ -107,7 +109,8 @@ def _bad(ess: float, rhat: float, ndiv: int, n_total: int, config: BeliefConfig)
 
 
 def _static(config: BeliefConfig) -> dict:
-    return dict(beta=float(config.beta), delta=float(config.delta), n_draws=-(-config.n_samples // config.n_chains),
+    return dict(beta=float(config.beta), delta=float(config.delta), kappa=float(config.prior_kappa),
+                n_draws=-(-config.n_samples // config.n_chains),
                 max_doublings=config.max_doublings, target=float(config.target_accept))
 
 
@@ -115,10 +118,11 @@ def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
     """Compile both paths (warm-started run and the adaptive fallback) for this data capacity; results dropped."""
     positions = np.tile(np.eye(1, data.d, dtype=np.float32), (config.n_chains, 1))
     key = jax.random.key(0)
+    sign = signs_of(data)
     jax.block_until_ready(_warm_run(key, positions, jnp.float32(0.0), np.eye(data.d, dtype=np.float32), data.x,
-                                    data.y, data.mask, n_burnin=config.n_burnin, **_static(config)))
-    jax.block_until_ready(_adapted_run(key, positions, data.x, data.y, data.mask, n_adapt=config.fallback_steps,
-                                       **_static(config)))
+                                    data.y, data.mask, sign, n_burnin=config.n_burnin, **_static(config)))
+    jax.block_until_ready(_adapted_run(key, positions, data.x, data.y, data.mask, sign,
+                                       n_adapt=config.fallback_steps, **_static(config)))
 
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
@@ -131,12 +135,13 @@ def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: Bel
         positions = np.asarray(state.z[idx], np.float32)
     inv_mass = _mass_from(np.asarray(state.z), d).astype(np.float32)
     k_warm, k_fallback = jax.random.split(key)
+    sign = signs_of(data)
     out = _warm_run(k_warm, positions, jnp.float32(np.log(state.step_size)), inv_mass, data.x, data.y, data.mask,
-                    n_burnin=config.n_burnin, **static)
+                    sign, n_burnin=config.n_burnin, **static)
     z, last, log_eps, ess, rhat, ndiv, macc, ngrad = jax.device_get(out)
     fallback = _bad(float(ess), float(rhat), int(ndiv), n_draws * config.n_chains, config)
     if fallback:
-        out = _adapted_run(k_fallback, np.asarray(last), data.x, data.y, data.mask,
+        out = _adapted_run(k_fallback, np.asarray(last), data.x, data.y, data.mask, sign,
                            n_adapt=config.fallback_steps, **static)
         z, last, log_eps, inv_mass, ess2, rhat, ndiv, macc, ngrad2 = jax.device_get(out)
         ess, ngrad = ess2, ngrad + ngrad2

@@ -1,4 +1,5 @@
-"""Importance-sampling reference posterior: many proposals uniform on the sphere, weighted by the likelihood.
+"""Importance-sampling reference posterior: many proposals uniform on the sphere, weighted by the likelihood (and
+the sign prior when the config has one).
 
 Exact in the limit of many proposals for d ≤ ~8 and moderate data; used by tests and benchmarks as the known answer.
 """
@@ -11,22 +12,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData
-from prefnav.learning.likelihood import loglik
+from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning.likelihood import log_sign_prior, loglik
 
 
-@functools.partial(jax.jit, static_argnames=("beta", "delta", "n_proposals", "d"))
-def _weighted(key, x, y, mask, *, beta, delta, n_proposals, d):
+@functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_proposals", "d"))
+def _weighted(key, x, y, mask, sign, *, beta, delta, kappa, n_proposals, d):
     z = jax.random.normal(key, (n_proposals, d))
     w = z / jnp.linalg.norm(z, axis=1, keepdims=True)
-    logw = jax.vmap(lambda wi: loglik(wi, x, y, mask, beta, delta))(w)
+    logw = jax.vmap(lambda wi: loglik(wi, x, y, mask, beta, delta) + log_sign_prior(wi, sign, kappa))(w)
     return w, logw - jax.scipy.special.logsumexp(logw)
 
 
 def weighted_posterior(data: PreferenceData, key: jax.Array, config: BeliefConfig) -> tuple[np.ndarray, np.ndarray]:
     """(W (P, d), normalised log-weights (P,))."""
-    w, logw = _weighted(key, data.x, data.y, data.mask, beta=float(config.beta), delta=float(config.delta),
-                        n_proposals=config.ref_proposals, d=data.d)
+    w, logw = _weighted(key, data.x, data.y, data.mask, signs_of(data), beta=float(config.beta),
+                        delta=float(config.delta), kappa=float(config.prior_kappa), n_proposals=config.ref_proposals,
+                        d=data.d)
     return np.asarray(w, np.float64), np.asarray(logw, np.float64)
 
 

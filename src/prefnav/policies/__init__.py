@@ -22,9 +22,12 @@ class Policy(Protocol):
 
 
 def _registry() -> dict[str, Callable[[np.random.Generator], Policy]]:
-    from prefnav.policies import modular, random, special
+    from functools import partial
+
+    from prefnav.policies import designed, modular, random, special
 
     return {
+        **{kind: partial(designed.make_variant, kind) for kind in designed.DESIGNED_KINDS},
         "modular": modular.ModularDriver,
         "special_still": special.StandStill,
         "special_circle": special.Circling,
@@ -41,7 +44,9 @@ MODULAR_KINDS: tuple[str, ...] = ("modular",)
 SPECIAL_KINDS: tuple[str, ...] = ("special_still", "special_circle", "special_full_throttle")
 RANDOM_KINDS: tuple[str, ...] = ("random_uniform", "random_smooth", "random_constant_steer", "random_noisy_modular",
                                  "random_route")
-ALL_KINDS: tuple[str, ...] = MODULAR_KINDS + SPECIAL_KINDS + RANDOM_KINDS
+DESIGNED_KINDS: tuple[str, ...] = ("designed_arrive", "designed_slow", "designed_fast", "designed_crash",
+                                   "designed_stop_short", "designed_out_of_time")  # policies.designed.VARIANTS
+ALL_KINDS: tuple[str, ...] = MODULAR_KINDS + SPECIAL_KINDS + RANDOM_KINDS + DESIGNED_KINDS
 
 
 def make_policy(kind: str, rng: np.random.Generator) -> Policy:

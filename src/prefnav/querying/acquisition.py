@@ -3,6 +3,8 @@
 mutual_information (Eq. 3):  MI(q) = H(mean_m P(·|w_m, q)) − mean_m H(P(·|w_m, q))   [bits]
   which equals (1/M) Σ_m Σ_r P_r log2(M · P_r / Σ_m' P_r) of the paper.
 volume_removal: −Σ_r (mean_m P_r)², i.e. minimising the expected remaining volume (higher score is better).
+information_rate (beyond the paper): MI(q) / seconds(q), bits per modelled second of a person's time
+  (querying.human_time): a short, clear pair beats a long one that is barely more informative.
 random: uniform scores. thompson: the pair of argmax trajectories under two posterior draws.
 expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expected cosine similarity between the
   posterior-mean estimate and w after the answer, under the current belief — one-step Bayes-optimal for the
@@ -22,7 +24,7 @@ from prefnav.learning.likelihood import answer_logprobs
 
 jaxcache.enable()
 
-OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson", "expected_cosine")
+OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson", "expected_cosine", "information_rate")
 
 _LOG2 = float(np.log(2.0))
 
@@ -120,15 +122,30 @@ def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0
     return out
 
 
+SCORE_BUDGET = 1_250_000  # samples × pairs per score evaluation: 1000 samples over C(50, 2) pairs fit in it
+
+
+def selection_samples(w: np.ndarray, n_pairs: int, budget: int = SCORE_BUDGET, min_samples: int = 200) -> np.ndarray:
+    """The belief samples a score uses: all of them, or an evenly spaced subset when samples × pairs would exceed
+    the budget (a 200-drive pool has 19,900 pairs: 250 of 1000 samples keep one selection near 25 ms)."""
+    m = max(min_samples, budget // max(n_pairs, 1))
+    if len(w) <= m:
+        return w
+    return w[np.linspace(0, len(w) - 1, m).astype(int)]
+
+
 def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float, delta: float,
-           rng: np.random.Generator) -> np.ndarray:
-    """Scores (Q,) for the score-based optimizers (higher is better)."""
+           rng: np.random.Generator, cost_s: np.ndarray | None = None) -> np.ndarray:
+    """Scores (Q,) for the score-based optimizers (higher is better); cost_s (Q,) > 0 is information_rate's cost."""
     if optimizer == "random":
         return rng.random(x.shape[0])
     wj = jnp.asarray(w, jnp.float32)
     xj = jnp.asarray(x, jnp.float32)
     if optimizer == "mutual_information":
         return np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
+    if optimizer == "information_rate":
+        mi = np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
+        return mi / (np.ones_like(mi) if cost_s is None else np.asarray(cost_s, np.float64))
     if optimizer == "volume_removal":
         return np.asarray(volume_removal(wj, xj, float(beta), float(delta)), np.float64)
     if optimizer == "expected_cosine":

@@ -77,7 +77,7 @@ PRESETS: dict[str, Preset] = {
     ),
     "cpu": Preset(
         name="cpu",
-        # Sized by measurement on the 2 shared cores (see train_cpu notes in DESIGN-rl / the report):
+        # Sized by measurement on the 2 shared cores (docs/benchmarks.md):
         # - state: ego + the camera as a 12x12 grayscale grid of its lower half (PixelEncoder), no VAE;
         # - task: the 2x2 town, start/goal pairs whose no-U-turn route is <= 70 m (76 of its 992 pairs;
         #   BoundedPairs), 2 m goal radius, 200 steps; applied identically to all four policies and their

@@ -1,4 +1,4 @@
-"""Gymnasium env `prefnav/Town-v0`: drive from a spawn point to a goal in the embedded town (DESIGN §4).
+"""Gymnasium env `prefnav/Town-v0`: drive from a spawn point to a goal in the embedded town.
 
 Observation: Dict(camera = H x W x 3 uint8 forward view (omitted when camera=False), ego = float32 EGO_NAMES).
 Action: [steer, throttle_brake] in [-1, 1]^2. Reward: w · φ_t with φ_t the six named features.

@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from prefnav.fsio import append_jsonl
+from prefnav.querying.human_time import TimeModel
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
 from prefnav.ui.summary import summarize
@@ -38,11 +39,13 @@ def host_name(host_header: str) -> str:
 
 
 class AnswerBody(BaseModel):
-    """POST /api/answer: which query this answers and the answer (+1 = A, −1 = B, 0 = about the same)."""
+    """POST /api/answer: which query this answers, the answer (+1 = A, −1 = B, 0 = about the same) and,
+    optionally, the seconds the person took on it as the page measured them (drives shown to the answer)."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
     query_id: int = Field(ge=0)
     answer: int  # strict: a bool or "1" is refused
+    seconds: float | None = Field(default=None, ge=0, lt=86400, allow_inf_nan=False)
 
     @field_validator("answer")
     @classmethod
@@ -81,7 +84,8 @@ class Study:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.lock = threading.Lock()
         media_dir = Path(self.run_dir) / "media" if self.run_dir is not None else None
-        self.media = MediaCache(session.trajset, media_dir)
+        self.time_model = getattr(session, "time_model", None) or TimeModel()
+        self.media = MediaCache(session.trajset, media_dir, time_model=self.time_model)
         self._summaries: dict[int, dict[str, Any]] = {}
         self.finished = threading.Event()
         with self.lock:
@@ -130,6 +134,16 @@ class Study:
             "std": [float(v) for v in est.std],
         }
 
+    def _stopping(self) -> dict[str, Any]:
+        """When the study stops: stop_at (None: after n_queries), why it stopped, and the expected cosine now."""
+        s = self.session
+        stop_at = s.config.stop_at
+        return {
+            "stop_at": None if stop_at is None else float(stop_at),
+            "stopped_because": s.stopped_because,
+            "expected_cosine": round(float(s.expected_cosine), 4),
+        }
+
     def state(self) -> dict[str, Any]:
         """Everything the page shows now (session calls under the lock; media outside it)."""
         with self.lock:
@@ -139,15 +153,18 @@ class Study:
                 "n_answered": int(s.n_answered),
                 "n_queries": int(s.n_queries),
                 "done": bool(s.done),
+                **self._stopping(),
                 "weak": bool(s.config.weak),
                 "n_trajectories": int(s.trajset.n),
                 "optimizer": str(s.config.optimizer),
                 "belief": str(s.config.belief),
+                "fast_forward": float(self.time_model.fast_forward),
                 "estimate": self._estimate(),
                 "query": None,
             }
             if q is not None:
-                out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b)}
+                out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b),
+                                "modelled_seconds": round(float(s.modelled_seconds(q)), 2)}
         if q is not None:
             out["query"]["trajectories"] = [self.trajectory(int(q.a)), self.trajectory(int(q.b))]
         if out["done"]:
@@ -166,6 +183,7 @@ class Study:
                 "n_frames": m.get("n_frames", 0),
                 "frame_dt_s": m.get("frame_dt_s", 0.0),
                 "duration_s": m.get("duration_s", 0.0),
+                "crawl_s": m.get("crawl_s", []),
                 "views": views,
             },
         }
@@ -191,14 +209,15 @@ class Study:
                     "already (a double click, another tab or a replayed request); nothing changed",
                 )
             try:
-                s.tell(body.query_id, body.answer)
+                s.tell(body.query_id, body.answer, seconds=body.seconds)
             except AnswerError as exc:
                 raise HTTPException(409, f"answer refused: {exc}") from exc
             if s.done:
                 self._finish()
             else:
                 self.finished.clear()
-        log.info("query %d answered %+d", body.query_id, body.answer)
+        took = "" if body.seconds is None else f" after {body.seconds:.1f} s"
+        log.info("query %d answered %+d%s", body.query_id, body.answer, took)
 
     def undo(self, body: UndoBody) -> None:
         from prefnav.session import AnswerError

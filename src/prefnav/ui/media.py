@@ -1,4 +1,7 @@
-"""Per-trajectory media for the page: top-down and camera frames as sprite sheets, cached on disk."""
+"""Per-trajectory media for the page: top-down and camera frames as sprite sheets, cached on disk.
+
+Each manifest also holds `crawl_s`, the simulated-second intervals where the drive crawls (querying.human_time):
+the page fast-forwards while every drive of a query crawls or has ended, as the time model assumes."""
 
 from __future__ import annotations
 
@@ -14,12 +17,13 @@ from typing import Any
 import numpy as np
 
 from prefnav.fsio import atomic_write_bytes
+from prefnav.querying.human_time import TimeModel, crawl_intervals_s, crawl_masks
 from prefnav.trajectory import TrajectorySet
 from prefnav.ui import summary
 
 log = logging.getLogger(__name__)
 
-MEDIA_VERSION = 3
+MEDIA_VERSION = 4  # 4: crawl_s (and the crawl speed it was cut at) in the manifest
 MAX_FRAMES = 120  # camera frames per drive: a 1000-step drive plays at 1.2 frames per simulated second
 TOPDOWN_MAX_FRAMES = 60  # the top-down view changes slowly and its sheet is the big one to decode
 SPRITE_COLS = 10
@@ -265,10 +269,14 @@ class DefaultRenderer:
 class MediaCache:
     """Renders trajectory media on first use (or in a background warmer) into folder/NNNN/, then serves it."""
 
-    def __init__(self, ts: TrajectorySet, folder: Path | None, renderer: Renderer | None = None):
+    def __init__(self, ts: TrajectorySet, folder: Path | None, renderer: Renderer | None = None,
+                 time_model: TimeModel | None = None):
         self.ts = ts
         self.folder = Path(folder) if folder is not None else None
         self.renderer = renderer if renderer is not None else DefaultRenderer(ts)
+        self.time_model = time_model if time_model is not None else TimeModel()
+        self._masks: list[np.ndarray] | None = None
+        self._masks_lock = threading.Lock()
         self._locks = [threading.Lock() for _ in range(ts.n)]
         self._manifests: dict[int, dict[str, Any]] = {}
         self._files: dict[tuple[int, str], bytes] = {}  # used only when there is no folder
@@ -279,6 +287,15 @@ class MediaCache:
         """Where trajectory i's goal is (metres), when the set or its town says."""
         f = getattr(self.renderer, "goal_xy", None)
         return f(self.ts, i) if f is not None else summary.goal_xy(self.ts, i)
+
+    def crawl_s(self, i: int) -> list[list[float]]:
+        """[[t0, t1], ...] simulated seconds where trajectory i crawls; [] when the set has no speeds."""
+        with self._masks_lock:
+            if self._masks is None:
+                self._masks = crawl_masks(self.ts, self.time_model) or []
+        if i >= len(self._masks):
+            return []
+        return crawl_intervals_s(self._masks[i], summary.step_dt(self.ts))
 
     def _dir(self, i: int) -> Path:
         assert self.folder is not None
@@ -313,6 +330,8 @@ class MediaCache:
             return None
         if m.get("version") != MEDIA_VERSION or m.get("fingerprint") != self.ts.fingerprint():
             return None
+        if m.get("crawl_speed_kmh") != self.time_model.crawl_speed_kmh:
+            return None
         if any(self.file(i, v["file"]) is None for v in m.get("views", {}).values()):
             return None
         return m
@@ -331,6 +350,8 @@ class MediaCache:
             "views": {},
             "n_frames": 0,
             "frame_dt_s": 0.0,
+            "crawl_speed_kmh": self.time_model.crawl_speed_kmh,
+            "crawl_s": self.crawl_s(i),
         }
         views = {}
         for name, frames, fmt, fname in (

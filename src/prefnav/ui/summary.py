@@ -6,17 +6,19 @@ from typing import Any
 
 import numpy as np
 
+from prefnav.states import (  # noqa: F401  (re-exported: the page's modules read them from here)
+    DEFAULT_DT_S,
+    DIST_NAMES,
+    SPEED_KMH_NAMES,
+    SPEED_MS_NAMES,
+    X_NAMES,
+    Y_NAMES,
+    YAW_NAMES,
+    column,
+    speed_kmh,
+    step_dt,
+)
 from prefnav.trajectory import TrajectorySet
-
-DEFAULT_DT_S = 0.1
-
-# Candidate column names in meta["state_names"], first match wins.
-X_NAMES = ("x_m", "x", "pos_x", "px")
-Y_NAMES = ("y_m", "y", "pos_y", "py")
-YAW_NAMES = ("yaw_rad", "yaw", "heading", "theta", "psi")
-SPEED_KMH_NAMES = ("speed_kmh", "v_kmh", "velocity_kmh")
-SPEED_MS_NAMES = ("speed_mps", "speed_ms", "speed", "v")
-DIST_NAMES = ("dist_to_goal_m", "dist_goal", "distance_to_goal", "goal_dist", "dist_to_goal", "goal_distance")
 
 OUTCOME_TEXT = {
     "success": "reached the goal",
@@ -24,32 +26,6 @@ OUTCOME_TEXT = {
     "long_time": "ran out of time",
     "timeout": "stopped and timed out",
 }
-
-
-def column(ts: TrajectorySet, names: tuple[str, ...]) -> int | None:
-    """Index of the first state column whose name is in `names`, or None."""
-    state_names = [str(s).lower() for s in ts.meta.get("state_names", ())]
-    for name in names:
-        if name in state_names:
-            return state_names.index(name)
-    return None
-
-
-def step_dt(ts: TrajectorySet) -> float:
-    """Seconds per step, from the set's meta (top level or its env/town config), else 0.1 s."""
-    for holder in (
-        ts.meta,
-        ts.meta.get("env", {}),
-        ts.meta.get("env_config", {}),
-        ts.meta.get("town", {}),
-        ts.meta.get("town_config", {}),
-    ):
-        if isinstance(holder, dict):
-            for key in ("dt", "dt_s", "step_dt"):
-                v = holder.get(key)
-                if isinstance(v, int | float) and v > 0:
-                    return float(v)
-    return DEFAULT_DT_S
 
 
 def per_trajectory(ts: TrajectorySet, key: str, i: int) -> Any:
@@ -117,7 +93,7 @@ def summarize(ts: TrajectorySet, i: int, goal: tuple[float, float] | None = None
         time_s = round(n_steps * step_dt(ts), 2)
         if ts.states is not None and n_steps > 0:
             st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
-            mean_speed = _mean_speed_kmh(ts, st)
+            mean_speed = _mean_speed_kmh(ts, i)
             closest = _closest_m(ts, st, i, goal)
 
     sentences = []
@@ -147,18 +123,9 @@ def summarize(ts: TrajectorySet, i: int, goal: tuple[float, float] | None = None
     }
 
 
-def _mean_speed_kmh(ts: TrajectorySet, st: np.ndarray) -> float | None:
-    j = column(ts, SPEED_KMH_NAMES)
-    if j is not None:
-        return float(np.mean(st[:, j]))
-    j = column(ts, SPEED_MS_NAMES)
-    if j is not None:
-        return float(np.mean(st[:, j]) * 3.6)
-    jx, jy = column(ts, X_NAMES), column(ts, Y_NAMES)
-    if jx is not None and jy is not None and len(st) > 1:
-        steps = np.hypot(np.diff(st[:, jx]), np.diff(st[:, jy]))
-        return float(steps.mean() / step_dt(ts) * 3.6)
-    return None
+def _mean_speed_kmh(ts: TrajectorySet, i: int) -> float | None:
+    v = speed_kmh(ts, i)
+    return None if v is None or len(v) == 0 else float(np.mean(v))
 
 
 def _closest_m(ts: TrajectorySet, st: np.ndarray, i: int, goal: tuple[float, float] | None) -> float | None:

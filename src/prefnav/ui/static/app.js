@@ -10,6 +10,7 @@ const prefnav = (window.prefnav = {
   timings: [],      // answer-to-next-query round trips, ms (click -> new query painted)
   breakdown: [],    // the same split: request + response (server_ms), images + paint (display_ms)
   shownAt: 0,       // performance.now() when the current query was painted
+  shownQuery: null, // the query id shownAt belongs to (null while a query is loading)
   ready: false,     // true once a state is displayed (tests wait on it)
 });
 
@@ -58,10 +59,46 @@ function loadImage(url) {
 }
 
 // ------------------------------------------------------------------ synchronised player
-const player = { start: 0, offset: 0, paused: false, speed: 2, raf: 0, panels: [] };
+// One clock for both drives: `speed` simulated seconds per second, `speed × fastForward` while every drive
+// crawls or has ended (the time model of querying.human_time; the server sends each drive's crawl_s intervals).
+const player = prefnav.player = {
+  start: 0, offset: 0, paused: false, speed: 2, fastForward: 1, raf: 0, panels: [],
+  endedAt: 0,       // performance.now() when the clock reached the end (0: not yet)
+  ffShown: false,   // whether this play has fast-forwarded
+};
 
-function duration() {
-  return Math.max(0.1, ...player.panels.map((p) => p.media.duration_s || p.media.n_frames * p.media.frame_dt_s || 0));
+function panelEnd(p) { return p.media.duration_s || p.media.n_frames * p.media.frame_dt_s || 0; }
+
+function duration() { return Math.max(0.1, ...player.panels.map(panelEnd)); }
+
+function hasViews(p) { return Object.keys(p.media.views || {}).length > 0; }
+
+// Whether the clock fast-forwards at simulated time t: every drive is in a crawl interval or past its end.
+function crawling(t) {
+  return player.fastForward > 1 && player.panels.some(hasViews) && player.panels.every((p) =>
+    t >= panelEnd(p) || (p.media.crawl_s || []).some(([t0, t1]) => t0 <= t && t < t1));
+}
+
+// The first time after t where crawling(t) may change: a crawl interval's start or end, or a drive's end.
+function nextChange(t) {
+  let next = duration();
+  for (const p of player.panels) {
+    for (const v of [panelEnd(p), ...(p.media.crawl_s || []).flat()]) if (v > t && v < next) next = v;
+  }
+  return next;
+}
+
+// The simulated time `wall` seconds after t, the clock running piecewise at its normal or fast-forward rate.
+function advance(t, wall) {
+  const total = duration();
+  while (wall > 0 && t < total) {
+    const rate = player.speed * (crawling(t) ? player.fastForward : 1);
+    const next = nextChange(t);
+    if (wall * rate < next - t) return t + wall * rate;
+    wall -= (next - t) / rate;
+    t = next;
+  }
+  return Math.min(t, total);
 }
 
 function drawPanel(panel, t) {
@@ -84,13 +121,23 @@ function drawPanel(panel, t) {
 
 function currentTime() {
   if (player.paused) return player.offset;
-  return player.offset + ((performance.now() - player.start) / 1000) * player.speed;
+  return advance(player.offset, (performance.now() - player.start) / 1000);
+}
+
+function showFastForward(on) {
+  const el = $("#fast-forward");
+  if (el.hidden === on) el.hidden = !on;
+  player.ffShown = player.ffShown || on;
 }
 
 function tick() {
   const total = duration();
   let t = currentTime();
-  if (t >= total) { t = total; player.paused = true; player.offset = total; }
+  if (t >= total) {
+    if (!player.paused && !player.endedAt) player.endedAt = performance.now();
+    t = total; player.paused = true; player.offset = total;
+  }
+  showFastForward(!player.paused && crawling(t));
   for (const p of player.panels) drawPanel(p, t);
   $("#clock").textContent = `${t.toFixed(1)} / ${total.toFixed(1)} s`;
   $("#scrub").value = String(Math.round((t / total) * 1000));
@@ -101,6 +148,8 @@ function play(from = 0) {
   player.offset = from;
   player.start = performance.now();
   player.paused = false;
+  player.endedAt = 0;
+  player.ffShown = false;
   if (!player.raf) player.raf = requestAnimationFrame(tick);
 }
 
@@ -175,12 +224,38 @@ async function showQuery(q) {
   play(0);
 }
 
-function showProgress(st) {
+function stoppedEarly(st) { return st.stopped_because === "target"; }
+
+function plural(n, word) { return `${n} ${n === 1 ? word : `${word.replace(/y$/, "ie")}s`}`; }
+
+function cosineText(st) { return `expected cosine ${fmt(st.expected_cosine, 2)} of target ${st.stop_at}`; }
+
+function progressText(st) {
   const i = Math.min(st.n_answered + 1, st.n_queries);
-  $("#progress-text").textContent = st.done
-    ? `All ${st.n_queries} queries answered`
-    : `Query ${i} of ${st.n_queries}`;
-  $("#progress-bar").style.width = `${(100 * st.n_answered) / Math.max(1, st.n_queries)}%`;
+  if (!st.done) return st.stop_at == null ? `Query ${i} of ${st.n_queries}` : `Query ${i} of up to ${st.n_queries}`;
+  if (stoppedEarly(st)) return `Done after ${plural(st.n_answered, "query")}: the weights are determined`;
+  return st.stop_at == null ? `All ${st.n_queries} queries answered` : `All ${st.n_queries} queries answered (the budget)`;
+}
+
+function showProgress(st) {
+  $("#progress-text").textContent = progressText(st);
+  const detail = $("#progress-detail");
+  detail.hidden = st.stop_at == null || st.done;
+  detail.textContent = `stops when the weights are determined (${cosineText(st)})`;
+  $("#progress-bar").style.width = `${st.done ? 100 : (100 * st.n_answered) / Math.max(1, st.n_queries)}%`;
+}
+
+function doneText(st) {
+  const rest = "The weights below are the reward the car will learn from; weights.json is also in the run folder.";
+  if (stoppedEarly(st)) {
+    return `The weights are determined after ${st.n_answered} of up to ${plural(st.n_queries, "query")} ` +
+      `(${cosineText(st)}), so the study stopped early. ${rest}`;
+  }
+  if (st.stop_at != null) {
+    return `You answered all ${st.n_queries} queries, the budget of this study; the weights were not fully ` +
+      `determined by then (${cosineText(st)}). ${rest}`;
+  }
+  return `You answered all ${st.n_queries} queries. ${rest}`;
 }
 
 function drawChart(svg, est, nAnswered) {
@@ -239,6 +314,9 @@ function fillWeightsTable(w) {
 
 async function render(st) {
   prefnav.state = st;
+  prefnav.shownQuery = null;
+  player.fastForward = st.fast_forward || 1;
+  $("#fast-forward").textContent = `▶▶ fast-forward ${player.fastForward}×: both cars stand still or crawl`;
   showProgress(st);
   drawChart($("#chart"), st.estimate, st.n_answered);
   $("#chart-title").textContent = st.done ? "Final weights" : "What your answers say so far";
@@ -253,13 +331,13 @@ async function render(st) {
     $("#weights-json").textContent = text;
     fillWeightsTable(st.weights);
     $("#download").href = URL.createObjectURL(new Blob([text + "\n"], { type: "application/json" }));
-    $("#done-text").textContent = `You answered all ${st.n_queries} queries. The weights below are the ` +
-      "reward the car will learn from; weights.json is also in the run folder.";
+    $("#done-text").textContent = doneText(st);
   } else {
     await showQuery(st.query);
   }
   await new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve)));
   prefnav.shownAt = performance.now();
+  prefnav.shownQuery = st.query ? st.query.id : null;
   prefnav.ready = true;
   document.body.dataset.answered = String(st.n_answered);
 }
@@ -289,6 +367,13 @@ async function prefetchAll(n) {
 }
 
 // ------------------------------------------------------------------ answering
+// Seconds from query qid's drives shown (frames loaded, playing, painted) to now; null where not measured.
+function measuredSeconds(qid, now) {
+  if (prefnav.shownQuery !== qid) return null;
+  const s = Math.round(now - prefnav.shownAt) / 1000;
+  return Number.isFinite(s) && s >= 0 && s < 86400 ? s : null;
+}
+
 function setBusy(b) {
   prefnav.busy = b;
   document.body.classList.toggle("busy", b);
@@ -301,9 +386,12 @@ async function answer(value) {
   const t0 = performance.now();
   const decision = t0 - prefnav.shownAt;
   const qid = st.query.id;
+  const body = { query_id: qid, answer: value };
+  const seconds = measuredSeconds(qid, t0);
+  if (seconds !== null) body.seconds = seconds;
   setBusy(true);
   try {
-    const r = await api("api/answer", { query_id: qid, answer: value });
+    const r = await api("api/answer", body);
     const tServer = performance.now();
     if (!r.ok) {
       say(r.data.detail, "error");

@@ -1,0 +1,64 @@
+"""A study's verdict in plain words: which weights the answers determine, which they do not, and warnings where
+the reward as learned may pay for what its feature definitions penalise."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from prefnav.features import WRONG_SIGN_MEANS
+
+SIGN_CONFIDENCE = 0.95  # a weight's sign is "determined" when the posterior puts at least this on it
+
+
+class Verdict(NamedTuple):
+    trustworthy: bool  # the stop target was met (or no target) and no warning stands
+    determined: list[str]  # features whose sign the posterior fixes with >= SIGN_CONFIDENCE
+    undetermined: list[str]  # the others, but for the reference features (weight 0 by convention)
+    warnings: list[str]
+    lines: list[str]  # the verdict as sentences, for terminals and reports
+
+
+def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
+            confidence: float = SIGN_CONFIDENCE) -> Verdict:
+    """The verdict of an Estimate (session.Estimate) after a study that stopped for `stopped_because`."""
+    names = list(est.names)
+    sign_p = np.asarray(est.sign_probability, dtype=np.float64)
+    implied_p = np.asarray(est.implied_sign_probability, dtype=np.float64)
+    reference = [n for n, p in zip(names, sign_p, strict=True) if np.isnan(p)]
+    determined = [n for n, p in zip(names, sign_p, strict=True) if p >= confidence]
+    undetermined = [n for n in names if n not in determined and n not in reference]
+    warnings = []
+    for n, p in zip(names, implied_p, strict=True):
+        if np.isfinite(p) and 1.0 - p > 1.0 - confidence:
+            warnings.append(f"the reward as learned {WRONG_SIGN_MEANS.get(n, f'has a wrong-signed {n} weight')} "
+                            f"with probability {1.0 - p:.2f} ({n} weight)")
+    lines = []
+    ec = float(est.expected_cosine)
+    if stopped_because == "target":
+        lines.append(f"Stopped after {est.n_answers} answers: the expected cosine {ec:.3f} reached the target "
+                     f"{stop_at:.2f}.")
+    elif stopped_because == "budget":
+        lines.append(f"Stopped after {est.n_answers} answers, the budget, with the expected cosine at {ec:.3f}, "
+                     f"short of the target {stop_at:.2f}: more answers (or a designed pool) would help.")
+    elif stopped_because == "fixed_count":
+        lines.append(f"{est.n_answers} answers (a fixed count); expected cosine {ec:.3f}.")
+    else:
+        lines.append(f"{est.n_answers} answers so far; expected cosine {ec:.3f}.")
+    if determined:
+        lines.append(f"Determined (sign certain to >= {confidence:.0%}): "
+                     + ", ".join(f"{n} ({p:.2f})" for n, p in zip(names, sign_p, strict=True) if n in determined)
+                     + ".")
+    if undetermined:
+        lines.append("Not determined: " + ", ".join(f"{n} (sign probability {p:.2f})"
+                                                    for n, p in zip(names, sign_p, strict=True)
+                                                    if n in undetermined) + ".")
+    if reference:
+        lines.append(f"Reference (weight 0): {', '.join(reference)}. Every drive has exactly one ending, so "
+                     "preferences fix the endings' rewards only relative to each other; the others are measured "
+                     "against this one.")
+    lines += [f"Warning: {w}." for w in warnings]
+    target_met = stopped_because in ("target", "fixed_count") or stop_at is None
+    return Verdict(bool(target_met and not warnings and stopped_because is not None), determined, undetermined,
+                   warnings, lines)

@@ -1,0 +1,43 @@
+"""prefnav.verdict: plain-words verdicts and the sign warnings."""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from prefnav.verdict import verdict
+
+
+class _Est(NamedTuple):
+    names: tuple
+    n_answers: int
+    expected_cosine: float
+    sign_probability: np.ndarray
+    implied_sign_probability: np.ndarray
+
+
+NAMES = ("success", "collision", "long_time", "timeout", "potential", "velocity")
+
+
+def test_a_determined_study_is_trustworthy():
+    est = _Est(NAMES, 30, 0.96, np.array([0.99, 0.98, np.nan, 0.97, 1.0, 0.99]),
+               np.array([0.99, 0.98, np.nan, 0.97, 1.0, 0.99]))
+    v = verdict(est, "target", 0.95)
+    assert v.trustworthy and not v.warnings and not v.undetermined
+    assert "reached the target" in v.lines[0] and any("Reference (weight 0): long_time" in ln for ln in v.lines)
+
+
+def test_a_crash_paying_reward_is_warned_about_and_not_trusted():
+    est = _Est(NAMES, 150, 0.9, np.array([0.99, 0.7, np.nan, 0.96, 1.0, 0.6]),
+               np.array([0.99, 0.3, np.nan, 0.96, 1.0, 0.6]))
+    v = verdict(est, "budget", 0.95)
+    assert not v.trustworthy and "collision" in v.undetermined and "velocity" in v.undetermined
+    assert any("pays for a crash with probability 0.70" in w for w in v.warnings)
+    assert any("outside the 25-50 km/h band" in w for w in v.warnings)
+    assert "short of the target" in v.lines[0]
+    assert sum(ln.startswith("Warning") for ln in v.lines) == len(v.warnings) == 2
+
+
+def test_unknown_features_have_no_implied_sign():
+    est = _Est(("a", "b"), 5, 0.5, np.array([0.6, 0.99]), np.array([np.nan, np.nan]))
+    v = verdict(est, None, None)
+    assert v.warnings == [] and v.undetermined == ["a"] and not v.trustworthy  # not stopped yet
