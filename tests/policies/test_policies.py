@@ -60,7 +60,10 @@ def test_designed_variants_change_what_they_should():
     """On one start/goal pair: the arrive variant succeeds inside the speed band, slow drives below it, fast
     faster, crash / stop_short / out_of_time end as named, and all share the modular route's first steps."""
     from prefnav.generation import route_pair
-    from prefnav.policies.designed import DESIGNED_KINDS
+    from prefnav.policies import DESIGNED_KINDS as LISTED
+    from prefnav.policies.designed import DESIGNED_KINDS, VARIANTS
+
+    assert DESIGNED_KINDS == LISTED == tuple(VARIANTS)  # the package's list is the variants' list
 
     env = TownEnv(camera=False, max_steps=400)
     pair = route_pair(env, 2, (40.0, 120.0))

@@ -120,34 +120,40 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
                 w_true = session.scaling.to_scaled(PERSONAS_RAW[persona])
                 if sc.identify:  # the same preferences, answered with β = 1 in the weights this learner learns
                     w_true = session.reference_weights(w_true)
-            user = SoftmaxUser(w_true, beta=cfg.beta)
-            ref_ok = session.gauge.keep  # a reference feature's weight is 0 by convention in both
-            phi_scaled = session.scaling.apply(ts.phi)
-            seconds = 0.0
-            while (q := session.ask()) is not None:
-                seconds += session.modelled_seconds(q)
-                answer = user.answer(phi_scaled[q.a] - phi_scaled[q.b], np.random.default_rng([seed, 11, q.id]))
-                session.tell(q.id, answer)
-                est = session.estimate()
-                w_ref = session.reference_weights(w_true)
-                wrong = (np.sign(est.mean) != np.sign(w_ref)) & ref_ok
-                rows.append({
-                    "seed": seed, "arm": arm, "persona": persona, "n_answers": session.n_answered,
-                    "expected_cosine": est.expected_cosine, "cosine": float(est.mean @ w_ref),
-                    "cosine_person_gauge": float(est.mean @ w_true),
-                    "human_s": seconds, "select_cpu_ms": 1e3 * session.last_select_cpu_s,
-                    "update_cpu_ms": 1e3 * session.last_update_cpu_s,
-                    "wrong_signs": int(wrong.sum()),
-                    "wrong_success_or_collision": int(wrong[0] or wrong[1]),
-                    "stopped_because": session.stopped_because or "",
-                    **{f"std_{n}": float(v) for n, v in zip(ts.feature_names, est.std, strict=True)},
-                    **{f"w_raw_{n}": float(v) for n, v in zip(ts.feature_names, est.w_raw, strict=True)},
-                    **{f"raw_std_{n}": float(v / c) for n, v, c in zip(ts.feature_names, est.std,
-                                                                      session.scaling.scale, strict=True)},
-                    **{f"p_sign_{n}": float(v) for n, v in zip(ts.feature_names, est.sign_probability,
-                                                                  strict=True)},
-                    "reference": ",".join(n for n, k in zip(ts.feature_names, ref_ok, strict=True) if not k),
-                })
+            rows += _study_rows(session, SoftmaxUser(w_true, beta=cfg.beta), seed,
+                                {"seed": seed, "arm": arm, "persona": persona})
+    return rows
+
+
+def _study_rows(session, user, seed: int, tags: dict) -> list[dict]:
+    """Answer the study with the simulated person (simulate.run_simulated); one row per answer: the realised and
+    expected cosine, the modelled human seconds so far, wrong signs and per-feature std, w_raw, P(sign)."""
+    import numpy as np
+
+    from prefnav.simulate import run_simulated
+
+    names = session.trajset.feature_names
+    ref_ok = session.gauge.keep  # a reference feature's weight is 0 by convention in both
+    w_ref = session.reference_weights(user.w_true)
+    rows: list[dict] = []
+
+    def on_answer(m: dict) -> None:
+        est = session.estimate()
+        wrong = (np.sign(est.mean) != np.sign(w_ref)) & ref_ok
+        rows.append({
+            **tags, "n_answers": m["n_answers"], "expected_cosine": est.expected_cosine,
+            "cosine": float(est.mean @ w_ref), "human_s": session.human_seconds()["total_s"],
+            "select_cpu_ms": m["select_cpu_ms"], "update_cpu_ms": m["update_cpu_ms"],
+            "wrong_signs": int(wrong.sum()), "wrong_success_or_collision": int(wrong[0] or wrong[1]),
+            "stopped_because": session.stopped_because or "",
+            **{f"std_{n}": float(v) for n, v in zip(names, est.std, strict=True)},
+            **{f"w_raw_{n}": float(v) for n, v in zip(names, est.w_raw, strict=True)},
+            **{f"raw_std_{n}": float(v / c) for n, v, c in zip(names, est.std, session.scaling.scale, strict=True)},
+            **{f"p_sign_{n}": float(v) for n, v in zip(names, est.sign_probability, strict=True)},
+            "reference": ",".join(n for n, k in zip(names, ref_ok, strict=True) if not k),
+        })
+
+    run_simulated(session, user, seed, on_answer)
     return rows
 
 
