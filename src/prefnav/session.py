@@ -14,7 +14,12 @@ with the same pending query. The session holds no lock: callers on several threa
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
+import tempfile
 import time
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -25,15 +30,29 @@ import numpy as np
 from prefnav import __version__
 from prefnav.config import strict_from_dict
 from prefnav.features import IMPLIED_SIGNS, SCALINGS, FeatureScaling, fit_scaling, identity_scaling
+from prefnav.fsio import atomic_write_json
 from prefnav.identify import find_gauge
 from prefnav.learning import belief as belief_mod
 from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
 from prefnav.querying import acquisition, batch
 from prefnav.querying.human_time import TimeModel, pair_seconds
-from prefnav.store import ANSWERS, QUERIES, TRAJECTORIES, RunFolder, RunFolderError, history_tag
+from prefnav.store import (
+    ANSWERS,
+    QUERIES,
+    TRAJECTORIES,
+    RunFolder,
+    RunFolderError,
+    history_tag,
+    lock_folder,
+    unlock_folder,
+)
 from prefnav.trajectory import TrajectorySet
 
 __all__ = ["AnswerError", "Estimate", "PreferenceSession", "Query", "RunFolderError", "SessionConfig"]
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 class AnswerError(ValueError):
@@ -130,8 +149,10 @@ class _Answer(NamedTuple):
 class PreferenceSession:
     """Use `create` or `open`; the constructor is internal."""
 
-    def __init__(self, folder: RunFolder, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling):
+    def __init__(self, folder: RunFolder, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling,
+                 lock: tuple[int, int] | None = None):
         self.folder = folder
+        self._finalizer = weakref.finalize(self, unlock_folder, lock) if lock is not None else (lambda: None)
         self.trajset = trajset
         self.config = config
         self.scaling = scaling
@@ -157,30 +178,64 @@ class PreferenceSession:
 
     # ------------------------------------------------------------------ lifecycle
     @classmethod
-    def create(cls, run_dir: str | Path, trajset: TrajectorySet, config: SessionConfig) -> PreferenceSession:
+    def create(cls, run_dir: str | Path, trajset: TrajectorySet, config: SessionConfig,
+               extra_files: Callable[[PreferenceSession], dict[str, Any]] | None = None) -> PreferenceSession:
+        """A new study in run_dir, made whole in a temporary folder beside it and renamed into place, so a kill
+        leaves either no study or a complete one. `extra_files(session)` → {name: JSON} are written with it
+        (e.g. the simulated person's study.json). A run_dir holding any study file is refused."""
         folder = RunFolder(run_dir)
-        if folder.exists():
-            raise RunFolderError(f"{folder.path} already holds a study; open it to resume, or choose a new folder")
+        if folder.path.exists() and not folder.path.is_dir():
+            raise RunFolderError(f"{folder.path} exists and is not a folder")
+        held = folder.study_files() if folder.path.is_dir() else []
+        if held:
+            what = "a study; open it to resume" if folder.exists() else f"part of a study ({', '.join(held)})"
+            raise RunFolderError(f"{folder.path} already holds {what}, or choose a new folder")
+        if folder.path.is_dir() and any(folder.path.iterdir()):
+            raise RunFolderError(f"{folder.path} is not empty; a study needs a new or empty folder")
         if trajset.n < 2:
             raise ValueError("a study needs at least two trajectories")
         scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
-        folder.path.mkdir(parents=True, exist_ok=True)
-        trajset.save(folder.path / TRAJECTORIES)
-        folder.write_config({
-            "prefnav_version": __version__,
-            "kind": "preference_session",
-            "session": config.to_dict(),
-            "feature_names": list(trajset.feature_names),
-            "n_trajectories": trajset.n,
-            "trajectories_fingerprint": trajset.fingerprint(),
-            "scale": scaling.scale.tolist(),
-        })
-        return cls(folder, trajset, config, scaling)
+        try:
+            folder.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{folder.path.name}.new-", dir=folder.path.parent))
+        except OSError as exc:
+            raise RunFolderError(f"cannot create {folder.path}: {exc.strerror or exc}") from exc
+        staging = RunFolder(tmp)
+        try:
+            lock = lock_folder(tmp)  # the lock file (and the lock) move with the folder
+            trajset.save(tmp / TRAJECTORIES)
+            staging.write_config({
+                "prefnav_version": __version__,
+                "kind": "preference_session",
+                "session": config.to_dict(),
+                "feature_names": list(trajset.feature_names),
+                "n_trajectories": trajset.n,
+                "trajectories_fingerprint": trajset.fingerprint(),
+                "scale": scaling.scale.tolist(),
+            })
+            session = cls(staging, trajset, config, scaling, lock)
+            for name, obj in (extra_files(session) if extra_files is not None else {}).items():
+                atomic_write_json(tmp / name, obj)
+            os.rename(tmp, folder.path)  # onto a missing or empty folder: atomic
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        session.folder = folder
+        return session
 
     @classmethod
     def open(cls, run_dir: str | Path) -> PreferenceSession:
         folder = RunFolder(run_dir)
         cfg = folder.read_config()
+        lock = lock_folder(folder.path)
+        try:
+            return cls._open(folder, cfg, lock)
+        except BaseException:
+            unlock_folder(lock)
+            raise
+
+    @classmethod
+    def _open(cls, folder: RunFolder, cfg: dict[str, Any], lock: tuple[int, int]) -> PreferenceSession:
         if cfg.get("kind") != "preference_session":
             raise RunFolderError(f"{folder.path}/config.json is not a preference session")
         try:
@@ -195,9 +250,13 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path}: trajectories.npz does not match config.json (changed on disk?)")
         if scale.shape != (trajset.d,) or not np.all(scale > 0):
             raise RunFolderError(f"{folder.path}: feature scale in config.json does not fit {trajset.d} features")
-        session = cls(folder, trajset, config, FeatureScaling(scale))
+        session = cls(folder, trajset, config, FeatureScaling(scale), lock)
         session._replay()
         return session
+
+    def close(self) -> None:
+        """Give back the folder's writer lock (also done when the session is garbage-collected)."""
+        self._finalizer()
 
     def _replay(self) -> None:
         queries, q_good = self.folder.events(QUERIES)
@@ -211,24 +270,35 @@ class PreferenceSession:
                 raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study")
             self._asked[q.id] = q
         for rec in answers:
-            kind, qid = rec.get("type"), rec.get("query_id")
-            if qid not in self._asked:
-                raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
-            if kind == "answer":
-                sec = rec.get("seconds")
-                self._answers.append(_Answer(int(qid), int(rec["answer"]), int(rec["seq"]),
-                                             None if sec is None else float(sec)))
-            elif kind == "undo":
-                if not self._answers or self._answers[-1].query_id != qid:
-                    raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
-                self._answers.pop()
-            else:
-                raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
-            self._seq = max(self._seq, int(rec["seq"]) + 1)
+            self._replay_answer(rec)
         # a torn last line was never acknowledged: cut it so the next append starts cleanly
         self.folder.drop_torn_tail(QUERIES, q_good)
         self.folder.drop_torn_tail(ANSWERS, a_good)
         self._belief = self._belief_for(len(self._answers))
+
+    def _replay_answer(self, rec: dict[str, Any]) -> None:
+        """Apply one answers.jsonl record; a record this session could not have written is a RunFolderError."""
+        kind, qid, seq = rec.get("type"), rec.get("query_id"), rec.get("seq")
+        if not _is_int(qid) or qid not in self._asked:
+            raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
+        if not _is_int(seq) or seq < self._seq:
+            raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {self._seq - 1}")
+        if kind == "answer":
+            answer, sec = rec.get("answer"), rec.get("seconds")
+            if not _is_int(answer) or answer not in self.allowed_answers():
+                raise RunFolderError(f"{ANSWERS}: record {rec}: the answer must be one of {self.allowed_answers()}")
+            if any(a.query_id == qid for a in self._answers):
+                raise RunFolderError(f"{ANSWERS}: record {rec} answers query {qid} a second time")
+            if sec is not None and (isinstance(sec, bool) or not isinstance(sec, int | float) or not sec >= 0):
+                raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
+            self._answers.append(_Answer(qid, answer, seq, None if sec is None else float(sec)))
+        elif kind == "undo":
+            if not self._answers or self._answers[-1].query_id != qid:
+                raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
+            self._answers.pop()
+        else:
+            raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
+        self._seq = seq + 1
 
     def _belief_for(self, n: int) -> BeliefState:
         """The belief after the first n answers: the newest matching checkpoint, then updates from there."""
@@ -499,7 +569,6 @@ class PreferenceSession:
         }
 
     def write_weights(self, path: str | Path | None = None) -> Path:
-        from prefnav.fsio import atomic_write_json
         from prefnav.store import WEIGHTS
 
         path = Path(path) if path is not None else self.folder.path / WEIGHTS

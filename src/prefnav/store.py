@@ -3,9 +3,15 @@ fsynced, never rewritten), and atomic belief checkpoints (one per answer count, 
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import io
 import json
+import logging
+import os
+import threading
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +27,12 @@ ANSWERS = "answers.jsonl"
 CHECKPOINTS = "checkpoints"
 WEIGHTS = "weights.json"
 METRICS = "metrics.csv"
+STUDY = "study.json"
+LOCK = ".lock"
+# Any of these in a folder means it holds (part of) a study: a fresh study is never written into it.
+STUDY_FILES = (CONFIG, TRAJECTORIES, QUERIES, ANSWERS, CHECKPOINTS, WEIGHTS, STUDY)
+
+log = logging.getLogger(__name__)
 
 
 class RunFolderError(ValueError):
@@ -32,12 +44,64 @@ def history_tag(answers: list[tuple[int, int]]) -> str:
     return hashlib.sha256(json.dumps(answers).encode()).hexdigest()[:16]
 
 
+# The writer locks this process holds: (st_dev, st_ino) of a folder's lock file → [fd, holders]. A lock file's
+# inode moves with its folder, so a lock taken in a study's temporary folder still holds after the rename.
+_LOCKS: dict[tuple[int, int], list[int]] = {}
+_LOCKS_GUARD = threading.Lock()
+
+
+def lock_folder(path: Path) -> tuple[int, int]:
+    """Take the writer lock of a study folder: an exclusive flock on path/.lock, held by this process until every
+    holder released it (or the process ends: the OS drops it, so a killed writer never blocks the next). Another
+    process holding it is a RunFolderError that names its PID. Re-entrant within a process."""
+    try:
+        fd = os.open(Path(path) / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise RunFolderError(f"{path}: cannot open its lock file: {exc.strerror or exc}") from exc
+    st = os.fstat(fd)
+    key = (st.st_dev, st.st_ino)
+    with _LOCKS_GUARD:
+        if key in _LOCKS:
+            os.close(fd)
+            _LOCKS[key][1] += 1
+            return key
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise RunFolderError(f"{path} is being written by another process (PID {holder}): a study has one "
+                                     "writer at a time; stop that `prefnav serve` / `learn` first") from None
+            raise RunFolderError(f"{path}: cannot lock it: {exc.strerror or exc}") from exc
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _LOCKS[key] = [fd, 1]
+    return key
+
+
+def unlock_folder(key: tuple[int, int]) -> None:
+    """Give back one hold of a lock taken by lock_folder; the last one closes it (the lock file stays)."""
+    with _LOCKS_GUARD:
+        entry = _LOCKS.get(key)
+        if entry is None:
+            return
+        entry[1] -= 1
+        if entry[1] <= 0:
+            del _LOCKS[key]
+            os.close(entry[0])
+
+
 class RunFolder:
     def __init__(self, path: str | Path):
         self.path = Path(path)
 
     def exists(self) -> bool:
         return (self.path / CONFIG).is_file()
+
+    def study_files(self) -> list[str]:
+        """The study files this folder holds (any of them: it is, or was being made into, a study)."""
+        return [name for name in STUDY_FILES if (self.path / name).exists()]
 
     def read_config(self) -> dict[str, Any]:
         p = self.path / CONFIG
@@ -71,13 +135,21 @@ class RunFolder:
     def _ckpt(self, n: int) -> Path:
         return self.path / CHECKPOINTS / f"belief-{n:05d}.npz"
 
-    def save_belief(self, state: BeliefState, tag: str) -> None:
+    def save_belief(self, state: BeliefState, tag: str) -> bool:
+        """Write a checkpoint, best-effort: it only saves recomputation, so a failed write (disk full, checkpoints/
+        not a folder) is logged and leaves no temporary file. True when written."""
         buf = io.BytesIO()
         np.savez(buf, samples=state.samples, z=state.z, positions=state.positions,
                  step_size=np.float64(state.step_size), inv_mass=state.inv_mass, n_data=np.int64(state.n_data),
                  diagnostics=np.frombuffer(json.dumps(state.diagnostics._asdict()).encode(), np.uint8),
                  tag=np.frombuffer(tag.encode(), np.uint8))
-        atomic_write_bytes(self._ckpt(state.n_data), buf.getvalue())
+        try:
+            atomic_write_bytes(self._ckpt(state.n_data), buf.getvalue())
+        except OSError as exc:
+            log.warning("%s: belief checkpoint %d not written (%s); it will be recomputed from the logs",
+                        self.path, state.n_data, exc.strerror or exc)
+            return False
+        return True
 
     def load_belief(self, n: int, tag: str) -> BeliefState | None:
         """The checkpoint after n answers if it exists, is readable and belongs to this history; else None."""
@@ -92,5 +164,7 @@ class RunFolder:
                 return BeliefState(samples=z["samples"], z=z["z"], positions=z["positions"],
                                    step_size=float(z["step_size"]), inv_mass=z["inv_mass"],
                                    diagnostics=diag, n_data=int(z["n_data"]))
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+            log.warning("%s: checkpoint %s is unreadable (%s); recomputing it from the logs", self.path, p.name,
+                        exc)
             return None  # a torn or foreign checkpoint is recomputed, not trusted

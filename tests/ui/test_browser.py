@@ -347,7 +347,8 @@ PAIRS = {  # per-step speeds of two drives (0.1 s steps), each drive's crawl_s, 
 }
 
 
-@pytest.mark.parametrize("name", list(PAIRS))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "one_stops_later" else n
+                                  for n in PAIRS])
 def test_player_fast_forwards_as_the_time_model_says(browser, tmp_path, name):
     """The clock runs fast_forward × faster while every drive crawls or has ended, and says so: the clip
     takes the time model's watching time (modelled seconds − decision seconds at the page's default 2×)."""

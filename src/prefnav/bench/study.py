@@ -17,6 +17,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from prefnav.bench.preference import _single_thread_env
+
 HELP = "simulated studies on fresh towns: the paper protocol vs designed pools, information rate and a stopping rule"
 
 # arm -> (pool protocol, SessionConfig fields)
@@ -84,9 +86,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _one_seed(args: tuple[int, dict]) -> list[dict]:
     """Every arm on one seed's town, pools and person (in a fresh worker process)."""
-    from prefnav.bench.preference import _single_thread_env
-
-    _single_thread_env()
     seed, cfgd = args
     cfg = StudyBenchConfig(**cfgd)
     import numpy as np
@@ -265,11 +264,17 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict] = []
     wall0 = time.perf_counter()
     seeds = [(s, asdict(cfg)) for s in range(cfg.first_seed, cfg.first_seed + cfg.seeds)]
-    with mp.get_context("spawn").Pool(cfg.workers, maxtasksperchild=1) as pool, Progress(console=console) as bar:
+    with Progress(console=console) as bar:
         task = bar.add_task("seeds", total=cfg.seeds)
-        for res in pool.imap_unordered(_one_seed, seeds):
-            rows.extend(res)
-            bar.advance(task)
+        if cfg.workers == 1:  # in this process: no worker start-up (the smoke preset)
+            for args_ in seeds:
+                rows.extend(_one_seed(args_))
+                bar.advance(task)
+        else:
+            with mp.get_context("spawn").Pool(cfg.workers, maxtasksperchild=1, initializer=_single_thread_env) as pool:
+                for res in pool.imap_unordered(_one_seed, seeds):
+                    rows.extend(res)
+                    bar.advance(task)
     wall = time.perf_counter() - wall0
     rows.sort(key=lambda r: (r["arm"], r["seed"], r["n_answers"]))
     atomic_write_csv(out / "answers.csv", rows)

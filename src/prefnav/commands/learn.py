@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.cli import CliError
     from prefnav.features import FeatureScaling, unit
-    from prefnav.fsio import append_jsonl, atomic_write_csv, atomic_write_json, read_jsonl
+    from prefnav.fsio import append_jsonl, atomic_write_csv, read_jsonl
     from prefnav.learning.users import SoftmaxUser
     from prefnav.plotting import cosine_curves
     from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
@@ -154,7 +154,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.resume:
             session = PreferenceSession.open(out)
-            study = json.loads((out / "study.json").read_text()) if (out / "study.json").is_file() else {}
+            try:
+                study = json.loads((out / "study.json").read_text())
+                w_saved = np.asarray(study["w_true_scaled"], np.float64) if study.get("user") != "web" else None
+            except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+                raise CliError(f"{out}/study.json is missing or unreadable ({exc}): this folder's simulated "
+                               "person is unknown; start a new study") from exc
+            if w_saved is not None and w_saved.shape != (session.trajset.d,):
+                raise CliError(f"{out}/study.json: w_true_scaled does not fit {session.trajset.d} features")
         else:
             trajset = load_trajectories(args)
             if args.user == "web" and args.trajectories is None:
@@ -171,13 +178,17 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(str(exc)) from exc
             w, units = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
             units = args.true_units or units
-            session = PreferenceSession.create(out, trajset, config)
-            w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-            if session.config.identify:  # the same preferences, answered with β = 1 in the weights learned
-                w_scaled = session.reference_weights(w_scaled)
             study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
-                     "w_true_scaled": w_scaled.tolist(), "seed": args.seed}
-            atomic_write_json(out / "study.json", study)
+                     "seed": args.seed}
+
+            def study_json(session):  # written with the study, so a kill never leaves one without the other
+                w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
+                if session.config.identify:  # the same preferences, answered with β = 1 in the weights learned
+                    w_scaled = session.reference_weights(w_scaled)
+                study["w_true_scaled"] = w_scaled.tolist()
+                return {"study.json": study}
+
+            session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
     except (RunFolderError, ValueError) as exc:
         raise CliError(str(exc)) from exc
 

@@ -1,0 +1,171 @@
+"""A study folder under hostile and clumsy use: one writer at a time, atomic creation, corrupt checkpoints
+recomputed, edited logs refused cleanly, fresh commands never mixing two studies."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from prefnav.cli import main
+from prefnav.features import unit
+from prefnav.learning.users import SoftmaxUser
+from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
+from prefnav.trajectory import synthetic_set
+
+FAST = dict(n_samples=200, scale_features=False)
+
+
+@pytest.fixture
+def study(tmp_path):
+    """A study of 5 answers on disk (the session object released)."""
+    ts = synthetic_set(10, 6, np.random.default_rng(0))
+    s = PreferenceSession.create(tmp_path / "run", ts, SessionConfig(n_queries=8, **FAST))
+    phi = s.scaling.apply(ts.phi)
+    user = SoftmaxUser(unit(np.arange(1.0, 7.0)))
+    for _ in range(5):
+        q = s.ask()
+        s.tell(q.id, user.answer(phi[q.a] - phi[q.b], np.random.default_rng([0, 11, q.id])))
+    mean = s.estimate().mean
+    s.close()
+    return tmp_path / "run", mean
+
+
+def _files(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".lock"}
+
+
+def test_a_second_process_cannot_write_the_study_and_a_killed_one_never_blocks(study):
+    run, _ = study
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from prefnav.session import PreferenceSession; "
+         "s = PreferenceSession.open(sys.argv[1]); print('held', flush=True); time.sleep(60)", str(run)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RunFolderError, match=f"another process \\(PID {holder.pid}\\)"):
+            PreferenceSession.open(run)
+        assert main(["learn", "--resume", "--out", str(run)]) == 2
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(10)
+    s = PreferenceSession.open(run)  # the OS dropped the dead holder's lock
+    assert s.n_answered == 5
+    again = PreferenceSession.open(run)  # the same process may hold it twice (one writer: this process)
+    assert again.n_answered == 5
+
+
+def test_creation_is_atomic_a_failure_leaves_no_folder(tmp_path):
+    ts = synthetic_set(6, 6, np.random.default_rng(0))
+
+    def boom(session):
+        raise KeyboardInterrupt  # a kill while the study is being written
+
+    with pytest.raises(KeyboardInterrupt):
+        PreferenceSession.create(tmp_path / "run", ts, SessionConfig(**FAST), extra_files=boom)
+    assert not (tmp_path / "run").exists() and list(tmp_path.iterdir()) == []
+    s = PreferenceSession.create(tmp_path / "run", ts, SessionConfig(**FAST),
+                                 extra_files=lambda s: {"study.json": {"user": "sim"}})
+    assert s.run_dir == tmp_path / "run" and json.loads((tmp_path / "run" / "study.json").read_text())
+    s.tell(s.ask().id, 1)  # the renamed study is written where it now lives
+    assert (tmp_path / "run" / "answers.jsonl").is_file()
+
+
+@pytest.mark.parametrize("damage", ["truncate", "bitflip", "not_a_folder"])
+def test_a_corrupt_checkpoint_is_recomputed_from_the_logs(study, damage, caplog):
+    run, mean = study
+    ck = run / "checkpoints"
+    if damage == "truncate":
+        p = ck / "belief-00005.npz"
+        p.write_bytes(p.read_bytes()[:100])
+    elif damage == "bitflip":
+        p = ck / "belief-00005.npz"
+        b = bytearray(p.read_bytes())
+        b[len(b) // 2] ^= 0xFF
+        b[40] ^= 0xFF
+        p.write_bytes(bytes(b))
+    else:
+        for f in ck.iterdir():
+            f.unlink()
+        ck.rmdir()
+        ck.write_text("not a folder")
+    s = PreferenceSession.open(run)
+    assert s.n_answered == 5
+    np.testing.assert_allclose(s.estimate().mean, mean, atol=0.15)  # recomputed: the same posterior
+    s.tell(s.ask().id, -1)  # and answering goes on (a checkpoint that cannot be written is only logged)
+    assert s.n_answered == 6 and PreferenceSession.open(run).n_answered == 6
+
+
+def test_a_fresh_study_never_writes_into_a_folder_holding_study_files(study, capsys):
+    run, _ = study
+    (run / "config.json").unlink()
+    before = _files(run)
+    with pytest.raises(RunFolderError, match="part of a study"):
+        PreferenceSession.create(run, synthetic_set(6, 6, np.random.default_rng(1)), SessionConfig(**FAST))
+    assert main(["learn", "--out", str(run), "--queries", "2", "--samples", "200"]) == 2
+    assert "already holds part of a study" in capsys.readouterr().err
+    assert _files(run) == before
+
+
+@pytest.mark.parametrize("edit,msg", [
+    (lambda r: r[:] + [dict(r[-1], seq=r[-1]["seq"] + 1)], "a second time"),
+    (lambda r: [dict(r[0], answer=7)] + r[1:], "the answer must be one of"),
+    (lambda r: [dict(r[0], answer="x")] + r[1:], "the answer must be one of"),
+    (lambda r: [{k: v for k, v in r[0].items() if k != "seq"}] + r[1:], "no sequence number"),
+    (lambda r: [dict(r[0], query_id="0")] + r[1:], "never asked"),
+])
+def test_edited_answers_are_refused_with_one_line_and_nothing_changes(study, edit, msg, capsys):
+    run, _ = study
+    path = run / "answers.jsonl"
+    recs = [json.loads(line) for line in path.read_text().splitlines()]
+    path.write_text("".join(json.dumps(r) + "\n" for r in edit(recs)))
+    before = _files(run)
+    with pytest.raises(RunFolderError, match=msg):
+        PreferenceSession.open(run)
+    assert main(["learn", "--resume", "--out", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert _files(run) == before
+
+
+def test_resume_without_its_study_json_and_unusable_out_paths_are_one_line_errors(study, tmp_path, capsys):
+    run, _ = study
+    assert main(["learn", "--resume", "--out", str(run)]) == 2  # made by the Python API: no study.json
+    assert "study.json is missing or unreadable" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("x")
+    for out in (tmp_path / "afile", tmp_path / "afile" / "below"):
+        assert main(["learn", "--out", str(out), "--queries", "2", "--samples", "200"]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert (tmp_path / "afile").read_text() == "x"
+
+
+@pytest.mark.slow
+def test_a_kill_during_creation_leaves_nothing_to_resume(tmp_path):
+    """kill -9 at seeded points while `learn` creates its study: afterwards the folder is absent or a complete,
+    resumable study, and the fresh command either makes it or refuses to mix."""
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    argv = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "12", "--queries", "3", "--samples", "200"]
+    rng = np.random.default_rng(7)
+    for k in range(3):
+        out = tmp_path / f"run{k}"
+        proc = subprocess.Popen(argv + ["--out", str(out)], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        time.sleep(float(rng.uniform(1.0, 4.0)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(f".run{k}.new-")]
+        if out.exists():
+            assert (out / "config.json").is_file() and (out / "study.json").is_file()
+            assert subprocess.run(argv + ["--out", str(out), "--resume"], env=env, capture_output=True,
+                                  timeout=300).returncode == 0
+        else:  # killed before the rename: only a hidden staging folder may remain, never a half study
+            assert subprocess.run(argv + ["--out", str(out)], env=env, capture_output=True,
+                                  timeout=300).returncode == 0
+        assert json.loads((out / "weights.json").read_text())["n_answers"] == 3
+        assert all(name.startswith(".") for name in leftovers)
