@@ -357,9 +357,11 @@ class PreferenceSession:
         """(M, d) belief samples in the reference gauge: unit vectors, 0 on the reference features, each giving
         the same preferences as its sample (identify.Gauge.fix). With nothing to fix, the samples themselves."""
         s = self._belief.samples
-        if self.gauge.trivial and self._learned.all():
+        if not self._learned.all():  # learned on the kept features: already that gauge, and unit vectors
+            return self.gauge.expand(s)
+        if self.gauge.trivial:
             return s
-        w = self.gauge.fix(self.gauge.expand(s) if not self._learned.all() else s)
+        w = self.gauge.fix(s)
         return w / np.linalg.norm(w, axis=1, keepdims=True)
 
     def reference_weights(self, w_scaled: np.ndarray) -> np.ndarray:
