@@ -90,5 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m prefnav.cli`: run the imported module, whose CliError the commands raise
+    from prefnav.cli import main as _main
+
+    sys.exit(_main())

@@ -139,7 +139,8 @@ def fit_scaling(phi: np.ndarray, method: str = "std") -> FeatureScaling:
         raise ValueError(f"Φ must be (N, d), got shape {phi.shape}")
     if method not in SCALINGS:
         raise ValueError(f"unknown scaling {method!r}; choose from {SCALINGS}")
-    scale = phi.std(axis=0)
+    with np.errstate(over="ignore"):  # a spread too large for float64 is inf: callers refuse it
+        scale = phi.std(axis=0)
     if method == "terminal_max_std":
         for j in range(phi.shape[1]):
             if is_terminal(phi[:, j]):

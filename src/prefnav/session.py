@@ -194,7 +194,12 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path} is not empty; a study needs a new or empty folder")
         if trajset.n < 2:
             raise ValueError("a study needs at least two trajectories")
+        if not np.any(np.ptp(trajset.phi, axis=0) > 0):
+            raise ValueError("the trajectories do not differ in any feature: no answer could tell them apart")
         scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
+        if not np.all(np.isfinite(scaling.scale)):
+            bad = [n for n, v in zip(trajset.feature_names, scaling.scale, strict=True) if not np.isfinite(v)]
+            raise ValueError(f"features {bad} have values too large to scale (their spread overflows)")
         try:
             folder.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(prefix=f".{folder.path.name}.new-", dir=folder.path.parent))

@@ -169,3 +169,75 @@ def test_a_kill_during_creation_leaves_nothing_to_resume(tmp_path):
                                   timeout=300).returncode == 0
         assert json.loads((out / "weights.json").read_text())["n_answers"] == 3
         assert all(name.startswith(".") for name in leftovers)
+
+
+@pytest.mark.parametrize("where", ["busy_port", pytest.param("bad_host", marks=pytest.mark.slow)])
+def test_serve_that_cannot_listen_exits_2_with_one_line(study, where):
+    import socket
+
+    run, _ = study
+    blocker = socket.socket()
+    blocker.bind(("127.0.0.1", 0))
+    blocker.listen(1)
+    args = ["--port", str(blocker.getsockname()[1])] if where == "busy_port" else ["--host", "256.1.1.1"]
+    try:
+        res = subprocess.run([sys.executable, "-m", "prefnav.cli", "serve", "--session", str(run), *args],
+                             capture_output=True, text=True, timeout=120)
+    finally:
+        blocker.close()
+    assert res.returncode == 2, res.stderr
+    assert "cannot listen" in res.stderr and "terminate called" not in res.stderr and "Traceback" not in res.stderr
+
+
+def test_learn_web_with_a_bad_port_writes_nothing(tmp_path, capsys):
+    from prefnav.generation import GenerationConfig, generate_set
+
+    generate_set(GenerationConfig(n=6, town={"max_steps": 60}), seed=0).save(tmp_path / "set.npz")
+    out = tmp_path / "run"
+    assert main(["learn", "--user", "web", "--trajectories", str(tmp_path / "set.npz"), "--out", str(out),
+                 "--port", "70000"]) == 2
+    assert "--port must be in 0..65535" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("w_raw,extra,msg", [
+    ("123456", {}, "w_raw must be a list of 6 numbers"),
+    ([True, 1, 1, 1, 1, 1], {}, "w_raw must be a list of 6 numbers"),
+    ([0, 0, 0, 0, 0, 0], {}, "all zero"),
+    ([1, 1, 0, 1, 0.01, 1e-4], {"complete": False, "n_answers": 0}, "not complete"),
+])
+def test_train_refuses_weights_it_cannot_trust(tmp_path, capsys, w_raw, extra, msg):
+    from prefnav.features import FEATURE_NAMES
+
+    path = tmp_path / "weights.json"
+    path.write_text(json.dumps({"feature_names": list(FEATURE_NAMES), "w_raw": w_raw, **extra}))
+    assert main(["train", "--weights", str(path), "--preset", "smoke", "--out", str(tmp_path / "t")]) == 2
+    assert msg in capsys.readouterr().err and not (tmp_path / "t").exists()
+
+
+def test_degenerate_sets_are_refused(tmp_path):
+    from prefnav.trajectory import TrajectorySet
+
+    same = TrajectorySet(phi=np.ones((5, 6)))
+    with pytest.raises(ValueError, match="do not differ"):
+        PreferenceSession.create(tmp_path / "a", same, SessionConfig(**FAST))
+    huge = synthetic_set(8, 6, np.random.default_rng(0)).phi
+    huge[0, 4] = 1e300
+    with pytest.raises(ValueError, match="too large"):
+        PreferenceSession.create(tmp_path / "b", TrajectorySet(phi=huge), SessionConfig(n_samples=200))
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_resume_refuses_changed_settings_and_generate_refuses_to_replace(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["learn", "--out", str(out), "--synthetic", "8", "--queries", "2", "--samples", "200"]) == 0
+    before = _files(out)
+    assert main(["learn", "--resume", "--out", str(out), "--queries", "60", "--beta", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "--beta 5.0 (the study has 1.0)" in err and "--queries/--max-queries 60" in err
+    assert _files(out) == before
+    assert main(["learn", "--resume", "--out", str(out), "--samples", "200"]) == 0  # the same value is fine
+    gen = tmp_path / "gen"
+    assert main(["generate", "--out", str(gen), "--preset", "smoke"]) == 0
+    assert main(["generate", "--out", str(gen), "--preset", "smoke", "--n", "3"]) == 2
+    assert "already holds a trajectory set" in capsys.readouterr().err
+    assert main(["generate", "--out", str(gen), "--preset", "smoke", "--n", "3", "--force"]) == 0

@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-steps", type=int, default=None, help="episode length n (long_time); default 1000")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="smoke: a tiny, quick set")
     parser.add_argument("--png-trajectories", type=int, default=8, help="how many paths to draw in the PNG")
+    parser.add_argument("--force", action="store_true", help="replace a trajectory set already in --out")
     add_sim_arguments(parser)
 
 
@@ -64,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a folder")
+    if (out / "trajectories.npz").exists() and not args.force:
+        raise CliError(f"{out} already holds a trajectory set (studies may refer to it): choose another --out, "
+                       "or pass --force to replace it")
     if uses_carla(args):
         carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
         cfg = GenerationConfig(n=n, sim="carla", carla=carla, protocol=args.protocol)

@@ -85,6 +85,31 @@ def study_limits(args: argparse.Namespace) -> dict:
             "decision_s": args.decision_s, "playback_speed": args.playback_speed}
 
 
+# flag (argparse dest) → the SessionConfig field it sets: a resumed study keeps what it was made with
+RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "batch_size",
+                "batch_method": "batch_method", "beta": "beta", "weak": "weak", "delta": "delta",
+                "samples": "n_samples", "seed": "seed", "scaling": "scaling", "stop_at": "stop_at",
+                "max_appearances": "max_appearances", "decision_s": "decision_s",
+                "playback_speed": "playback_speed", "sign_prior": "prior_kappa"}
+
+
+def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
+    """--resume with a flag that contradicts the study's own setting is an error, not silently ignored."""
+    from prefnav.cli import CliError
+
+    defaults = argparse.ArgumentParser()
+    add_arguments(defaults)
+    given = {dest: v for dest, v in vars(args).items() if dest in vars(defaults.parse_args([]))
+             and v != defaults.get_default(dest)}
+    changed = [f"--{dest.replace('_', '-')} {given[dest]} (the study has {getattr(config, field)})"
+               for dest, field in RESUME_FIXED.items() if dest in given and given[dest] != getattr(config, field)]
+    n = given.get("queries", given.get("max_queries"))
+    if n is not None and n != config.n_queries:
+        changed.append(f"--queries/--max-queries {n} (the study has {config.n_queries})")
+    if changed:
+        raise CliError("a resumed study keeps the settings it was made with; drop " + "; ".join(changed))
+
+
 def parse_weights(spec: str, d: int, seed: int):
     """The simulated person's w* and the units it is given in by default ("raw" for a person, else "scaled")."""
     import numpy as np
@@ -154,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.resume:
             session = PreferenceSession.open(out)
+            _refuse_changed_settings(args, session.config)
             try:
                 study = json.loads((out / "study.json").read_text())
                 w_saved = np.asarray(study["w_true_scaled"], np.float64) if study.get("user") != "web" else None
@@ -164,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(f"{out}/study.json: w_true_scaled does not fit {session.trajset.d} features")
         else:
             trajset = load_trajectories(args)
+            if args.user == "web" and not 0 <= args.port <= 65535:
+                raise CliError(f"--port must be in 0..65535, got {args.port}")
             if args.user == "web" and args.trajectories is None:
                 raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
                                "folder); synthetic features have no drives to show")
@@ -201,8 +229,12 @@ def run(args: argparse.Namespace) -> int:
         if args.host not in LOOPBACK_NAMES:
             console.print(f"[yellow]warning:[/] binding to {args.host}: anyone who can reach it and has the link can "
                           "answer")
-        serve(session, host=args.host, port=args.port,
-              on_ready=lambda url: print(f"answer the queries at {url}", flush=True))
+        try:
+            serve(session, host=args.host, port=args.port,
+                  on_ready=lambda url: print(f"answer the queries at {url}", flush=True))
+        except OSError as exc:
+            raise CliError(f"cannot listen on {args.host}:{args.port}: {exc}; the study is saved in {out}, "
+                           f"serve it with `prefnav serve --session {out}`") from exc
     else:
         w_true = np.asarray(study["w_true_scaled"], np.float64)
         user = SoftmaxUser(w_true, beta=session.config.beta, delta=session.config.delta if session.config.weak else 0.0)

@@ -12,6 +12,8 @@ HELP = "train SAC or DRLNDT on a weights.json reward (resumable; metrics CSV, Te
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac")
     parser.add_argument("--weights", required=True, help="weights.json path, 'hand' (Table 2) or 'paper'")
+    parser.add_argument("--allow-incomplete", action="store_true",
+                        help="train on the weights of a study that is not complete (its current estimate)")
     parser.add_argument("--steps", type=int, help="total env steps (default: the preset's)")
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--seed", type=int, default=0)
@@ -37,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.rl.weights_io import load_weights
 
     try:
-        weights = load_weights(args.weights)
+        weights = load_weights(args.weights, allow_incomplete=args.allow_incomplete)
         preset = get_preset(args.preset)
         config = with_overrides(preset.train, algo=args.algo, steps=args.steps, seed=args.seed,
                                 n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),

@@ -26,6 +26,8 @@ class RewardWeights:
             raise ValueError(f"need {len(FEATURE_NAMES)} weights ({', '.join(FEATURE_NAMES)}), got {w.shape}")
         if not np.all(np.isfinite(w)):
             raise ValueError(f"weights must be finite, got {list(self.w_raw)}")
+        if not np.any(w):
+            raise ValueError("weights are all zero: the reward would be 0 for everything")
 
     @property
     def array(self) -> np.ndarray:
@@ -35,8 +37,9 @@ class RewardWeights:
         return {"feature_names": list(FEATURE_NAMES), "w_raw": list(self.w_raw), "source": self.source}
 
 
-def load_weights(spec: str | Path) -> RewardWeights:
-    """`spec` is "hand", "paper" or the path of a weights.json; raises ValueError on a bad file."""
+def load_weights(spec: str | Path, allow_incomplete: bool = False) -> RewardWeights:
+    """`spec` is "hand", "paper" or the path of a weights.json; raises ValueError on a bad file, and on a study
+    that is not complete (`complete` false or no answers) unless allow_incomplete."""
     spec_s = str(spec)
     if spec_s in PRESETS:
         return RewardWeights(tuple(float(x) for x in PRESETS[spec_s]), source=spec_s)
@@ -54,10 +57,13 @@ def load_weights(spec: str | Path) -> RewardWeights:
         raise ValueError(f"{path}: feature_names must be {list(FEATURE_NAMES)}, got {names}")
     if "w_raw" not in data:
         raise ValueError(f"{path}: no 'w_raw' field")
-    try:
-        w = tuple(float(x) for x in data["w_raw"])
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: w_raw must be a list of numbers: {exc}") from exc
+    raw = data["w_raw"]
+    if not isinstance(raw, list) or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw):
+        raise ValueError(f"{path}: w_raw must be a list of {len(FEATURE_NAMES)} numbers, got {raw!r}")
+    w = tuple(float(x) for x in raw)
+    if not allow_incomplete and (data.get("complete") is False or data.get("n_answers") == 0):
+        raise ValueError(f"{path}: the study is not complete ({data.get('n_answers')} answers): finish it, or "
+                         "pass --allow-incomplete to train on its current estimate")
     try:
         return RewardWeights(w, source=str(path))
     except ValueError as exc:

@@ -381,11 +381,18 @@ class RunningServer:
 
 
 def _bind(host: str, port: int) -> socket.socket:
+    """A listening socket on host:port; OSError (never OverflowError or a resolver error) when it cannot be had."""
+    if not 0 <= int(port) <= 65535:
+        raise OSError(f"port {port} is not in 0..65535")
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
-    sock.listen(64)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(64)
+    except (OSError, OverflowError, UnicodeError) as exc:
+        sock.close()
+        raise OSError(getattr(exc, "strerror", None) or str(exc)) from exc
     sock.set_inheritable(True)
     return sock
 
@@ -409,8 +416,8 @@ def start_server(
     token = token or secrets.token_urlsafe(16)
     # bound to a loopback address: only loopback names in Host (no DNS rebinding); otherwise the token guards writes
     allowed = LOOPBACK_NAMES if host.strip("[]").lower() in LOOPBACK_NAMES else None
+    sock = _bind(host, port)  # first: a busy port fails before any thread (media, belief warm-up) has started
     app = create_app(session, token, run_dir, allowed_hosts=allowed)
-    sock = _bind(host, port)
     port = sock.getsockname()[1]
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
     server = uvicorn.Server(config)
