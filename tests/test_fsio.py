@@ -38,3 +38,25 @@ def test_atomic_csv_header_and_columns(tmp_path):
     atomic_write_csv(tmp_path / "u.csv", [{"a": 1, "x": 9}], ["a"], lineterminator="\n", extrasaction="ignore")
     assert (tmp_path / "u.csv").read_text() == "a\n1\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "u.csv"]
+
+
+def test_a_failed_append_is_rolled_back(tmp_path, monkeypatch):
+    import os
+
+    import pytest
+
+    from prefnav.fsio import append_jsonl, read_jsonl
+
+    path = tmp_path / "log.jsonl"
+    append_jsonl(path, {"a": 1})
+    before = path.read_bytes()
+    real_fsync = os.fsync
+
+    def full_disk(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError):
+        append_jsonl(path, {"a": 2})
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    assert path.read_bytes() == before and read_jsonl(path)[0] == [{"a": 1}]

@@ -52,13 +52,22 @@ def atomic_write_csv(path: Path, rows: Sequence[Mapping[str, Any]], fieldnames: 
 
 
 def append_jsonl(path: Path, record: dict[str, Any]) -> None:
-    """Append one JSON line and fsync before returning (the record is on disk when this returns)."""
+    """Append one JSON line and fsync before returning (the record is on disk when this returns). A failed append
+    (a full disk) is rolled back to the file's previous length and re-raised: an error means "not recorded"."""
     path = Path(path)
     line = json.dumps(record, sort_keys=True) + "\n"
     with open(path, "ab") as f:
-        f.write(line.encode())
-        f.flush()
-        os.fsync(f.fileno())
+        size = f.tell()
+        try:
+            f.write(line.encode())
+            f.flush()
+            os.fsync(f.fileno())
+        except BaseException:
+            try:
+                os.truncate(path, size)
+            except OSError:
+                pass  # the torn line is never acknowledged: the next open drops it
+            raise
 
 
 def read_jsonl(path: Path) -> tuple[list[dict[str, Any]], int]:
