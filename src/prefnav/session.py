@@ -234,13 +234,23 @@ class PreferenceSession:
         cfg = folder.read_config()
         lock = lock_folder(folder.path)
         try:
-            return cls._open(folder, cfg, lock)
+            session = cls._load(folder, cfg, lock)
+            session._replay()
+            return session
         except BaseException:
             unlock_folder(lock)
             raise
 
     @classmethod
-    def _open(cls, folder: RunFolder, cfg: dict[str, Any], lock: tuple[int, int]) -> PreferenceSession:
+    def inspect(cls, run_dir: str | Path) -> tuple[PreferenceSession, dict[str, int]]:
+        """Read a study without writing anything or taking its lock (for `prefnav check`): the session with its
+        logs replayed and validated (belief: the prior) and the torn bytes at the end of each log."""
+        folder = RunFolder(run_dir)
+        session = cls._load(folder, folder.read_config(), None)
+        return session, session._read_logs()
+
+    @classmethod
+    def _load(cls, folder: RunFolder, cfg: dict[str, Any], lock: tuple[int, int] | None) -> PreferenceSession:
         if cfg.get("kind") != "preference_session":
             raise RunFolderError(f"{folder.path}/config.json is not a preference session")
         try:
@@ -255,17 +265,25 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path}: trajectories.npz does not match config.json (changed on disk?)")
         if scale.shape != (trajset.d,) or not np.all(scale > 0):
             raise RunFolderError(f"{folder.path}: feature scale in config.json does not fit {trajset.d} features")
-        session = cls(folder, trajset, config, FeatureScaling(scale), lock)
-        session._replay()
-        return session
+        return cls(folder, trajset, config, FeatureScaling(scale), lock)
 
     def close(self) -> None:
         """Give back the folder's writer lock (also done when the session is garbage-collected)."""
         self._finalizer()
 
     def _replay(self) -> None:
+        self._read_logs()
+        # a torn last line was never acknowledged: cut it so the next append starts cleanly
+        for name in (QUERIES, ANSWERS):
+            self.folder.drop_torn_tail(name, self._good_bytes[name])
+        self._belief = self._belief_for(len(self._answers))
+
+    def _read_logs(self) -> dict[str, int]:
+        """Replay and validate queries.jsonl and answers.jsonl into this session (nothing written); returns the
+        torn bytes at the end of each log (an unacknowledged last line)."""
         queries, q_good = self.folder.events(QUERIES)
         answers, a_good = self.folder.events(ANSWERS)
+        self._good_bytes = {QUERIES: q_good, ANSWERS: a_good}
         for rec in queries:
             try:
                 q = Query(int(rec["id"]), int(rec["a"]), int(rec["b"]))
@@ -276,10 +294,11 @@ class PreferenceSession:
             self._asked[q.id] = q
         for rec in answers:
             self._replay_answer(rec)
-        # a torn last line was never acknowledged: cut it so the next append starts cleanly
-        self.folder.drop_torn_tail(QUERIES, q_good)
-        self.folder.drop_torn_tail(ANSWERS, a_good)
-        self._belief = self._belief_for(len(self._answers))
+        torn = {}
+        for name, good in self._good_bytes.items():
+            p = self.folder.path / name
+            torn[name] = (p.stat().st_size - good) if p.is_file() else 0
+        return torn
 
     def _replay_answer(self, rec: dict[str, Any]) -> None:
         """Apply one answers.jsonl record; a record this session could not have written is a RunFolderError."""

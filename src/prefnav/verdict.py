@@ -41,7 +41,7 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
                      f"{stop_at:.2f}.")
     elif stopped_because == "budget":
         lines.append(f"Stopped after {est.n_answers} answers, the budget, with the expected cosine at {ec:.3f}, "
-                     f"short of the target {stop_at:.2f}: more answers (or a designed pool) would help.")
+                     f"short of the target {stop_at:.2f}: a weight not determined below may be wrong.")
     elif stopped_because == "fixed_count":
         lines.append(f"{est.n_answers} answers (a fixed count); expected cosine {ec:.3f}.")
     else:

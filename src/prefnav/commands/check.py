@@ -1,0 +1,139 @@
+"""`prefnav check RUN`: verify a study folder (logs, ids, checkpoints, weights.json) and, with --repair, fix only what
+is safe (a torn tail, stale temporaries, unreadable checkpoints, a stale weights.json); an answer is never deleted.
+
+Exit codes: 0 clean, 1 problems found (after --repair: problems left), 2 unreadable (not a study, or a log that
+cannot be replayed: that needs a person's decision, not a repair).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "verify a study folder (logs, ids, checkpoints, weights.json); --repair fixes only what is safe"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, metavar="RUN", help="a study's run folder")
+    p.add_argument("--repair", action="store_true",
+                   help="drop a torn final line, remove stale temporary files and unreadable checkpoints, rewrite a "
+                        "weights.json that does not match the answers; never deletes an answer")
+
+
+def problems(run: Path) -> tuple[list[str], list[str], object]:
+    """(problems, facts, session) of a study folder, read-only; RunFolderError when it cannot be read at all."""
+    import json
+
+    from prefnav.session import PreferenceSession
+    from prefnav.store import ANSWERS, CHECKPOINTS, QUERIES, WEIGHTS
+
+    session, torn = PreferenceSession.inspect(run)
+    found, facts = [], []
+    facts.append(f"{session.trajset.n} trajectories, {len(session._asked)} queries asked, "
+                 f"{session.n_answered} answers (of {session.n_queries}), stopped: {session.stopped_because}")
+    for name in (QUERIES, ANSWERS):
+        if torn[name]:
+            found.append(f"{name}: a torn final line ({torn[name]} bytes, never acknowledged)")
+    for tmp in sorted(p.name for p in run.rglob(".*.tmp-*")):
+        found.append(f"stale temporary file {tmp}")
+    for tmp in sorted(p.name for p in run.parent.glob(f".{run.name}.new-*")):
+        found.append(f"stale staging folder {tmp} beside the study (a creation that was killed)")
+    ck = run / CHECKPOINTS
+    if ck.exists() and not ck.is_dir():
+        found.append(f"{CHECKPOINTS} is not a folder")
+    elif ck.is_dir():
+        n_ok = 0
+        for p in sorted(ck.glob("belief-*.npz")):
+            if _readable(p):
+                n_ok += 1
+            else:
+                found.append(f"{CHECKPOINTS}/{p.name} is unreadable (it is recomputed from the logs)")
+        facts.append(f"{n_ok} readable checkpoints")
+    wpath = run / WEIGHTS
+    if wpath.is_file():
+        try:
+            w = json.loads(wpath.read_text())
+            if w.get("n_answers") != session.n_answered:
+                found.append(f"{WEIGHTS} describes {w.get('n_answers')} answers, the logs hold {session.n_answered}")
+            elif bool(w.get("complete")) != session.done:
+                found.append(f"{WEIGHTS} says complete={w.get('complete')}, the study is "
+                             f"{'complete' if session.done else 'not complete'}")
+        except (OSError, ValueError, AttributeError) as exc:
+            found.append(f"{WEIGHTS} is unreadable: {exc}")
+    return found, facts, session
+
+
+def _readable(path: Path) -> bool:
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            z["samples"], z["tag"]  # noqa: B018  (read: a torn zip fails here)
+        return True
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return False
+
+
+def repair(run: Path) -> list[str]:
+    """Fix what is safe; returns what was done. The writer lock is taken (a running `serve` is refused)."""
+    import shutil
+
+    from prefnav.session import PreferenceSession
+    from prefnav.store import CHECKPOINTS, WEIGHTS
+
+    done = []
+    for tmp in sorted(run.rglob(".*.tmp-*")):
+        tmp.unlink()
+        done.append(f"removed {tmp.name}")
+    for tmp in sorted(run.parent.glob(f".{run.name}.new-*")):
+        shutil.rmtree(tmp, ignore_errors=True)
+        done.append(f"removed the staging folder {tmp.name}")
+    ck = run / CHECKPOINTS
+    if ck.exists() and not ck.is_dir():
+        ck.rename(run / f"{CHECKPOINTS}.not-a-folder")
+        done.append(f"moved the file {CHECKPOINTS} aside to {CHECKPOINTS}.not-a-folder")
+    if ck.is_dir():
+        for p in sorted(ck.glob("belief-*.npz")):
+            if not _readable(p):
+                p.unlink()
+                done.append(f"removed the unreadable {CHECKPOINTS}/{p.name}")
+    session = PreferenceSession.open(run)  # drops a torn tail, recomputes the belief (and its checkpoint)
+    if (run / WEIGHTS).is_file() or session.done:
+        session.write_weights()
+        done.append(f"rewrote {WEIGHTS} from the {session.n_answered} answers")
+    session.close()
+    return done
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from prefnav.store import RunFolderError
+
+    console = Console(highlight=False, soft_wrap=True)
+    if not args.run.is_dir():
+        console.print(f"prefnav check: {args.run} is not a folder")
+        return 2
+    try:
+        found, facts, _ = problems(args.run)
+    except RunFolderError as exc:
+        console.print(f"[bold red]unreadable[/]: {exc}")
+        return 2
+    console.print(f"[bold]{args.run}[/]: " + "; ".join(facts))
+    if args.repair and found:
+        try:
+            for line in repair(args.run):
+                console.print(f"  repaired: {line}")
+            found, facts, _ = problems(args.run)
+        except RunFolderError as exc:
+            console.print(f"[bold red]cannot repair[/]: {exc}")
+            return 2
+    for line in found:
+        console.print(f"  [yellow]problem[/]: {line}")
+    if not found:
+        console.print("  [green]clean[/]: every log parses, ids and sequence numbers fit, checkpoints are readable, "
+                      "weights.json matches the answers")
+        return 0
+    return 1
