@@ -377,10 +377,10 @@ class PreferenceSession:
         """How many weights the belief samples (the identifiable ones, or all d without `identify`)."""
         return int(self._learned.sum())
 
-    def reference_samples(self) -> np.ndarray:
+    def reference_samples(self, belief: BeliefState | None = None) -> np.ndarray:
         """(M, d) belief samples in the reference gauge: unit vectors, 0 on the reference features, each giving
         the same preferences as its sample (identify.Gauge.fix). With nothing to fix, the samples themselves."""
-        s = self._belief.samples
+        s = (belief if belief is not None else self._belief).samples
         if not self._learned.all():  # learned on the kept features: already that gauge, and unit vectors
             return self.gauge.expand(s)
         if self.gauge.trivial:
@@ -551,9 +551,11 @@ class PreferenceSession:
         return self._asked[last.query_id]
 
     # ------------------------------------------------------------------ results
-    def estimate(self) -> Estimate:
-        """The posterior in the reference gauge: a reference feature's weight is 0 and its sign probabilities nan."""
-        s = self.reference_samples()
+    def estimate(self, n: int | None = None) -> Estimate:
+        """The posterior (after the first n answers; default all) in the reference gauge: a reference feature's
+        weight is 0 and its sign probabilities nan."""
+        belief = self._belief if n is None or n == self.n_answered else self._belief_for(n)
+        s = self.reference_samples(belief)
         m = s.mean(axis=0)
         mean = m / np.linalg.norm(m)
         names = tuple(self.trajset.feature_names)
@@ -561,8 +563,8 @@ class PreferenceSession:
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
         implied = np.array([IMPLIED_SIGNS.get(n, 0) for n in names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
-        return Estimate(names, mean, s.std(axis=0), self.scaling.to_raw(mean), self.n_answered,
-                        self.expected_cosine, sign_p, implied_p)
+        return Estimate(names, mean, s.std(axis=0), self.scaling.to_raw(mean),
+                        self.n_answered if n is None else n, float(np.linalg.norm(m)), sign_p, implied_p)
 
     def weights_json(self) -> dict[str, Any]:
         from prefnav.verdict import verdict

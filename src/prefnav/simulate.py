@@ -15,19 +15,22 @@ from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession
 
 
-def metrics_row(session: PreferenceSession, w_true: np.ndarray) -> dict[str, Any]:
-    st = session.belief
-    est = session.estimate()
+def metrics_row(session: PreferenceSession, w_true: np.ndarray, n: int | None = None) -> dict[str, Any]:
+    """The Fig. 6 metrics after the first n answers (default: all, with this process's CPU timings; an earlier n
+    is recomputed from its checkpoint and has no timings)."""
+    now = n is None or n == session.n_answered
+    st = session.belief if now else session._belief_for(n)
+    est = session.estimate(None if now else n)
     diag = st.diagnostics
-    samples, w_ref = session.reference_samples(), session.reference_weights(w_true)  # what preferences identify
+    samples, w_ref = session.reference_samples(st), session.reference_weights(w_true)  # what preferences identify
     return {
-        "n_answers": session.n_answered,
+        "n_answers": est.n_answers,
         "cos_mean": metrics.cosine_of_mean(samples, w_ref),
         "mean_cos": metrics.mean_cosine(samples, w_ref),
         "expected_cosine": est.expected_cosine,
         "regret": metrics.regret(est.mean, w_ref, session.scaling.apply(session.trajset.phi)),
-        "select_cpu_ms": 1e3 * session.last_select_cpu_s,
-        "update_cpu_ms": 1e3 * session.last_update_cpu_s,
+        "select_cpu_ms": 1e3 * session.last_select_cpu_s if now else float("nan"),
+        "update_cpu_ms": 1e3 * session.last_update_cpu_s if now else float("nan"),
         "ess": diag.ess,
         "rhat": diag.rhat,
         "divergences": diag.divergences,

@@ -146,29 +146,34 @@ def test_resume_without_its_study_json_and_unusable_out_paths_are_one_line_error
 
 
 @pytest.mark.slow
-def test_a_kill_during_creation_leaves_nothing_to_resume(tmp_path):
-    """kill -9 at seeded points while `learn` creates its study: afterwards the folder is absent or a complete,
-    resumable study, and the fresh command either makes it or refuses to mix."""
+def test_kill_9_at_50_seeded_points_loses_no_acknowledged_answer(tmp_path):
+    """kill -9 at 50 seeded moments of `learn` (creating the study, answering, checkpointing, writing weights):
+    afterwards the folder is absent or a complete study; resuming (or starting again) finishes it, and every
+    answer that was on disk before the kill is still there, in order."""
     env = {**os.environ, "PYTHONHASHSEED": "0"}
-    argv = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "12", "--queries", "3", "--samples", "200"]
+    argv = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "12", "--queries", "6", "--samples", "200"]
     rng = np.random.default_rng(7)
-    for k in range(3):
+    for k in range(50):
         out = tmp_path / f"run{k}"
         proc = subprocess.Popen(argv + ["--out", str(out)], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
-        time.sleep(float(rng.uniform(1.0, 4.0)))
+        time.sleep(float(rng.uniform(0.5, 8.0)))
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
-        leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(f".run{k}.new-")]
+        acked = []
+        if (out / "answers.jsonl").is_file():
+            acked = [ln for ln in (out / "answers.jsonl").read_text().split("\n")[:-1] if ln.strip()]
         if out.exists():
             assert (out / "config.json").is_file() and (out / "study.json").is_file()
-            assert subprocess.run(argv + ["--out", str(out), "--resume"], env=env, capture_output=True,
-                                  timeout=300).returncode == 0
+            res = subprocess.run(argv + ["--out", str(out), "--resume"], env=env, capture_output=True, text=True,
+                                 timeout=300)
         else:  # killed before the rename: only a hidden staging folder may remain, never a half study
-            assert subprocess.run(argv + ["--out", str(out)], env=env, capture_output=True,
-                                  timeout=300).returncode == 0
-        assert json.loads((out / "weights.json").read_text())["n_answers"] == 3
-        assert all(name.startswith(".") for name in leftovers)
+            res = subprocess.run(argv + ["--out", str(out)], env=env, capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+        after = [ln for ln in (out / "answers.jsonl").read_text().splitlines() if ln.strip()]
+        assert after[: len(acked)] == acked
+        assert json.loads((out / "weights.json").read_text())["n_answers"] == 6
+        assert all(p.name.startswith(".") for p in tmp_path.iterdir() if p.name.startswith(f".run{k}.new-"))
 
 
 @pytest.mark.parametrize("where", ["busy_port", pytest.param("bad_host", marks=pytest.mark.slow)])
@@ -241,3 +246,24 @@ def test_resume_refuses_changed_settings_and_generate_refuses_to_replace(tmp_pat
     assert main(["generate", "--out", str(gen), "--preset", "smoke", "--n", "3"]) == 2
     assert "already holds a trajectory set" in capsys.readouterr().err
     assert main(["generate", "--out", str(gen), "--preset", "smoke", "--n", "3", "--force"]) == 0
+
+
+def test_metrics_csv_after_lost_rows_equals_an_uninterrupted_run(tmp_path):
+    import csv
+
+    base = ["learn", "--synthetic", "12", "--queries", "5", "--samples", "200"]
+    assert main(base + ["--out", str(tmp_path / "full")]) == 0
+    out = tmp_path / "part"
+    assert main(base + ["--out", str(out)]) == 0
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    (out / "metrics.jsonl").write_text("\n".join(ln for i, ln in enumerate(lines) if i not in (0, 3)) + "\n")
+    assert main(["learn", "--resume", "--out", str(out)]) == 0  # the rows of answers 1 and 4 were lost
+
+    def table(run):
+        rows = list(csv.DictReader(open(run / "metrics.csv")))
+        return np.array([[float(r[k]) for k in ("n_answers", "cos_mean", "mean_cos", "expected_cosine", "regret",
+                                                "ess")] for r in rows])
+
+    full, part = table(tmp_path / "full"), table(out)
+    assert part.shape == full.shape == (5, 6)
+    np.testing.assert_allclose(part, full, rtol=1e-12)  # the same beliefs (up to summation order)

@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.learning.users import SoftmaxUser
     from prefnav.plotting import cosine_curves
     from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
-    from prefnav.simulate import run_simulated
+    from prefnav.simulate import metrics_row, run_simulated
     from prefnav.store import METRICS
 
     console = Console(stderr=True)
@@ -249,7 +249,11 @@ def run(args: argparse.Namespace) -> int:
             run_simulated(session, user, int(study.get("seed", args.seed)), on_answer)
         rows, _ = read_jsonl(out / "metrics.jsonl")
         last = {r["n_answers"]: r for r in rows}  # after an undo or a resume the newest row per count wins
-        rows = [last[k] for k in sorted(last)]
+        for k in range(1, session.n_answered + 1):  # a kill between an answer and its row: recompute the row
+            if k not in last:
+                last[k] = metrics_row(session, w_true, k)
+                append_jsonl(out / "metrics.jsonl", last[k])
+        rows = [last[k] for k in sorted(last) if k <= session.n_answered]
         if rows:
             atomic_write_csv(out / METRICS, rows)
             cosine_curves({f"{session.config.optimizer} + {session.config.belief}":
