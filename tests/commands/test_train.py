@@ -14,6 +14,15 @@ def test_train_command_smoke_and_resume(tmp_path, capsys):
     assert "resume" in capsys.readouterr().err
     assert main([*args[:6], "300", *args[7:], "--resume"]) == 0
     assert "resumed from 200" in capsys.readouterr().out
+    # `prefnav check` on a training folder: clean, then a torn log line (repaired) and a corrupt checkpoint
+    assert main(["check", str(out)]) == 0 and "a training folder" in capsys.readouterr().out
+    with open(out / "metrics.jsonl", "ab") as f:
+        f.write(b'{"timestep": 3')
+    assert main(["check", str(out), "--repair"]) == 0 and "torn final line" in capsys.readouterr().out
+    latest = json.loads((out / "checkpoints" / "latest.json").read_text())["dir"]
+    (out / "checkpoints" / latest / "model.zip").write_bytes(b"not a zip")
+    assert main(["check", str(out), "--repair"]) == 1
+    assert "cannot be read" in capsys.readouterr().out
 
 
 def test_train_command_user_errors(tmp_path, capsys):

@@ -1,5 +1,7 @@
-"""`prefnav check RUN`: verify a study folder (logs, ids, checkpoints, weights.json) and, with --repair, fix only what
-is safe (a torn tail, stale temporaries, unreadable checkpoints, a stale weights.json); an answer is never deleted.
+"""`prefnav check RUN`: verify a study folder (logs, ids, checkpoints, weights.json) or a training folder (config,
+reward weights, the checkpoint latest.json points to, metrics and final.json) and, with --repair, fix only what is
+safe (a torn tail, stale temporaries, unreadable study checkpoints, a stale weights.json); an answer is never
+deleted.
 
 Exit codes: 0 clean, 1 problems found (after --repair: problems left), 2 unreadable (not a study, or a log that
 cannot be replayed: that needs a person's decision, not a repair).
@@ -10,11 +12,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "verify a study folder (logs, ids, checkpoints, weights.json); --repair fixes only what is safe"
+HELP = "verify a study or training folder; --repair fixes only what is safe"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", type=Path, metavar="RUN", help="a study's run folder")
+    p.add_argument("run", type=Path, metavar="RUN", help="a study's or a training run's folder")
     p.add_argument("--repair", action="store_true",
                    help="drop a torn final line, remove stale temporary files and unreadable checkpoints, rewrite a "
                         "weights.json that does not match the answers; never deletes an answer")
@@ -63,6 +65,50 @@ def problems(run: Path) -> tuple[list[str], list[str], object]:
     return found, facts, session
 
 
+def training_problems(run: Path, cfg: dict) -> tuple[list[str], list[str]]:
+    """(problems, facts) of a `prefnav train` folder, read-only."""
+    import json
+    import zipfile
+
+    from prefnav.fsio import read_jsonl
+    from prefnav.rl.weights_io import RewardWeights
+
+    found, facts = [], []
+    try:
+        RewardWeights(tuple(cfg["w_raw"]), source="config.json")
+    except (KeyError, TypeError, ValueError) as exc:
+        found.append(f"config.json: its reward weights are unusable: {exc}")
+    pointer = run / "checkpoints" / "latest.json"
+    if pointer.is_file():
+        try:
+            step_dir = run / "checkpoints" / json.loads(pointer.read_text())["dir"]
+            with zipfile.ZipFile(step_dir / "model.zip") as z:
+                bad = z.testzip()
+            json.loads((step_dir / "callbacks.json").read_text())
+            if bad is not None:
+                found.append(f"{step_dir.name}/model.zip: {bad} is corrupt")
+            facts.append(f"checkpoint {step_dir.name}")
+        except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+            found.append(f"checkpoints/latest.json names a checkpoint that cannot be read: {exc}")
+    for name in ("metrics.jsonl", "eval.jsonl"):
+        try:
+            rows, good = read_jsonl(run / name)
+        except ValueError as exc:
+            found.append(str(exc))
+            continue
+        if (run / name).is_file() and (run / name).stat().st_size > good:
+            found.append(f"{name}: a torn final line")
+        facts.append(f"{len(rows)} rows in {name}")
+    if (run / "final.json").is_file():
+        try:
+            facts.append(f"finished at {json.loads((run / 'final.json').read_text()).get('num_timesteps')} steps")
+        except ValueError as exc:
+            found.append(f"final.json is unreadable: {exc}")
+    for tmp in sorted(p.name for p in run.rglob(".*.tmp-*")):
+        found.append(f"stale temporary file {tmp}")
+    return found, facts
+
+
 def _readable(path: Path) -> bool:
     import zipfile
 
@@ -107,21 +153,49 @@ def repair(run: Path) -> list[str]:
     return done
 
 
+def repair_training(run: Path) -> list[str]:
+    """The safe repairs of a training folder: stale temporaries, a torn final line of its logs."""
+    from prefnav.fsio import drop_torn_tail, read_jsonl
+
+    done = []
+    for tmp in sorted(run.rglob(".*.tmp-*")):
+        tmp.unlink()
+        done.append(f"removed {tmp.name}")
+    for name in ("metrics.jsonl", "eval.jsonl"):
+        try:
+            if drop_torn_tail(run / name, read_jsonl(run / name)[1]):
+                done.append(f"dropped the torn final line of {name}")
+        except ValueError:
+            pass  # a corrupt line before the end is for a person to look at
+    return done
+
+
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prefnav.store import RunFolderError
+    from prefnav.store import RunFolder, RunFolderError
 
     console = Console(highlight=False, soft_wrap=True)
     if not args.run.is_dir():
         console.print(f"prefnav check: {args.run} is not a folder")
         return 2
     try:
+        cfg = RunFolder(args.run).read_config()
+    except RunFolderError as exc:
+        console.print(f"[bold red]unreadable[/]: {exc}")
+        return 2
+    if cfg.get("kind") != "preference_session" and "train" in cfg:
+        found, facts = training_problems(args.run, cfg)
+        if args.repair and found:
+            for line in repair_training(args.run):
+                console.print(f"  repaired: {line}")
+            found, facts = training_problems(args.run, cfg)
+        return _report(console, args.run, found, facts, "a training folder")
+    try:
         found, facts, _ = problems(args.run)
     except RunFolderError as exc:
         console.print(f"[bold red]unreadable[/]: {exc}")
         return 2
-    console.print(f"[bold]{args.run}[/]: " + "; ".join(facts))
     if args.repair and found:
         try:
             for line in repair(args.run):
@@ -130,10 +204,15 @@ def run(args: argparse.Namespace) -> int:
         except RunFolderError as exc:
             console.print(f"[bold red]cannot repair[/]: {exc}")
             return 2
+    return _report(console, args.run, found, facts, "a study")
+
+
+def _report(console, run: Path, found: list[str], facts: list[str], what: str) -> int:
+    console.print(f"[bold]{run}[/] ({what}): " + "; ".join(facts))
     for line in found:
         console.print(f"  [yellow]problem[/]: {line}")
     if not found:
         console.print("  [green]clean[/]: every log parses, ids and sequence numbers fit, checkpoints are readable, "
-                      "weights.json matches the answers")
+                      "the results match the logs")
         return 0
     return 1
