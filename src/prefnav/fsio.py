@@ -53,21 +53,26 @@ def atomic_write_csv(path: Path, rows: Sequence[Mapping[str, Any]], fieldnames: 
 
 def append_jsonl(path: Path, record: dict[str, Any]) -> None:
     """Append one JSON line and fsync before returning (the record is on disk when this returns). A failed append
-    (a full disk) is rolled back to the file's previous length and re-raised: an error means "not recorded"."""
+    (a full disk) is rolled back to the file's previous length and re-raised: an error means "not recorded".
+    Unbuffered: no byte of a failed line is left in a buffer to be written later."""
     path = Path(path)
-    line = json.dumps(record, sort_keys=True) + "\n"
-    with open(path, "ab") as f:
-        size = f.tell()
+    data = (json.dumps(record, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        size = os.fstat(fd).st_size
         try:
-            f.write(line.encode())
-            f.flush()
-            os.fsync(f.fileno())
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
         except BaseException:
             try:
-                os.truncate(path, size)
+                os.ftruncate(fd, size)
             except OSError:
                 pass  # the torn line is never acknowledged: the next open drops it
             raise
+    finally:
+        os.close(fd)
 
 
 def read_jsonl(path: Path) -> tuple[list[dict[str, Any]], int]:

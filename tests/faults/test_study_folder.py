@@ -267,3 +267,42 @@ def test_metrics_csv_after_lost_rows_equals_an_uninterrupted_run(tmp_path):
     full, part = table(tmp_path / "full"), table(out)
     assert part.shape == full.shape == (5, 6)
     np.testing.assert_allclose(part, full, rtol=1e-12)  # the same beliefs (up to summation order)
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 600 KB tmpfs (needs the right to mount; skipped otherwise)."""
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mnt)], capture_output=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {res.stderr.decode().strip()}")
+    yield mnt
+    subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_refuses_answers_it_cannot_record_and_keeps_every_one_it_did(tiny_disk):
+    ts = synthetic_set(30, 6, np.random.default_rng(0))
+    s = PreferenceSession.create(tiny_disk / "run", ts, SessionConfig(n_queries=500, n_samples=1000,
+                                                                      scale_features=False))
+    user = SoftmaxUser(unit(np.arange(1.0, 7.0)))
+    phi = s.scaling.apply(ts.phi)
+    acked = refused = 0
+    with open(tiny_disk / "filler", "wb", buffering=0) as filler:
+        while refused < 3:
+            q = s.ask()
+            try:
+                s.tell(q.id, user.answer(phi[q.a] - phi[q.b], np.random.default_rng([0, 11, q.id])))
+                acked += 1
+            except OSError:
+                refused += 1
+            try:
+                filler.write(b"x" * 20000)
+            except OSError:
+                pass
+    assert acked > 5 and s.n_answered == acked
+    assert not [p for p in (tiny_disk / "run").rglob("*") if ".tmp-" in p.name]  # no temporary left
+    s.close()
+    (tiny_disk / "filler").unlink()
+    again = PreferenceSession.open(tiny_disk / "run")
+    assert again.n_answered == acked  # every acknowledged answer, and nothing else
