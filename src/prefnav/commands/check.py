@@ -36,8 +36,7 @@ def problems(run: Path) -> tuple[list[str], list[str], object]:
     for name in (QUERIES, ANSWERS):
         if torn[name]:
             found.append(f"{name}: a torn final line ({torn[name]} bytes, never acknowledged)")
-    for tmp in sorted(p.name for p in run.rglob(".*.tmp-*")):
-        found.append(f"stale temporary file {tmp}")
+    found += [f"stale temporary file {tmp.name}" for tmp in _temporaries(run)]
     for tmp in sorted(p.name for p in run.parent.glob(f".{run.name}.new-*")):
         found.append(f"stale staging folder {tmp} beside the study (a creation that was killed)")
     ck = run / CHECKPOINTS
@@ -104,8 +103,7 @@ def training_problems(run: Path, cfg: dict) -> tuple[list[str], list[str]]:
             facts.append(f"finished at {json.loads((run / 'final.json').read_text()).get('num_timesteps')} steps")
         except ValueError as exc:
             found.append(f"final.json is unreadable: {exc}")
-    for tmp in sorted(p.name for p in run.rglob(".*.tmp-*")):
-        found.append(f"stale temporary file {tmp}")
+    found += [f"stale temporary file {tmp.name}" for tmp in _temporaries(run)]
     return found, facts
 
 
@@ -122,17 +120,29 @@ def _readable(path: Path) -> bool:
         return False
 
 
+def _temporaries(run: Path) -> list[Path]:
+    """Temporary files a write left behind (atomic_write_bytes names them .NAME.tmp-PID)."""
+    return sorted(run.rglob(".*.tmp-*"))
+
+
+def _remove_temporaries(run: Path) -> list[str]:
+    done = []
+    for tmp in _temporaries(run):
+        tmp.unlink()
+        done.append(f"removed {tmp.name}")
+    return done
+
+
 def repair(run: Path) -> list[str]:
-    """Fix what is safe; returns what was done. The writer lock is taken (a running `serve` is refused)."""
+    """Fix what is safe; returns what was done. The writer lock is taken first (a running `serve` is refused
+    before anything is touched); opening the study drops a torn tail and recomputes its belief."""
     import shutil
 
     from prefnav.session import PreferenceSession
     from prefnav.store import CHECKPOINTS, WEIGHTS
 
-    done = []
-    for tmp in sorted(run.rglob(".*.tmp-*")):
-        tmp.unlink()
-        done.append(f"removed {tmp.name}")
+    session = PreferenceSession.open(run)
+    done = _remove_temporaries(run)
     for tmp in sorted(run.parent.glob(f".{run.name}.new-*")):
         shutil.rmtree(tmp, ignore_errors=True)
         done.append(f"removed the staging folder {tmp.name}")
@@ -145,7 +155,6 @@ def repair(run: Path) -> list[str]:
             if not _readable(p):
                 p.unlink()
                 done.append(f"removed the unreadable {CHECKPOINTS}/{p.name}")
-    session = PreferenceSession.open(run)  # drops a torn tail, recomputes the belief (and its checkpoint)
     if (run / WEIGHTS).is_file() or session.done:
         session.write_weights()
         done.append(f"rewrote {WEIGHTS} from the {session.n_answered} answers")
@@ -157,10 +166,7 @@ def repair_training(run: Path) -> list[str]:
     """The safe repairs of a training folder: stale temporaries, a torn final line of its logs."""
     from prefnav.fsio import drop_torn_tail, read_jsonl
 
-    done = []
-    for tmp in sorted(run.rglob(".*.tmp-*")):
-        tmp.unlink()
-        done.append(f"removed {tmp.name}")
+    done = _remove_temporaries(run)
     for name in ("metrics.jsonl", "eval.jsonl"):
         try:
             if drop_torn_tail(run / name, read_jsonl(run / name)[1]):
