@@ -415,3 +415,22 @@ def test_progress_and_done_page_say_when_and_why_the_study_stops(browser, new_st
         assert "determined after 1 of up to 10 queries" in text and "stopped early" in text
         page.close()
     assert json.loads((run_dir / "weights.json").read_text())["stopped_because"] == "target"
+
+
+def test_arrow_keys_on_the_timeline_move_it_and_never_answer(browser, new_study):
+    run_dir = new_study(n_queries=3)
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        page.click("#scrub")
+        before = page.eval_on_selector("#scrub", "e => Number(e.value)")
+        for key in ("ArrowLeft", "ArrowRight", "ArrowRight", "ArrowRight"):
+            page.keyboard.press(key)
+        page.wait_for_timeout(1000)
+        assert page.evaluate("prefnav.state.n_answered") == 0 and not answer_lines(run_dir)
+        assert page.evaluate("document.activeElement.id") == "scrub"  # the slider keeps the focus and the keys
+        assert page.eval_on_selector("#scrub", "e => Number(e.value)") != before  # the slider moved instead
+        page.locator("#answer-a").focus()  # off the slider the keys answer again
+        page.keyboard.press("a")
+        wait_answered(page, 1)
+        page.close()
+    assert sum(r["type"] == "answer" for r in answer_lines(run_dir)) == 1

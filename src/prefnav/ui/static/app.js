@@ -446,11 +446,12 @@ $("#speed").addEventListener("change", (e) => {
   e.target.blur();
 });
 $("#scrub").addEventListener("input", (e) => seek(Number(e.target.value) / 1000));
-$("#scrub").addEventListener("change", (e) => e.target.blur());
 
 document.addEventListener("keydown", (e) => {
   if (e.ctrlKey || e.metaKey || e.altKey || e.repeat) return;
-  if (e.target instanceof HTMLSelectElement || (e.target instanceof HTMLInputElement && e.target.type !== "range")) return;
+  // a form control with focus (the timeline slider, the speed select) owns its keys: they never answer
+  const t = e.target;
+  if (t instanceof HTMLSelectElement || t instanceof HTMLInputElement || t instanceof HTMLTextAreaElement) return;
   const k = e.key.length === 1 ? e.key.toLowerCase() : e.key;
   const action = {
     ArrowLeft: () => answer(1), a: () => answer(1),
