@@ -183,6 +183,8 @@ def test_a_whole_study_and_the_weights(study):
     r = client.post("/api/undo", json={"query_id": None}, headers=H)
     assert r.status_code == 200 and r.json()["query"]["id"] == asked[-1]
     assert not client.app.state.study.finished.is_set()
+    on_disk = json.loads((run_dir / "weights.json").read_text())  # it describes the answers on disk again
+    assert on_disk["n_answers"] == 3 and on_disk["complete"] is False and on_disk["stopped_because"] is None
 
 
 def test_weak_study_accepts_about_the_same(tmp_path):

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import atexit
 import logging
 import secrets
 import socket
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +38,18 @@ def host_name(host_header: str) -> str:
     if h.startswith("["):
         return h[1:h.find("]")] if "]" in h else h
     return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+
+
+# Belief warm-ups still compiling: joined at exit, because XLA aborts the process ("terminate called …") when the
+# interpreter tears down while one of its daemon threads is inside a compilation.
+_WARMING: weakref.WeakSet[threading.Thread] = weakref.WeakSet()
+
+
+@atexit.register
+def _join_warm_ups(timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    for t in list(_WARMING):
+        t.join(max(0.0, deadline - time.monotonic()))
 
 
 class AnswerBody(BaseModel):
@@ -94,7 +108,9 @@ class Study:
                 self._finish()
         self.media.warm([q.a, q.b] if q is not None else [])
         if q is not None:
-            threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True).start()
+            t = threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True)
+            _WARMING.add(t)
+            t.start()
 
     def _warm_belief(self) -> None:
         """Compile the belief update before the first answer (session.warm_up is pure; it runs outside the lock)."""
@@ -121,6 +137,16 @@ class Study:
         except Exception:  # the page still shows the estimate; the error is in the log
             log.exception("writing weights.json failed")
         self.finished.set()
+
+    def _rewrite_weights(self) -> None:
+        """After an undo, a weights.json already written must describe the answers now on disk."""
+        from prefnav.store import WEIGHTS
+
+        if (self.session.run_dir / WEIGHTS).is_file():
+            try:
+                self.session.write_weights()
+            except Exception:  # the answers are safe in the logs; the error is in the log
+                log.exception("rewriting weights.json after an undo failed")
 
     def _estimate(self) -> dict[str, Any] | None:
         try:
@@ -239,6 +265,7 @@ class Study:
             except AnswerError as exc:
                 raise HTTPException(409, f"undo refused: {exc}") from exc
             self.finished.clear()
+            self._rewrite_weights()
         log.info("undid the answer before query %s", pending)
 
     def timing(self, body: TimingBody) -> None:

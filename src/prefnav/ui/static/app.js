@@ -293,6 +293,20 @@ function drawChart(svg, est, nAnswered) {
   });
 }
 
+// What one raw unit of each driving feature is, for the raw-weight column (a reward per that unit).
+const RAW_UNITS = {
+  success: "per arrival", collision: "per crash unit (a crash is −3)", long_time: "per step-limit ending",
+  timeout: "per timeout", potential: "per metre toward the goal", velocity: "per km/h·step outside 25–50 km/h",
+};
+
+function rawText(w, j, name) {
+  const v = w.w_raw[j];
+  if (v === undefined) return "—";
+  if ((w.reference_features || []).includes(name)) return "0 (reference ending)";
+  const unit = RAW_UNITS[name] ? ` ${RAW_UNITS[name]}` : "";
+  return `${v === 0 ? "0" : Number(v).toPrecision(3)}${unit}`;  // significant digits: velocity is ≈ 1e-5
+}
+
 function fillWeightsTable(w) {
   const table = $("#weights-table");
   table.replaceChildren();
@@ -306,9 +320,10 @@ function fillWeightsTable(w) {
   (w.feature_names || []).forEach((name, j) => {
     const tr = body.insertRow();
     tr.insertCell().textContent = name.replace(/_/g, " ");
-    for (const v of [w.w_scaled[j], w.w_scaled_std[j], w.w_raw[j]]) {
+    for (const v of [w.w_scaled[j], w.w_scaled_std[j]]) {
       tr.insertCell().textContent = v === undefined ? "—" : Number(v).toFixed(4);
     }
+    tr.insertCell().textContent = rawText(w, j, name);
   });
 }
 
