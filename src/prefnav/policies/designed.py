@@ -32,16 +32,13 @@ class RouteVariant:
         self.side = 1.0
 
     def reset(self, env) -> None:
-        path, goal_s = self.driver.plan(env)
-        goal_s = float(goal_s) if goal_s is not None else float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        path, goal_s = self.driver.plan(env)  # the route and the goal's arc length along it
+        wheelbase_m, max_steer_rad, dt_s = vehicle_geometry(env)
         speed_kmh = self.speed_kmh
         if self.ending == "out_of_time":  # slow enough to cover only part of the route before the step limit
-            limit_s = env.config.max_steps * _dt_s(env)
-            speed_kmh = 3.6 * float(self.rng.uniform(0.3, 0.7)) * goal_s / max(limit_s, 1e-6)
-            speed_kmh = max(speed_kmh, 1.0)
+            limit_s = env.config.max_steps * dt_s
+            speed_kmh = max(3.6 * float(self.rng.uniform(0.3, 0.7)) * goal_s / max(limit_s, 1e-6), 1.0)
         params = replace(DriverParams(), target_speed_kmh=speed_kmh)
-        self.driver.params = params
-        wheelbase_m, max_steer_rad, dt_s = vehicle_geometry(env)
         self.driver.follower = PathFollower(path, wheelbase_m, max_steer_rad, dt_s, params,
                                             goal_s if self.brake_for_goal else None)
         lo, hi = self.at_frac
@@ -56,10 +53,6 @@ class RouteVariant:
         if self.ending == "crash":  # swerve off the road at speed, into whatever stands beside it
             return np.array([self.side, 1.0], dtype=np.float32)
         return np.array([a[0], -1.0], dtype=np.float32)  # stop_short: brake on the lane and stand until the timeout
-
-
-def _dt_s(env) -> float:
-    return vehicle_geometry(env)[2]
 
 
 ENDINGS: tuple[str, ...] = ("arrive", "crash", "stop_short", "out_of_time")
