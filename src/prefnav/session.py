@@ -8,7 +8,8 @@ A simulated user and a person in a web page drive the same object:
 
 Every asked query is appended to queries.jsonl and every answer (or undo) to answers.jsonl, fsynced before
 `tell` returns; belief checkpoints are written atomically. Opening the folder again replays the logs and resumes
-with the same pending query. The session holds no lock: callers on several threads must serialise calls.
+with the same pending query. A session holds its folder's writer lock (one writing process per study, see
+store.lock_folder) but no thread lock: callers on several threads must serialise calls.
 """
 
 from __future__ import annotations
@@ -152,7 +153,6 @@ class PreferenceSession:
     def __init__(self, folder: RunFolder, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling,
                  lock: tuple[int, int] | None = None):
         self.folder = folder
-        self._finalizer = weakref.finalize(self, unlock_folder, lock) if lock is not None else (lambda: None)
         self.trajset = trajset
         self.config = config
         self.scaling = scaling
@@ -175,6 +175,8 @@ class PreferenceSession:
         self._belief: BeliefState = self._prior()
         self.last_select_cpu_s = float("nan")
         self.last_update_cpu_s = float("nan")
+        # last: a constructor that raised must not leave a finalizer to give back a lock its caller still holds
+        self._finalizer = weakref.finalize(self, unlock_folder, lock) if lock is not None else (lambda: None)
 
     # ------------------------------------------------------------------ lifecycle
     @classmethod
@@ -206,6 +208,7 @@ class PreferenceSession:
         except OSError as exc:
             raise RunFolderError(f"cannot create {folder.path}: {exc.strerror or exc}") from exc
         staging = RunFolder(tmp)
+        lock, session = None, None
         try:
             lock = lock_folder(tmp)  # the lock file (and the lock) move with the folder
             trajset.save(tmp / TRAJECTORIES)
@@ -224,6 +227,10 @@ class PreferenceSession:
             os.rename(tmp, folder.path)  # onto a missing or empty folder: atomic
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
+            if session is not None:
+                session.close()
+            elif lock is not None:
+                unlock_folder(lock)
             raise
         session.folder = folder
         return session
@@ -235,11 +242,15 @@ class PreferenceSession:
         lock = lock_folder(folder.path)
         try:
             session = cls._load(folder, cfg, lock)
-            session._replay()
-            return session
         except BaseException:
             unlock_folder(lock)
             raise
+        try:
+            session._replay()
+        except BaseException:
+            session.close()  # gives back this open's hold of the lock, once
+            raise
+        return session
 
     @classmethod
     def inspect(cls, run_dir: str | Path) -> tuple[PreferenceSession, dict[str, int]]:
