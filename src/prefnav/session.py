@@ -408,6 +408,11 @@ class PreferenceSession:
         w = self.gauge.fix(w)
         return w / np.linalg.norm(w)
 
+    def person_weights(self, w_scaled: np.ndarray) -> np.ndarray:
+        """The w a simulated person of this study answers with: the same preferences as w_scaled, with β = 1 in
+        the weights this session learns (the reference gauge with `identify`, w_scaled itself without)."""
+        return self.reference_weights(w_scaled) if self.config.identify else np.asarray(w_scaled, np.float64)
+
     @property
     def n_answered(self) -> int:
         return len(self._answers)
@@ -572,7 +577,7 @@ class PreferenceSession:
         names = tuple(self.trajset.feature_names)
         ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(names), dtype=bool)
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
-        implied = np.array([IMPLIED_SIGNS.get(n, 0) for n in names], dtype=np.float64)
+        implied = np.array([IMPLIED_SIGNS.get(name, 0) for name in names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
         return Estimate(names, mean, s.std(axis=0), self.scaling.to_raw(mean),
                         self.n_answered if n is None else n, float(np.linalg.norm(m)), sign_p, implied_p)

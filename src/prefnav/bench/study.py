@@ -116,9 +116,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
                 w_true = session.gauge.expand(z) if session.d_learned < ts.d else z
                 w_true = w_true / np.linalg.norm(w_true)
             else:
-                w_true = session.scaling.to_scaled(PERSONAS_RAW[persona])
-                if sc.identify:  # the same preferences, answered with β = 1 in the weights this learner learns
-                    w_true = session.reference_weights(w_true)
+                w_true = session.person_weights(session.scaling.to_scaled(PERSONAS_RAW[persona]))
             rows += _study_rows(session, SoftmaxUser(w_true, beta=cfg.beta), seed,
                                 {"seed": seed, "arm": arm, "persona": persona})
     return rows

@@ -211,9 +211,7 @@ def run(args: argparse.Namespace) -> int:
 
             def study_json(session):  # written with the study, so a kill never leaves one without the other
                 w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-                if session.config.identify:  # the same preferences, answered with β = 1 in the weights learned
-                    w_scaled = session.reference_weights(w_scaled)
-                study["w_true_scaled"] = w_scaled.tolist()
+                study["w_true_scaled"] = session.person_weights(w_scaled).tolist()
                 return {"study.json": study}
 
             session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
