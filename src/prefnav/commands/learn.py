@@ -172,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.plotting import cosine_curves
     from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
     from prefnav.simulate import metrics_row, run_simulated
-    from prefnav.store import METRICS
+    from prefnav.store import METRICS, STUDY
 
     console = Console(stderr=True)
     out = args.out or Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S")
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
             session = PreferenceSession.open(out)
             _refuse_changed_settings(args, session.config)
             try:
-                study = json.loads((out / "study.json").read_text())
+                study = json.loads((out / STUDY).read_text())
                 w_saved = np.asarray(study["w_true_scaled"], np.float64) if study.get("user") != "web" else None
             except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
                 raise CliError(f"{out}/study.json is missing or unreadable ({exc}): this folder's simulated "
@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
             def study_json(session):  # written with the study, so a kill never leaves one without the other
                 w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
                 study["w_true_scaled"] = session.person_weights(w_scaled).tolist()
-                return {"study.json": study}
+                return {STUDY: study}
 
             session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
     except (RunFolderError, ValueError) as exc:
