@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 STATIC = Path(__file__).parent / "static"
 TOKEN_HEADER = "X-Prefnav-Token"
+MANIFEST_PRIVATE = frozenset({"version", "fingerprint", "crawl_speed_kmh", "index"})  # cache bookkeeping only
 
 
 def host_name(host_header: str) -> str:
@@ -186,6 +187,7 @@ class Study:
                 "belief": str(s.config.belief),
                 "fast_forward": float(self.time_model.fast_forward),
                 "estimate": self._estimate(),
+                "town": self.media.town_info(),
                 "query": None,
             }
             if q is not None:
@@ -202,17 +204,10 @@ class Study:
     def trajectory(self, i: int) -> dict[str, Any]:
         m = self.media.manifest(i)
         views = {name: {**v, "url": f"media/{i}/{v['file']}"} for name, v in m.get("views", {}).items()}
-        return {
-            "index": i,
-            "summary": self.summary(i),
-            "media": {
-                "n_frames": m.get("n_frames", 0),
-                "frame_dt_s": m.get("frame_dt_s", 0.0),
-                "duration_s": m.get("duration_s", 0.0),
-                "crawl_s": m.get("crawl_s", []),
-                "views": views,
-            },
-        }
+        media = {k: v for k, v in m.items() if k not in MANIFEST_PRIVATE}
+        media.update(n_frames=m.get("n_frames", 0), frame_dt_s=m.get("frame_dt_s", 0.0),
+                     duration_s=m.get("duration_s", 0.0), crawl_s=m.get("crawl_s", []), views=views)
+        return {"index": i, "summary": self.summary(i), "media": media}
 
     def answer(self, body: AnswerBody) -> None:
         from prefnav.session import AnswerError
@@ -353,6 +348,17 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
         if not 0 <= i < study.session.trajset.n:
             raise HTTPException(404, f"no trajectory {i}")
         return study.trajectory(i)["media"]
+
+    @app.get("/media/town.png")
+    def get_town_image() -> Response:
+        """The top-down background the page crops each query's view from (404 when the set names no town)."""
+        f = study.media.town_file()
+        if f is None:
+            raise HTTPException(404, "this trajectory set names no town: the page draws the paths on a plain ground")
+        headers = {"Cache-Control": "private, max-age=3600"}
+        if isinstance(f, bytes):
+            return Response(f, media_type="image/png", headers=headers)
+        return FileResponse(f, media_type="image/png", headers=headers)
 
     @app.get("/media/{i}/{name}")
     def get_media(i: int, name: str) -> Response:

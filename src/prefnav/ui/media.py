@@ -288,6 +288,14 @@ class MediaCache:
         f = getattr(self.renderer, "goal_xy", None)
         return f(self.ts, i) if f is not None else summary.goal_xy(self.ts, i)
 
+    def town_info(self) -> dict[str, Any] | None:
+        """Where the page gets the town's top-down background and how its pixels map to metres; None: no town."""
+        return None
+
+    def town_file(self) -> bytes | Path | None:
+        """The town's top-down background PNG (see town_info), or None."""
+        return None
+
     def crawl_s(self, i: int) -> list[list[float]]:
         """[[t0, t1], ...] simulated seconds where trajectory i crawls; [] when the set has no speeds."""
         with self._masks_lock:
