@@ -41,3 +41,19 @@ def test_unknown_features_have_no_implied_sign():
     est = _Est(("a", "b"), 5, 0.5, np.array([0.6, 0.99]), np.array([np.nan, np.nan]))
     v = verdict(est, None, None)
     assert v.warnings == [] and v.undetermined == ["a"] and not v.trustworthy  # not stopped yet
+
+
+def test_verdict_names_a_person_who_went_on_and_a_pool_that_ran_out():
+    import numpy as np
+
+    from prefnav.session import Estimate
+    from prefnav.verdict import verdict
+
+    est = Estimate(("a", "b"), np.array([0.8, 0.6]), np.array([0.1, 0.1]), np.array([0.8, 0.6]), 12, 0.97,
+                   np.array([1.0, 0.99]), np.array([np.nan, np.nan]))
+    v = verdict(est, "person", 0.95)
+    assert v.trustworthy and "Finished by the person after 12 answers" in v.lines[0]
+    low = est._replace(expected_cosine=0.9)
+    assert not verdict(low, "person", 0.95).trustworthy
+    v = verdict(low, "exhausted", 0.95)
+    assert not v.trustworthy and "skipped" in v.lines[0]

@@ -5,6 +5,7 @@ A simulated user and a person in a web page drive the same object:
     s = PreferenceSession.create(run_dir, trajset, SessionConfig())   # or PreferenceSession.open(run_dir)
     while (q := s.ask()) is not None:
         s.tell(q.id, answer)          # +1: prefers a, −1: prefers b, 0: about the same (weak studies)
+        # or s.skip(q.id): "can't tell" — the pair is never asked again and tells the belief nothing
 
 Every asked query is appended to queries.jsonl and every answer (or undo) to answers.jsonl, fsynced before
 `tell` returns; belief checkpoints are written atomically. Opening the folder again replays the logs and resumes
@@ -60,7 +61,9 @@ class AnswerError(ValueError):
     """An answer that cannot be accepted (unknown, stale or duplicate query; bad value). Nothing was written."""
 
 
-STOP_REASONS = ("target", "budget", "fixed_count")
+# target: the expected cosine reached stop_at; budget / fixed_count: n_queries answers; person: the person finished
+# after choosing to go on past the target; exhausted: every pair was skipped
+STOP_REASONS = ("target", "budget", "fixed_count", "person", "exhausted")
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,12 @@ class _Answer(NamedTuple):
     seconds: float | None = None  # the person's measured seconds on this query (None: not measured)
 
 
+class _Skip(NamedTuple):
+    query_id: int
+    seq: int
+    seconds: float | None = None
+
+
 class PreferenceSession:
     """Use `create` or `open`; the constructor is internal."""
 
@@ -171,6 +180,9 @@ class PreferenceSession:
         self._key = jax.random.key(config.seed)
         self._asked: dict[int, Query] = {}
         self._answers: list[_Answer] = []
+        self._skips: list[_Skip] = []  # "can't tell": shown, not answered, never asked again
+        self._continued = False  # the person chose to go on past the stopping target
+        self._finished = False  # the person finished (after going on past the target)
         self._seq = 0
         self._belief: BeliefState = self._prior()
         self.last_select_cpu_s = float("nan")
@@ -314,7 +326,8 @@ class PreferenceSession:
     def _replay_answer(self, rec: dict[str, Any]) -> None:
         """Apply one answers.jsonl record; a record this session could not have written is a RunFolderError."""
         kind, qid, seq = rec.get("type"), rec.get("query_id"), rec.get("seq")
-        if not _is_int(qid) or qid not in self._asked:
+        study_level = kind in ("continue", "finish")  # these name no query
+        if not study_level and (not _is_int(qid) or qid not in self._asked):
             raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
         if not _is_int(seq) or seq < self._seq:
             raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {self._seq - 1}")
@@ -327,10 +340,26 @@ class PreferenceSession:
             if sec is not None and (isinstance(sec, bool) or not isinstance(sec, int | float) or not sec >= 0):
                 raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
             self._answers.append(_Answer(qid, answer, seq, None if sec is None else float(sec)))
+        elif kind == "skip":
+            sec = rec.get("seconds")
+            if qid in self._closed_ids():
+                raise RunFolderError(f"{ANSWERS}: record {rec} skips query {qid}, which was answered or skipped")
+            if sec is not None and (isinstance(sec, bool) or not isinstance(sec, int | float) or not sec >= 0):
+                raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
+            self._skips.append(_Skip(qid, seq, None if sec is None else float(sec)))
         elif kind == "undo":
-            if not self._answers or self._answers[-1].query_id != qid:
+            last = self._last_taken()
+            if last is None or last.query_id != qid:
                 raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
-            self._answers.pop()
+            self._take_back(last)
+        elif kind == "continue":  # written only at the target (the belief is not replayed yet to check it)
+            if self.config.stop_at is None or rec.get("n_answered") != len(self._answers):
+                raise RunFolderError(f"{ANSWERS}: record {rec} does not fit the answers before it")
+            self._continued = True
+        elif kind == "finish":
+            if not self._continued or rec.get("n_answered") != len(self._answers):
+                raise RunFolderError(f"{ANSWERS}: record {rec} finishes a study that did not go on past its target")
+            self._finished = True
         else:
             raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
         self._seq = seq + 1
@@ -429,11 +458,21 @@ class PreferenceSession:
     def stopped_because(self) -> str | None:
         """Why the study is over (STOP_REASONS), or None while it goes on."""
         stop = self.config.stop_at
-        if stop is not None and self.n_answered > 0 and self.expected_cosine >= stop:
+        if self._finished:
+            return "person"
+        if self.target_met and not self._continued:
             return "target"
         if self.n_answered >= self.config.n_queries:
             return "fixed_count" if stop is None else "budget"
+        if len(self._skipped_pairs()) >= len(self._pairs):
+            return "exhausted"
         return None
+
+    @property
+    def target_met(self) -> bool:
+        """Whether the stopping rule holds now: the expected cosine is at stop_at or above (False without one)."""
+        stop = self.config.stop_at
+        return stop is not None and self.n_answered > 0 and self.expected_cosine >= stop
 
     @property
     def expected_cosine(self) -> float:
@@ -449,10 +488,12 @@ class PreferenceSession:
 
     def human_seconds(self) -> dict[str, float | int]:
         """Seconds the answers took: measured where the page measured them, else modelled."""
-        measured = [a.seconds for a in self._answers if a.seconds is not None]
-        modelled = [self.modelled_seconds(self._asked[a.query_id]) for a in self._answers if a.seconds is None]
+        shown = [*self._answers, *self._skips]  # a skipped query took the person's time too
+        measured = [a.seconds for a in shown if a.seconds is not None]
+        modelled = [self.modelled_seconds(self._asked[a.query_id]) for a in shown if a.seconds is None]
         return {"total_s": float(sum(measured) + sum(modelled)), "measured_s": float(sum(measured)),
-                "n_measured": len(measured), "modelled_s": float(sum(modelled)), "n_modelled": len(modelled)}
+                "n_measured": len(measured), "modelled_s": float(sum(modelled)), "n_modelled": len(modelled),
+                "n_skipped": len(self._skips)}
 
     @property
     def belief(self) -> BeliefState:
@@ -463,11 +504,33 @@ class PreferenceSession:
         return [(self._asked[a.query_id], a.answer) for a in self._answers]
 
     def pending(self) -> list[Query]:
-        answered = {a.query_id for a in self._answers}
-        return [q for qid, q in sorted(self._asked.items()) if qid not in answered]
+        closed = self._closed_ids()
+        return [q for qid, q in sorted(self._asked.items()) if qid not in closed]
 
     def allowed_answers(self) -> tuple[int, ...]:
         return (1, -1, 0) if self.config.weak else (1, -1)
+
+    @property
+    def n_skipped(self) -> int:
+        """Queries the person could not tell ("can't tell"): shown, never asked again, no information."""
+        return len(self._skips)
+
+    @property
+    def continued(self) -> bool:
+        """Whether the person chose to go on answering past the stopping target."""
+        return self._continued
+
+    def _closed_ids(self) -> set[int]:
+        return {a.query_id for a in self._answers} | {k.query_id for k in self._skips}
+
+    def _last_taken(self) -> _Answer | _Skip | None:
+        """The newest answer or skip (what undo takes back)."""
+        cands = [x for x in (self._answers[-1:] + self._skips[-1:])]
+        return max(cands, key=lambda x: x.seq) if cands else None
+
+    def _take_back(self, last: _Answer | _Skip) -> None:
+        (self._answers if isinstance(last, _Answer) else self._skips).pop()
+        self._finished = False  # a finished study reopens
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> Query | None:
@@ -483,7 +546,8 @@ class PreferenceSession:
         b = min(self.config.batch_size, self.config.n_queries - self.n_answered)
         # pairs as (low, high) index: a query may show them in either order
         asked = self._asked.values() if not self.config.allow_repeats else self.pending()
-        taken = {(min(q.a, q.b), max(q.a, q.b)) for q in asked}
+        skipped = self._skipped_pairs()  # never asked again, repeats or not
+        taken = {(min(q.a, q.b), max(q.a, q.b)) for q in asked} | skipped
         round_no = len(self._asked)
         rng = np.random.default_rng([self.config.seed, 7, round_no])
         t = time.process_time()
@@ -499,8 +563,11 @@ class PreferenceSession:
                 idx = np.array([a * self.trajset.n + bb for a, bb in taken])
                 flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
                 available &= ~np.isin(flat, idx)
-            if not available.any():
-                available[:] = True  # every pair asked: allow repeats rather than stall
+            if not available.any():  # every pair asked: allow repeats rather than stall, but never a skipped one
+                available[:] = True
+                if skipped:
+                    flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
+                    available &= ~np.isin(flat, [a * self.trajset.n + bb for a, bb in skipped])
             if self.config.max_appearances:
                 shown = np.bincount([i for q in self._asked.values() for i in (q.a, q.b)], minlength=self.trajset.n)
                 fresh = (shown < self.config.max_appearances)
@@ -525,6 +592,27 @@ class PreferenceSession:
             out.append(q)
         return out
 
+    def _skipped_pairs(self) -> set[tuple[int, int]]:
+        qs = (self._asked[k.query_id] for k in self._skips)
+        return {(min(q.a, q.b), max(q.a, q.b)) for q in qs}
+
+    def _check_pending(self, query_id: Any, seconds: Any) -> Query:
+        """The pending query query_id names; AnswerError if it is not one (nothing written)."""
+        if isinstance(query_id, bool) or not isinstance(query_id, int | np.integer):
+            raise AnswerError(f"query id must be an integer, got {query_id!r}")
+        if query_id not in self._asked:
+            raise AnswerError(f"query {query_id} was not asked")
+        if any(a.query_id == query_id for a in self._answers):
+            raise AnswerError(f"query {query_id} was already answered")
+        if any(k.query_id == query_id for k in self._skips):
+            raise AnswerError(f"query {query_id} was skipped")
+        if seconds is not None and (isinstance(seconds, bool) or not isinstance(seconds, int | float | np.floating)
+                                    or not 0 <= float(seconds) < 86400):
+            raise AnswerError(f"seconds must be a number in [0, 86400), got {seconds!r}")
+        if self.done:
+            raise AnswerError("the study is complete")
+        return self._asked[int(query_id)]
+
     def tell(self, query_id: int, answer: int, seconds: float | None = None) -> None:
         """Record an answer to a pending query and update the belief. AnswerError (nothing written) if invalid.
 
@@ -532,18 +620,7 @@ class PreferenceSession:
         if isinstance(answer, bool) or not isinstance(answer, int | np.integer) or answer not in self.allowed_answers():
             raise AnswerError(f"answer must be one of {self.allowed_answers()} (+1: A, -1: B"
                               f"{', 0: about the same' if self.config.weak else ''}), got {answer!r}")
-        if isinstance(query_id, bool) or not isinstance(query_id, int | np.integer):
-            raise AnswerError(f"query id must be an integer, got {query_id!r}")
-        if query_id not in self._asked:
-            raise AnswerError(f"query {query_id} was not asked")
-        if any(a.query_id == query_id for a in self._answers):
-            raise AnswerError(f"query {query_id} was already answered")
-        if seconds is not None and (isinstance(seconds, bool) or not isinstance(seconds, int | float | np.floating)
-                                    or not 0 <= float(seconds) < 86400):
-            raise AnswerError(f"seconds must be a number in [0, 86400), got {seconds!r}")
-        if self.done:
-            raise AnswerError("the study is complete")
-        q = self._asked[int(query_id)]
+        q = self._check_pending(query_id, seconds)
         rec = _Answer(q.id, int(answer), self._seq, None if seconds is None else float(seconds))
         record = {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "answer": rec.answer,
                   "time": time.time()}
@@ -554,17 +631,55 @@ class PreferenceSession:
         self._answers.append(rec)
         self._belief = self._update(self._belief, len(self._answers))
 
+    def skip(self, query_id: int, seconds: float | None = None) -> None:
+        """"Can't tell": record that the pending query was shown and not answered. Its pair is never asked again and
+        the belief learns nothing from it; it does not count toward n_queries. AnswerError (nothing written) if
+        query_id is not pending."""
+        q = self._check_pending(query_id, seconds)
+        rec = _Skip(q.id, self._seq, None if seconds is None else float(seconds))
+        record = {"type": "skip", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "time": time.time()}
+        if rec.seconds is not None:
+            record["seconds"] = round(rec.seconds, 3)
+        self.folder.append(ANSWERS, record)
+        self._seq += 1
+        self._skips.append(rec)
+
     def undo(self) -> Query:
-        """Retract the last answer (an undo record is appended); its query is pending again."""
-        if not self._answers:
+        """Retract the last answer or skip (an undo record is appended); its query is pending again, and a study the
+        person finished reopens."""
+        last = self._last_taken()
+        if last is None:
             raise AnswerError("there is no answer to undo")
-        last = self._answers[-1]
         self.folder.append(ANSWERS, {"type": "undo", "seq": self._seq, "query_id": last.query_id,
                                      "time": time.time()})
         self._seq += 1
-        self._answers.pop()
-        self._belief = self._belief_for(len(self._answers))
+        n_before = self.n_answered
+        self._take_back(last)
+        if self.n_answered != n_before:
+            self._belief = self._belief_for(self.n_answered)
         return self._asked[last.query_id]
+
+    def go_on(self) -> None:
+        """The stopping target is met but the person wants to answer more: the target no longer ends the study (the
+        budget still does; `finish` ends it when the person says). AnswerError unless the study stopped at its
+        target."""
+        if self.stopped_because != "target":
+            raise AnswerError("going on is only possible when the study stopped at its target")
+        if self.n_answered >= self.config.n_queries:
+            raise AnswerError("the budget of answers is spent")
+        self.folder.append(ANSWERS, {"type": "continue", "seq": self._seq, "n_answered": self.n_answered,
+                                     "time": time.time()})
+        self._seq += 1
+        self._continued = True
+
+    def finish(self) -> None:
+        """The person ends a study that went on past its target (stopped_because "person")."""
+        if not self._continued or self.done:
+            raise AnswerError("only a study that went on past its target, and is not over, can be finished early")
+        self.folder.append(ANSWERS, {"type": "finish", "seq": self._seq, "n_answered": self.n_answered,
+                                     "time": time.time()})
+        self._seq += 1
+        self._finished = True
 
     # ------------------------------------------------------------------ results
     def estimate(self, n: int | None = None) -> Estimate:
@@ -595,7 +710,9 @@ class PreferenceSession:
             "scale": self.scaling.scale.tolist(),
             "scaling": self.config.scaling if self.config.scale_features else "none",
             "n_answers": est.n_answers,
+            "n_skipped": self.n_skipped,
             "complete": self.done,
+            "continued_past_target": self._continued,
             "stopped_because": self.stopped_because,
             "stop_at": self.config.stop_at,
             "expected_cosine": est.expected_cosine,

@@ -42,6 +42,12 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
     elif stopped_because == "budget":
         lines.append(f"Stopped after {est.n_answers} answers, the budget, with the expected cosine at {ec:.3f}, "
                      f"short of the target {stop_at:.2f}: a weight not determined below may be wrong.")
+    elif stopped_because == "person":
+        lines.append(f"Finished by the person after {est.n_answers} answers, going on past the target "
+                     f"{stop_at:.2f}; expected cosine {ec:.3f}.")
+    elif stopped_because == "exhausted":
+        lines.append(f"Stopped after {est.n_answers} answers: every remaining pair was skipped (\"can't tell\"); "
+                     f"expected cosine {ec:.3f}.")
     elif stopped_because == "fixed_count":
         lines.append(f"{est.n_answers} answers (a fixed count); expected cosine {ec:.3f}.")
     else:
@@ -59,6 +65,7 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
                      "preferences fix the endings' rewards only relative to each other; the others are measured "
                      "against this one.")
     lines += [f"Warning: {w}." for w in warnings]
-    target_met = stopped_because in ("target", "fixed_count") or stop_at is None
+    target_met = (stopped_because in ("target", "fixed_count") or stop_at is None
+                  or (stopped_because == "person" and ec >= stop_at))
     return Verdict(bool(target_met and not warnings and stopped_because is not None), determined, undetermined,
                    warnings, lines)
