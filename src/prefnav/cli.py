@@ -52,8 +52,22 @@ def _available(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
+class HelpWithDefaults(argparse.HelpFormatter):
+    """Each option's help ends with its default, unless it names its default itself (or has none worth saying)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (not action.option_strings or "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS)
+                or isinstance(action, argparse._HelpAction | argparse._VersionAction)):
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from prefnav import __version__
+
     parser = argparse.ArgumentParser(prog="prefnav", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"prefnav {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
         if not _available(module):
@@ -64,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
             p = sub.add_parser(name, help=f"{help_} (unavailable: {exc})")
             p.set_defaults(_module=_Unavailable(name, exc))
             continue
-        p = sub.add_parser(name, help=getattr(mod, "HELP", help_), description=getattr(mod, "HELP", help_))
+        p = sub.add_parser(name, help=getattr(mod, "HELP", help_), description=getattr(mod, "HELP", help_),
+                           formatter_class=HelpWithDefaults)
         mod.add_arguments(p)
         p.set_defaults(_module=mod)
     return parser

@@ -53,6 +53,18 @@ WRONG_SIGN_MEANS: dict[str, str] = {
 }
 
 
+# What a positive weight on each feature means, in one plain line (the page shows it beside the weight's sign).
+FEATURE_NOTES: dict[str, str] = {
+    "success": "+1 when the car reaches the goal, so a positive weight rewards arriving",
+    "collision": "−3 per crash, so a positive weight penalises crashes",
+    "long_time": "−1 when the drive runs out of steps, so a positive weight penalises running out of time",
+    "timeout": "−1 when the car stands still too long, so a positive weight penalises standing still",
+    "potential": "metres gained toward the goal each step, so a positive weight rewards progress",
+    "velocity": "km/h outside the 25–50 km/h band, counted negative, so a positive weight penalises driving too "
+                "slow or too fast",
+}
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """Thresholds of the step features (paper defaults)."""

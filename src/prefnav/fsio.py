@@ -19,13 +19,19 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temp file beside `path`, fsync, rename over it, fsync the folder."""
+def atomic_write_bytes(path: Path, data: bytes, mode: int | None = None) -> None:
+    """Write to a temp file beside `path`, fsync, rename over it, fsync the folder. `mode` (e.g. 0o600): the file's
+    permissions from its creation on, never wider for a moment."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with open(tmp, "wb") as f:
+        if mode is not None:
+            tmp.unlink(missing_ok=True)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+            os.fchmod(fd, mode)  # the umask narrowed it at most; make it exactly `mode`
+            os.close(fd)
+        with open(tmp, "r+b" if mode is not None else "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())

@@ -29,7 +29,7 @@ def make_run(run_dir: Path, n_queries: int = 3) -> Path:
 
 def test_parser_knows_serve():
     args = cli.build_parser().parse_args(["serve", "--session", "x"])
-    assert args.session == "x" and args.host == "127.0.0.1" and args.port == 0 and not args.keep_open
+    assert args.session == "x" and args.host == "127.0.0.1" and args.port is None and not args.new_token
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["serve"])
 
@@ -107,7 +107,7 @@ def test_killed_server_resumes_with_nothing_lost(tmp_path):
         s1.proc.send_signal(signal.SIGKILL)
         s1.proc.wait(10)
 
-    s2 = Server(run_dir, "--host", "0.0.0.0")
+    s2 = Server(run_dir, "--host", "0.0.0.0", "--new-token")
     try:
         assert any("warning" in line for line in s2.err)
         assert "1 of 3 answered" in "".join(s2.out)
@@ -123,11 +123,16 @@ def test_killed_server_resumes_with_nothing_lost(tmp_path):
         assert old.status_code == 403
         q2 = s2.answer(q1["id"], -1).json()["query"]
         assert s2.answer(q2["id"], 1).json()["done"] is True
-        assert s2.proc.wait(30) == 0  # it stops by itself once the study is complete
+        assert json.loads((run_dir / "weights.json").read_text())["n_answers"] == 3  # written at once
+        time.sleep(1.5)
+        assert s2.proc.poll() is None  # the done page may still undo or go on: serving until Finish
+        r = s2.client.post("/api/finish", json={"query_id": None}, headers={"X-Prefnav-Token": s2.token})
+        assert r.status_code == 200 and r.json()["closed"] is True
+        assert s2.proc.wait(30) == 0  # Finish stops it
     finally:
         if s2.proc.poll() is None:
             s2.proc.kill()
-    assert "study complete" in "".join(s2.out)
+    assert "study complete" in "".join(s2.out) and "next: prefnav train --weights" in "".join(s2.out)
     recs = [json.loads(line) for line in (run_dir / "answers.jsonl").read_text().splitlines()]
     assert [(r["query_id"], r["answer"]) for r in recs] == [(q0["id"], 1), (q1["id"], -1), (q2["id"], 1)]
     assert json.loads((run_dir / "weights.json").read_text())["n_answers"] == 3
@@ -143,3 +148,33 @@ def test_port_in_use_is_a_user_error(tmp_path, capsys):
         port = sock.getsockname()[1]
         assert cli.main(["serve", "--session", str(run_dir), "--port", str(port)]) == 2
     assert "cannot listen" in capsys.readouterr().err
+
+
+def test_a_restart_keeps_the_address_and_new_token_rotates_it(tmp_path):
+    run_dir = make_run(tmp_path / "run", n_queries=3)
+    s1 = Server(run_dir)
+    try:
+        assert s1.state()["n_answered"] == 0
+    finally:
+        s1.proc.send_signal(signal.SIGINT)
+        assert s1.proc.wait(20) == 130
+    assert f"prefnav serve --session {run_dir}" in "".join(s1.err)  # how to resume
+    token_file = run_dir / ".token"
+    assert token_file.stat().st_mode & 0o777 == 0o600
+    s2 = Server(run_dir)
+    try:
+        assert s2.url == s1.url  # same port, same token: an open tab keeps working
+        q = s2.state()["query"]
+        assert s2.answer(q["id"], 1).status_code == 200
+    finally:
+        s2.proc.kill()
+        s2.proc.wait(10)
+    s3 = Server(run_dir, "--new-token")
+    try:
+        assert s3.token != s1.token and s3.base == s1.base
+        stale = httpx.post(f"{s3.base}/api/answer", json={"query_id": 1, "answer": 1},
+                           headers={"X-Prefnav-Token": s1.token})
+        assert stale.status_code == 403
+    finally:
+        s3.proc.kill()
+        s3.proc.wait(10)

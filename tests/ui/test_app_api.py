@@ -131,7 +131,7 @@ def test_stale_duplicate_and_unknown_answers_are_refused(study):
     ):  # a query never asked
         r = client.post("/api/answer", json=body, headers=H)
         assert r.status_code == 409, r.text
-        assert "nothing changed" in r.json()["detail"]
+        assert "nothing was changed" in r.json()["detail"]
     assert (run_dir / "answers.jsonl").read_bytes() == before
     assert session.n_answered == 1
     assert [(r["query_id"], r["answer"]) for r in records(run_dir)] == [(q0, 1)]
@@ -383,3 +383,87 @@ def test_media_manifest_has_crawl_intervals(tmp_path):
     app.state.study.media.stop()
     assert [m["crawl_s"] for m in got] == [[[0.0, 3.0]], [[1.0, 3.0]], []]
     assert [m["duration_s"] for m in got] == [3.0, 3.0, 2.0]
+
+
+def test_skip_records_the_pair_and_asks_another(study):
+    client, session, run_dir = study
+    st = client.get("/api/state").json()
+    q = st["query"]
+    r = client.post("/api/skip", json={"query_id": q["id"], "seconds": 2.5}, headers=H)
+    assert r.status_code == 200, r.text
+    st = r.json()
+    assert st["n_skipped"] == 1 and st["n_answered"] == 0
+    assert {st["query"]["a"], st["query"]["b"]} != {q["a"], q["b"]}
+    rec = records(run_dir)[-1]
+    assert rec["type"] == "skip" and rec["query_id"] == q["id"] and rec["seconds"] == 2.5
+    # a replayed skip (another tab) is refused with a message for people and changes nothing
+    r = client.post("/api/skip", json={"query_id": q["id"]}, headers=H)
+    assert r.status_code == 409 and "out of date" in r.json()["detail"] and len(records(run_dir)) == 1
+    assert client.post("/api/skip", json={"query_id": st["query"]["id"]}).status_code == 403  # token
+    r = client.post("/api/undo", json={"query_id": st["query"]["id"]}, headers=H)  # undo takes back the skip
+    assert r.status_code == 200 and r.json()["query"]["id"] == q["id"] and r.json()["n_skipped"] == 0
+
+
+def test_trust_panel_state(study):
+    client, session, _ = study
+    st = client.get("/api/state").json()
+    t = st["trust"]
+    assert t["stop_at"] is None and t["more_answers"] is None and 0 <= t["expected_cosine"] <= 1
+    assert [w["name"] for w in t["weights"]] == list(session.trajset.feature_names)
+    for w in t["weights"]:
+        assert w["reference"] == (w["sign_probability"] is None)
+        assert w["determined"] == (w["sign_probability"] is not None and w["sign_probability"] >= 0.95)
+
+
+def test_more_answers_extrapolates_one_minus_cosine_like_one_over_n():
+    from prefnav.ui.app import more_answers
+
+    assert more_answers(3, 0.5, 0.95, 100) is None  # too few answers to say
+    assert more_answers(10, 0.9, None, 100) is None  # no stopping rule
+    assert more_answers(10, 0.96, 0.95, 100) == 0
+    assert more_answers(10, 0.9, 0.95, 100) == 10  # 1 − e halves when n doubles
+    assert more_answers(10, 0.5, 0.95, 40) == 30  # at most the budget left
+
+
+def test_go_on_past_the_target_then_finish_closes(tmp_path):
+    from prefnav.learning.users import SoftmaxUser
+
+    run_dir = tmp_path / "run"
+    session = make_session(run_dir, n_queries=30, stop_at=0.6)
+    app = create_app(session, TOKEN, run_dir)
+    user = SoftmaxUser(np.ones(6) / np.sqrt(6), beta=20.0)
+    phi = session.scaling.apply(session.trajset.phi)
+    with TestClient(app) as client:
+        st = client.get("/api/state").json()
+        assert client.post("/api/continue", json={"query_id": st["query"]["id"]}, headers=H).status_code == 409
+        while not st["done"]:
+            q = st["query"]
+            a = user.answer(phi[q["a"]] - phi[q["b"]], np.random.default_rng(q["id"]))
+            st = client.post("/api/answer", json={"query_id": q["id"], "answer": int(a)}, headers=H).json()
+        assert st["stopped_because"] == "target" and st["can_continue"] and not st["can_finish"]
+        assert st["trust"]["target_met"] and st["trust"]["more_answers"] in (None, 0)
+        n = st["n_answered"]
+        st = client.post("/api/continue", json={"query_id": None}, headers=H).json()
+        assert not st["done"] and st["continued"] and st["can_finish"] and st["query"] is not None
+        assert json.loads((run_dir / "weights.json").read_text())["complete"] is False
+        r = client.post("/api/finish", json={"query_id": st["query"]["id"]}, headers=H)
+        assert r.status_code == 200 and r.json()["closed"] and r.json()["stopped_because"] == "person"
+        assert app.state.study.closed.is_set()
+        w = json.loads((run_dir / "weights.json").read_text())
+        assert w["complete"] is True and w["stopped_because"] == "person" and w["n_answers"] == n
+        r = client.post("/api/undo", json={"query_id": None}, headers=H)  # closed: nothing changes any more
+        assert r.status_code == 409 and "finished" in r.json()["detail"]
+    app.state.study.media.stop()
+
+
+def test_finish_before_the_target_is_refused_and_page_prefs_persist(study):
+    client, _, run_dir = study
+    st = client.get("/api/state").json()
+    r = client.post("/api/finish", json={"query_id": st["query"]["id"]}, headers=H)
+    assert r.status_code == 409 and "close the tab" in r.json()["detail"]
+    assert st["instructions_seen"] is False
+    assert client.post("/api/page", json={"instructions_seen": True}).status_code == 403
+    r = client.post("/api/page", json={"instructions_seen": "yes"}, headers=H)
+    assert r.status_code == 422
+    assert client.post("/api/page", json={"instructions_seen": True}, headers=H).json()["instructions_seen"]
+    assert client.get("/api/state").json()["instructions_seen"] is True

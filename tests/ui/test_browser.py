@@ -246,7 +246,7 @@ def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
         tab1.click("#answer-a")
         wait_answered(tab1, 1)
         tab2.click("#answer-b")  # the same query, from the other tab
-        tab2.wait_for_function(MESSAGE_HAS % "not the pending query")
+        tab2.wait_for_function(MESSAGE_HAS % "This tab is out of date")
         wait_answered(tab2, 1)  # it reloaded the state: now on the next query
         q1 = shown(tab2)
         assert q1 == shown(tab1) and q1["id"] != q0["id"]
@@ -254,13 +254,13 @@ def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
         tab2.keyboard.press("b")
         wait_answered(tab2, 2)
         tab1.keyboard.press("a")  # tab1 still shows q1
-        tab1.wait_for_function(MESSAGE_HAS % "not the pending query")
+        tab1.wait_for_function(MESSAGE_HAS % "This tab is out of date")
         wait_answered(tab1, 2)
         # an undo from a tab that has not caught up is refused too
         tab2.keyboard.press("a")
         wait_answered(tab2, 3)
         tab1.click("#undo")
-        tab1.wait_for_function(MESSAGE_HAS % "nothing was undone")
+        tab1.wait_for_function(MESSAGE_HAS % "This tab is out of date")
         tab1.close()
         tab2.close()
     assert [r[1:] for r in answer_records(run_dir)] == [(q0["id"], 1), (q1["id"], -1), (q1["id"] + 1, 1)]

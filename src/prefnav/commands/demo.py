@@ -40,8 +40,8 @@ PRESETS = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="run folder (default runs/demo-TIMESTAMP); an existing one resumes")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="sizes of the four stages")
+    p.add_argument("--seed", type=int, default=0, help="seed of every stage")
     p.add_argument("--train-steps", type=int, help="override the SAC training budget (env steps)")
     p.add_argument("--true-weights", default="navigator",
                    help="the simulated person's w* (see `prefnav learn --help`); default navigator: a person who "

@@ -11,7 +11,7 @@ HELP = "evaluate a trained policy: mean_length, mean_reward, success_rate, respo
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", required=True, help="a model .zip inside a `prefnav train` run folder")
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument("--seed", type=int, default=50_000, help="episode k starts from reset(seed=seed + k)")
     parser.add_argument("--videos", type=int, default=2, help="episodes to write as GIFs")
     parser.add_argument("--out", help="output folder (default: <run>/evaluate)")

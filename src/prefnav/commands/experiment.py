@@ -11,7 +11,7 @@ HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (r
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"))
+    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="sizes, steps and town")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--weights", help="one learned weights.json (or 'paper') for every seed")
     src.add_argument("--learn-from", type=Path, metavar="TRAJECTORIES",

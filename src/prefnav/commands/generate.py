@@ -106,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
     console.print(table)
     rate = modular_success_rate(ts)
     console.print(f"modular success rate: {rate:.0%}" if np.isfinite(rate) else "no modular trajectories")
+    study = f"runs/study-{out.name}"
+    console.print(f"next: a person answers in a web page:  prefnav learn --trajectories {out} --user web "
+                  f"--out {study}\n      or a simulated person:        prefnav learn --trajectories {out} "
+                  f"--out {study}-sim", highlight=False)
     return 0
 
 

@@ -22,15 +22,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                             "expected_cosine"],
                    help="query optimizer: mutual_information (Eq. 3, the paper's), information_rate (bits per "
                         "modelled second of the person's time), ...")
-    p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"])
+    p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"],
+                   help="belief update: nuts (the paper's), metropolis (a baseline), reference (importance sampling from the prior)")
     add_study_arguments(p)
-    p.add_argument("--batch-size", type=int, default=1)
-    p.add_argument("--batch-method", default="greedy", choices=["greedy", "medoids"])
+    p.add_argument("--batch-size", type=int, default=1, help="queries chosen per round")
+    p.add_argument("--batch-method", default="greedy", choices=["greedy", "medoids"],
+                   help="how a round of several queries is chosen")
     p.add_argument("--beta", type=float, default=1.0, help="rationality of the answer model (Eq. 7)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")
     p.add_argument("--delta", type=float, default=0.5, help="weak-comparison threshold")
     p.add_argument("--samples", type=int, default=1000, help="belief samples M")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the query choice, the belief and a simulated user")
     p.add_argument("--no-scaling", action="store_true", help="learn on raw features (no per-feature scaling)")
     p.add_argument("--scaling", default="terminal_max_std", choices=["terminal_max_std", "std"],
                    help="feature scale for learning: terminal_max_std (default; a terminal event is divided by "
@@ -41,15 +43,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the weights whose sign the feature definitions imply (e.g. 4: a crash should cost)")
     p.add_argument("--no-identify", action="store_true",
                    help="learn all d weights, including a direction no preference can see (the paper's learner)")
-    p.add_argument("--user", default="sim", choices=["sim", "web"])
+    p.add_argument("--user", default="sim", choices=["sim", "web"],
+                   help="who answers: sim (a simulated softmax user with --true-weights) or web (a person in a web page)")
     p.add_argument("--true-weights", default="paper",
                    help="simulated user's w*: a person (navigator: wants to arrive; cautious: fears a crash; "
                         "hurried: wants progress), paper (Table 2 learned), hand, random, or comma-separated numbers")
     p.add_argument("--true-units", default=None, choices=["scaled", "raw"],
                    help="whether --true-weights are in scaled-feature or raw-feature units (default: raw for a "
                         "person, scaled otherwise)")
-    p.add_argument("--host", default="127.0.0.1", help="web user: address to bind")
-    p.add_argument("--port", type=int, default=0, help="web user: port (0 = any free port)")
+    add_web_arguments(p, prefix="web user: ")
+
+
+def add_web_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    """Where a study's page is served: shared by learn --user web and serve."""
+    p.add_argument("--host", default="127.0.0.1",
+                   help=f"{prefix}address to bind (default 127.0.0.1: this machine only; 0.0.0.0 for a participant "
+                        "on another machine, who then needs the printed link with its token)")
+    p.add_argument("--port", type=int, default=None,
+                   help=f"{prefix}port (default: the port this study was served on before, else any free one)")
+    p.add_argument("--new-token", action="store_true",
+                   help=f"{prefix}make a new token for the page's address (the old link stops working; default: "
+                        "keep the study's token, so an open tab keeps working after a restart)")
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -190,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(f"{out}/study.json: w_true_scaled does not fit {session.trajset.d} features")
         else:
             trajset = load_trajectories(args)
-            if args.user == "web" and not 0 <= args.port <= 65535:
+            if args.user == "web" and args.port is not None and not 0 <= args.port <= 65535:
                 raise CliError(f"--port must be in 0..65535, got {args.port}")
             if args.user == "web" and args.trajectories is None:
                 raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
@@ -214,7 +228,14 @@ def run(args: argparse.Namespace) -> int:
                 study["w_true_scaled"] = session.person_weights(w_scaled).tolist()
                 return {STUDY: study}
 
-            session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
+            try:
+                session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
+            except RunFolderError as exc:
+                if "already holds a study" not in str(exc):
+                    raise
+                raise CliError(f"{out} already holds a study: answer the rest in the page with `prefnav serve "
+                               f"--session {out}`, resume a simulated person with `prefnav learn --resume --out "
+                               f"{out}`, or choose a new --out") from exc
     except (RunFolderError, ValueError) as exc:
         raise CliError(str(exc)) from exc
 
@@ -222,17 +243,26 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"[bold]prefnav learn[/] run folder {out}  ({session.n_answered}/{session.n_queries} answered)")
     if user_kind == "web":
         from prefnav.ui import LOOPBACK_NAMES
-        from prefnav.ui.app import serve
+        from prefnav.ui.address import start_study_server
 
         if args.host not in LOOPBACK_NAMES:
             console.print(f"[yellow]warning:[/] binding to {args.host}: anyone who can reach it and has the link can "
                           "answer")
         try:
-            serve(session, host=args.host, port=args.port,
-                  on_ready=lambda url: print(f"answer the queries at {url}", flush=True))
+            server, note = start_study_server(session, args.host, args.port, out, new_token=args.new_token)
         except OSError as exc:
             raise CliError(f"cannot listen on {args.host}:{args.port}: {exc}; the study is saved in {out}, "
                            f"serve it with `prefnav serve --session {out}`") from exc
+        if note:
+            console.print(note)
+        print(f"answer the queries at {server.url}", flush=True)
+        console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
+        try:
+            server.wait(until_closed=True)
+        except KeyboardInterrupt:
+            console.print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
+                          f"  prefnav serve --session {out}")
+            raise
     else:
         w_true = np.asarray(study["w_true_scaled"], np.float64)
         user = SoftmaxUser(w_true, beta=session.config.beta, delta=session.config.delta if session.config.weak else 0.0)
@@ -265,7 +295,17 @@ def run(args: argparse.Namespace) -> int:
     print_verdict(console, session)
     if user_kind != "web":
         console.print(f"cosine similarity to w*: {float(np.dot(est.mean, study['w_true_scaled'])):.4f}")
+    print_next(console, out, session)
     return 0
+
+
+def print_next(console, out: Path, session) -> None:
+    """The command to run next: train on a complete study's weights, or resume an incomplete one."""
+    if session.done:
+        console.print(f"next: prefnav train --weights {out / 'weights.json'} --out runs/train-{out.name}",
+                      highlight=False)
+    else:
+        console.print(f"next: answer the rest with `prefnav serve --session {out}`", highlight=False)
 
 
 def print_verdict(console, session) -> None:

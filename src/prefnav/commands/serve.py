@@ -8,25 +8,21 @@ import sys
 from prefnav.ui import LOOPBACK_NAMES
 
 HELP = (
-    "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given)"
+    "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given; "
+    "weights.json is written when the study is complete and rewritten after an undo; serves until the person "
+    "presses Finish on the page, or Ctrl-C)"
 )
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from prefnav.commands.learn import add_web_arguments
+
     parser.add_argument(
         "--session",
         required=True,
         metavar="RUN_DIR",
         help="run folder of the study (made by `prefnav learn`), resumed where it stopped",
     )
-    parser.add_argument(
-        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
-    )
-    parser.add_argument("--port", type=int, default=0, help="port (default 0: any free port)")
-    parser.add_argument(
-        "--keep-open",
-        action="store_true",
-        help="keep serving after the last answer (default: stop once weights.json is written)",
-    )
+    add_web_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,14 +30,17 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.cli import CliError
 
-    if not 0 <= args.port <= 65535:
+    if args.port is not None and not 0 <= args.port <= 65535:
         raise CliError(f"--port must be in 0..65535, got {args.port}")
     run_dir = Path(args.session)
     if not run_dir.is_dir():
         raise CliError(f"no run folder at {run_dir}; create one with `prefnav learn --user web` first")
 
+    from rich.console import Console
+
+    from prefnav.commands.learn import print_next, print_verdict
     from prefnav.session import PreferenceSession, RunFolderError
-    from prefnav.ui.app import start_server
+    from prefnav.ui.address import start_study_server
 
     try:
         session = PreferenceSession.open(run_dir)
@@ -54,23 +53,26 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     try:
-        server = start_server(session, args.host, args.port, run_dir=run_dir)
+        server, note = start_study_server(session, args.host, args.port, run_dir, new_token=args.new_token)
     except OSError as exc:
         raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
-    already_done = session.done
+    if note:
+        print(note, file=sys.stderr)
     limit = (f"up to {session.n_queries}, stopping at expected cosine {session.config.stop_at}"
              if session.config.stop_at is not None else str(session.n_queries))
-    state = "complete" if already_done else f"{session.n_answered} of {limit} answered"
+    state = "complete" if session.done else f"{session.n_answered} of {limit} answered"
     print(f"prefnav serve: {run_dir} ({state})")
     print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
-    if already_done:
-        print("the study is already complete: showing its weights until Ctrl-C", flush=True)
-    server.wait(until_done=not (args.keep_open or already_done))
+    print("The page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving.", flush=True)
+    try:
+        server.wait(until_closed=True)
+    except KeyboardInterrupt:
+        print(f"interrupted: {session.n_answered} answers are saved in {run_dir}; resume with\n"
+              f"  prefnav serve --session {run_dir}", file=sys.stderr)
+        raise
+    console = Console()
     if session.done:
         print(f"study complete; weights written to {run_dir / 'weights.json'}")
-        from rich.console import Console
-
-        from prefnav.commands.learn import print_verdict
-
-        print_verdict(Console(), session)
+        print_verdict(console, session)
+    print_next(console, run_dir, session)
     return 0

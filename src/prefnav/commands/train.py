@@ -10,19 +10,19 @@ HELP = "train SAC or DRLNDT on a weights.json reward (resumable; metrics CSV, Te
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac")
+    parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac", help="SAC, or DRLNDT (SAC with a transformer over the last states)")
     parser.add_argument("--weights", required=True, help="weights.json path, 'hand' (Table 2) or 'paper'")
     parser.add_argument("--allow-incomplete", action="store_true",
                         help="train on the weights of a study that is not complete (its current estimate)")
     parser.add_argument("--steps", type=int, help="total env steps (default: the preset's)")
     parser.add_argument("--out", required=True, help="run folder")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the agent and the episodes")
     parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="sizes and town")
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
     parser.add_argument("--vae", help="vae.pt from `prefnav vae`; without it the state is the ego vector alone")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    parser.add_argument("--eval-freq", type=int)
-    parser.add_argument("--checkpoint-freq", type=int)
+    parser.add_argument("--eval-freq", type=int, help="evaluate every N steps (default: the preset's)")
+    parser.add_argument("--checkpoint-freq", type=int, help="checkpoint every N steps (default: the preset's)")
     add_sim_arguments(parser)
 
 

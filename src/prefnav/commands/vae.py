@@ -11,12 +11,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="VAE sizes")
     parser.add_argument("--frames", type=int, help="number of camera frames to gather")
-    parser.add_argument("--latent-dim", type=int)
+    parser.add_argument("--latent-dim", type=int, help="latent size (default: the preset's)")
     parser.add_argument("--image-size", type=int, help="camera side in pixels (the town renders this size)")
-    parser.add_argument("--epochs", type=int)
-    parser.add_argument("--batch-size", type=int)
-    parser.add_argument("--lr", type=float)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, help="training epochs (default: the preset's)")
+    parser.add_argument("--batch-size", type=int, help="batch size (default: the preset's)")
+    parser.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the data and the model")
     parser.add_argument("--force", action="store_true", help="overwrite an existing vae.pt")
 
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import atexit
+import json
 import logging
+import math
 import secrets
 import socket
 import threading
@@ -20,7 +22,8 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from prefnav.fsio import append_jsonl
+from prefnav.features import FEATURE_NOTES
+from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
@@ -77,6 +80,28 @@ class UndoBody(BaseModel):
     query_id: int | None = Field(ge=0)
 
 
+class SkipBody(BaseModel):
+    """POST /api/skip: "can't tell" for the pending query (shown, never asked again, no information)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    query_id: int = Field(ge=0)
+    seconds: float | None = Field(default=None, ge=0, lt=86400, allow_inf_nan=False)
+
+
+class StudyBody(BaseModel):
+    """POST /api/continue and /api/finish: the query the page shows (None on the done page), so a stale tab is refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    query_id: int | None = Field(ge=0)
+
+
+class PageBody(BaseModel):
+    """POST /api/page: what the page remembers for this study (the instructions card was dismissed)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    instructions_seen: bool
+
+
 class TimingBody(BaseModel):
     """POST /api/timing: what the page measured for one answer (milliseconds)."""
 
@@ -84,6 +109,24 @@ class TimingBody(BaseModel):
     query_id: int = Field(ge=0)
     roundtrip_ms: float = Field(ge=0, le=3.6e6)
     decision_ms: float | None = Field(default=None, ge=0, le=8.64e7)
+
+
+STALE = "This tab is out of date — it now shows the current question (nothing was changed)."
+CLOSED = "The study was finished and the server is stopping: nothing was changed. Run `prefnav serve` to reopen it."
+MORE_AFTER = 5  # answers before the page estimates how many more the stopping rule needs
+PAGE = "page.json"  # what the page remembers for a study
+
+
+def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int) -> int | None:
+    """About how many more answers the stopping rule needs: with 1 − E[cos] shrinking like 1/n (a posterior whose
+    covariance shrinks like 1/n), n·(1 − e)/(1 − stop_at) answers reach it. None without a rule or before MORE_AFTER
+    answers; at most the budget left."""
+    if stop_at is None or n < MORE_AFTER:
+        return None
+    if expected_cosine >= stop_at:
+        return 0
+    need = math.ceil(n * (1.0 - expected_cosine) / (1.0 - stop_at)) - n
+    return int(min(max(need, 1), budget - n))
 
 
 class Study:
@@ -102,7 +145,8 @@ class Study:
         self.time_model = getattr(session, "time_model", None) or TimeModel()
         self.media = MediaCache(session.trajset, media_dir, time_model=self.time_model)
         self._summaries: dict[int, dict[str, Any]] = {}
-        self.finished = threading.Event()
+        self.finished = threading.Event()  # the study is complete (weights.json written)
+        self.closed = threading.Event()  # the person pressed Finish: the server may stop
         with self.lock:
             q = session.ask()
             if q is None:
@@ -149,17 +193,55 @@ class Study:
             except Exception:  # the answers are safe in the logs; the error is in the log
                 log.exception("rewriting weights.json after an undo failed")
 
-    def _estimate(self) -> dict[str, Any] | None:
+    def _estimate(self) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+        """The estimate the chart draws, and the trust panel: expected cosine, each weight's sign certainty, and how
+        far the stopping rule is."""
+        from prefnav.verdict import SIGN_CONFIDENCE
+
         try:
             est = self.session.estimate()
         except Exception:
             log.exception("the session gave no estimate")
-            return None
-        return {
-            "names": list(est.names),
-            "mean": [float(v) for v in est.mean],
-            "std": [float(v) for v in est.std],
+            return None, None
+        s = self.session
+        chart = {"names": list(est.names), "mean": [float(v) for v in est.mean], "std": [float(v) for v in est.std]}
+        weights = []
+        for j, name in enumerate(est.names):
+            p = float(est.sign_probability[j])
+            weights.append({
+                "name": name,
+                "mean": float(est.mean[j]),
+                "reference": math.isnan(p),
+                "sign_probability": None if math.isnan(p) else round(p, 3),
+                "determined": (not math.isnan(p)) and p >= SIGN_CONFIDENCE,
+                "note": FEATURE_NOTES.get(name),
+            })
+        trust = {
+            "expected_cosine": round(float(est.expected_cosine), 4),
+            "stop_at": s.config.stop_at,
+            "target_met": bool(s.target_met),
+            "more_answers": more_answers(s.n_answered, float(est.expected_cosine), s.config.stop_at, s.n_queries),
+            "sign_confidence": SIGN_CONFIDENCE,
+            "weights": weights,
         }
+        return chart, trust
+
+    def _page_file(self) -> Path | None:
+        return Path(self.run_dir) / PAGE if self.run_dir is not None else None
+
+    def page_prefs(self) -> dict[str, Any]:
+        path = self._page_file()
+        try:
+            d = json.loads(path.read_text()) if path is not None else {}
+        except (OSError, ValueError):
+            d = {}
+        return {"instructions_seen": bool(d.get("instructions_seen", False)) if isinstance(d, dict) else False}
+
+    def set_page_prefs(self, body: PageBody) -> None:
+        path = self._page_file()
+        if path is not None:
+            with self.lock:
+                atomic_write_json(path, {**self.page_prefs(), **body.model_dump()})
 
     def _stopping(self) -> dict[str, Any]:
         """When the study stops: stop_at (None: after n_queries), why it stopped, and the expected cosine now."""
@@ -173,20 +255,31 @@ class Study:
 
     def state(self) -> dict[str, Any]:
         """Everything the page shows now (session calls under the lock; media outside it)."""
+        prefs = self.page_prefs()
         with self.lock:
             s = self.session
             q = s.ask()
+            chart, trust = self._estimate()
+            closed = self.closed.is_set()
             out: dict[str, Any] = {
                 "n_answered": int(s.n_answered),
+                "n_skipped": int(s.n_skipped),
                 "n_queries": int(s.n_queries),
                 "done": bool(s.done),
+                "closed": closed,
+                "continued": bool(s.continued),
+                "can_continue": (s.stopped_because == "target" and s.n_answered < s.n_queries and not closed),
+                "can_finish": bool(s.continued and not s.done and not closed),
+                "run_dir": str(self.run_dir) if self.run_dir is not None else None,
+                **prefs,
                 **self._stopping(),
                 "weak": bool(s.config.weak),
                 "n_trajectories": int(s.trajset.n),
                 "optimizer": str(s.config.optimizer),
                 "belief": str(s.config.belief),
                 "fast_forward": float(self.time_model.fast_forward),
-                "estimate": self._estimate(),
+                "estimate": chart,
+                "trust": trust,
                 "town": self.media.town_info(),
                 "query": None,
             }
@@ -218,17 +311,7 @@ class Study:
                 raise HTTPException(
                     422, "'about the same' (0) is not allowed in this study: answer +1 (A) or -1 (B)"
                 )
-            q = s.ask()
-            if q is None:
-                raise HTTPException(
-                    409, f"the study is complete; query {body.query_id} was not recorded again"
-                )
-            if body.query_id != q.id:
-                raise HTTPException(
-                    409,
-                    f"query {body.query_id} is not the pending query ({q.id}): it was answered "
-                    "already (a double click, another tab or a replayed request); nothing changed",
-                )
+            self._check_pending(body.query_id)
             try:
                 s.tell(body.query_id, body.answer, seconds=body.seconds)
             except AnswerError as exc:
@@ -240,6 +323,63 @@ class Study:
         took = "" if body.seconds is None else f" after {body.seconds:.1f} s"
         log.info("query %d answered %+d%s", body.query_id, body.answer, took)
 
+    def _check_pending(self, query_id: int | None) -> None:
+        """409 with a message for people unless query_id is the pending query (call under the lock)."""
+        if self.closed.is_set():
+            raise HTTPException(409, CLOSED)
+        q = self.session.ask()
+        if q is None and query_id is not None:
+            raise HTTPException(409, "The study is already complete — this tab was out of date; it now shows the "
+                                     "weights (nothing was changed).")
+        if (None if q is None else q.id) != query_id:
+            log.info("refused a request for query %s: the pending query is %s", query_id, None if q is None else q.id)
+            raise HTTPException(409, STALE)
+
+    def skip(self, body: SkipBody) -> None:
+        from prefnav.session import AnswerError
+
+        with self.lock:
+            s = self.session
+            self._check_pending(body.query_id)
+            try:
+                s.skip(body.query_id, seconds=body.seconds)
+            except AnswerError as exc:
+                raise HTTPException(409, f"skip refused: {exc}") from exc
+            if s.done:
+                self._finish()
+        log.info("query %d skipped (can't tell)", body.query_id)
+
+    def go_on(self, body: StudyBody) -> None:
+        """The person answers on past the stopping target."""
+        from prefnav.session import AnswerError
+
+        with self.lock:
+            self._check_pending(body.query_id)
+            try:
+                self.session.go_on()
+            except AnswerError as exc:
+                raise HTTPException(409, f"Cannot go on: {exc}.") from exc
+            self.finished.clear()
+            self._rewrite_weights()  # no longer complete
+        log.info("going on past the stopping target")
+
+    def finish(self, body: StudyBody) -> None:
+        """Finish: end a study that went on past its target, or close a complete one; the server may then stop."""
+        from prefnav.session import AnswerError
+
+        with self.lock:
+            s = self.session
+            self._check_pending(body.query_id)
+            if not s.done:
+                try:
+                    s.finish()
+                except AnswerError as exc:
+                    raise HTTPException(409, "Finishing is possible once the stopping rule holds; to pause, just "
+                                             "close the tab — the study resumes where you left off.") from exc
+                self._finish()
+            self.closed.set()
+        log.info("finished: %d answers", self.session.n_answered)
+
     def undo(self, body: UndoBody) -> None:
         from prefnav.session import AnswerError
 
@@ -247,14 +387,9 @@ class Study:
             s = self.session
             q = s.ask()
             pending = None if q is None else int(q.id)
-            if body.query_id != pending:
-                raise HTTPException(
-                    409,
-                    f"this page shows query {body.query_id} but the pending query is {pending}: "
-                    "reload to see the current state; nothing was undone",
-                )
-            if s.n_answered == 0:
-                raise HTTPException(409, "there is no answer to undo")
+            self._check_pending(body.query_id)
+            if s.n_answered == 0 and s.n_skipped == 0:
+                raise HTTPException(409, "There is no answer to undo.")
             try:
                 s.undo()
             except AnswerError as exc:
@@ -323,6 +458,26 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
     def post_undo(body: UndoBody) -> dict[str, Any]:
         study.undo(body)
         return study.state()
+
+    @app.post("/api/skip", dependencies=[Depends(require_token)])
+    def post_skip(body: SkipBody) -> dict[str, Any]:
+        study.skip(body)
+        return study.state()
+
+    @app.post("/api/continue", dependencies=[Depends(require_token)])
+    def post_continue(body: StudyBody) -> dict[str, Any]:
+        study.go_on(body)
+        return study.state()
+
+    @app.post("/api/finish", dependencies=[Depends(require_token)])
+    def post_finish(body: StudyBody) -> dict[str, Any]:
+        study.finish(body)
+        return study.state()
+
+    @app.post("/api/page", dependencies=[Depends(require_token)])
+    def post_page(body: PageBody) -> dict[str, Any]:
+        study.set_page_prefs(body)
+        return study.page_prefs()
 
     @app.post("/api/timing", dependencies=[Depends(require_token)])
     def post_timing(body: TimingBody) -> dict[str, bool]:
@@ -396,15 +551,14 @@ class RunningServer:
         self.thread.join(timeout)
         self.app.state.study.media.stop()
 
-    def wait(self, until_done: bool = False, grace_s: float = 2.0) -> None:
-        """Block until the server stops, or (until_done) until the study is complete; Ctrl-C stops it."""
-        finished = self.app.state.study.finished
+    def wait(self, until_closed: bool = False, grace_s: float = 1.0) -> None:
+        """Block until the server stops, or (until_closed) until the person pressed Finish; Ctrl-C stops it."""
+        closed = self.app.state.study.closed
         try:
             while self.thread.is_alive():
-                if until_done and finished.wait(0.25):
+                if until_closed and closed.wait(0.25):
                     time.sleep(grace_s)  # let the page fetch its final state, then close
-                    if finished.is_set():
-                        break
+                    break
                 else:
                     self.thread.join(0.25)
         except KeyboardInterrupt:
@@ -483,17 +637,17 @@ def serve(
     on_ready: Callable[[str], None] | None = None,
     token: str | None = None,
     run_dir: Path | None = None,
-    until_done: bool = True,
+    until_closed: bool = True,
 ) -> None:
-    """Serve `session` in a web page until the study is complete (weights.json written) or Ctrl-C.
+    """Serve `session` in a web page until the person presses Finish on it (or Ctrl-C).
 
-    `on_ready(url)` is called once the server listens (the CLI prints the address there); without it the
-    address is logged at WARNING level so that a person can see where to go. The final page holds the
-    weights itself, so closing the server when the study is done loses nothing.
+    weights.json is written as soon as the study is complete and rewritten after an undo, so it always describes
+    the answers on disk. `on_ready(url)` is called once the server listens (the CLI prints the address there);
+    without it the address is logged at WARNING level so that a person can see where to go.
     """
     running = start_server(session, host, port, token=token, run_dir=run_dir)
     if on_ready is not None:
         on_ready(running.url)
     else:
         log.warning("prefnav: answer the queries at %s", running.url)
-    running.wait(until_done=until_done)
+    running.wait(until_closed=until_closed)

@@ -1,10 +1,19 @@
-"""Per-trajectory media for the page: top-down and camera frames as sprite sheets, cached on disk.
+"""Per-trajectory media for the page, cached on disk: the drive's track and the camera frames as a sprite sheet.
 
-Each manifest also holds `crawl_s`, the simulated-second intervals where the drive crawls (querying.human_time):
-the page fast-forwards while every drive of a query crawls or has ended, as the time model assumes."""
+Each manifest holds
+- `track`: the pose at each step (or at >= 10 Hz of simulated time): t_s, x_m, y_m, yaw_rad, speed_kmh arrays; the
+  page draws the top-down view from it every animation frame (zoomed to the query's two drives), over the town's
+  background (`MediaCache.town_info` / `town_file`) or a plain ground;
+- `start_m`, `goal_m` ([x, y] or None), `bounds_m` ([x0, y0, x1, y1] of the path, start and goal) and `ending`
+  ({kind: the outcome, t_s, x_m, y_m, yaw_rad}: where and why the drive ends);
+- `views`: sprite sheets, `camera` (the forward camera) when the set names a town; `topdown` only when there is
+  no track (a custom renderer);
+- `crawl_s`, the simulated-second intervals where the drive crawls (querying.human_time): the page fast-forwards
+  while every drive of a query crawls or has ended, as the time model assumes."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import logging
@@ -12,7 +21,7 @@ import math
 import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -23,11 +32,13 @@ from prefnav.ui import summary
 
 log = logging.getLogger(__name__)
 
-MEDIA_VERSION = 4  # 4: crawl_s (and the crawl speed it was cut at) in the manifest
+MEDIA_VERSION = 5  # 4: crawl_s (and the crawl speed it was cut at); 5: track, start/goal, bounds, ending
 MAX_FRAMES = 120  # camera frames per drive: a 1000-step drive plays at 1.2 frames per simulated second
 TOPDOWN_MAX_FRAMES = 60  # the top-down view changes slowly and its sheet is the big one to decode
 SPRITE_COLS = 10
 PATH_VIEW_PX = 240
+TRACK_DT_S = 0.1  # the track keeps every step, or every k-th step where steps are shorter than this
+TOWN_MIN_PX_PER_M = 4.0  # the town background's resolution (the town raster's own when finer)
 
 # (topdown_frames, camera_frames) of trajectory i, each (T, H, W, 3) uint8 or None; None: nothing to show.
 Renderer = Callable[[TrajectorySet, int], tuple[np.ndarray | None, np.ndarray | None] | None]
@@ -77,6 +88,71 @@ def _as_frames(frames: Any) -> np.ndarray | None:
     if arr.dtype != np.uint8:
         arr = np.clip(arr * (255.0 if arr.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
     return arr
+
+
+# ----------------------------------------------------------------------------- tracks
+class Track(NamedTuple):
+    """The poses of one drive: at t_s simulated seconds from its start, (x, y) metres, heading, speed."""
+
+    t_s: np.ndarray  # (n,)
+    xy: np.ndarray  # (n, 2)
+    yaw: np.ndarray  # (n,) radians, unwrapped (linear interpolation turns the short way)
+    speed_kmh: np.ndarray | None  # (n,) or None where unknown
+
+    def to_json(self, max_dt_s: float = TRACK_DT_S) -> dict[str, list[float]]:
+        """Arrays for the manifest, every step or every k-th one (>= 1 / max_dt_s poses per simulated second)."""
+        n = len(self.t_s)
+        dt = float(np.median(np.diff(self.t_s))) if n > 1 else max_dt_s
+        stride = max(1, int(math.floor(max_dt_s / dt + 1e-9))) if dt > 0 else 1
+        idx = np.arange(0, n, stride)
+        if n and idx[-1] != n - 1:
+            idx = np.append(idx, n - 1)
+        out = {
+            "t_s": _rounded(self.t_s[idx], 3),
+            "x_m": _rounded(self.xy[idx, 0], 2),
+            "y_m": _rounded(self.xy[idx, 1], 2),
+            "yaw_rad": _rounded(self.yaw[idx], 3),
+        }
+        if self.speed_kmh is not None:
+            out["speed_kmh"] = _rounded(self.speed_kmh[idx], 1)
+        return out
+
+
+def _rounded(a: np.ndarray, digits: int) -> list[float]:
+    return [round(float(v), digits) for v in np.asarray(a, dtype=np.float64)]
+
+
+def heading_from_motion(xy: np.ndarray, yaw0: float = 0.0, min_step_m: float = 1e-3) -> np.ndarray:
+    """Heading (rad, unwrapped) toward the next position; held while standing still; yaw0 before any motion."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    n = len(xy)
+    if n == 0:
+        return np.zeros(0)
+    d = np.diff(xy, axis=0)
+    moving = np.hypot(d[:, 0], d[:, 1]) > min_step_m
+    yaw = np.full(n, np.nan)
+    yaw[:-1][moving] = np.arctan2(d[moving, 1], d[moving, 0])
+    known = np.flatnonzero(~np.isnan(yaw))
+    if known.size == 0:
+        return np.full(n, float(yaw0))
+    # hold the last heading forward, and the first one backward (a drive that starts standing still)
+    k = np.maximum.accumulate(np.where(~np.isnan(yaw), np.arange(n), -1))
+    yaw = np.where(k >= 0, yaw[np.maximum(k, 0)], yaw[known[0]])
+    return np.unwrap(yaw)
+
+
+def track_from_states(ts: TrajectorySet, i: int) -> Track | None:
+    """Trajectory i's track from its stored states (x, y columns; yaw, else heading from the motion)."""
+    jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
+    if ts.states is None or ts.offsets is None or jx is None or jy is None or ts.length(i) == 0:
+        return None
+    st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
+    xy = st[:, [jx, jy]]
+    jyaw = summary.column(ts, summary.YAW_NAMES)
+    yaw = np.unwrap(st[:, jyaw]) if jyaw is not None else heading_from_motion(xy)
+    v = summary.speed_kmh(ts, i)
+    t = np.arange(len(xy)) * summary.step_dt(ts)  # step k covers [k dt, (k + 1) dt), as the crawl intervals
+    return Track(t, xy, yaw, None if v is None else np.asarray(v, dtype=np.float64))
 
 
 # ----------------------------------------------------------------------------- renderers
@@ -137,41 +213,64 @@ class TownScene:
             self._camera = ForwardCamera(self.town, CAMERA_HW, CameraParams(fov_deg=self.cfg.camera_fov_deg))
         return self._camera
 
-    def frames_from_states(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Top-down (town, path so far, start, goal, car) and camera frames at sampled steps of the states."""
+    # ------------------------------------------------------------ the town's top-down background
+    @property
+    def px_per_m(self) -> float:
+        return max(1.0, math.ceil(TOWN_MIN_PX_PER_M * self.town.mpp)) / self.town.mpp
+
+    def background_shape(self) -> tuple[int, int]:
+        """(height_px, width_px) of background()."""
+        f = int(round(self.px_per_m * self.town.mpp))
+        return self.town.color.shape[0] * f, self.town.color.shape[1] * f
+
+    def background(self) -> np.ndarray:
+        """The town's top-down colour map, y up (row 0 is the town's top edge), at px_per_m pixels per metre."""
+        img = np.ascontiguousarray(self.town.color[::-1, :, :3])
+        f = int(round(self.px_per_m * self.town.mpp))
+        return np.repeat(np.repeat(img, f, axis=0), f, axis=1) if f > 1 else img
+
+    def key(self) -> str:
+        """Names the background: the same town spec and resolution give the same key."""
+        spec = getattr(self.cfg, "town_spec", None)
+        return hashlib.sha1(f"{spec!r}|{self.px_per_m}|{self.town.color.shape}".encode()).hexdigest()[:12]
+
+    # ------------------------------------------------------------ frames
+    def frames_from_track(self, track: Track, start: Any, goal: Any, topdown: bool = True
+                          ) -> tuple[np.ndarray | None, np.ndarray]:
+        """Camera frames at sampled poses of the track and, if topdown, the whole-town top-down frames."""
         from prefnav.sim import render
 
-        jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
-        if ts.states is None or ts.offsets is None or jx is None or jy is None or ts.length(i) == 0:
-            return None
-        st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
-        xy = st[:, [jx, jy]]
-        jyaw = summary.column(ts, summary.YAW_NAMES)
-        if jyaw is not None:
-            yaw = st[:, jyaw]
-        else:  # heading from the motion, held while standing still
-            d = np.diff(xy, axis=0, prepend=xy[:1])
-            yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-        start = self.xy(_point(ts, i, "start")) or (float(xy[0, 0]), float(xy[0, 1]))
-        goal = self.xy(_point(ts, i, "goal"))
-        base, scale = render.base_image(self.town, TOPDOWN_PX)
+        xy, yaw = track.xy, track.yaw
+        start = self.xy(start) or (float(xy[0, 0]), float(xy[0, 1]))
+        goal = self.xy(goal)
         cam = self.camera()
+        if topdown:
+            base, scale = render.base_image(self.town, TOPDOWN_PX)
         top, front = [], []
         for k in frame_indices(len(xy)):
-            img = base.copy()
-            render.draw_path(img, self.town, scale, xy[: k + 1], thickness=3)
-            render.draw_marker(img, self.town, scale, start, render.START_COLOR, radius_px=7)
-            if goal is not None:
-                render.draw_marker(img, self.town, scale, goal, render.GOAL_COLOR, radius_px=7)
-            render.draw_car(img, self.town, scale, (xy[k, 0], xy[k, 1], yaw[k]))
-            render.draw_marker(img, self.town, scale, xy[k], render.CAR_COLOR, radius_px=9)  # find the car
-            top.append(img)
+            if topdown:
+                img = base.copy()
+                render.draw_path(img, self.town, scale, xy[: k + 1], thickness=3)
+                render.draw_marker(img, self.town, scale, start, render.START_COLOR, radius_px=7)
+                if goal is not None:
+                    render.draw_marker(img, self.town, scale, goal, render.GOAL_COLOR, radius_px=7)
+                render.draw_car(img, self.town, scale, (xy[k, 0], xy[k, 1], yaw[k]))
+                render.draw_marker(img, self.town, scale, xy[k], render.CAR_COLOR, radius_px=9)  # find the car
+                top.append(img)
             front.append(cam.render(float(xy[k, 0]), float(xy[k, 1]), float(yaw[k])).copy())
-        return np.stack(top), np.stack(front)
+        return (np.stack(top) if topdown else None), np.stack(front)
 
-    def frames_from_actions(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Re-simulate trajectory i from its start/goal spawn indices and actions (prefnav.sim.render)."""
-        from prefnav.sim.render import render_trajectory_frames
+    def frames_from_states(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Top-down (town, path so far, start, goal, car) and camera frames at sampled steps of the states."""
+        track = track_from_states(ts, i)
+        if track is None:
+            return None
+        return self.frames_from_track(track, _point(ts, i, "start"), _point(ts, i, "goal"))
+
+    def resimulate(self, ts: TrajectorySet, i: int) -> Track | None:
+        """Trajectory i's track re-simulated from its start/goal spawn indices and actions (deterministic
+        dynamics: the stored drive exactly); pose 0 is the start, pose k + 1 follows action k."""
+        from prefnav.sim.env import TownEnv
 
         start, goal = _point(ts, i, "start"), _point(ts, i, "goal")
         if (
@@ -181,11 +280,26 @@ class TownScene:
             or not isinstance(goal, int)
         ):
             return None
-        top, cam = render_trajectory_frames(
-            self.cfg, start, goal, np.asarray(ts.actions[ts.steps(i)]), width_px=TOPDOWN_PX
-        )
-        idx = frame_indices(len(top))
-        return np.stack([top[k] for k in idx]), np.stack([cam[k] for k in idx])
+        env = TownEnv(self.cfg.replace(camera=False))
+        try:
+            env.reset(options={"start": int(start), "goal": int(goal)})
+            poses = [env.car_state]
+            for a in np.asarray(ts.actions[ts.steps(i)], dtype=np.float64).reshape(-1, 2):
+                _, _, term, trunc, _ = env.step(a)
+                poses.append(env.car_state)
+                if term or trunc:
+                    break
+        finally:
+            env.close()
+        p = np.asarray(poses, dtype=np.float64)
+        return Track(np.arange(len(p)) * summary.step_dt(ts), p[:, :2], np.unwrap(p[:, 2]), p[:, 3] * 3.6)
+
+    def frames_from_actions(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Top-down and camera frames of trajectory i re-simulated from its actions (see resimulate)."""
+        track = self.resimulate(ts, i)
+        if track is None:
+            return None
+        return self.frames_from_track(track, _point(ts, i, "start"), _point(ts, i, "goal"))
 
 
 def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.ndarray, None] | None:
@@ -242,9 +356,15 @@ def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.n
 
 class DefaultRenderer:
     """The town's renders when the set names its town (from states, else by re-simulating the actions);
-    otherwise the path drawn from the states; otherwise nothing (features only)."""
+    otherwise the path drawn from the states; otherwise nothing (features only).
 
-    def __init__(self, ts: TrajectorySet):
+    topdown=False: camera frames only where there is a track (the page draws the top-down view from the track);
+    the media cache renders so."""
+
+    def __init__(self, ts: TrajectorySet, topdown: bool = True):
+        self.topdown = topdown
+        self._resimulated: dict[int, Track | None] = {}  # tracks from actions, until their frames are drawn
+        self._lock = threading.Lock()
         try:
             self.scene = TownScene.from_set(ts)
         except Exception:  # a town that cannot be built must not take the page down
@@ -254,18 +374,48 @@ class DefaultRenderer:
     def goal_xy(self, ts: TrajectorySet, i: int) -> tuple[float, float] | None:
         return self.scene.xy(_point(ts, i, "goal")) if self.scene is not None else summary.goal_xy(ts, i)
 
+    def start_xy(self, ts: TrajectorySet, i: int) -> tuple[float, float] | None:
+        return self.scene.xy(_point(ts, i, "start")) if self.scene is not None else summary.start_xy(ts, i)
+
+    def track(self, ts: TrajectorySet, i: int) -> Track | None:
+        """Trajectory i's poses: its states, else (in its town) re-simulated from its actions."""
+        t = track_from_states(ts, i)
+        if t is None and self.scene is not None:
+            with self._lock:
+                known = i in self._resimulated
+            if not known:
+                t = self.scene.resimulate(ts, i)
+                with self._lock:
+                    self._resimulated[i] = t
+            with self._lock:
+                t = self._resimulated[i]
+        return t
+
     def __call__(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray | None, np.ndarray | None] | None:
         if self.scene is not None:
             try:
-                out = self.scene.frames_from_states(ts, i) or self.scene.frames_from_actions(ts, i)
-                if out is not None:
-                    return out
+                track = self.track(ts, i)
+                with self._lock:
+                    self._resimulated.pop(i, None)
+                if track is not None:
+                    return self.scene.frames_from_track(track, _point(ts, i, "start"), _point(ts, i, "goal"),
+                                                        topdown=self.topdown)
             except Exception:
                 log.exception("rendering trajectory %d in the town failed; drawing its path only", i)
+        if not self.topdown and track_from_states(ts, i) is not None:
+            return None  # the page draws the path from the track
         return path_frames(ts, i)
 
-
 # ----------------------------------------------------------------------------- cache
+_UNSET = object()
+
+
+def bounds_m(points: np.ndarray) -> list[float]:
+    """[x0, y0, x1, y1] of (n, 2) points."""
+    lo, hi = np.min(points, axis=0), np.max(points, axis=0)
+    return [round(float(lo[0]), 2), round(float(lo[1]), 2), round(float(hi[0]), 2), round(float(hi[1]), 2)]
+
+
 class MediaCache:
     """Renders trajectory media on first use (or in a background warmer) into folder/NNNN/, then serves it."""
 
@@ -273,7 +423,7 @@ class MediaCache:
                  time_model: TimeModel | None = None):
         self.ts = ts
         self.folder = Path(folder) if folder is not None else None
-        self.renderer = renderer if renderer is not None else DefaultRenderer(ts)
+        self.renderer = renderer if renderer is not None else DefaultRenderer(ts, topdown=False)
         self.time_model = time_model if time_model is not None else TimeModel()
         self._masks: list[np.ndarray] | None = None
         self._masks_lock = threading.Lock()
@@ -282,19 +432,78 @@ class MediaCache:
         self._files: dict[tuple[int, str], bytes] = {}  # used only when there is no folder
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._scene: Any = _UNSET
+        self._town_lock = threading.Lock()
+        self._town_png: bytes | None = None  # used only when there is no folder
 
     def goal_xy(self, i: int) -> tuple[float, float] | None:
         """Where trajectory i's goal is (metres), when the set or its town says."""
         f = getattr(self.renderer, "goal_xy", None)
         return f(self.ts, i) if f is not None else summary.goal_xy(self.ts, i)
 
+    def start_xy(self, i: int) -> tuple[float, float] | None:
+        """Where trajectory i starts (metres), when the set or its town says."""
+        f = getattr(self.renderer, "start_xy", None)
+        return f(self.ts, i) if f is not None else summary.start_xy(self.ts, i)
+
+    def track(self, i: int) -> Track | None:
+        """Trajectory i's poses (the renderer's, else from the stored states); None where unknown."""
+        f = getattr(self.renderer, "track", None)
+        try:
+            return f(self.ts, i) if f is not None else track_from_states(self.ts, i)
+        except Exception:
+            log.exception("the track of trajectory %d could not be read; no top-down view", i)
+            return None
+
+    def scene(self) -> TownScene | None:
+        """The town the set names (the renderer's), or None."""
+        with self._town_lock:
+            if self._scene is _UNSET:
+                s = getattr(self.renderer, "scene", _UNSET)
+                if s is _UNSET:
+                    try:
+                        s = TownScene.from_set(self.ts)
+                    except Exception:
+                        log.exception("could not build the town named in the trajectory set")
+                        s = None
+                self._scene = s if isinstance(s, TownScene) else None
+            return self._scene
+
     def town_info(self) -> dict[str, Any] | None:
-        """Where the page gets the town's top-down background and how its pixels map to metres; None: no town."""
-        return None
+        """Where the page gets the town's top-down background and how its pixels map to metres; None: no town.
+
+        Pixel (px, py) of the image is world (px / px_per_m, extent_m[1] - py / px_per_m): x right, y up."""
+        scene = self.scene()
+        if scene is None:
+            return None
+        h, w = scene.background_shape()
+        ppm = scene.px_per_m
+        return {
+            "url": f"media/town.png?v={scene.key()}",  # a new town is a new address (the image is cached an hour)
+            "px_per_m": round(ppm, 6),
+            "width_px": int(w),
+            "height_px": int(h),
+            "extent_m": [round(w / ppm, 3), round(h / ppm, 3)],
+            "origin": "pixel (0, 0) is world (0, extent_m[1]); x right, y up",
+        }
 
     def town_file(self) -> bytes | Path | None:
-        """The town's top-down background PNG (see town_info), or None."""
-        return None
+        """The town's top-down background PNG (see town_info), or None; rendered once, kept in the folder."""
+        scene = self.scene()
+        if scene is None:
+            return None
+        path = self.folder / f"town-{scene.key()}.png" if self.folder is not None else None
+        with self._town_lock:
+            if path is not None and path.is_file():
+                return path
+            if path is None and self._town_png is not None:
+                return self._town_png
+            data = encode(scene.background(), "png")
+            if path is None:
+                self._town_png = data
+                return data
+            atomic_write_bytes(path, data)
+            return path
 
     def crawl_s(self, i: int) -> list[list[float]]:
         """[[t0, t1], ...] simulated seconds where trajectory i crawls; [] when the set has no speeds."""
@@ -344,7 +553,28 @@ class MediaCache:
             return None
         return m
 
+    def _track_fields(self, i: int, track: Track, duration_s: float) -> dict[str, Any]:
+        """The manifest's track, start_m, goal_m, bounds_m and ending of trajectory i."""
+        end = track.xy[-1]
+        start = self.start_xy(i) or (float(track.xy[0, 0]), float(track.xy[0, 1]))
+        goal = self.goal_xy(i)
+        pts = np.vstack([track.xy, [start]] + ([[goal]] if goal is not None else []))
+        return {
+            "track": track.to_json(),
+            "start_m": [round(float(start[0]), 2), round(float(start[1]), 2)],
+            "goal_m": None if goal is None else [round(float(goal[0]), 2), round(float(goal[1]), 2)],
+            "bounds_m": bounds_m(pts),
+            "ending": {
+                "kind": self.ts.outcomes[i] if self.ts.outcomes else "",
+                "t_s": round(duration_s, 3),
+                "x_m": round(float(end[0]), 2),
+                "y_m": round(float(end[1]), 2),
+                "yaw_rad": round(float(track.yaw[-1]), 3),
+            },
+        }
+
     def _render(self, i: int) -> dict[str, Any]:
+        track = self.track(i)
         try:
             out = self.renderer(self.ts, i)
         except Exception:
@@ -381,15 +611,14 @@ class MediaCache:
                 "h": int(frames.shape[1]),
                 "cols": cols,
             }
+        n_frames = max((v["n"] for v in views.values()), default=0)
+        duration = n_steps * summary.step_dt(self.ts) if n_steps else n_frames * summary.DEFAULT_DT_S
         if views:
-            n_frames = max(v["n"] for v in views.values())
-            duration = n_steps * summary.step_dt(self.ts) if n_steps else n_frames * summary.DEFAULT_DT_S
-            m.update(
-                views=views,
-                n_frames=n_frames,
-                duration_s=round(duration, 3),
-                frame_dt_s=round(duration / max(1, n_frames), 4),
-            )
+            m.update(views=views, n_frames=n_frames, frame_dt_s=round(duration / max(1, n_frames), 4))
+        if views or track is not None:
+            m["duration_s"] = round(duration, 3)
+        if track is not None:
+            m.update(self._track_fields(i, track, duration))
         if self.folder is not None:
             atomic_write_bytes(self._dir(i) / "manifest.json", json.dumps(m).encode())
         return m

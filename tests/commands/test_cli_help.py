@@ -1,0 +1,31 @@
+"""Every option says what it does and its default; `prefnav --version`."""
+
+import argparse
+
+import pytest
+
+from prefnav import __version__, cli
+
+
+def _subparsers():
+    p = cli.build_parser()
+    return next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+@pytest.mark.parametrize("name", sorted(_subparsers()))
+def test_every_option_has_help_and_its_default(name):
+    sp = _subparsers()[name]
+    for a in sp._actions:
+        if not a.option_strings or isinstance(a, argparse._HelpAction):
+            continue
+        assert a.help, f"prefnav {name} {a.option_strings[0]} has no help text"
+        if a.default not in (None, False, argparse.SUPPRESS):
+            helped = sp._get_formatter()._get_help_string(a) % {"default": a.default, "choices": a.choices,
+                                                                 "metavar": a.metavar, "dest": a.dest}
+            assert "default" in helped.lower(), f"prefnav {name} {a.option_strings[0]} does not say its default"
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"prefnav {__version__}"
