@@ -458,6 +458,7 @@ def test_go_on_past_the_target_then_finish_closes(tmp_path):
 
 def test_finish_before_the_target_is_refused_and_page_prefs_persist(study):
     client, _, run_dir = study
+    (run_dir / "page.json").unlink()  # a study that has not shown its instructions card yet
     st = client.get("/api/state").json()
     r = client.post("/api/finish", json={"query_id": st["query"]["id"]}, headers=H)
     assert r.status_code == 409 and "close the tab" in r.json()["detail"]

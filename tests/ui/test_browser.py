@@ -391,18 +391,21 @@ def test_progress_and_done_page_say_when_and_why_the_study_stops(browser, new_st
     with serving(run_dir) as server:
         page = open_page(browser, server.url)
         assert page.locator("#progress-text").inner_text() == "Query 1 of up to 2"
-        detail = page.locator("#progress-detail").inner_text()
-        assert detail.startswith("stops when the weights are determined (expected cosine 0.")
-        assert detail.endswith("of target 0.99)")
+        rule = page.locator("#trust-rule").inner_text()
+        assert rule.startswith("The study stops once the weights are determined (expected cosine 0.")
+        assert rule.endswith("reaches 0.99), or after 2 answers.")
         page.click("#answer-a")
         wait_answered(page, 1)
         page.click("#answer-b")
         wait_answered(page, 2)
         assert page.locator("#progress-text").inner_text() == "All 2 queries answered (the budget)"
-        assert not page.locator("#progress-detail").is_visible()
         assert "the budget of this study" in page.locator("#done-text").inner_text()
+        assert page.locator("#trust-rule").inner_text().startswith("The budget of 2 answers is spent")
+        assert not page.locator("#continue").is_visible()  # nothing to go on with
         page.close()
 
+
+def test_at_the_target_the_person_may_finish_or_go_on(browser, new_study):
     run_dir = new_study("target", n_queries=10, stop_at=0.01)  # any answer determines the weights this well
     with serving(run_dir) as server:
         page = open_page(browser, server.url)
@@ -410,11 +413,26 @@ def test_progress_and_done_page_say_when_and_why_the_study_stops(browser, new_st
         page.keyboard.press("a")
         wait_answered(page, 1)
         assert page.locator("#done").is_visible()
+        assert page.locator("#done-title").inner_text() == "Enough answers — thank you!"
         assert page.locator("#progress-text").inner_text() == "Done after 1 query: the weights are determined"
-        text = page.locator("#done-text").inner_text()
-        assert "determined after 1 of up to 10 queries" in text and "stopped early" in text
+        assert "determined after 1 of up to 10 queries" in page.locator("#done-text").inner_text()
+        assert page.locator("#trust-rule").inner_text().startswith("Enough: the weights are determined")
+        assert json.loads((run_dir / "weights.json").read_text())["stopped_because"] == "target"
+        page.click("#continue")
+        page.wait_for_function("!window.prefnav.busy && window.prefnav.shownQuery !== null")  # shown, playing
+        assert "you chose to go on" in page.locator("#trust-rule").inner_text()
+        assert page.locator("#finish-now").is_visible()
+        page.keyboard.press("b")
+        wait_answered(page, 2)
+        assert not page.locator("#done").is_visible()  # the target no longer ends it
+        page.click("#finish-now")
+        page.wait_for_function("document.body.classList.contains('closed')")
+        assert page.locator("#closed-text").is_visible() and str(run_dir) in page.locator("#closed-text").inner_text()
+        assert not page.locator("#undo").is_visible() and not page.locator("#finish").is_visible()
+        assert server.app.state.study.closed.is_set()
         page.close()
-    assert json.loads((run_dir / "weights.json").read_text())["stopped_because"] == "target"
+    w = json.loads((run_dir / "weights.json").read_text())
+    assert w["stopped_because"] == "person" and w["n_answers"] == 2 and w["complete"] is True
 
 
 def test_arrow_keys_on_the_timeline_move_it_and_never_answer(browser, new_study):

@@ -21,6 +21,7 @@ def make_session(
     n_samples: int = 200,
     seed: int = 0,
     stop_at: float | None = None,
+    instructions_seen: bool = True,
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
@@ -34,7 +35,10 @@ def make_session(
         n_samples=n_samples,
         seed=seed,
     )
-    return PreferenceSession.create(run_dir, trajset, cfg)
+    session = PreferenceSession.create(run_dir, trajset, cfg)
+    if instructions_seen:  # the page's card shows before a study's first query; most tests start past it
+        (Path(run_dir) / "page.json").write_text('{"instructions_seen": true}')
+    return session
 
 
 def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:

@@ -17,23 +17,31 @@ const prefnav = (window.prefnav = {
 });
 
 // ------------------------------------------------------------------ requests
+const SLOW_MS = 300;  // a write that takes longer shows the busy indicator
+
 async function api(path, body) {
   const opts = body === undefined ? { cache: "no-store" } : {
     method: "POST",
     headers: { "Content-Type": "application/json", "X-Prefnav-Token": TOKEN },
     body: JSON.stringify(body),
   };
-  const r = await fetch(path, opts);
-  let data = null;
-  try { data = await r.json(); } catch (e) { data = { detail: `${r.status} ${r.statusText}` }; }
-  return { ok: r.ok, status: r.status, data };
+  const slow = body === undefined ? 0 : setTimeout(() => { $("#busy").hidden = false; }, SLOW_MS);
+  try {
+    const r = await fetch(path, opts);
+    let data = null;
+    try { data = await r.json(); } catch (e) { data = { detail: `${r.status} ${r.statusText}` }; }
+    return { ok: r.ok, status: r.status, data };
+  } finally {
+    clearTimeout(slow);
+    $("#busy").hidden = true;
+  }
 }
 
 let sayTimer = 0;
 function say(text, kind = "info") {
   const m = $("#message");
   m.textContent = text;
-  m.className = `banner ${kind}`;
+  m.className = kind;
   m.hidden = !text;
   clearTimeout(sayTimer);
   if (kind === "info") sayTimer = setTimeout(() => { m.hidden = true; }, 4000);  // errors stay
@@ -88,17 +96,84 @@ function progressText(st) {
 
 function showProgress(st) {
   $("#progress-text").textContent = progressText(st);
-  const detail = $("#progress-detail");
-  detail.hidden = st.stop_at == null || st.done;
-  detail.textContent = `stops when the weights are determined (${cosineText(st)})`;
   $("#progress-bar").style.width = `${st.done ? 100 : (100 * st.n_answered) / Math.max(1, st.n_queries)}%`;
+}
+
+// The stopping rule's state in words: how far it is, or that it holds.
+function ruleText(st) {
+  const t = st.trust;
+  if (!t) return "";
+  const cos = `expected cosine ${fmt(t.expected_cosine, 2)}`;
+  if (t.stop_at == null) {
+    const left = st.n_queries - st.n_answered;
+    return st.done ? `All ${st.n_queries} answers given (${cos}).`
+      : `A fixed count of ${st.n_queries} answers: ${plural(left, "more answer")} to go (${cos}).`;
+  }
+  if (st.continued && !st.done) return `Enough answers already (${cos}, target ${t.stop_at}); you chose to go on — ` +
+    "finish whenever you like.";
+  if (t.target_met || st.stopped_because === "target") return `Enough: the weights are determined (${cos} ≥ ${t.stop_at}).`;
+  if (st.done) return `The budget of ${st.n_queries} answers is spent (${cos}, short of the target ${t.stop_at}).`;
+  if (st.n_answered === 0) return `The study stops once the weights are determined (${cos} reaches ${t.stop_at}), ` +
+    `or after ${st.n_queries} answers.`;
+  const more = t.more_answers == null ? "a few more answers" : `about ${plural(t.more_answers, "more answer")}`;
+  return `${more[0].toUpperCase()}${more.slice(1)} until the weights are determined (${cos} of ${t.stop_at}).`;
+}
+
+function signText(w) {
+  if (w.reference) return "0 (reference)";
+  return w.mean >= 0 ? "+ positive" : "− negative";
+}
+
+function fillTrust(st) {
+  const t = st.trust;
+  $("#trust").hidden = !t;
+  if (!t) return;
+  $("#trust-rule").textContent = ruleText(st);
+  const table = $("#trust-signs");
+  table.replaceChildren();
+  const head = table.createTHead().insertRow();
+  for (const h of ["weight", "sign", "sign certainty"]) {
+    const th = document.createElement("th");
+    th.textContent = h;
+    head.appendChild(th);
+  }
+  const body = table.createTBody();
+  for (const w of t.weights) {
+    const tr = body.insertRow();
+    tr.title = w.note || "";
+    tr.insertCell().textContent = w.name.replace(/_/g, " ");
+    tr.insertCell().textContent = st.n_answered === 0 ? "—" : signText(w);
+    const cell = tr.insertCell();
+    if (w.reference) {
+      cell.textContent = "the other endings are measured against it";
+      cell.className = "muted";
+    } else {
+      const p = st.n_answered === 0 ? 0.5 : w.sign_probability;
+      cell.innerHTML = '<span class="meter"><span></span></span> <span class="pct"></span>';
+      cell.firstChild.firstChild.style.width = `${Math.round(200 * (p - 0.5))}%`;  // 0.5 (a coin) .. 1 (certain)
+      cell.lastChild.textContent = st.n_answered === 0 ? "—" :
+        `${Math.round(100 * p)}%${w.determined ? " ✓ determined" : ""}`;
+      if (w.determined) tr.classList.add("determined");
+    }
+  }
+  const noted = t.weights.find((w) => w.name === "collision" && w.note) || t.weights.find((w) => w.note);
+  $("#trust-note").textContent = noted ? `A weight's sign says whether the feature counts as it reads: ${noted.name} is ` +
+    `${noted.note}. Hover a row for its feature.` : "";
+  $("#finish-now").hidden = !st.can_finish;
 }
 
 function doneText(st) {
   const rest = "The weights below are the reward the car will learn from; weights.json is also in the run folder.";
+  if (st.stopped_because === "person") {
+    return `You finished after ${plural(st.n_answered, "answer")}, going on past the point where the weights were ` +
+      `determined (${cosineText(st)}). ${rest}`;
+  }
+  if (st.stopped_because === "exhausted") {
+    return `Every remaining pair was skipped, so there is nothing left to ask (${cosineText(st)}). ${rest}`;
+  }
   if (stoppedEarly(st)) {
-    return `The weights are determined after ${st.n_answered} of up to ${plural(st.n_queries, "query")} ` +
-      `(${cosineText(st)}), so the study stopped early. ${rest}`;
+    return `Enough: the weights are determined after ${st.n_answered} of up to ${plural(st.n_queries, "query")} ` +
+      `(${cosineText(st)}). Finish, or continue answering if you like. ${rest}`;
   }
   if (st.stop_at != null) {
     return `You answered all ${st.n_queries} queries, the budget of this study; the weights were not fully ` +
@@ -115,9 +190,7 @@ function drawChart(svg, est, nAnswered) {
   const ns = "http://www.w3.org/2000/svg";
   const rowH = 26, labelW = 110, width = 580, plotW = width - labelW - 110, top = 18;
   const height = top + rowH * est.names.length + 6;
-  svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
-  svg.setAttribute("width", width);
-  svg.setAttribute("height", height);
+  svg.setAttribute("viewBox", `0 0 ${width} ${height}`);  // scales to its box: CSS width 100%, max 580 px
   const x = (v) => labelW + ((Math.max(-1, Math.min(1, v)) + 1) / 2) * plotW;
   const el = (tag, attrs, text) => {
     const e = document.createElementNS(ns, tag);
@@ -176,25 +249,48 @@ function fillWeightsTable(w) {
   });
 }
 
+function canUndo(st) { return Boolean(st) && !st.closed && st.n_answered + (st.n_skipped || 0) > 0; }
+
+function showInstructions(st) {
+  const show = !st.instructions_seen && !st.done && !prefnav.instructionsDismissed;
+  $("#instructions").hidden = !show;
+  return show;
+}
+
 async function render(st) {
   prefnav.state = st;
   prefnav.shownQuery = null;
   Player.setFastForward(st.fast_forward);
   showProgress(st);
+  fillTrust(st);
   drawChart($("#chart"), st.estimate, st.n_answered);
   $("#chart-title").textContent = st.done ? "Final weights" : "What your answers say so far";
   $("#answer-same").hidden = !st.weak;
-  $("#undo").disabled = st.n_answered === 0;
-  $("#study").hidden = st.done;
+  $("#undo").disabled = !canUndo(st);
+  $("#undo").hidden = Boolean(st.closed);
+  const instructions = showInstructions(st);
+  $("#study").hidden = st.done || instructions;
   $("#done").hidden = !st.done;
+  (st.done ? $("#done") : $("#answer-bar")).prepend($("#message"));  // messages sit where the person looks
   document.body.dataset.queryId = st.query ? String(st.query.id) : "";
+  document.body.classList.toggle("closed", Boolean(st.closed));
   if (st.done) {
     Player.clear();
     const text = JSON.stringify(st.weights, null, 2);
     $("#weights-json").textContent = text;
     fillWeightsTable(st.weights);
     $("#download").href = URL.createObjectURL(new Blob([text + "\n"], { type: "application/json" }));
+    $("#done-title").textContent = st.stopped_because === "target" && !st.closed ? "Enough answers — thank you!"
+      : "Study complete — thank you!";
     $("#done-text").textContent = doneText(st);
+    $("#continue").hidden = !st.can_continue;
+    $("#finish").hidden = Boolean(st.closed);
+    $("#closed-text").hidden = !st.closed;
+    $("#closed-text").textContent = st.closed ? `Finished: the server has stopped and weights.json is saved in ` +
+      `${st.run_dir || "the run folder"}. You can close this tab; \`prefnav serve --session ` +
+      `${st.run_dir || "RUN"}\` reopens the study.` : "";
+  } else if (instructions) {
+    Player.clear();
   } else {
     for (const [side, traj] of [["a", st.query.trajectories[0]], ["b", st.query.trajectories[1]]]) {
       const article = $(`#traj-${side}`);
@@ -245,21 +341,25 @@ function measuredSeconds(qid, now) {
 function setBusy(b) {
   prefnav.busy = b;
   document.body.classList.toggle("busy", b);
-  for (const btn of document.querySelectorAll("button.answer, #undo")) btn.disabled = b || (btn.id === "undo" && prefnav.state && prefnav.state.n_answered === 0);
+  for (const btn of document.querySelectorAll("button.answer, #undo, #finish, #continue, #finish-now")) {
+    btn.disabled = b || (btn.id === "undo" && !canUndo(prefnav.state));
+  }
 }
 
+// value: 1 (A), -1 (B), 0 (about the same, weak studies) or "skip" (can't tell).
 async function answer(value) {
   const st = prefnav.state;
-  if (prefnav.busy || !st || !st.query || (value === 0 && !st.weak)) return;
+  if (prefnav.busy || !st || !st.query || (value === 0 && !st.weak) || !$("#study").offsetParent) return;
   const t0 = performance.now();
   const decision = t0 - prefnav.shownAt;
   const qid = st.query.id;
-  const body = { query_id: qid, answer: value };
+  const skip = value === "skip";
+  const body = skip ? { query_id: qid } : { query_id: qid, answer: value };
   const seconds = measuredSeconds(qid, t0);
   if (seconds !== null) body.seconds = seconds;
   setBusy(true);
   try {
-    const r = await api("api/answer", body);
+    const r = await api(skip ? "api/skip" : "api/answer", body);
     const tServer = performance.now();
     if (!r.ok) {
       say(r.data.detail, "error");
@@ -271,8 +371,9 @@ async function answer(value) {
     prefnav.timings.push(ms);
     prefnav.breakdown.push({ server_ms: tServer - t0, display_ms: performance.now() - tServer });
     console.log(`prefnav: query ${qid} answered; next query shown after ${ms.toFixed(1)} ms`);
-    const choice = value === 1 ? "A" : value === -1 ? "B" : "about the same";
-    say(`Recorded “${choice}” for query ${st.n_answered + 1}. Press U to undo.`, "info");
+    const choice = value === 1 ? "A" : value === -1 ? "B" : value === 0 ? "about the same" : "can't tell";
+    say(skip ? "Skipped: that pair will not be asked again. Press U to undo." :
+      `Recorded “${choice}” for query ${st.n_answered + 1}. Press U to undo.`, "info");
     api("api/timing", { query_id: qid, roundtrip_ms: ms, decision_ms: decision }).catch(() => {});
   } catch (e) {
     say(`The server did not answer (${e.message}); your answer may not be recorded. Reload the page.`, "error");
@@ -281,31 +382,52 @@ async function answer(value) {
   }
 }
 
-async function undo() {
+// A state-changing request that names the query the page shows (null on the done page); 409: the tab was stale.
+async function act(path, done) {
   const st = prefnav.state;
-  if (prefnav.busy || !st || st.n_answered === 0) return;
+  if (prefnav.busy || !st) return;
   setBusy(true);
   try {
-    const r = await api("api/undo", { query_id: st.query ? st.query.id : null });
+    const r = await api(path, { query_id: st.query ? st.query.id : null });
     if (!r.ok) {
       say(r.data.detail, "error");
       if (r.status === 409) await refresh();
       return;
     }
     await render(r.data);
-    say("Undone: the last answer was taken back; answer this query again.", "info");
+    if (done) say(done, "info");
   } catch (e) {
-    say(`The server did not answer (${e.message}). Reload the page.`, "error");
+    say(`The server did not answer (${e.message}). If it was stopped, run \`prefnav serve --session ` +
+      `${st.run_dir || "RUN"}\` and reload this page: nothing you answered is lost.`, "error");
   } finally {
     setBusy(false);
   }
 }
 
+function undo() {
+  if (!canUndo(prefnav.state)) return;
+  return act("api/undo", "Undone: the last answer was taken back; answer this query again.");
+}
+
+async function dismissInstructions() {
+  prefnav.instructionsDismissed = true;
+  api("api/page", { instructions_seen: true }).catch(() => {});  // remembered for the study; best effort
+  if (prefnav.state) await render(prefnav.state);
+}
+
 // ------------------------------------------------------------------ wiring
 for (const btn of document.querySelectorAll("button.answer")) {
-  btn.addEventListener("click", () => answer(Number(btn.dataset.answer)));
+  btn.addEventListener("click", () => {
+    btn.blur();
+    answer(btn.dataset.answer === "skip" ? "skip" : Number(btn.dataset.answer));
+  });
 }
 $("#undo").addEventListener("click", undo);
+$("#finish").addEventListener("click", () => act("api/finish"));
+$("#finish-now").addEventListener("click", () => act("api/finish"));
+$("#continue").addEventListener("click", () => act("api/continue", "Going on: answer as many more as you like, " +
+  "then press Finish now."));
+$("#instructions-ok").addEventListener("click", dismissInstructions);
 
 document.addEventListener("keydown", (e) => {
   if (e.ctrlKey || e.metaKey || e.altKey || e.repeat) return;
@@ -313,12 +435,19 @@ document.addEventListener("keydown", (e) => {
   const t = e.target;
   if (t instanceof HTMLSelectElement || t instanceof HTMLInputElement || t instanceof HTMLTextAreaElement) return;
   const k = e.key.length === 1 ? e.key.toLowerCase() : e.key;
+  if (!$("#instructions").hidden) {  // the card first: Enter dismisses it, nothing answers
+    if (k === "Enter" || k === "Escape") { e.preventDefault(); dismissInstructions(); }
+    return;
+  }
+  if (t instanceof HTMLButtonElement && (k === " " || k === "Enter")) return;  // a focused button owns them
   const action = {
     ArrowLeft: () => answer(1), a: () => answer(1),
     ArrowRight: () => answer(-1), b: () => answer(-1),
     "=": () => answer(0), s: () => answer(0),
+    c: () => answer("skip"),
     u: undo, Backspace: undo,
     r: () => Player.replay(),
+    " ": () => Player.togglePause(),
   }[k];
   if (action) { e.preventDefault(); action(); }
 });
