@@ -8,20 +8,16 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import statistics
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browsing import ARTIFACTS, CHROMIUM, answer_lines, open_page, serving, shown, wait_answered, wait_shown
 from ui_sets import make_session, speed_set
 
 from prefnav.session import PreferenceSession
-from prefnav.ui.app import start_server
 
-CHROMIUM = "/usr/bin/chromium"
-ARTIFACTS = Path(__file__).parent / "artifacts"
 MESSAGE_HAS = "(m => !m.hidden && m.innerText.includes('%s'))(document.querySelector('#message'))"
 DOCS_SHOT = Path(__file__).parents[2] / "docs" / "serve-screenshot.png"
 
@@ -31,79 +27,6 @@ pytestmark = [
         not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)"
     ),
 ]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=CHROMIUM,
-            headless=True,
-            args=[
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--no-first-run",
-            ],
-        )
-        yield b
-        b.close()
-
-
-@pytest.fixture(scope="module")
-def media_template(town_trajset, tmp_path_factory):
-    """The town set's media rendered once; each test's run folder starts with a copy (as on resuming)."""
-    from prefnav.ui.media import MediaCache
-
-    folder = tmp_path_factory.mktemp("media")
-    cache = MediaCache(town_trajset, folder)
-    for i in range(town_trajset.n):
-        cache.manifest(i)
-    return folder
-
-
-@pytest.fixture
-def new_study(tmp_path, town_trajset, media_template):
-    def make(name: str = "run", **kw) -> Path:
-        run_dir = tmp_path / name
-        make_session(run_dir, town_trajset, **kw)
-        shutil.copytree(media_template, run_dir / "media")
-        return run_dir
-
-    return make
-
-
-@contextmanager
-def serving(run_dir: Path):
-    server = start_server(PreferenceSession.open(run_dir), "127.0.0.1", 0, run_dir=run_dir)
-    try:
-        yield server
-    finally:
-        server.stop()
-
-
-def open_page(browser, url: str, errors: list | None = None):
-    page = browser.new_page(viewport={"width": 1360, "height": 1000})
-    page.on("pageerror", lambda e: (errors if errors is not None else []).append(str(e)))
-    page.goto(url)
-    page.wait_for_function("window.prefnav && window.prefnav.ready")
-    return page
-
-
-def wait_answered(page, n: int) -> None:
-    page.wait_for_function(f"document.body.dataset.answered === '{n}'", timeout=30_000)
-
-
-def shown(page) -> dict | None:
-    q = page.evaluate("window.prefnav.state.query")
-    return None if q is None else {k: q[k] for k in ("id", "a", "b")}
-
-
-def answer_lines(run_dir: Path) -> list[dict]:
-    p = run_dir / "answers.jsonl"
-    return [json.loads(line) for line in p.read_text().splitlines()] if p.exists() else []
 
 
 def answer_records(run_dir: Path) -> list[tuple]:
@@ -419,7 +342,7 @@ def test_at_the_target_the_person_may_finish_or_go_on(browser, new_study):
         assert page.locator("#trust-rule").inner_text().startswith("Enough: the weights are determined")
         assert json.loads((run_dir / "weights.json").read_text())["stopped_because"] == "target"
         page.click("#continue")
-        page.wait_for_function("!window.prefnav.busy && window.prefnav.shownQuery !== null")  # shown, playing
+        wait_shown(page)
         assert "you chose to go on" in page.locator("#trust-rule").inner_text()
         assert page.locator("#finish-now").is_visible()
         page.keyboard.press("b")

@@ -10,13 +10,15 @@ import importlib
 import importlib.util
 
 HELP = ("benchmarks: preference (Fig. 6 and timings), study (simulated studies: the paper's protocol vs designed pools "
-        "and a stopping rule), sim (simulator steps per CPU-second), rl (throughput)")
+        "and a stopping rule), sim (simulator steps per CPU-second), rl (throughput), page (the answering page's "
+        "latency)")
 
 BENCHES: dict[str, str] = {
     "preference": "prefnav.bench.preference",
     "study": "prefnav.bench.study",
     "sim": "prefnav.bench.sim",
     "rl": "prefnav.bench.rl",
+    "page": "prefnav.bench.page",
 }
 
 

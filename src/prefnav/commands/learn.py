@@ -23,7 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="query optimizer: mutual_information (Eq. 3, the paper's), information_rate (bits per "
                         "modelled second of the person's time), ...")
     p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"],
-                   help="belief update: nuts (the paper's), metropolis (a baseline), reference (importance sampling from the prior)")
+                   help="belief update: nuts (the paper's), metropolis (a baseline), reference (importance sampling "
+                        "from the prior)")
     add_study_arguments(p)
     p.add_argument("--batch-size", type=int, default=1, help="queries chosen per round")
     p.add_argument("--batch-method", default="greedy", choices=["greedy", "medoids"],
@@ -44,7 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-identify", action="store_true",
                    help="learn all d weights, including a direction no preference can see (the paper's learner)")
     p.add_argument("--user", default="sim", choices=["sim", "web"],
-                   help="who answers: sim (a simulated softmax user with --true-weights) or web (a person in a web page)")
+                   help="who answers: sim (a simulated softmax user with --true-weights) or web (a person in a web "
+                        "page)")
     p.add_argument("--true-weights", default="paper",
                    help="simulated user's w*: a person (navigator: wants to arrive; cautious: fears a crash; "
                         "hurried: wants progress), paper (Table 2 learned), hand, random, or comma-separated numbers")

@@ -10,7 +10,8 @@ HELP = "train SAC or DRLNDT on a weights.json reward (resumable; metrics CSV, Te
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac", help="SAC, or DRLNDT (SAC with a transformer over the last states)")
+    parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac",
+                        help="SAC, or DRLNDT (SAC with a transformer over the last states)")
     parser.add_argument("--weights", required=True, help="weights.json path, 'hand' (Table 2) or 'paper'")
     parser.add_argument("--allow-incomplete", action="store_true",
                         help="train on the weights of a study that is not complete (its current estimate)")

@@ -89,7 +89,7 @@ class SkipBody(BaseModel):
 
 
 class StudyBody(BaseModel):
-    """POST /api/continue and /api/finish: the query the page shows (None on the done page), so a stale tab is refused."""
+    """POST /api/continue and /api/finish: the query the page shows (None on the done page): a stale tab is refused."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
     query_id: int | None = Field(ge=0)

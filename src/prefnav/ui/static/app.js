@@ -25,7 +25,10 @@ async function api(path, body) {
     headers: { "Content-Type": "application/json", "X-Prefnav-Token": TOKEN },
     body: JSON.stringify(body),
   };
-  const slow = body === undefined ? 0 : setTimeout(() => { $("#busy").hidden = false; }, SLOW_MS);
+  const slow = body === undefined ? 0 : setTimeout(() => {
+    $("#busy").hidden = false;
+    prefnav.busyShown = (prefnav.busyShown || 0) + 1;  // how often a write took longer than SLOW_MS
+  }, SLOW_MS);
   try {
     const r = await fetch(path, opts);
     let data = null;
@@ -124,6 +127,10 @@ function signText(w) {
   return w.mean >= 0 ? "+ positive" : "− negative";
 }
 
+function noteText(w) {
+  return `A weight's sign says whether the feature counts as it reads: ${w.name.replace(/_/g, " ")} is ${w.note}.`;
+}
+
 function fillTrust(st) {
   const t = st.trust;
   $("#trust").hidden = !t;
@@ -141,6 +148,7 @@ function fillTrust(st) {
   for (const w of t.weights) {
     const tr = body.insertRow();
     tr.title = w.note || "";
+    tr.addEventListener("click", () => { if (w.note) $("#trust-note").textContent = noteText(w); });
     tr.insertCell().textContent = w.name.replace(/_/g, " ");
     tr.insertCell().textContent = st.n_answered === 0 ? "—" : signText(w);
     const cell = tr.insertCell();
@@ -157,8 +165,7 @@ function fillTrust(st) {
     }
   }
   const noted = t.weights.find((w) => w.name === "collision" && w.note) || t.weights.find((w) => w.note);
-  $("#trust-note").textContent = noted ? `A weight's sign says whether the feature counts as it reads: ${noted.name} is ` +
-    `${noted.note}. Hover a row for its feature.` : "";
+  $("#trust-note").textContent = noted ? `${noteText(noted)} Tap a row for its feature.` : "";
   $("#finish-now").hidden = !st.can_finish;
 }
 
