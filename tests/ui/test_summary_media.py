@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,21 +76,102 @@ def test_town_media_rendered_once_and_read_back(generated, tmp_path):
         calls.append(i)
         return renderer(ts, i)
 
-    renderer = media.DefaultRenderer(generated)
+    renderer = media.DefaultRenderer(generated, topdown=False)  # as the cache renders: the page draws the top-down
     cache = MediaCache(generated, tmp_path, counting)
     m = cache.manifest(0)
-    assert set(m["views"]) == {"topdown", "camera"}
-    n = min(generated.length(0), media.TOPDOWN_MAX_FRAMES)
+    assert set(m["views"]) == {"camera"} and len(m["track"]["t_s"]) == generated.length(0)
     assert m["views"]["camera"]["n"] == min(generated.length(0), media.MAX_FRAMES)
     assert m["duration_s"] == pytest.approx(generated.length(0) * 0.1)
-    top = decode(cache.file(0, "topdown.png"))
-    v = m["views"]["topdown"]
-    assert top.shape[1] == v["cols"] * v["w"] and top.shape[0] == -(-n // v["cols"]) * v["h"]
     assert decode(cache.file(0, "camera.jpg")).shape[1] == m["views"]["camera"]["cols"] * 128
+    assert cache.file(0, "topdown.png") is None
     cache.manifest(0)
     again = MediaCache(generated, tmp_path, counting)  # a restarted server reads the cache
     assert again.manifest(0) == m and calls == [0]
     assert cache.file(0, "../manifest.json") is None and cache.file(99, "topdown.png") is None
+
+
+def test_whole_town_top_down_frames_on_request(generated):
+    """DefaultRenderer(ts) still renders the top-down sprite frames (the cache asks for camera frames only)."""
+    top, cam = media.DefaultRenderer(generated)(generated, 0)
+    n = min(generated.length(0), media.MAX_FRAMES)
+    assert top.shape == (n, *top.shape[1:]) and top.shape[2] == media.TOPDOWN_PX and cam.shape == (n, 128, 128, 3)
+
+
+def test_track_start_goal_bounds_and_ending_in_the_manifest(generated):
+    ts = generated
+    cache = MediaCache(ts, None)
+    names = ts.meta["state_names"]
+    spawn = cache.scene().town.spawn
+    for i in range(ts.n):
+        m = cache.manifest(i)
+        st = ts.states[ts.steps(i)].astype(np.float64)
+        tr = m["track"]
+        n = ts.length(i)
+        assert set(tr) == {"t_s", "x_m", "y_m", "yaw_rad", "speed_kmh"} and all(len(v) == n for v in tr.values())
+        assert tr["t_s"] == pytest.approx(np.arange(n) * 0.1)  # 10 poses per simulated second
+        assert tr["x_m"] == pytest.approx(st[:, names.index("x_m")], abs=0.006)
+        assert tr["y_m"] == pytest.approx(st[:, names.index("y_m")], abs=0.006)
+        assert tr["speed_kmh"] == pytest.approx(st[:, names.index("speed_kmh")], abs=0.06)
+        yaw = np.array(tr["yaw_rad"])
+        assert np.abs(np.angle(np.exp(1j * (yaw - st[:, names.index("yaw_rad")])))).max() < 0.002
+        assert np.abs(np.diff(yaw)).max() < np.pi  # unwrapped: interpolation turns the short way
+        assert m["start_m"] == pytest.approx(spawn[ts.meta["start"][i], :2], abs=0.006)
+        assert m["goal_m"] == pytest.approx(spawn[ts.meta["goal"][i], :2], abs=0.006)
+        e = m["ending"]
+        assert e["kind"] == ts.outcomes[i] and e["t_s"] == pytest.approx(m["duration_s"])
+        assert (e["x_m"], e["y_m"]) == pytest.approx(tuple(st[-1, :2]), abs=0.006)
+        x0, y0, x1, y1 = m["bounds_m"]
+        pts = np.vstack([st[:, :2], [m["start_m"]], [m["goal_m"]]])
+        assert (x0, y0) == pytest.approx(tuple(pts.min(axis=0)), abs=0.006)
+        assert (x1, y1) == pytest.approx(tuple(pts.max(axis=0)), abs=0.006)
+    assert {cache.manifest(i)["ending"]["kind"] for i in range(ts.n)} >= {"success", "collision", "long_time"}
+
+
+def test_track_heading_from_the_motion_when_there_is_no_yaw():
+    ts = path_set(2, steps=40)
+    st = ts.states.copy()
+    st[ts.steps(0).start + 10 : ts.steps(0).start + 20, :2] = st[ts.steps(0).start + 10, :2]  # stands for 1 s
+    no_yaw = TrajectorySet(phi=ts.phi, offsets=ts.offsets, states=st[:, [0, 1, 3]], outcomes=ts.outcomes,
+                           meta={**ts.meta, "state_names": ["x_m", "y_m", "speed_mps"]})
+    yaw = np.array(MediaCache(no_yaw, None).manifest(0)["track"]["yaw_rad"])
+    true = st[ts.steps(0), 2]
+    moving = np.r_[0:10, 20:39]
+    assert np.abs(yaw[moving] - true[moving]).max() < 0.05  # toward the next position
+    assert np.all(yaw[10:19] == yaw[9])  # held while standing still (19 -> 20 moves again)
+    assert np.all(media.heading_from_motion(np.zeros((5, 2)), yaw0=1.0) == 1.0)
+
+
+def test_track_keeps_ten_poses_per_second_of_fine_steps():
+    from ui_sets import speed_set
+
+    ts = speed_set([np.full(101, 8.0), np.full(50, 8.0)], dt=0.02)
+    tr = MediaCache(ts, None).manifest(0)["track"]
+    assert tr["t_s"] == pytest.approx(np.arange(0, 101, 5) * 0.02)  # every 5th step, the last one kept
+    assert np.diff(tr["t_s"]).max() <= 0.1 + 1e-9 and tr["x_m"][-1] == pytest.approx(float(ts.states[100, 0]), abs=0.01)
+
+
+def test_town_background_and_how_its_pixels_map_to_metres(generated, tmp_path):
+    cache = MediaCache(generated, tmp_path)
+    info = cache.town_info()
+    town = cache.scene().town
+    ppm = info["px_per_m"]
+    assert ppm >= 4 and info["url"].startswith("media/town.png")
+    f = cache.town_file()
+    assert isinstance(f, Path) and f.parent == tmp_path
+    img = decode(f)
+    assert img.shape == (info["height_px"], info["width_px"], 3)
+    assert info["extent_m"] == pytest.approx([info["width_px"] / ppm, info["height_px"] / ppm])
+    assert info["extent_m"] == pytest.approx([town.color.shape[1] * town.mpp, town.color.shape[0] * town.mpp])
+    ey = info["extent_m"][1]
+    for x, y, _ in town.spawn[::7]:  # a spawn point's pixel is the town raster's cell there (a road)
+        px, py = int(x * ppm), int((ey - y) * ppm)
+        assert tuple(img[py, px]) == tuple(town.color[int(y / town.mpp), int(x / town.mpp), :3])
+    mtime = f.stat().st_mtime_ns
+    assert MediaCache(generated, tmp_path).town_file() == f and f.stat().st_mtime_ns == mtime  # rendered once
+    in_memory = MediaCache(generated, None)
+    data = in_memory.town_file()
+    assert isinstance(data, bytes) and decode(data).shape == img.shape and in_memory.town_file() is data
+    assert MediaCache(path_set(2), tmp_path).town_info() is None and MediaCache(path_set(2), None).town_file() is None
 
 
 def test_media_of_another_set_is_not_reused(tmp_path):
@@ -108,14 +190,24 @@ def test_resimulated_frames_when_only_actions_are_stored(generated):
     top, cam = media.DefaultRenderer(bare)(bare, 1)
     assert len(top) == len(cam) == min(ts.length(1) + 1, media.MAX_FRAMES)  # frame 0 is the start pose
     m = MediaCache(bare, None).manifest(1)
-    assert m["views"]["topdown"]["n"] == min(ts.length(1) + 1, media.TOPDOWN_MAX_FRAMES)
+    assert set(m["views"]) == {"camera"} and m["views"]["camera"]["n"] == min(ts.length(1) + 1, media.MAX_FRAMES)
+    tr = m["track"]  # re-simulated: the stored drive, after its start pose
+    assert len(tr["t_s"]) == ts.length(1) + 1 and tr["t_s"][-1] == pytest.approx(m["duration_s"])
+    assert tr["x_m"][1:] == pytest.approx(ts.states[ts.steps(1), 0].astype(float), abs=0.02)
+    assert tr["y_m"][1:] == pytest.approx(ts.states[ts.steps(1), 1].astype(float), abs=0.02)
+    assert m["ending"]["kind"] == ts.outcomes[1]
 
 
 def test_bare_paths_and_features_only(tmp_path):
     ts = path_set(2)
     m = MediaCache(ts, None).manifest(0)
-    assert set(m["views"]) == {"topdown"} and m["views"]["topdown"]["w"] == media.PATH_VIEW_PX
-    assert MediaCache(synthetic_set(3, 6, np.random.default_rng(0)), tmp_path).manifest(1)["views"] == {}
+    assert m["views"] == {} and len(m["track"]["x_m"]) == 40 and m["duration_s"] == pytest.approx(4.0)
+    assert m["goal_m"] == pytest.approx(ts.meta["goals"][0], abs=0.006) and m["ending"]["kind"] == "timeout"
+    assert m["start_m"] == pytest.approx(ts.states[0, :2].astype(float), abs=0.006)  # no start: where it began
+    top, cam = media.DefaultRenderer(ts)(ts, 0)  # the sprite frames of the bare path, when asked for
+    assert cam is None and top.shape[1:] == (media.PATH_VIEW_PX, media.PATH_VIEW_PX, 3)
+    feats = MediaCache(synthetic_set(3, 6, np.random.default_rng(0)), tmp_path).manifest(1)
+    assert feats["views"] == {} and "track" not in feats and "duration_s" not in feats
 
 
 def test_a_failing_renderer_leaves_features_only(tmp_path, caplog):
