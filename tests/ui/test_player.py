@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browsing import CHROMIUM
 from player_sets import ending_set, subset
 from ui_sets import make_session, path_set, speed_set
 
@@ -17,7 +18,6 @@ from prefnav.session import PreferenceSession
 from prefnav.trajectory import synthetic_set
 from prefnav.ui.app import start_server
 
-CHROMIUM = "/usr/bin/chromium"
 COLOR = {"a": (37, 99, 235), "b": (194, 65, 12)}  # #2563eb, #c2410c
 MOVING, STILL, CRAWL = 8.0, 0.0, 1.0  # m/s: 29 km/h; standing; 3.6 km/h (below the 5 km/h crawl speed)
 
@@ -25,20 +25,6 @@ pytestmark = [
     pytest.mark.browser,
     pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)"),
 ]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=CHROMIUM,
-            headless=True,
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--no-first-run"],
-        )
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -302,9 +302,10 @@ async function render(st) {
     for (const [side, traj] of [["a", st.query.trajectories[0]], ["b", st.query.trajectories[1]]]) {
       const article = $(`#traj-${side}`);
       fillSummary(article, traj);
-      $(".features", article).open = Object.keys(traj.media.views || {}).length === 0;
+      const animated = Object.keys(traj.media.views || {}).length > 0 || Boolean(traj.media.track);
+      $(".features", article).open = !animated;  // nothing to watch: the facts are what there is
     }
-    await Player.show(st.query);
+    await Player.show(st.query, st.town);
   }
   await new Promise((resolve) => requestAnimationFrame(() => requestAnimationFrame(resolve)));
   prefnav.shownAt = performance.now();
