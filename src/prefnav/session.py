@@ -42,6 +42,7 @@ from prefnav.store import (
     ANSWERS,
     QUERIES,
     TRAJECTORIES,
+    MemoryFolder,
     RunFolder,
     RunFolderError,
     history_tag,
@@ -206,14 +207,7 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path} already holds {what}, or choose a new folder")
         if folder.path.is_dir() and any(folder.path.iterdir()):
             raise RunFolderError(f"{folder.path} is not empty; a study needs a new or empty folder")
-        if trajset.n < 2:
-            raise ValueError("a study needs at least two trajectories")
-        if not np.any(np.ptp(trajset.phi, axis=0) > 0):
-            raise ValueError("the trajectories do not differ in any feature: no answer could tell them apart")
-        scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
-        if not np.all(np.isfinite(scaling.scale)):
-            bad = [n for n, v in zip(trajset.feature_names, scaling.scale, strict=True) if not np.isfinite(v)]
-            raise ValueError(f"features {bad} have values too large to scale (their spread overflows)")
+        scaling = cls._checked_scaling(trajset, config)
         try:
             folder.path.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(prefix=f".{folder.path.name}.new-", dir=folder.path.parent))
@@ -224,15 +218,7 @@ class PreferenceSession:
         try:
             lock = lock_folder(tmp)  # the lock file (and the lock) move with the folder
             trajset.save(tmp / TRAJECTORIES)
-            staging.write_config({
-                "prefnav_version": __version__,
-                "kind": "preference_session",
-                "session": config.to_dict(),
-                "feature_names": list(trajset.feature_names),
-                "n_trajectories": trajset.n,
-                "trajectories_fingerprint": trajset.fingerprint(),
-                "scale": scaling.scale.tolist(),
-            })
+            staging.write_config(cls._config_json(trajset, config, scaling))
             session = cls(staging, trajset, config, scaling, lock)
             for name, obj in (extra_files(session) if extra_files is not None else {}).items():
                 atomic_write_json(tmp / name, obj)
@@ -246,6 +232,41 @@ class PreferenceSession:
             raise
         session.folder = folder
         return session
+
+    @classmethod
+    def in_memory(cls, trajset: TrajectorySet, config: SessionConfig | None = None) -> PreferenceSession:
+        """A study kept in memory (store.MemoryFolder): the same ask/tell/undo, belief and results as one in a run
+        folder, and the same answers for the same seed, but nothing written; `write_weights` needs a path."""
+        config = config if config is not None else SessionConfig()
+        scaling = cls._checked_scaling(trajset, config)
+        folder = MemoryFolder()
+        folder.write_config(cls._config_json(trajset, config, scaling))
+        return cls(folder, trajset, config, scaling)
+
+    @staticmethod
+    def _checked_scaling(trajset: TrajectorySet, config: SessionConfig) -> FeatureScaling:
+        """The feature scaling a new study learns on; ValueError for a set no answer could learn from."""
+        if trajset.n < 2:
+            raise ValueError("a study needs at least two trajectories")
+        if not np.any(np.ptp(trajset.phi, axis=0) > 0):
+            raise ValueError("the trajectories do not differ in any feature: no answer could tell them apart")
+        scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
+        if not np.all(np.isfinite(scaling.scale)):
+            bad = [n for n, v in zip(trajset.feature_names, scaling.scale, strict=True) if not np.isfinite(v)]
+            raise ValueError(f"features {bad} have values too large to scale (their spread overflows)")
+        return scaling
+
+    @staticmethod
+    def _config_json(trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling) -> dict[str, Any]:
+        return {
+            "prefnav_version": __version__,
+            "kind": "preference_session",
+            "session": config.to_dict(),
+            "feature_names": list(trajset.feature_names),
+            "n_trajectories": trajset.n,
+            "trajectories_fingerprint": trajset.fingerprint(),
+            "scale": scaling.scale.tolist(),
+        }
 
     @classmethod
     def open(cls, run_dir: str | Path) -> PreferenceSession:
@@ -409,7 +430,8 @@ class PreferenceSession:
 
     # ------------------------------------------------------------------ state
     @property
-    def run_dir(self) -> Path:
+    def run_dir(self) -> Path | None:
+        """The study's run folder (None for a study in memory)."""
         return self.folder.path
 
     @property
@@ -732,6 +754,8 @@ class PreferenceSession:
     def write_weights(self, path: str | Path | None = None) -> Path:
         from prefnav.store import WEIGHTS
 
+        if path is None and self.folder.path is None:
+            raise ValueError("a study in memory has no run folder: give write_weights a path")
         path = Path(path) if path is not None else self.folder.path / WEIGHTS
         atomic_write_json(path, self.weights_json())
         return path

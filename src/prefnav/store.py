@@ -168,3 +168,47 @@ class RunFolder:
             log.warning("%s: checkpoint %s is unreadable (%s); recomputing it from the logs", self.path, p.name,
                         exc)
             return None  # a torn or foreign checkpoint is recomputed, not trusted
+
+
+class MemoryFolder:
+    """The store of a study kept in memory (notebooks, tests, studies inside a larger program): the same records
+    and checkpoints as a RunFolder, no files, no fsync, nothing left when the process ends. `path` is None."""
+
+    path = None
+
+    def __init__(self) -> None:
+        self._config: dict[str, Any] | None = None
+        self._logs: dict[str, list[dict[str, Any]]] = {}
+        self._beliefs: dict[int, tuple[str, BeliefState]] = {}
+
+    def exists(self) -> bool:
+        return self._config is not None
+
+    def study_files(self) -> list[str]:
+        return [CONFIG] if self._config is not None else []
+
+    def read_config(self) -> dict[str, Any]:
+        if self._config is None:
+            raise RunFolderError("this in-memory study has no config yet")
+        return json.loads(json.dumps(self._config))
+
+    def write_config(self, cfg: dict[str, Any]) -> None:
+        self._config = json.loads(json.dumps(cfg))  # a copy, JSON-clean as the file would be
+
+    def events(self, name: str) -> tuple[list[dict[str, Any]], int]:
+        recs = self._logs.get(name, [])
+        return [dict(r) for r in recs], len(recs)
+
+    def drop_torn_tail(self, name: str, good_bytes: int) -> bool:
+        return False  # nothing is ever torn in memory
+
+    def append(self, name: str, record: dict[str, Any]) -> None:
+        self._logs.setdefault(name, []).append(json.loads(json.dumps(record)))
+
+    def save_belief(self, state: BeliefState, tag: str) -> bool:
+        self._beliefs[int(state.n_data)] = (tag, state)
+        return True
+
+    def load_belief(self, n: int, tag: str) -> BeliefState | None:
+        got = self._beliefs.get(int(n))
+        return got[1] if got is not None and got[0] == tag else None

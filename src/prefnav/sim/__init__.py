@@ -1,14 +1,10 @@
-"""Simulators; importing this package registers the Gymnasium ids "prefnav/Town-v0" (embedded town, the default)
-and "prefnav/Carla-v0" (a CARLA server; the `carla` client is imported only at the first reset)."""
+"""Simulators: the embedded town ("prefnav/Town-v0", the default) and a CARLA server ("prefnav/Carla-v0"; the
+`carla` client is imported only at the first reset). The ids are registered by `import prefnav`."""
 
 from __future__ import annotations
 
-import gymnasium
+from prefnav.registration import CARLA_ENV_ID, ENV_ID, register_envs
 
-ENV_ID = "prefnav/Town-v0"
-CARLA_ENV_ID = "prefnav/Carla-v0"
+register_envs()
 
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="prefnav.sim.env:TownEnv")
-if CARLA_ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=CARLA_ENV_ID, entry_point="prefnav.sim.carla_env:CarlaEnv")
+__all__ = ["CARLA_ENV_ID", "ENV_ID"]
