@@ -6,13 +6,51 @@ This is a driver (it owns the loop); progress display and files stay with its ca
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from prefnav import metrics
+from prefnav.features import FeatureScaling, unit
+from prefnav.fsio import atomic_write_csv
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession
+
+UNITS = ("scaled", "raw")
+
+
+def person_w(session: PreferenceSession, w: np.ndarray, units: str) -> np.ndarray:
+    """A simulated person's w* (given in scaled or raw feature units) as the unit vector, in the study's scaled units
+    and the gauge it learns in, that `SoftmaxUser` answers with."""
+    if units not in UNITS:
+        raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+    w = np.asarray(w, np.float64)
+    w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
+    return session.person_weights(w_scaled)
+
+
+def complete_rows(session: PreferenceSession, rows: list[dict[str, Any]], w_true: np.ndarray
+                  ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """One metrics row per answer on disk from a metrics log: the newest row per answer count wins (after an undo or
+    a resume), a count with no row (a kill between an answer and its row) is recomputed. Returns (rows, recomputed)."""
+    last = {r["n_answers"]: r for r in rows}
+    added = []
+    for k in range(1, session.n_answered + 1):
+        if k not in last:
+            last[k] = metrics_row(session, w_true, k)
+            added.append(last[k])
+    return [last[k] for k in sorted(last) if k <= session.n_answered], added
+
+
+def write_metrics(out: Path, rows: list[dict[str, Any]], label: str) -> None:
+    """metrics.csv and cosine.png of a study's rows (nothing for no rows)."""
+    from prefnav.plotting import cosine_curves
+    from prefnav.store import METRICS
+
+    if rows:
+        atomic_write_csv(Path(out) / METRICS, rows)
+        cosine_curves({label: np.array([[r["cos_mean"] for r in rows]])}, Path(out) / "cosine.png")
 
 
 def metrics_row(session: PreferenceSession, w_true: np.ndarray, n: int | None = None) -> dict[str, Any]:

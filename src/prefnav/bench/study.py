@@ -94,6 +94,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     from prefnav.generation import GenerationConfig, generate_set
     from prefnav.learning.users import SoftmaxUser
     from prefnav.session import PreferenceSession, SessionConfig
+    from prefnav.simulate import person_w
 
     persona = cfg.personas[seed % len(cfg.personas)]
     pools = {}
@@ -116,7 +117,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
                 w_true = session.gauge.expand(z) if session.d_learned < ts.d else z
                 w_true = w_true / np.linalg.norm(w_true)
             else:
-                w_true = session.person_weights(session.scaling.to_scaled(PERSONAS_RAW[persona]))
+                w_true = person_w(session, PERSONAS_RAW[persona], "raw")
             rows += _study_rows(session, SoftmaxUser(w_true, beta=cfg.beta), seed,
                                 {"seed": seed, "arm": arm, "persona": persona})
     return rows

@@ -182,13 +182,11 @@ def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from prefnav.cli import CliError
-    from prefnav.features import FeatureScaling, unit
-    from prefnav.fsio import append_jsonl, atomic_write_csv, read_jsonl
+    from prefnav.fsio import append_jsonl, read_jsonl
     from prefnav.learning.users import SoftmaxUser
-    from prefnav.plotting import cosine_curves
     from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
-    from prefnav.simulate import metrics_row, run_simulated
-    from prefnav.store import METRICS, STUDY
+    from prefnav.simulate import complete_rows, person_w, run_simulated, write_metrics
+    from prefnav.store import STUDY
 
     console = Console(stderr=True)
     out = args.out or Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S")
@@ -226,8 +224,7 @@ def run(args: argparse.Namespace) -> int:
                      "seed": args.seed}
 
             def study_json(session):  # written with the study, so a kill never leaves one without the other
-                w_scaled = unit(w) if units == "scaled" else FeatureScaling(session.scaling.scale).to_scaled(w)
-                study["w_true_scaled"] = session.person_weights(w_scaled).tolist()
+                study["w_true_scaled"] = person_w(session, w, units).tolist()
                 return {STUDY: study}
 
             try:
@@ -277,17 +274,10 @@ def run(args: argparse.Namespace) -> int:
                 bar.update(task, completed=row["n_answers"], cos=row["cos_mean"])
 
             run_simulated(session, user, int(study.get("seed", args.seed)), on_answer)
-        rows, _ = read_jsonl(out / "metrics.jsonl")
-        last = {r["n_answers"]: r for r in rows}  # after an undo or a resume the newest row per count wins
-        for k in range(1, session.n_answered + 1):  # a kill between an answer and its row: recompute the row
-            if k not in last:
-                last[k] = metrics_row(session, w_true, k)
-                append_jsonl(out / "metrics.jsonl", last[k])
-        rows = [last[k] for k in sorted(last) if k <= session.n_answered]
-        if rows:
-            atomic_write_csv(out / METRICS, rows)
-            cosine_curves({f"{session.config.optimizer} + {session.config.belief}":
-                           np.array([[r["cos_mean"] for r in rows]])}, out / "cosine.png")
+        rows, added = complete_rows(session, read_jsonl(out / "metrics.jsonl")[0], w_true)
+        for row in added:
+            append_jsonl(out / "metrics.jsonl", row)
+        write_metrics(out, rows, f"{session.config.optimizer} + {session.config.belief}")
     path = session.write_weights()
     est = session.estimate()
     console.print(f"weights.json written: {path}")
