@@ -178,3 +178,39 @@ def test_a_restart_keeps_the_address_and_new_token_rotates_it(tmp_path):
     finally:
         s3.proc.kill()
         s3.proc.wait(10)
+
+
+def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp_path):
+    from prefnav.trajectory import TrajectorySet
+
+    rng = np.random.default_rng(0)
+    steps, n = 20, 6
+    states = np.concatenate([np.stack([np.arange(steps) * 0.5, np.full(steps, 3.0 * k), np.zeros(steps),
+                                       np.full(steps, 5.0)], 1) for k in range(n)]).astype(np.float32)
+    ts = TrajectorySet(phi=rng.standard_normal((n, 6)), offsets=np.arange(n + 1) * steps, states=states,
+                       meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"]})
+    ts.save(tmp_path / "set.npz")
+    run_dir = tmp_path / "study"
+    argv = [sys.executable, "-m", "prefnav.cli", "learn", "--user", "web", "--trajectories", str(tmp_path / "set.npz"),
+            "--out", str(run_dir), "--queries", "3", "--samples", "200"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read()
+            m = re.search(r"(http://\S+)", line)
+            url = m.group(1) if m else None
+        assert httpx.get(url.split("?")[0] + "api/state", timeout=30).json()["n_answered"] == 0
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert f"prefnav serve --session {run_dir}" in err
+    assert json.loads((run_dir / "serve.json").read_text())["port"] == int(url.split(":")[2].split("/")[0])
+    assert (run_dir / ".token").read_text().strip() == url.split("token=")[1]
+    # the study exists: a second learn into it says how to answer the rest
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and f"prefnav serve --session {run_dir}" in again.stderr

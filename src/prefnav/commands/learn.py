@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -258,9 +259,9 @@ def run(args: argparse.Namespace) -> int:
         console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
         try:
             server.wait(until_closed=True)
-        except KeyboardInterrupt:
-            console.print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
-                          f"  prefnav serve --session {out}")
+        except KeyboardInterrupt:  # plain print: the command must not be wrapped, so it can be copied
+            print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
+                  f"  prefnav serve --session {out}", file=sys.stderr)
             raise
     else:
         w_true = np.asarray(study["w_true_scaled"], np.float64)
