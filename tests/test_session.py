@@ -180,6 +180,25 @@ def test_every_optimizer_runs_batches(tmp_path, trajset, optimizer, batch_method
     assert len(w["w_raw"]) == 6 and w["complete"]
 
 
+def test_thompson_keeps_the_appearance_bound(tmp_path):
+    """Thompson chooses from the same available pairs as every optimizer: with max_appearances 1 on six drives,
+    three queries show each drive once."""
+    ts = synthetic_set(6, 6, np.random.default_rng(3))
+    cfg = SessionConfig(n_queries=3, optimizer="thompson", max_appearances=1, **FAST)
+    s = PreferenceSession.create(tmp_path / "r", ts, cfg)
+    run_simulated(s, SoftmaxUser(np.ones(6)), seed=2)
+    shown = sorted(i for q, _ in s.answers for i in (q.a, q.b))
+    assert shown == list(range(6))
+
+
+def test_thompson_asks_again_once_every_pair_was_asked(tmp_path):
+    ts = synthetic_set(4, 6, np.random.default_rng(3))  # 6 pairs, 8 queries
+    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=8, optimizer="thompson", **FAST))
+    run_simulated(s, SoftmaxUser(np.ones(6)), seed=2)
+    pairs = [frozenset((q.a, q.b)) for q, _ in s.answers]
+    assert s.done and len(pairs) == 8 and len(set(pairs[:6])) == 6
+
+
 def test_no_pair_is_asked_twice_in_either_order(tmp_path):
     ts = synthetic_set(6, 6, np.random.default_rng(3))  # 15 pairs, all of them asked
     s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=15, optimizer="random", **FAST))
@@ -210,7 +229,8 @@ def test_kill_and_resume(tmp_path):
     assert 8 <= n_kept < 25, "the study should have been killed midway"
     subprocess.run(base + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True, timeout=300)
     final = ans.read_bytes()
-    assert final.startswith(kept.split(b"\n")[0])  # nothing rewritten
+    acknowledged = kept[: kept.rfind(b"\n") + 1]  # every complete line (a torn last one was never acknowledged)
+    assert acknowledged.count(b"\n") >= 8 and final.startswith(acknowledged)  # nothing rewritten, only appended
     full = [json.loads(x) for x in (tmp_path / "full" / "answers.jsonl").read_text().splitlines()]
     got = [json.loads(x) for x in final.decode().splitlines()]
     assert [(r["a"], r["b"], r["answer"]) for r in got] == [(r["a"], r["b"], r["answer"]) for r in full]

@@ -573,34 +573,27 @@ class PreferenceSession:
         round_no = len(self._asked)
         rng = np.random.default_rng([self.config.seed, 7, round_no])
         t = time.process_time()
-        if self.config.optimizer == "thompson":
-            pairs = []
-            for _ in range(b):
-                pair = acquisition.thompson_pair(self._belief.samples, self._phi_learn, rng, taken)
-                taken.add(pair)
-                pairs.append(pair)
-        else:
-            available = np.ones(len(self._pairs), bool)
-            if taken:
-                idx = np.array([a * self.trajset.n + bb for a, bb in taken])
+        available = np.ones(len(self._pairs), bool)
+        if taken:
+            idx = np.array([a * self.trajset.n + bb for a, bb in taken])
+            flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
+            available &= ~np.isin(flat, idx)
+        if not available.any():  # every pair asked: allow repeats rather than stall, but never a skipped one
+            available[:] = True
+            if skipped:
                 flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
-                available &= ~np.isin(flat, idx)
-            if not available.any():  # every pair asked: allow repeats rather than stall, but never a skipped one
-                available[:] = True
-                if skipped:
-                    flat = self._pairs[:, 0] * self.trajset.n + self._pairs[:, 1]
-                    available &= ~np.isin(flat, [a * self.trajset.n + bb for a, bb in skipped])
-            if self.config.max_appearances:
-                shown = np.bincount([i for q in self._asked.values() for i in (q.a, q.b)], minlength=self.trajset.n)
-                fresh = (shown < self.config.max_appearances)
-                fresh_pairs = available & fresh[self._pairs[:, 0]] & fresh[self._pairs[:, 1]]
-                if fresh_pairs.sum() >= b:  # else every drive has been shown enough: the bound gives way
-                    available = fresh_pairs
-            w_sel = acquisition.selection_samples(self._belief.samples, len(self._pair_x))
-            s = acquisition.scores(self.config.optimizer, w_sel, self._pair_x,
-                                   self.config.beta, self._bcfg.delta, rng, cost_s=self._pair_s)
-            chosen = batch.select(self.config.batch_method, s, self._pair_x, b, available, rng)
-            pairs = [tuple(int(v) for v in self._pairs[i]) for i in chosen]
+                available &= ~np.isin(flat, [a * self.trajset.n + bb for a, bb in skipped])
+        if self.config.max_appearances:
+            shown = np.bincount([i for q in self._asked.values() for i in (q.a, q.b)], minlength=self.trajset.n)
+            fresh = (shown < self.config.max_appearances)
+            fresh_pairs = available & fresh[self._pairs[:, 0]] & fresh[self._pairs[:, 1]]
+            if fresh_pairs.sum() >= b:  # else every drive has been shown enough: the bound gives way
+                available = fresh_pairs
+        candidates = acquisition.Candidates(self._belief.samples, self._phi_learn, self._pairs, self._pair_x,
+                                            self.config.beta, self._bcfg.delta, self._pair_s)
+        chosen = acquisition.OPTIMIZERS[self.config.optimizer].choose(candidates, b, available,
+                                                                     self.config.batch_method, rng)
+        pairs = [tuple(int(v) for v in self._pairs[i]) for i in chosen]
         self.last_select_cpu_s = time.process_time() - t
         out = []
         for a, bb in pairs:

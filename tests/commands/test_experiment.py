@@ -1,3 +1,6 @@
+import numpy as np
+import pytest
+
 from prefnav.cli import main
 
 
@@ -23,7 +26,15 @@ def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, cap
             "--success-radius-m", "1.5", "--out", str(out)]
     assert main(argv) == 0
     rows = list(csv.DictReader(open(out / "learned_weights.csv")))
-    assert [r["seed"] for r in rows] == ["0", "1"] and all(-1 <= float(r["cosine_with_w_true"]) <= 1 for r in rows)
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    for r in rows:  # each row is that seed's study: its learned weights and their cosine with the person's w*
+        study = out / "preference" / f"seed_{r['seed']}"
+        learned = json.loads((study / "weights.json").read_text())
+        w_true = np.array(json.loads((study / "study.json").read_text())["w_true_scaled"])
+        w_hat = np.array(learned["w_scaled"])
+        want = w_hat @ w_true / (np.linalg.norm(w_hat) * np.linalg.norm(w_true))
+        assert float(r["cosine_with_w_true"]) == pytest.approx(want, abs=1e-9)
+        assert [float(r[f"w_raw_{n}"]) for n in learned["feature_names"]] == pytest.approx(learned["w_raw"])
     w = {s: json.loads((out / "preference" / f"seed_{s}" / "weights.json").read_text())["w_raw"] for s in (0, 1)}
     assert w[0] != w[1]  # each seed answered its own study
     for s in (0, 1):  # and its APRL runs were trained on that seed's weights
@@ -40,8 +51,6 @@ def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, cap
 
 
 def test_experiment_needs_one_weight_source(tmp_path, capsys):
-    import pytest
-
     with pytest.raises(SystemExit):
         main(["experiment", "--preset", "smoke", "--seeds", "1", "--out", str(tmp_path / "x")])
     assert "--weights" in capsys.readouterr().err

@@ -20,7 +20,15 @@ def test_train_and_evaluate_on_carla(tmp_path, fake_server):
     model = out / "best_model.zip"
     assert main(["evaluate", "--model", str(model), "--episodes", "2", "--videos", "0", "--out", str(ev), *CARLA]) == 0
     result = json.loads((ev / "evaluation.json").read_text())
-    assert result["n_episodes"] == 2 and 0.0 <= result["success_rate"] <= 1.0
+    episodes = result["episodes"]
+    assert result["n_episodes"] == 2 and [e["seed"] for e in episodes] == [result["seed"], result["seed"] + 1]
+    # every episode on the server ended in one of the four endings, within the preset's step limit
+    assert all(e["outcome"] in {"success", "collision", "long_time", "timeout"} for e in episodes)
+    assert all(1 <= e["length"] <= 60 for e in episodes)
+    assert all(e["success"] == (e["outcome"] == "success") for e in episodes)
+    # and the paper's metrics summarise those episodes
+    assert result["success_rate"] == sum(e["success"] for e in episodes) / 2
+    assert result["mean_length"] == sum(e["length"] for e in episodes) / 2
     assert fake_server.alive_actors() == []
 
 

@@ -19,11 +19,19 @@ def test_weak_user_says_same_for_equal_pairs():
     assert probs[2] == probs.max() and probs.sum() == pytest.approx(1.0)
 
 
-def test_seeded():
+def test_answers_are_drawn_from_the_generator():
+    """The answers are a function of the generator's seed, not of the user alone: the same seed repeats a sequence
+    of answers, another seed gives another, and both sides are answered for a nearly indifferent pair."""
     user = SoftmaxUser(np.ones(3))
-    x = np.array([0.1, -0.2, 0.05])
-    a = [user.answer(x, np.random.default_rng(5)) for _ in range(3)]
-    assert len(set(a)) == 1
+    x = np.array([0.1, -0.2, 0.05])  # w·x = −0.05/√3: P(+1) ≈ 0.49
+
+    def answers(seed):
+        rng = np.random.default_rng(seed)
+        return [user.answer(x, rng) for _ in range(40)]
+
+    assert answers(5) == answers(5)
+    assert answers(5) != answers(6)
+    assert set(answers(5)) == {1, -1}  # strict user: never "about the same"
 
 
 def test_bad_weights():

@@ -23,10 +23,19 @@ def test_each_kind_runs_and_is_deterministic(env, kind):
 
 
 def test_special_policies_behave(env):
-    _, _, outcome, _, _ = run_episode(env, make_policy("special_still", np.random.default_rng(0)), seed=0)
-    assert outcome == "timeout"
-    acts, _, _, _, _ = run_episode(env, make_policy("special_full_throttle", np.random.default_rng(0)), seed=0)
-    assert np.all(acts == [0.0, 1.0])
+    """Standing still never moves and times out after timeout_steps; full throttle gains the vehicle's full
+    acceleration every step on a constant heading until it leaves the road."""
+    acts, infos, outcome, _, _ = run_episode(env, make_policy("special_still", np.random.default_rng(0)), seed=0)
+    assert outcome == "timeout" and len(acts) == env.config.timeout_steps
+    assert all(i["speed_kmh"] == 0.0 for i in infos)
+    assert all(np.array_equal(i["pos_m"], infos[0]["pos_m"]) for i in infos)
+    full = make_policy("special_full_throttle", np.random.default_rng(0))
+    acts, infos, outcome, _, _ = run_episode(env, full, seed=0)
+    speed = np.array([i["speed_kmh"] for i in infos])
+    gain = env.vehicle.max_accel_mps2 * env.vehicle.dt_s * 3.6  # km/h per step at full throttle
+    np.testing.assert_allclose(np.diff(speed, prepend=0.0), gain)
+    np.testing.assert_allclose([i["yaw_rad"] for i in infos], infos[0]["yaw_rad"], atol=1e-12)
+    assert outcome == "collision"
 
 
 def test_unknown_kind_and_bad_rng():
@@ -40,8 +49,7 @@ def test_route_has_no_u_turns_and_is_connected():
     town = TownEnv(camera=False).town
     for s, g in [(0, 40), (7, 3), (20, 90), (55, 12)]:
         seq = route_edges(town, s, g)
-        if seq is None:
-            continue
+        assert seq, f"no route from spawn {s} to {g}: the town's road graph is connected"
         assert seq[0][0] == town.spawn_edge[s] and seq[-1] == (town.spawn_edge[g], bool(town.spawn_forward[g]))
         for (e1, f1), (e2, f2) in zip(seq, seq[1:], strict=False):
             head = town.edges[e1, 1] if f1 else town.edges[e1, 0]
@@ -61,9 +69,9 @@ def test_designed_variants_change_what_they_should():
     faster, crash / stop_short / out_of_time end as named, and all share the modular route's first steps."""
     from prefnav.generation import route_pair
     from prefnav.policies import DESIGNED_KINDS as LISTED
-    from prefnav.policies.designed import DESIGNED_KINDS, VARIANTS
+    from prefnav.policies.designed import DESIGNED_KINDS
 
-    assert DESIGNED_KINDS == LISTED == tuple(VARIANTS)  # the package's list is the variants' list
+    assert LISTED == DESIGNED_KINDS  # the package's own literal list names exactly the variants
 
     env = TownEnv(camera=False, max_steps=400)
     pair = route_pair(env, 2, (40.0, 120.0))

@@ -1,3 +1,5 @@
+import ast
+
 import numpy as np
 import pytest
 
@@ -111,3 +113,78 @@ def test_batch_greedy_and_medoids(problem):
         return c[np.triu_indices(len(idx), 1)].mean()
 
     assert spread(m) <= spread(g) + 1e-9  # medoids are at least as diverse as the top 5
+
+
+def _candidates(problem, cost=None):
+    phi, pairs, x, w = problem
+    return acq.Candidates(w, phi, pairs, x, 1.0, 0.0, cost)
+
+
+@pytest.mark.parametrize("name", list(acq.OPTIMIZERS))
+@pytest.mark.parametrize("batch_method", list(batch.BATCH_METHODS))
+def test_every_optimizer_chooses_b_distinct_available_pairs(problem, name, batch_method):
+    c = _candidates(problem, cost=np.linspace(5.0, 20.0, len(problem[1])))
+    available = np.random.default_rng(2).random(len(c.pairs)) < 0.5
+    chosen = acq.OPTIMIZERS[name].choose(c, 4, available, batch_method, np.random.default_rng(3))
+    assert len(chosen) == 4 == len(set(chosen.tolist())) and available[chosen].all()
+    again = acq.OPTIMIZERS[name].choose(c, 4, available, batch_method, np.random.default_rng(3))
+    np.testing.assert_array_equal(chosen, again)  # a function of the rng's seed
+    few = np.zeros(len(c.pairs), bool)
+    few[[3, 17]] = True  # fewer available pairs than asked for: those, and nothing else
+    assert sorted(acq.OPTIMIZERS[name].choose(c, 4, few, batch_method, np.random.default_rng(3)).tolist()) == [3, 17]
+
+
+def test_a_scored_optimizer_chooses_its_best_scores(problem):
+    c = _candidates(problem)
+    available = np.ones(len(c.pairs), bool)
+    chosen = acq.OPTIMIZERS["mutual_information"].choose(c, 3, available, "greedy", np.random.default_rng(0))
+    s = acq.scores("mutual_information", c.w, c.x, 1.0, 0.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(chosen, np.argsort(-s)[:3])
+
+
+def test_thompson_choice_is_the_thompson_pair(problem):
+    """The registry's thompson picks exactly the pairs thompson_pair draws, skipping unavailable ones."""
+    c = _candidates(problem)
+    available = np.ones(len(c.pairs), bool)
+    first = acq.thompson_pair(c.w, c.phi, np.random.default_rng(4))
+    available[np.flatnonzero((c.pairs == first).all(axis=1))] = False
+    chosen = acq.OPTIMIZERS["thompson"].choose(c, 3, available, "greedy", np.random.default_rng(4))
+    rng, seen, want = np.random.default_rng(4), {first}, []
+    for _ in range(3):
+        want.append(acq.thompson_pair(c.w, c.phi, rng, seen))
+        seen.add(want[-1])
+    assert [tuple(c.pairs[i]) for i in chosen] == want and first not in want
+
+
+def test_scores_takes_every_name_its_error_lists(problem):
+    _, _, x, w = problem
+    with pytest.raises(ValueError, match="unknown optimizer") as e:
+        acq.scores("bald", w, x, 1.0, 0.0, np.random.default_rng(0))
+    listed = ast.literal_eval(str(e.value).split("choose from ", 1)[1])
+    assert set(listed) == set(acq.SCORED) == set(acq.OPTIMIZERS) - {"thompson"}
+    for name in listed:
+        s = acq.scores(name, w, x, 1.0, 0.0, np.random.default_rng(0), cost_s=np.full(len(x), 2.0))
+        assert s.shape == (len(x),) and np.all(np.isfinite(s))
+    with pytest.raises(ValueError, match="without scoring") as e:
+        acq.scores("thompson", w, x, 1.0, 0.0, np.random.default_rng(0))
+    assert "'thompson'" not in str(e.value).split("optimizers with scores:")[1]
+
+
+def test_registry_lookups_name_their_choices(problem):
+    _, _, x, _ = problem
+    with pytest.raises(ValueError, match=r"unknown batch method 'top'; choose from \('greedy', 'medoids'\)"):
+        batch.select("top", np.zeros(len(x)), x, 2, np.ones(len(x), bool), np.random.default_rng(0))
+    assert str(acq.OPTIMIZERS) == str(acq.OPTIMIZERS.names) and "thompson" in acq.OPTIMIZERS
+
+
+def test_learn_offers_exactly_the_registries():
+    import argparse
+
+    from prefnav.commands import learn
+    from prefnav.learning.belief import BELIEFS
+
+    p = argparse.ArgumentParser()
+    learn.add_arguments(p)
+    choices = {a.dest: a.choices for a in p._actions}
+    assert choices["optimizer"] == list(acq.OPTIMIZERS) and choices["belief"] == list(BELIEFS)
+    assert choices["batch_method"] == list(batch.BATCH_METHODS)

@@ -4,7 +4,8 @@ import imageio.v2 as imageio
 import numpy as np
 
 from prefnav.sim.env import TownConfig, TownEnv
-from prefnav.sim.render import render_trajectory_frames, side_by_side, topdown_image, write_gif
+from prefnav.sim.render import side_by_side, topdown_image, write_gif
+from prefnav.sim.replay import render_trajectory_frames
 from prefnav.sim.town import TownSpec, build_town
 
 

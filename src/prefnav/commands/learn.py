@@ -7,6 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+from prefnav.learning.belief import BELIEFS
+from prefnav.querying.acquisition import OPTIMIZERS
+from prefnav.querying.batch import BATCH_METHODS
+
 HELP = "run a preference study (simulated user or web page) and write weights.json and per-query metrics"
 
 
@@ -19,16 +23,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, help="run folder (default runs/learn-TIMESTAMP)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument("--optimizer", default="mutual_information",
-                   choices=["mutual_information", "information_rate", "random", "volume_removal", "thompson",
-                            "expected_cosine"],
+                   choices=list(OPTIMIZERS),
                    help="query optimizer: mutual_information (Eq. 3, the paper's), information_rate (bits per "
                         "modelled second of the person's time), ...")
-    p.add_argument("--belief", default="nuts", choices=["nuts", "metropolis", "reference"],
+    p.add_argument("--belief", default="nuts", choices=list(BELIEFS),
                    help="belief update: nuts (the paper's), metropolis (a baseline), reference (importance sampling "
                         "from the prior)")
     add_study_arguments(p)
     p.add_argument("--batch-size", type=int, default=1, help="queries chosen per round")
-    p.add_argument("--batch-method", default="greedy", choices=["greedy", "medoids"],
+    p.add_argument("--batch-method", default="greedy", choices=list(BATCH_METHODS),
                    help="how a round of several queries is chosen")
     p.add_argument("--beta", type=float, default=1.0, help="rationality of the answer model (Eq. 7)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")

@@ -1,182 +1,59 @@
-"""Belief over reward weights w on the unit sphere: padded preference data, BeliefState, init/update dispatch.
+"""Belief over reward weights w on the unit sphere: the BELIEFS registry and init / update / warm_up through it.
 
 The model is w = z/‖z‖ with z ~ N(0, I) (uniform on the sphere) and the likelihood of `likelihood.py`.
-A belief is explicit state: `update(state, data, key, config) -> state`, never a mutable object.
+A belief is explicit state: `update(state, data, key, config) -> state`, never a mutable object. The types
+(PreferenceData, BeliefState, BeliefConfig, ...) live in `learning.types` and are re-exported here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import NamedTuple
-
 import jax
 import numpy as np
 
-MIN_CAPACITY = 64
+from prefnav.learning import metropolis, nuts, reference
+from prefnav.learning.registry import Registry
+from prefnav.learning.types import (
+    METHODS,
+    MIN_CAPACITY,
+    BeliefConfig,
+    BeliefState,
+    Diagnostics,
+    PreferenceData,
+    Sampler,
+    capacity_for,
+    make_data,
+    signs_of,
+)
 
+__all__ = ["BELIEFS", "METHODS", "MIN_CAPACITY", "BeliefConfig", "BeliefState", "Diagnostics", "PreferenceData",
+           "Sampler", "capacity_for", "init", "make_data", "posterior_mean_direction", "signs_of", "update",
+           "warm_up"]
 
-class PreferenceData(NamedTuple):
-    """Answers as fixed-capacity arrays (zero-padded) so that a new answer never changes a jitted shape."""
-
-    x: np.ndarray  # (capacity, d) float32, Φ(a) − Φ(b) in scaled units
-    y: np.ndarray  # (capacity,) float32 in {+1, −1, 0}
-    mask: np.ndarray  # (capacity,) bool
-    n: int
-    sign: np.ndarray | None = None  # (d,) float32: the sign each weight is expected to have (0: none), for the prior
-
-    @property
-    def d(self) -> int:
-        return self.x.shape[1]
-
-
-def capacity_for(n: int) -> int:
-    """Smallest power of two ≥ max(n, MIN_CAPACITY): capacity grows by doubling."""
-    cap = MIN_CAPACITY
-    while cap < n:
-        cap *= 2
-    return cap
-
-
-def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None, sign: np.ndarray | None = None) -> PreferenceData:
-    x = np.asarray(x, dtype=np.float32).reshape(-1, d if d is not None else np.shape(x)[-1])
-    y = np.asarray(y, dtype=np.float32).reshape(-1)
-    n = x.shape[0]
-    cap = capacity_for(n)
-    xp = np.zeros((cap, x.shape[1]), np.float32)
-    yp = np.zeros(cap, np.float32)
-    mask = np.zeros(cap, bool)
-    xp[:n], yp[:n], mask[:n] = x, y, True
-    sign = np.zeros(x.shape[1], np.float32) if sign is None else np.asarray(sign, np.float32).reshape(x.shape[1])
-    return PreferenceData(xp, yp, mask, n, sign)
-
-
-def signs_of(data: PreferenceData) -> np.ndarray:
-    """The data's prior sign vector (zeros when none was given)."""
-    return np.zeros(data.d, np.float32) if data.sign is None else np.asarray(data.sign, np.float32)
-
-
-class Diagnostics(NamedTuple):
-    method: str
-    ess: float  # minimum over dimensions of w, of all draws together
-    rhat: float  # maximum over dimensions (nan for a single chain)
-    divergences: int
-    acceptance: float
-    grad_evals: int
-    fallback: bool  # a full window adaptation was run because the warm-started run looked bad
-
-
-class BeliefState(NamedTuple):
-    samples: np.ndarray  # (M, d) unit vectors w
-    z: np.ndarray  # (M, d) unnormalised positions (what the sampler moves)
-    positions: np.ndarray  # (C, d) last chain states, the warm start of the next update
-    step_size: float
-    inv_mass: np.ndarray  # (d, d)
-    diagnostics: Diagnostics
-    n_data: int
-
-
-METHODS = ("nuts", "metropolis", "reference")
-
-
-@dataclass(frozen=True)
-class BeliefConfig:
-    """Sampler settings. Defaults: NUTS as docs/architecture.md describes, Metropolis with the settings of the
-    public active-preference-learning library it is compared with."""
-
-    method: str = "nuts"  # "nuts" | "metropolis" | "reference"
-    beta: float = 1.0
-    delta: float = 0.0  # weak-comparison threshold; 0 = strict answers only
-    n_samples: int = 1000
-    # prior: uniform on the sphere, times Π_i σ(prior_kappa · s_i · w_i) with the data's expected signs s (0: uniform)
-    prior_kappa: float = 0.0
-    # NUTS
-    n_chains: int = 16  # vmapped: 16 short chains cost less per independent draw than 4-8 long ones
-    n_burnin: int = 25  # per chain, after the warm start
-    target_accept: float = 0.8
-    max_doublings: int = 6
-    rhat_max: float = 1.05
-    ess_min: float = 100.0
-    fallback_steps: int = 400
-    # Metropolis (a public active-preference-learning library's defaults)
-    mh_sigma: float = 0.05
-    mh_burnin: int = 200
-    mh_thin: int = 20
-    mh_samples: int = 100
-    # importance-sampling reference
-    ref_proposals: int = 200_000
-
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"unknown belief method {self.method!r}; use nuts, metropolis or reference")
-        if not (self.beta > 0 and np.isfinite(self.beta)):
-            raise ValueError(f"beta must be a positive number, got {self.beta}")
-        if not (self.delta >= 0 and np.isfinite(self.delta)):
-            raise ValueError(f"delta must be >= 0, got {self.delta}")
-        if not (self.prior_kappa >= 0 and np.isfinite(self.prior_kappa)):
-            raise ValueError(f"prior_kappa must be >= 0, got {self.prior_kappa}")
-        for name in ("n_samples", "n_chains", "mh_samples", "mh_thin", "ref_proposals", "max_doublings"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1")
-        if not 0 < self.target_accept < 1:
-            raise ValueError("target_accept must be in (0, 1)")
+# name → sampler module (init / update / warm_up); BeliefConfig.method is one of these names
+BELIEFS: Registry[Sampler] = Registry("belief method", {"nuts": nuts, "metropolis": metropolis,
+                                                       "reference": reference})
+if BELIEFS.names != METHODS:  # BeliefConfig validates against METHODS (learning.types cannot import the samplers)
+    raise ImportError(f"learning.types.METHODS {METHODS} != the samplers of BELIEFS {BELIEFS.names}")
 
 
 def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
     """The prior: exact draws uniform on the sphere (with the sign prior of config.prior_kappa and `sign`, by
     rejection: a uniform draw w is kept with probability Π_i σ(κ s_i w_i))."""
-    m = config.mh_samples if config.method == "metropolis" else config.n_samples
-    z = np.asarray(jax.random.normal(key, (m, d)), dtype=np.float64)
-    if config.prior_kappa > 0 and sign is not None and np.any(sign):
-        s = np.asarray(sign, np.float64)
-        kept: list[np.ndarray] = []
-        k = key
-        while sum(len(b) for b in kept) < m:
-            k, k_z, k_u = jax.random.split(k, 3)
-            cand = np.asarray(jax.random.normal(k_z, (8 * m, d)), dtype=np.float64)
-            w = cand / np.linalg.norm(cand, axis=1, keepdims=True)
-            p_keep = np.prod(1.0 / (1.0 + np.exp(-config.prior_kappa * s * w)), axis=1)
-            kept.append(cand[np.asarray(jax.random.uniform(k_u, (8 * m,))) < p_keep])
-        z = np.concatenate(kept)[:m]
-    chains = config.n_chains if config.method == "nuts" else 1
-    return BeliefState(
-        samples=z / np.linalg.norm(z, axis=1, keepdims=True),
-        z=z,
-        positions=z[:chains].copy(),
-        step_size=0.5,
-        inv_mass=np.eye(d),
-        diagnostics=Diagnostics("prior", float(m), float("nan"), 0, float("nan"), 0, False),
-        n_data=0,
-    )
+    return BELIEFS.lookup(config.method).init(d, key, config, sign)
 
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     """The posterior given all of `data` (not only the newest answer), warm-started from `state`."""
     if data.n == 0:
         return init(data.d, key, config, data.sign)
-    if config.method == "nuts":
-        from prefnav.learning import nuts
-
-        return nuts.update(state, data, key, config)
-    if config.method == "metropolis":
-        from prefnav.learning import metropolis
-
-        return metropolis.update(state, data, key, config)
-    from prefnav.learning import reference
-
-    return reference.update(state, data, key, config)
+    return BELIEFS.lookup(config.method).update(state, data, key, config)
 
 
 def warm_up(d: int, n: int, config: BeliefConfig) -> None:
     """Compile the update for data of n answers (its padded capacity) ahead of time; nothing is returned or kept."""
     x = np.zeros((max(n, 1), d))
     x[:, 0] = 1.0
-    data = make_data(x, np.ones(max(n, 1)), d)
-    if config.method == "nuts":
-        from prefnav.learning import nuts
-
-        nuts.warm_up(data, config)
-    else:
-        update(init(d, jax.random.key(0), config), data, jax.random.key(1), config)
+    BELIEFS.lookup(config.method).warm_up(make_data(x, np.ones(max(n, 1)), d), config)
 
 
 def posterior_mean_direction(state: BeliefState) -> np.ndarray:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import jax
+
 _done = False
 
 
@@ -18,8 +20,6 @@ def enable() -> None:
     global _done
     if _done:
         return
-    import jax
-
     path = cache_dir()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))

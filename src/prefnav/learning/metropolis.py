@@ -11,9 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prefnav.learning import jaxcache
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning import jaxcache, prior
+from prefnav.learning.diagnostics import ess_single_chain
 from prefnav.learning.likelihood import log_sign_prior, loglik
+from prefnav.learning.types import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
 
 jaxcache.enable()
 
@@ -39,6 +40,16 @@ def _chain(key, w0, x, y, mask, sign, *, beta, delta, kappa, sigma, n_burnin, th
     return kept, jnp.mean(acc)
 
 
+def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
+    """The prior: mh_samples draws; one chain, started at the posterior mean of the previous state."""
+    return prior.draw(d, key, config, sign, config.mh_samples, 1)
+
+
+def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
+    """Compile the chain for data of this capacity (one update from the prior; the result is dropped)."""
+    update(init(data.d, jax.random.key(0), config), data, jax.random.key(1), config)
+
+
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     m = state.samples.mean(axis=0)
     w0 = (m / np.linalg.norm(m)).astype(np.float32)
@@ -47,8 +58,6 @@ def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: Bel
                                       sigma=float(config.mh_sigma),
                                       n_burnin=config.mh_burnin, thin=config.mh_thin, n_samples=config.mh_samples))
     w = np.asarray(kept, np.float64)
-    from prefnav.learning.diagnostics import ess_single_chain
-
     n_steps = config.mh_burnin + config.mh_thin * config.mh_samples
     return BeliefState(
         samples=w, z=w, positions=w[-1:].copy(), step_size=config.mh_sigma, inv_mass=np.eye(data.d),

@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prefnav.learning import jaxcache
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning import jaxcache, prior
 from prefnav.learning.likelihood import log_sign_prior, loglik
+from prefnav.learning.types import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
 
 jaxcache.enable()
 
@@ -112,6 +112,11 @@ def _static(config: BeliefConfig) -> dict:
     return dict(beta=float(config.beta), delta=float(config.delta), kappa=float(config.prior_kappa),
                 n_draws=-(-config.n_samples // config.n_chains),
                 max_doublings=config.max_doublings, target=float(config.target_accept))
+
+
+def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
+    """The prior: n_samples draws, the first n_chains of them as the chains' starting positions."""
+    return prior.draw(d, key, config, sign, config.n_samples, config.n_chains)
 
 
 def warm_up(data: PreferenceData, config: BeliefConfig) -> None:

@@ -12,8 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prefnav.learning.belief import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
+from prefnav.learning import prior
 from prefnav.learning.likelihood import log_sign_prior, loglik
+from prefnav.learning.types import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_proposals", "d"))
@@ -37,6 +38,16 @@ def posterior_moments(data: PreferenceData, key: jax.Array, config: BeliefConfig
     w, logw = weighted_posterior(data, key, config)
     p = np.exp(logw)
     return p @ w, float(1.0 / np.sum(p**2))
+
+
+def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
+    """The prior: n_samples draws (the reference keeps no chains)."""
+    return prior.draw(d, key, config, sign, config.n_samples, 1)
+
+
+def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
+    """Compile the weighting for data of this capacity (one update from the prior; the result is dropped)."""
+    update(init(data.d, jax.random.key(0), config), data, jax.random.key(1), config)
 
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:

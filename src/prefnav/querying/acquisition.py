@@ -1,11 +1,14 @@
-"""Query scores over all C(N, 2) pairs at once, from belief samples W (M, d) and pair differences X (Q, d).
+"""Query optimizers (the OPTIMIZERS registry) and their scores over all C(N, 2) pairs at once, from belief samples
+W (M, d) and pair differences X (Q, d). Every optimizer chooses pairs through one interface,
+`OPTIMIZERS[name].choose(candidates, b, available, batch_method, rng)`; all but thompson score every pair
+(`scores(name, ...)`) and leave the round's b pairs to a batch method.
 
 mutual_information (Eq. 3):  MI(q) = H(mean_m P(·|w_m, q)) − mean_m H(P(·|w_m, q))   [bits]
   which equals (1/M) Σ_m Σ_r P_r log2(M · P_r / Σ_m' P_r) of the paper.
 volume_removal: −Σ_r (mean_m P_r)², i.e. minimising the expected remaining volume (higher score is better).
 information_rate (beyond the paper): MI(q) / seconds(q), bits per modelled second of a person's time
   (querying.human_time): a short, clear pair beats a long one that is barely more informative.
-random: uniform scores. thompson: the pair of argmax trajectories under two posterior draws.
+random: uniform scores. thompson (no scores): the pair of argmax trajectories under two posterior draws.
 expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expected cosine similarity between the
   posterior-mean estimate and w after the answer, under the current belief — one-step Bayes-optimal for the
   Fig. 6 measure: with unit w, E[cos(ŵ, w)] = ‖E[w]‖ when ŵ is the normalised posterior mean.
@@ -14,6 +17,9 @@ expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expe
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -21,10 +27,10 @@ import numpy as np
 
 from prefnav.learning import jaxcache
 from prefnav.learning.likelihood import answer_logprobs
+from prefnav.learning.registry import Registry
+from prefnav.querying import batch
 
 jaxcache.enable()
-
-OPTIMIZERS = ("random", "mutual_information", "volume_removal", "thompson", "expected_cosine", "information_rate")
 
 _LOG2 = float(np.log(2.0))
 
@@ -134,23 +140,105 @@ def selection_samples(w: np.ndarray, n_pairs: int, budget: int = SCORE_BUDGET, m
     return w[np.linspace(0, len(w) - 1, m).astype(int)]
 
 
+class Candidates(NamedTuple):
+    """What an optimizer chooses from: the belief's samples and every pair of the pool."""
+
+    w: np.ndarray  # (M, d) belief samples, all of them (a score thins them with selection_samples)
+    phi: np.ndarray  # (N, d) the drives' features in learning units
+    pairs: np.ndarray  # (Q, 2) all_pairs(N)
+    x: np.ndarray  # (Q, d) pair_differences(phi, pairs)
+    beta: float
+    delta: float  # the weak-answer threshold (0: strict answers)
+    cost_s: np.ndarray | None = None  # (Q,) > 0: modelled seconds per pair (information_rate's cost)
+
+
+class Optimizer(Protocol):
+    def choose(self, c: Candidates, b: int, available: np.ndarray, batch_method: str,
+               rng: np.random.Generator) -> np.ndarray:
+        """Indices into c.pairs of at most b distinct pairs, all of them available ((Q,) bool)."""
+        ...
+
+
+# a score: (w (M, d), x (Q, d), beta, delta, rng, cost_s) → (Q,) float64, higher is better
+Score = Callable[[np.ndarray, np.ndarray, float, float, np.random.Generator, np.ndarray | None], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Scored:
+    """An optimizer that scores every pair; the batch method picks the round's b pairs from the scores."""
+
+    score: Score
+
+    def choose(self, c: Candidates, b: int, available: np.ndarray, batch_method: str,
+               rng: np.random.Generator) -> np.ndarray:
+        s = self.score(selection_samples(c.w, len(c.x)), c.x, c.beta, c.delta, rng, c.cost_s)
+        return batch.select(batch_method, s, c.x, b, available, rng)
+
+
+@dataclass(frozen=True)
+class Thompson:
+    """Thompson sampling: each of the round's b pairs is a fresh thompson_pair (no scores; no batch method)."""
+
+    def choose(self, c: Candidates, b: int, available: np.ndarray, batch_method: str,
+               rng: np.random.Generator) -> np.ndarray:
+        n = len(c.phi)
+        flat = c.pairs[:, 0] * n + c.pairs[:, 1]  # increasing: c.pairs is all_pairs(n)
+        exclude = {(int(p), int(q)) for p, q in c.pairs[~available]}
+        chosen = []
+        for _ in range(min(b, int(np.count_nonzero(available)))):
+            pair = thompson_pair(c.w, c.phi, rng, exclude)
+            exclude.add(pair)
+            chosen.append(int(np.searchsorted(flat, pair[0] * n + pair[1])))
+        return np.array(chosen, dtype=np.int64)
+
+
+def _jnp(a: np.ndarray) -> jax.Array:
+    return jnp.asarray(a, jnp.float32)
+
+
+def _random(w, x, beta, delta, rng, cost_s):
+    return rng.random(x.shape[0])
+
+
+def _mutual_information(w, x, beta, delta, rng, cost_s):
+    return np.asarray(mutual_information(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
+
+
+def _volume_removal(w, x, beta, delta, rng, cost_s):
+    return np.asarray(volume_removal(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
+
+
+def _expected_cosine(w, x, beta, delta, rng, cost_s):
+    return np.asarray(expected_cosine(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
+
+
+def _information_rate(w, x, beta, delta, rng, cost_s):
+    mi = _mutual_information(w, x, beta, delta, rng, cost_s)
+    return mi / (np.ones_like(mi) if cost_s is None else np.asarray(cost_s, np.float64))
+
+
+OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
+    "random": Scored(_random),
+    "mutual_information": Scored(_mutual_information),
+    "volume_removal": Scored(_volume_removal),
+    "thompson": Thompson(),
+    "expected_cosine": Scored(_expected_cosine),
+    "information_rate": Scored(_information_rate),
+})
+SCORED = tuple(name for name, opt in OPTIMIZERS.items() if isinstance(opt, Scored))  # the names scores() takes
+
+
 def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float, delta: float,
            rng: np.random.Generator, cost_s: np.ndarray | None = None) -> np.ndarray:
-    """Scores (Q,) for the score-based optimizers (higher is better); cost_s (Q,) > 0 is information_rate's cost."""
-    if optimizer == "random":
-        return rng.random(x.shape[0])
-    wj = jnp.asarray(w, jnp.float32)
-    xj = jnp.asarray(x, jnp.float32)
-    if optimizer == "mutual_information":
-        return np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
-    if optimizer == "information_rate":
-        mi = np.asarray(mutual_information(wj, xj, float(beta), float(delta)), np.float64)
-        return mi / (np.ones_like(mi) if cost_s is None else np.asarray(cost_s, np.float64))
-    if optimizer == "volume_removal":
-        return np.asarray(volume_removal(wj, xj, float(beta), float(delta)), np.float64)
-    if optimizer == "expected_cosine":
-        return np.asarray(expected_cosine(wj, xj, float(beta), float(delta)), np.float64)
-    raise ValueError(f"unknown optimizer {optimizer!r}; choose from {OPTIMIZERS}")
+    """Scores (Q,) of a score-based optimizer (one of SCORED; higher is better) for every pair difference in x, from
+    the samples w as given; cost_s (Q,) > 0 is information_rate's cost."""
+    opt = OPTIMIZERS.get(optimizer)
+    if not isinstance(opt, Scored):
+        if opt is not None:
+            raise ValueError(f"{optimizer!r} chooses pairs without scoring them (OPTIMIZERS[{optimizer!r}].choose); "
+                             f"optimizers with scores: {SCORED}")
+        raise ValueError(f"unknown optimizer {optimizer!r}; choose from {SCORED}")
+    return opt.score(w, x, beta, delta, rng, cost_s)
 
 
 def thompson_pair(w: np.ndarray, phi_scaled: np.ndarray, rng: np.random.Generator,
@@ -165,5 +253,5 @@ def thompson_pair(w: np.ndarray, phi_scaled: np.ndarray, rng: np.random.Generato
         pair = (min(a, b), max(a, b))
         if pair not in exclude:
             return pair
-    free = [tuple(p) for p in all_pairs(len(phi_scaled)) if tuple(p) not in exclude]
+    free = [(int(p), int(q)) for p, q in all_pairs(len(phi_scaled)) if (p, q) not in exclude]
     return free[int(rng.integers(len(free)))]

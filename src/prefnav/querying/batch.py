@@ -7,9 +7,14 @@ each cluster. This avoids asking b near-duplicates of the single most informativ
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-BATCH_METHODS = ("greedy", "medoids")
+from prefnav.learning.registry import Registry
+
+# a batch method: (scores (Q,), pair differences x (Q, d), b, available (Q,) bool, rng) → indices of the chosen pairs
+BatchMethod = Callable[[np.ndarray, np.ndarray, int, np.ndarray, np.random.Generator], np.ndarray]
 
 
 def greedy(scores: np.ndarray, b: int, available: np.ndarray) -> np.ndarray:
@@ -62,10 +67,15 @@ def medoids(scores: np.ndarray, x: np.ndarray, b: int, available: np.ndarray, rn
     return out[np.argsort(-scores[out])]
 
 
+def _greedy(scores: np.ndarray, x: np.ndarray, b: int, available: np.ndarray,
+            rng: np.random.Generator) -> np.ndarray:
+    return greedy(scores, b, available)
+
+
+BATCH_METHODS: Registry[BatchMethod] = Registry("batch method", {"greedy": _greedy, "medoids": medoids})
+
+
 def select(method: str, scores: np.ndarray, x: np.ndarray, b: int, available: np.ndarray,
            rng: np.random.Generator) -> np.ndarray:
-    if method == "greedy":
-        return greedy(scores, b, available)
-    if method == "medoids":
-        return medoids(scores, x, b, available, rng)
-    raise ValueError(f"unknown batch method {method!r}; choose from {BATCH_METHODS}")
+    """Indices of the b pairs `method` (a name in BATCH_METHODS) picks among the available ones."""
+    return BATCH_METHODS.lookup(method)(scores, x, b, available, rng)

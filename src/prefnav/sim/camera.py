@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from prefnav.sim.episode_config import FOV_DEG
 from prefnav.sim.town import CLASS_COLORS, GRASS, TREE, Town
 
 SKY_TOP = np.array([110, 160, 215], dtype=np.float32)
@@ -32,8 +33,8 @@ class CameraParams:
     max_range_m: float = 70.0
 
     def __post_init__(self) -> None:
-        if not 20.0 <= self.fov_deg <= 150.0:
-            raise ValueError(f"fov_deg must be in [20, 150], got {self.fov_deg}")
+        if not FOV_DEG[0] <= self.fov_deg <= FOV_DEG[1]:
+            raise ValueError(f"fov_deg must be in [{FOV_DEG[0]:g}, {FOV_DEG[1]:g}], got {self.fov_deg}")
         if not 0.3 <= self.height_m <= 10.0:
             raise ValueError(f"height_m must be in [0.3, 10], got {self.height_m}")
         if not 0.0 <= self.pitch_down_deg <= 45.0:

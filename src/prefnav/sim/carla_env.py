@@ -7,7 +7,6 @@ ego vector are in the town env's right-handed frame: (x, −y) of CARLA's left-h
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import weakref
@@ -18,8 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.config import resolve_config, strict_from_dict
-from prefnav.features import FeatureConfig
+from prefnav.config import resolve_config
 from prefnav.sim.carla_session import (
     FIXED_DELTA_S,
     CarlaConnectionError,
@@ -46,6 +44,7 @@ from prefnav.sim.episode import (
     reward_weights_tuple,
     step_state,
 )
+from prefnav.sim.episode_config import EpisodeConfig
 
 __all__ = ["CarlaConfig", "CarlaEnv", "CarlaError", "CarlaConnectionError", "CarlaSensorError", "CarlaSpawnError",
            "CarlaVersionError", "ENV_ID", "make_carla", "register"]
@@ -59,28 +58,18 @@ _EGO_HIGH = {"speed_kmh": 400.0, "displacement_m": 50.0, "accel_mps2": 100.0, "d
 
 
 @dataclass(frozen=True)
-class CarlaConfig:
-    """Server, town, camera and episode settings (episode fields named as in TownConfig)."""
+class CarlaConfig(EpisodeConfig):
+    """Server settings on top of the camera and episode fields both simulators share (EpisodeConfig)."""
 
     host: str = "localhost"
     port: int = 2000
     timeout_s: float = 10.0
     town: str = "Town10HD_Opt"
-    camera: bool = True
-    camera_hw: tuple[int, int] = (64, 64)
-    camera_fov_deg: float = 90.0
-    max_steps: int = 1000
-    timeout_steps: int = 50
-    timeout_speed_kmh: float = 0.05
-    success_radius_m: float = 0.5
-    min_start_goal_dist_m: float = 40.0
-    v_low_kmh: float = 25.0
-    v_high_kmh: float = 50.0
     spawn_retries: int = 10
     vehicle_filter: str = "vehicle.tesla.model3"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "camera_hw", tuple(int(v) for v in self.camera_hw))
+        super().__post_init__()
         if not isinstance(self.host, str) or not self.host:
             raise ValueError(f"host must be a non-empty string, got {self.host!r}")
         if not isinstance(self.port, int | np.integer) or not 0 < int(self.port) < 65536:
@@ -89,42 +78,15 @@ class CarlaConfig:
             raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
         if not isinstance(self.town, str) or not self.town:
             raise ValueError(f"town must be a non-empty string, got {self.town!r}")
-        if len(self.camera_hw) != 2 or not all(1 <= v <= 4096 for v in self.camera_hw):
-            raise ValueError(f"camera_hw must be (H, W) with 1 <= H, W <= 4096, got {self.camera_hw}")
-        if not 0 < self.camera_fov_deg < 180:
-            raise ValueError(f"camera_fov_deg must be in (0, 180), got {self.camera_fov_deg}")
-        if self.max_steps < 1 or self.timeout_steps < 1:
-            raise ValueError(f"max_steps and timeout_steps must be >= 1, got {self.max_steps}, {self.timeout_steps}")
-        if self.timeout_speed_kmh < 0:
-            raise ValueError(f"timeout_speed_kmh must be >= 0, got {self.timeout_speed_kmh}")
-        if not self.min_start_goal_dist_m >= 0:
-            raise ValueError(f"min_start_goal_dist_m must be >= 0, got {self.min_start_goal_dist_m}")
         if self.spawn_retries < 1:
             raise ValueError(f"spawn_retries must be >= 1, got {self.spawn_retries}")
         if not isinstance(self.vehicle_filter, str) or not self.vehicle_filter.startswith("vehicle."):
             raise ValueError(f"vehicle_filter must match vehicle blueprints (vehicle.*), got {self.vehicle_filter!r}")
-        self.feature_config  # noqa: B018  (validates success_radius_m and the velocity band)
-
-    @property
-    def feature_config(self) -> FeatureConfig:
-        return FeatureConfig(self.success_radius_m, self.v_low_kmh, self.v_high_kmh)
 
     def session_spec(self) -> SessionSpec:
         return SessionSpec(host=self.host, port=int(self.port), timeout_s=float(self.timeout_s), town=self.town,
                            camera=bool(self.camera), camera_hw=self.camera_hw, fov_deg=float(self.camera_fov_deg),
                            vehicle_filter=self.vehicle_filter, spawn_retries=int(self.spawn_retries))
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["camera_hw"] = list(self.camera_hw)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> CarlaConfig:
-        return strict_from_dict(cls, d)
-
-    def replace(self, **changes: Any) -> CarlaConfig:
-        return dataclasses.replace(self, **changes)
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None, **overrides: Any) -> CarlaConfig:

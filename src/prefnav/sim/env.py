@@ -12,7 +12,6 @@ info: features (named φ_t), phi ((6,) float64), outcome ("" | "success" | "coll
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -20,8 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefnav.config import resolve_config, strict_from_dict
-from prefnav.features import FeatureConfig
+from prefnav.config import resolve_config
 from prefnav.sim.camera import CameraParams, ForwardCamera
 from prefnav.sim.episode import (
     EGO_NAMES,
@@ -39,6 +37,8 @@ from prefnav.sim.episode import (
     reward_weights_tuple,
     step_state,
 )
+from prefnav.sim.episode_config import EpisodeConfig
+from prefnav.sim.render import topdown_image
 from prefnav.sim.town import Town, TownSpec, build_town, footprint_blocked
 from prefnav.sim.vehicle import DEFAULT_VEHICLE, VehicleParams, footprint_offsets, step_scalar
 
@@ -46,61 +46,24 @@ __all__ = ["EGO_NAMES", "MPS_TO_KMH", "OUTCOMES", "TownConfig", "TownEnv"]
 
 
 @dataclass(frozen=True)
-class TownConfig:
-    """Configuration of one TownEnv (JSON-able through to_dict / from_dict)."""
+class TownConfig(EpisodeConfig):
+    """Configuration of one TownEnv: the shared camera and episode fields (EpisodeConfig), the town's seed and
+    size in blocks. JSON-able through to_dict / from_dict (a flat dict)."""
 
     town_seed: int = 0
-    camera: bool = True
-    camera_hw: tuple[int, int] = (64, 64)
-    camera_fov_deg: float = 90.0
-    max_steps: int = 1000
-    timeout_steps: int = 50
-    timeout_speed_kmh: float = 0.05
-    success_radius_m: float = 0.5
-    min_start_goal_dist_m: float = 40.0
-    v_low_kmh: float = 25.0
-    v_high_kmh: float = 50.0
     blocks: tuple[int, int] = (4, 4)
 
     def __post_init__(self) -> None:
-        hw = tuple(int(v) for v in self.camera_hw)
-        object.__setattr__(self, "camera_hw", hw)
+        super().__post_init__()
         object.__setattr__(self, "blocks", tuple(int(v) for v in self.blocks))
-        if len(hw) != 2 or not all(16 <= v <= 640 for v in hw):
-            raise ValueError(f"camera_hw must be (H, W) with 16 <= H, W <= 640, got {self.camera_hw}")
         if not isinstance(self.town_seed, int | np.integer) or self.town_seed < 0:
             raise ValueError(f"town_seed must be an int >= 0, got {self.town_seed!r}")
-        if self.max_steps < 1 or self.timeout_steps < 1:
-            raise ValueError(f"max_steps and timeout_steps must be >= 1, got {self.max_steps}, {self.timeout_steps}")
-        if self.timeout_speed_kmh < 0:
-            raise ValueError(f"timeout_speed_kmh must be >= 0, got {self.timeout_speed_kmh}")
-        if self.min_start_goal_dist_m < 0:
-            raise ValueError(f"min_start_goal_dist_m must be >= 0, got {self.min_start_goal_dist_m}")
         if len(self.blocks) != 2 or min(self.blocks) < 2 or max(self.blocks) > 12:
             raise ValueError(f"blocks must be (nx, ny) with 2 <= n <= 12, got {self.blocks}")
-        FeatureConfig(self.success_radius_m, self.v_low_kmh, self.v_high_kmh)  # validates those three
-        CameraParams(fov_deg=self.camera_fov_deg)
-
-    @property
-    def feature_config(self) -> FeatureConfig:
-        return FeatureConfig(self.success_radius_m, self.v_low_kmh, self.v_high_kmh)
 
     @property
     def town_spec(self) -> TownSpec:
         return TownSpec(seed=int(self.town_seed), blocks_x=self.blocks[0], blocks_y=self.blocks[1])
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["camera_hw"] = list(self.camera_hw)
-        d["blocks"] = list(self.blocks)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TownConfig:
-        return strict_from_dict(cls, d)
-
-    def replace(self, **changes: Any) -> TownConfig:
-        return dataclasses.replace(self, **changes)
 
 
 class TownEnv(gym.Env):
@@ -182,8 +145,6 @@ class TownEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from prefnav.sim.render import topdown_image
-
         return topdown_image(self.town, path=np.array(self.path), car_state=self._state,
                              start=self.town.spawn[self.start_index] if self.start_index >= 0 else None,
                              goal=self.goal_xy if self.goal_index >= 0 else None)

@@ -1,4 +1,4 @@
-"""Top-down renders of the town with a car, its path, start and goal; episode re-simulation and GIF writing."""
+"""Top-down renders of the town with a car, its path, start and goal; side-by-side frames and GIF writing."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
+import imageio.v2 as imageio
 import numpy as np
 
 from prefnav.sim.town import Town
@@ -89,41 +90,6 @@ def trajectories_image(town: Town, paths: Sequence[np.ndarray], starts=(), goals
     return img
 
 
-def render_trajectory_frames(town_cfg, start: int, goal: int, actions: np.ndarray, width_px: int = 384,
-                             camera_hw: tuple[int, int] | None = None):
-    """Re-simulate an episode from its start/goal indices and actions; returns (topdown_frames, camera_frames).
-
-    Frame 0 is the start pose; frame t + 1 follows action t. The dynamics are deterministic, so this
-    reproduces the stored trajectory exactly. town_cfg is a TownConfig or its dict.
-    """
-    from prefnav.sim.env import TownConfig, TownEnv
-
-    cfg = TownConfig.from_dict(town_cfg) if isinstance(town_cfg, dict) else town_cfg
-    cfg = cfg.replace(camera=True, camera_hw=tuple(camera_hw or cfg.camera_hw))
-    env = TownEnv(cfg)
-    obs, _ = env.reset(options={"start": int(start), "goal": int(goal)})
-    base, scale = base_image(env.town, width_px)
-    sxy = env.town.spawn[start][:2]
-
-    def frame() -> np.ndarray:
-        img = base.copy()
-        draw_path(img, env.town, scale, np.array(env.path))
-        draw_marker(img, env.town, scale, sxy, START_COLOR)
-        draw_marker(img, env.town, scale, env.goal_xy, GOAL_COLOR)
-        draw_car(img, env.town, scale, env.car_state)
-        return img
-
-    top, cam = [frame()], [obs["camera"]]
-    for a in np.asarray(actions, dtype=np.float64).reshape(-1, 2):
-        obs, _, term, trunc, _ = env.step(a)
-        top.append(frame())
-        cam.append(obs["camera"])
-        if term or trunc:
-            break
-    env.close()
-    return top, cam
-
-
 def side_by_side(topdown: Sequence[np.ndarray], camera: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Join each top-down frame with its camera frame (scaled to the same height)."""
     out = []
@@ -136,8 +102,6 @@ def side_by_side(topdown: Sequence[np.ndarray], camera: Sequence[np.ndarray]) ->
 
 def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 10.0) -> Path:
     """Write RGB frames as a looping GIF (imageio); returns the path."""
-    import imageio.v2 as imageio
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], duration=1.0 / fps, loop=0)
