@@ -29,7 +29,7 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "SoftmaxUser": "prefnav.learning.users",
     "run_simulated": "prefnav.simulate",
     "OPTIMIZERS": "prefnav.querying.acquisition",
-    "BELIEFS": ("prefnav.learning.belief", "METHODS"),
+    "BELIEFS": "prefnav.learning.belief",
     "BATCH_METHODS": "prefnav.querying.batch",
     "FEATURE_NAMES": "prefnav.features",
     "PERSONAS_RAW": "prefnav.features",

@@ -11,6 +11,7 @@ import argparse
 import importlib
 import importlib.util
 import sys
+from collections.abc import Sequence
 
 # name -> (module, one-line help). The order is the order in `prefnav --help`.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,6 +30,30 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 class CliError(Exception):
     """A user-facing error: printed without a traceback, exit code 2."""
+
+
+class RegistryChoices(Sequence[str]):
+    """argparse `choices` read from a registry (its names) when argparse first needs them: checking a value given
+    for the option, or printing the command's help. Building the parser stays fast: the registries live beside
+    JAX, which every `prefnav` command would otherwise import at startup."""
+
+    def __init__(self, module: str, name: str):
+        self.module, self.name = module, name
+        self._names: tuple[str, ...] | None = None
+
+    def _resolve(self) -> tuple[str, ...]:
+        if self._names is None:
+            self._names = tuple(getattr(importlib.import_module(self.module), self.name))
+        return self._names
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self._resolve()[i]
+
+    def __len__(self) -> int:
+        return len(self._resolve())
+
+    def __contains__(self, value: object) -> bool:
+        return value in self._resolve()
 
 
 class _Unavailable:

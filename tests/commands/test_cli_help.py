@@ -29,3 +29,12 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"prefnav {__version__}"
+
+
+def test_building_the_parser_imports_no_jax():
+    import subprocess
+    import sys
+
+    code = "import sys; from prefnav import cli; cli.build_parser(); assert 'jax' not in sys.modules, 'jax'"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr

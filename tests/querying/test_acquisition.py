@@ -186,5 +186,6 @@ def test_learn_offers_exactly_the_registries():
     p = argparse.ArgumentParser()
     learn.add_arguments(p)
     choices = {a.dest: a.choices for a in p._actions}
-    assert choices["optimizer"] == list(acq.OPTIMIZERS) and choices["belief"] == list(BELIEFS)
-    assert choices["batch_method"] == list(batch.BATCH_METHODS)
+    assert list(choices["optimizer"]) == list(acq.OPTIMIZERS) and list(choices["belief"]) == list(BELIEFS)
+    assert list(choices["batch_method"]) == list(batch.BATCH_METHODS)
+    assert all(name in choices["optimizer"] for name in acq.OPTIMIZERS) and "nope" not in choices["belief"]

@@ -7,9 +7,11 @@ import sys
 import time
 from pathlib import Path
 
-from prefnav.learning.belief import BELIEFS
-from prefnav.querying.acquisition import OPTIMIZERS
-from prefnav.querying.batch import BATCH_METHODS
+from prefnav.cli import RegistryChoices
+
+OPTIMIZERS = RegistryChoices("prefnav.querying.acquisition", "OPTIMIZERS")
+BELIEFS = RegistryChoices("prefnav.learning.belief", "BELIEFS")
+BATCH_METHODS = RegistryChoices("prefnav.querying.batch", "BATCH_METHODS")
 
 HELP = "run a preference study (simulated user or web page) and write weights.json and per-query metrics"
 
@@ -22,17 +24,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--dim", type=int, default=6, help="feature dimension of a synthetic set (default 6)")
     p.add_argument("--out", type=Path, help="run folder (default runs/learn-TIMESTAMP)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--optimizer", default="mutual_information",
-                   choices=list(OPTIMIZERS),
-                   help="query optimizer: mutual_information (Eq. 3, the paper's), information_rate (bits per "
-                        "modelled second of the person's time), ...")
-    p.add_argument("--belief", default="nuts", choices=list(BELIEFS),
-                   help="belief update: nuts (the paper's), metropolis (a baseline), reference (importance sampling "
-                        "from the prior)")
+    # metavar: argparse would list lazy choices while building the parser; %(choices)s lists them in --help only
+    p.add_argument("--optimizer", default="mutual_information", choices=OPTIMIZERS, metavar="NAME",
+                   help="query optimizer, one of %(choices)s: mutual_information (Eq. 3, the paper's), "
+                        "information_rate (bits per modelled second of the person's time), ...")
+    p.add_argument("--belief", default="nuts", choices=BELIEFS, metavar="NAME",
+                   help="belief update, one of %(choices)s: nuts (the paper's), metropolis (a baseline), reference "
+                        "(importance sampling from the prior)")
     add_study_arguments(p)
     p.add_argument("--batch-size", type=int, default=1, help="queries chosen per round")
-    p.add_argument("--batch-method", default="greedy", choices=list(BATCH_METHODS),
-                   help="how a round of several queries is chosen")
+    p.add_argument("--batch-method", default="greedy", choices=BATCH_METHODS, metavar="NAME",
+                   help="how a round of several queries is chosen: %(choices)s")
     p.add_argument("--beta", type=float, default=1.0, help="rationality of the answer model (Eq. 7)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")
     p.add_argument("--delta", type=float, default=0.5, help="weak-comparison threshold")
@@ -130,30 +132,47 @@ def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
         raise CliError("a resumed study keeps the settings it was made with; drop " + "; ".join(changed))
 
 
-def parse_weights(spec: str, d: int, seed: int):
-    """The simulated person's w* and the units it is given in by default ("raw" for a person, else "scaled")."""
+def parse_weights(spec: str, features, seed: int):
+    """The simulated person's w* over `features` (the set's feature names, or only their count d) and the units it
+    is given in by default ("raw" for a person, else "scaled"). spec: a preset (named_weights.PRESETS), random,
+    numbers in the set's order (w1,w2,...) or weights by name (name=w,...: every feature named once)."""
     import numpy as np
 
     from prefnav.cli import CliError
-    from prefnav.features import HAND_DESIGNED_WEIGHTS, PAPER_LEARNED_WEIGHTS, PERSONAS_RAW
+    from prefnav.named_weights import PRESETS, align, mismatch
 
+    names = None if isinstance(features, int | np.integer) else tuple(features)
+    d = len(names) if names is not None else int(features)
     units = "scaled"
-    if spec == "paper":
-        w = PAPER_LEARNED_WEIGHTS
-    elif spec == "hand":
-        w = HAND_DESIGNED_WEIGHTS
-    elif spec in PERSONAS_RAW:
-        w, units = PERSONAS_RAW[spec], "raw"
-    elif spec == "random":
-        w = np.random.default_rng([seed, 3]).standard_normal(d)
-    else:
-        try:
-            w = np.array([float(v) for v in spec.split(",")])
-        except ValueError as exc:
-            raise CliError(f"--true-weights: not a list of numbers: {spec!r}") from exc
+    try:
+        if spec in PRESETS:
+            preset = PRESETS[spec]
+            units = preset.units
+            w = preset.values if names is None else align(preset.values, preset.feature_names, names,
+                                                          what=f"--true-weights {spec}")
+        elif spec == "random":
+            w = np.random.default_rng([seed, 3]).standard_normal(d)
+        elif "=" in spec:
+            if names is None:
+                raise CliError("--true-weights name=value needs the trajectory set's feature names")
+            pairs = [item.partition("=") for item in spec.split(",")]
+            given = [k.strip() for k, _, _ in pairs]
+            if len(set(given)) != len(given) or mismatch(given, names):
+                raise CliError(f"--true-weights must name each feature of the set once: "
+                               f"{mismatch(given, names) or 'a name is given twice'} (features {list(names)})")
+            w = align([float(v) for _, _, v in pairs], given, names)
+        else:
+            try:
+                w = np.array([float(v) for v in spec.split(",")])
+            except ValueError as exc:
+                raise CliError(f"--true-weights: not a preset ({', '.join(sorted(PRESETS))}) nor a list of numbers: "
+                               f"{spec!r}") from exc
+    except ValueError as exc:
+        raise CliError(f"--true-weights {spec!r}: {exc}") from exc
     w = np.asarray(w, np.float64)
     if w.shape != (d,):
-        raise CliError(f"--true-weights has {w.size} numbers but the trajectory set has {d} features")
+        raise CliError(f"--true-weights has {w.size} numbers but the trajectory set has {d} features"
+                       + (f" ({', '.join(names)})" if names is not None else ""))
     if not np.all(np.isfinite(w)) or np.linalg.norm(w) == 0:
         raise CliError("--true-weights must be finite and not all zero")
     return w, units
