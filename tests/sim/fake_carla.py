@@ -218,6 +218,42 @@ class LaneType:
     Any = -2
 
 
+class LaneChange:
+    """carla.LaneChange: which way a lane change is allowed (flags, relative to the waypoint's direction)."""
+
+    NONE = 0
+    Right = 1
+    Left = 2
+    Both = 3
+
+
+class LaneMarkingType:
+    """The subset of carla.LaneMarkingType used here (CARLA's values)."""
+
+    Other = 0
+    Broken = 1
+    Solid = 2
+    SolidSolid = 3
+    NONE = 10
+
+
+class LaneMarkingColor:
+    Standard = 0
+    White = 0
+    Yellow = 4
+
+
+class LaneMarking:
+    """carla.LaneMarking: type, colour, lane_change (whether it may be crossed) and width."""
+
+    def __init__(self, type: int, color: int = LaneMarkingColor.Standard, lane_change: int = LaneChange.NONE,
+                 width: float = 0.15) -> None:
+        self.type, self.color, self.lane_change, self.width = type, color, lane_change, width
+
+
+_CROSSABLE = {LaneMarkingType.Broken}
+
+
 class _Lane:
     """One lane of one road (a single lane section) as a polyline in driving direction, CARLA coordinates."""
 
@@ -230,6 +266,7 @@ class _Lane:
             self.cum.append(self.cum[-1] + math.hypot(bx - ax, by - ay))
         self.length = self.cum[-1]
         self.successors: list[_Lane] = []
+        self.road: _Road | None = None  # None for a junction's connecting lane
 
     def pose(self, u: float) -> tuple[float, float, float]:
         """(x, y, yaw_deg) at driven distance u along the lane."""
@@ -243,6 +280,35 @@ class _Lane:
     def s_of(self, u: float) -> float:
         """OpenDRIVE s: along the road's reference line, so it decreases while driving a positive (left) lane."""
         return self.length - u if self.lane_id > 0 else u
+
+
+class _Road:
+    """The lanes of one ordinary road by lane id (−1, −2, ... along the reference line, +1, +2, ... against it) and
+    its centre-line marking; lanes of one road are parallel and equally long, so u ↔ s is shared."""
+
+    def __init__(self, lanes: dict[int, _Lane], centre: int, solid_lines_m: float = 0.0) -> None:
+        self.lanes, self.centre, self.n = lanes, centre, max(abs(i) for i in lanes)
+        self.solid_lines_m = solid_lines_m
+        for lane in lanes.values():
+            lane.road = self
+
+    def side(self, lane: _Lane, left: bool, u: float) -> tuple[LaneMarking, _Lane | None]:
+        """The marking on a lane's left or right (in its driving direction) at driven distance u, and the lane
+        beyond it, if any. Lanes of one direction are divided by a broken line, solid in the last solid_lines_m."""
+        k, sign = abs(lane.lane_id), 1 if lane.lane_id > 0 else -1
+        divider = LaneMarkingType.Solid if u > lane.length - self.solid_lines_m else LaneMarkingType.Broken
+        if left:
+            if k == 1:
+                return _marking(self.centre), self.lanes.get(-lane.lane_id)
+            return _marking(divider), self.lanes.get(sign * (k - 1))
+        if k == self.n:
+            return _marking(LaneMarkingType.Solid), None  # the road's edge (the fake has no shoulders)
+        return _marking(divider), self.lanes.get(sign * (k + 1))
+
+
+def _marking(kind: int) -> LaneMarking:
+    color = LaneMarkingColor.Yellow if kind == LaneMarkingType.SolidSolid else LaneMarkingColor.Standard
+    return LaneMarking(kind, color, LaneChange.Both if kind in _CROSSABLE else LaneChange.NONE)
 
 
 class Waypoint:
@@ -259,6 +325,31 @@ class Waypoint:
         self.lane_width = lane.width_m
         self.lane_type = LaneType.Driving
         self.id = hash((self.road_id, self.section_id, self.lane_id, round(self.s, 3))) & 0xFFFFFFFFFFFF
+        if lane.road is None:  # junction lanes: no markings, no lane change
+            self.left_lane_marking = self.right_lane_marking = LaneMarking(LaneMarkingType.NONE)
+            self.lane_change = LaneChange.NONE
+        else:
+            self.left_lane_marking = lane.road.side(lane, True, self._u)[0]
+            self.right_lane_marking = lane.road.side(lane, False, self._u)[0]
+            self.lane_change = ((LaneChange.Left if self.left_lane_marking.lane_change else 0)
+                                | (LaneChange.Right if self.right_lane_marking.lane_change else 0))
+
+    def _beside(self, left: bool) -> Waypoint | None:
+        if self._lane.road is None:
+            return None
+        nb = self._lane.road.side(self._lane, left, self._u)[1]
+        if nb is None:
+            return None
+        same_way = (nb.lane_id > 0) == (self._lane.lane_id > 0)
+        return Waypoint(nb, self._u if same_way else nb.length - self._u)  # the same s on the neighbour
+
+    def get_left_lane(self) -> Waypoint | None:
+        """The waypoint at the same s on the lane to the left (in this lane's direction; across the centre line,
+        the opposite lane), or None if there is none. Like CARLA, it does not check `lane_change`."""
+        return self._beside(left=True)
+
+    def get_right_lane(self) -> Waypoint | None:
+        return self._beside(left=False)
 
     def next(self, distance: float) -> list[Waypoint]:
         """Waypoints about `distance` ahead, one per branch; empty where the lane ends without a successor."""
@@ -297,20 +388,27 @@ def _retreat(lane: _Lane, u: float, depth: int = 0) -> list[Waypoint]:
 
 
 class RoadMap:
-    """A grid town of two-lane roads (right-hand traffic) meeting at junctions of connecting lanes (no U-turns).
+    """A grid town of roads with `lanes_per_side` lanes each way (right-hand traffic) meeting at junctions of
+    connecting lanes (no U-turns).
 
     Junction nodes lie at (i, j)·block_m; each road runs between two neighbouring nodes, starting and ending
-    junction_m from their centres. Lane −1 drives along the road's reference line, lane +1 against it (as in
-    OpenDRIVE); every connecting lane inside a junction is its own road with is_junction True.
+    junction_m from their centres. Lanes −1, −2, ... drive along the road's reference line, +1, +2, ... against it
+    (as in OpenDRIVE), lane ±1 next to the centre line. Every connecting lane inside a junction is its own road with
+    is_junction True. With several lanes a side, straight ahead and round a corner keep the lane; at a junction a
+    left turn goes from and to the lane next to the centre line, a right turn from and to the outermost lane. Lanes
+    of one direction are divided by broken lines (a lane change is allowed), solid over the last `solid_lines_m` before
+    a junction (no lane change, as on real approaches), the road's edge is solid, and the centre line is
+    `centre_marking` (carla.LaneMarkingType: SolidSolid, or Broken, which allows a change into the opposite lane).
     """
 
     def __init__(self, nx: int = 3, ny: int = 3, block_m: float = 60.0, junction_m: float = 10.0,
-                 lane_width_m: float = 3.5) -> None:
+                 lane_width_m: float = 3.5, lanes_per_side: int = 1,
+                 centre_marking: int = LaneMarkingType.SolidSolid, solid_lines_m: float = 0.0) -> None:
         self.lanes: list[_Lane] = []
-        self.road_lanes: list[tuple[_Lane, _Lane]] = []
+        self.road_lanes: list[tuple[_Lane, ...]] = []
+        self.lanes_per_side = lanes_per_side
         road_id = 0
         ends: dict[tuple[int, int], tuple[list[_Lane], list[_Lane]]] = {}  # node -> (lanes in, lanes out)
-        half = lane_width_m / 2
         for i in range(nx):
             for j in range(ny):
                 for di, dj in ((1, 0), (0, 1)):
@@ -320,21 +418,31 @@ class RoadMap:
                     rx, ry = -uy, ux  # CARLA's right of the reference direction
                     ax, ay = i * block_m + junction_m * ux, j * block_m + junction_m * uy
                     bx, by = (i + di) * block_m - junction_m * ux, (j + dj) * block_m - junction_m * uy
-                    fwd = _Lane(road_id, -1, _line(ax + half * rx, ay + half * ry, bx + half * rx, by + half * ry))
-                    back = _Lane(road_id, 1, _line(bx - half * rx, by - half * ry, ax - half * rx, ay - half * ry))
+                    by_id: dict[int, _Lane] = {}
+                    for k in range(1, lanes_per_side + 1):
+                        off = (k - 0.5) * lane_width_m
+                        by_id[-k] = _Lane(road_id, -k, _line(ax + off * rx, ay + off * ry, bx + off * rx,
+                                                             by + off * ry), width_m=lane_width_m)
+                        by_id[k] = _Lane(road_id, k, _line(bx - off * rx, by - off * ry, ax - off * rx,
+                                                           ay - off * ry), width_m=lane_width_m)
+                    _Road(by_id, centre_marking, solid_lines_m)
                     road_id += 1
-                    self.lanes += [fwd, back]
-                    self.road_lanes.append((fwd, back))
-                    for node, lane_in, lane_out in (((i + di, j + dj), fwd, back), ((i, j), back, fwd)):
-                        ins, outs = ends.setdefault(node, ([], []))
-                        ins.append(lane_in)
-                        outs.append(lane_out)
+                    road = tuple(by_id[sign * k] for k in range(1, lanes_per_side + 1) for sign in (-1, 1))
+                    self.lanes += list(road)
+                    self.road_lanes.append(road)
+                    for k in range(1, lanes_per_side + 1):
+                        fwd, back = by_id[-k], by_id[k]
+                        for node, lane_in, lane_out in (((i + di, j + dj), fwd, back), ((i, j), back, fwd)):
+                            ins, outs = ends.setdefault(node, ([], []))
+                            ins.append(lane_in)
+                            outs.append(lane_out)
         for (i, j), (ins, outs) in sorted(ends.items()):
             junction_id = 1000 + i * ny + j
+            corner = len({lane.road_id for lane in ins}) <= 2  # one way on: every lane turns, keeping its lane
             for lane_in in ins:
                 for lane_out in outs:
-                    if lane_out.road_id == lane_in.road_id:
-                        continue  # no U-turns
+                    if lane_out.road_id == lane_in.road_id or not _connects(lane_in, lane_out, lanes_per_side, corner):
+                        continue  # no U-turns; turns only from and to their lanes
                     conn = _Lane(road_id, -1, _connector(lane_in, lane_out), junction_id=junction_id)
                     road_id += 1
                     conn.successors = [lane_out]
@@ -344,8 +452,8 @@ class RoadMap:
     def spawn_points(self) -> list[Transform]:
         """Mid-road on every lane, 0.6 m above the road (CARLA's spawn points are lifted the same way)."""
         out = []
-        for fwd, back in self.road_lanes:
-            for lane in (fwd, back):
+        for road in self.road_lanes:
+            for lane in road:
                 x, y, yaw = lane.pose(lane.length / 2)
                 out.append(Transform(Location(x, y, 0.6), Rotation(yaw=yaw)))
         return out
@@ -362,6 +470,24 @@ class RoadMap:
                 if d < best[2] - 1e-9:
                     best = (lane, lane.cum[k] + t * (lane.cum[k + 1] - lane.cum[k]), d)
         return best
+
+
+def _turn(lane_in: _Lane, lane_out: _Lane) -> float:
+    """> 0 for a right turn from lane_in's end into lane_out (CARLA's y points right), < 0 left, 0 straight."""
+    (ax, ay), (px, py) = lane_in.pts[-1], lane_in.pts[-2]
+    (bx, by), (qx, qy) = lane_out.pts[0], lane_out.pts[1]
+    return (ax - px) * (qy - by) - (ay - py) * (qx - bx)
+
+
+def _connects(lane_in: _Lane, lane_out: _Lane, lanes_per_side: int, corner: bool) -> bool:
+    """Straight on (or round a corner) keeps the lane; at a junction a left turn goes from and to the lanes next to
+    the centre line, a right turn from and to the outermost lanes."""
+    k_in, k_out = abs(lane_in.lane_id), abs(lane_out.lane_id)
+    turn = _turn(lane_in, lane_out)
+    if corner or abs(turn) < 1e-6:
+        return k_in == k_out
+    k = lanes_per_side if turn > 0 else 1
+    return k_in == k_out == k
 
 
 def _line(ax: float, ay: float, bx: float, by: float, step_m: float = 5.0) -> list[tuple[float, float]]:

@@ -19,6 +19,7 @@ BENCHES: dict[str, str] = {
     "sim": "prefnav.bench.sim",
     "rl": "prefnav.bench.rl",
     "page": "prefnav.bench.page",
+    "route": "prefnav.bench.route",
 }
 
 
