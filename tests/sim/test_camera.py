@@ -62,3 +62,17 @@ def test_render_returns_fresh_arrays():
     a = cam.render(*TOWN.spawn[0])
     b = cam.render(*TOWN.spawn[5])
     assert a is not b and not np.array_equal(a, b)
+
+
+def test_the_camera_puts_opencv_on_one_thread_by_default():
+    import cv2
+
+    from prefnav.sim.camera import ForwardCamera
+    from prefnav.sim.town import TownSpec, build_town
+
+    town = build_town(TownSpec())
+    cv2.setNumThreads(2)
+    ForwardCamera(town, (32, 32), cv2_threads=None)
+    assert cv2.getNumThreads() == 2  # None leaves it alone
+    ForwardCamera(town, (32, 32))
+    assert cv2.getNumThreads() == 1

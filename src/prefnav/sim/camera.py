@@ -46,7 +46,13 @@ class CameraParams:
 class ForwardCamera:
     """Renders H x W x 3 uint8 forward views of one town from a car pose (x_m, y_m, yaw_rad)."""
 
-    def __init__(self, town: Town, hw: tuple[int, int] = (64, 64), params: CameraParams = CameraParams()):
+    def __init__(self, town: Town, hw: tuple[int, int] = (64, 64), params: CameraParams = CameraParams(),
+                 cv2_threads: int | None = 1):
+        # OpenCV's default thread pool splits each small warp over every core: a training process would burn a second
+        # core for nothing (measured 2,712 against 5,949 steps per CPU-second). One thread unless told otherwise
+        # (None: leave OpenCV's setting alone). cv2's setting is process-wide.
+        if cv2_threads is not None:
+            cv2.setNumThreads(int(cv2_threads))
         h, w = int(hw[0]), int(hw[1])
         self.town, self.hw, self.params = town, (h, w), params
         # A coarser colour map for small images (less aliasing, faster warps).
