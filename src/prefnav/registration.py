@@ -5,7 +5,9 @@ from __future__ import annotations
 
 ENV_ID = "prefnav/Town-v0"
 CARLA_ENV_ID = "prefnav/Carla-v0"
-ENTRY_POINTS = {ENV_ID: "prefnav.sim.env:TownEnv", CARLA_ENV_ID: "prefnav.sim.carla_env:CarlaEnv"}
+TOWN10HD_ENV_ID = "prefnav/Town10HD-v0"
+ENTRY_POINTS = {ENV_ID: "prefnav.sim.env:TownEnv", CARLA_ENV_ID: "prefnav.sim.carla_env:CarlaEnv",
+                TOWN10HD_ENV_ID: "prefnav.sim.town10hd:Town10HDEnv"}
 
 
 def register_envs() -> bool:

@@ -70,15 +70,16 @@ class TownEnv(gym.Env):
     """The embedded town as a Gymnasium env; see the module docstring for the contract."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    config_class: type[EpisodeConfig] = TownConfig  # a subclass with another town names its config and make_town
 
     def __init__(self, config: TownConfig | dict | None = None, reward_weights: np.ndarray | None = None,
                  render_mode: str | None = None, vehicle: VehicleParams = DEFAULT_VEHICLE, **overrides: Any):
-        config = resolve_config(TownConfig, config, overrides)
+        config = resolve_config(self.config_class, config, overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.config, self.vehicle, self.render_mode = config, vehicle, render_mode
         self.reward_weights, self._w = reward_weights_tuple(reward_weights)
-        self.town: Town = build_town(config.town_spec)
+        self.town: Town = self.make_town(config)
         self._footprint = footprint_offsets(vehicle)
         self.camera = ForwardCamera(self.town, config.camera_hw, CameraParams(fov_deg=config.camera_fov_deg)) \
             if config.camera else None
@@ -99,6 +100,10 @@ class TownEnv(gym.Env):
         self.goal_xy = (0.0, 0.0)
         self.path: list[tuple[float, float]] = []
         self._episode = EpisodeState(done=True)  # step() before reset() is refused
+
+    def make_town(self, config) -> Town:
+        """The town this env drives in (the procedural town of config.town_spec; Town10HDEnv: the packaged map)."""
+        return build_town(config.town_spec)
 
     # ------------------------------------------------------------------ privileged state (policies, renderers)
     @property

@@ -1,0 +1,118 @@
+"""prefnav/Town10HD-v0: the embedded Town10HD (packaged npz, no carla at run time) under the Town-v0 contract."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from prefnav.sim.env import TownEnv
+from prefnav.sim.town import DRIVABLE_CLASSES, SIDEWALK, footprint_blocked
+from prefnav.sim.town10hd import Town10HDEnv, load_town10hd, load_town10hd_arrays
+from prefnav.sim.vehicle import DEFAULT_VEHICLE, footprint_offsets
+
+HAS_CARLA = importlib.util.find_spec("carla") is not None
+
+
+@pytest.fixture(scope="module")
+def town():
+    return load_town10hd()
+
+
+def test_packaged_npz_loads_without_carla():
+    code = ("import sys; sys.modules['carla'] = None\n"
+            "from prefnav.sim.town10hd import Town10HDEnv\n"
+            "e = Town10HDEnv(camera_hw=(32, 32)); o, i = e.reset(seed=0); e.step([0.0, 0.5])\n"
+            "assert 'carla' not in sys.modules or sys.modules['carla'] is None\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_town_geometry(town):
+    assert town.semantic.shape == town.color.shape[:2] == town.height_m.shape == town.blocked.shape
+    assert town.mpp == 0.25
+    assert town.n_spawn >= 100 and len(town.buildings) > 20 and len(town.trees) > 20
+    assert np.isin(town.semantic, DRIVABLE_CLASSES).mean() > 0.1
+    assert np.array_equal(town.blocked[1:-1, 1:-1], ~np.isin(town.semantic, DRIVABLE_CLASSES)[1:-1, 1:-1])
+    assert (town.height_m[town.semantic == SIDEWALK] == 0).all()
+    assert len(town.edge_polylines) == len(town.edges) == len(town.edge_length_m)
+    a = load_town10hd_arrays()
+    assert a["spawn_road_lane"].shape == (town.n_spawn, 2) and (a["spawn_road_lane"][:, 1] != 0).all()
+
+
+def test_spawn_points_on_driving_lanes_are_clear(town):
+    fp = footprint_offsets(DEFAULT_VEHICLE)
+    for x, y, yaw in town.spawn:
+        assert not footprint_blocked(town.blocked, town.mpp, x, y, yaw, fp)
+        assert town.semantic[int(y / town.mpp), int(x / town.mpp)] in DRIVABLE_CLASSES
+
+
+def test_same_contract_as_town_v0():
+    ref, env = TownEnv(camera_hw=(64, 64)), Town10HDEnv(camera_hw=(64, 64))
+    assert env.action_space == ref.action_space
+    assert env.observation_space.keys() == ref.observation_space.keys()
+    for k in ref.observation_space:
+        assert env.observation_space[k].shape == ref.observation_space[k].shape
+        assert env.observation_space[k].dtype == ref.observation_space[k].dtype
+    o_ref, i_ref = ref.reset(seed=1)
+    obs, info = env.reset(seed=1)
+    assert obs.keys() == o_ref.keys() and info.keys() == i_ref.keys()
+    assert obs["camera"].shape == (64, 64, 3) and obs["camera"].dtype == np.uint8
+    assert env.observation_space.contains(obs)
+    s_ref = ref.step([0.0, 0.5])
+    s = env.step([0.0, 0.5])
+    assert s[4].keys() == s_ref[4].keys() and s[4]["phi"].shape == (6,)
+    assert env.observation_space.contains(s[0])
+    assert env.render() is None
+    img = Town10HDEnv(camera=False, render_mode="rgb_array")
+    img.reset(seed=0)
+    assert img.render().ndim == 3
+
+
+def test_gymnasium_id():
+    import gymnasium
+
+    import prefnav  # noqa: F401  (registers the ids)
+
+    e = gymnasium.make("prefnav/Town10HD-v0", camera=False)
+    e.reset(seed=0)
+    e.close()
+
+
+def test_reset_options_and_drive_straight_collides_with_kerb(town):
+    env = Town10HDEnv(camera=False, timeout_steps=1000, max_steps=1000)
+    env.reset(seed=0, options={"start": 0, "goal": town.n_spawn - 1})
+    assert env.start_index == 0
+    # Steer hard right: the car leaves its lane onto the shoulder / sidewalk and the episode ends in a collision.
+    for _ in range(200):
+        _, _, term, trunc, info = env.step([1.0, 0.6])
+        if term or trunc:
+            break
+    assert info["outcome"] == "collision"
+    x, y, yaw = *info["pos_m"], info["yaw_rad"]
+    c, s = math.cos(yaw), math.sin(yaw)
+    fp = footprint_offsets(DEFAULT_VEHICLE)
+    cols = ((x + fp[:, 0] * c - fp[:, 1] * s) / town.mpp).astype(int)
+    rows = ((y + fp[:, 0] * s + fp[:, 1] * c) / town.mpp).astype(int)
+    assert (town.semantic[rows, cols] == SIDEWALK).any()  # the kerb / sidewalk, not a hole in the road
+
+
+def test_a_step_onto_the_sidewalk_collides(town):
+    sw = np.argwhere(town.semantic == SIDEWALK)
+    r, c = sw[len(sw) // 2]
+    fp = footprint_offsets(DEFAULT_VEHICLE)
+    assert footprint_blocked(town.blocked, town.mpp, (c + 0.5) * town.mpp, (r + 0.5) * town.mpp, 0.0, fp)
+    assert math.isfinite(float(town.height_m.max()))
+
+
+@pytest.mark.skipif(not HAS_CARLA, reason="the carla client is not installed")
+def test_rebuild_equals_shipped():
+    from prefnav.maps.build_town10hd import build_arrays
+
+    built, shipped = build_arrays(), load_town10hd_arrays()
+    assert built.keys() == shipped.keys()
+    for k in built:
+        np.testing.assert_array_equal(np.asarray(built[k]), shipped[k], err_msg=k)
