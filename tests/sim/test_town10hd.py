@@ -108,6 +108,24 @@ def test_a_step_onto_the_sidewalk_collides(town):
     assert math.isfinite(float(town.height_m.max()))
 
 
+def test_every_spawn_pair_has_a_route_on_the_road_graph(town):
+    from prefnav.policies.modular import route_edges
+
+    rng = np.random.default_rng(0)
+    for i, j in rng.integers(0, town.n_spawn, size=(300, 2)):
+        if i != j:
+            assert route_edges(town, int(i), int(j)) != [], (i, j)
+
+
+def test_modular_driver_runs():
+    from prefnav.policies import make_policy, run_episode
+
+    env = Town10HDEnv(camera=False)
+    policy = make_policy("modular", np.random.default_rng(0))
+    outcomes = {run_episode(env, policy, seed=k)[2] for k in range(5)}
+    assert outcomes <= {"success", "collision", "timeout", "long_time"}
+
+
 @pytest.mark.skipif(not HAS_CARLA, reason="the carla client is not installed")
 def test_rebuild_equals_shipped():
     from prefnav.maps.build_town10hd import build_arrays

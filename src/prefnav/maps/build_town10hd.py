@@ -15,11 +15,14 @@ trees are seeded discs just beyond the sidewalks' outer borders.
 Frame: prefnav's right-handed frame (x, −y of CARLA's, like `carla_route`), shifted by `origin_m` so the raster
 starts at (0, 0): town_xy = (x_carla, −y_carla) − origin_m (`prefnav.sim.town10hd.carla_to_town`).
 
-The road graph (for the modular driver): one edge per non-junction road, its polyline the road's reference line
-(lane 0, recovered from lane ±1's centre), from its start (s = 0) to its end; nodes are the junctions (the mean of
-their roads' ends) and the direct road-to-road links. Spawn points ("the predetermined set"): every SPAWN_SPACING_M
-metres along every driving lane of every non-junction road, at least SPAWN_CLEAR_M from the road's ends, facing
-along the lane, kept where the car's footprint is clear; ordered by (road id, lane id, s).
+The road graph (for the modular driver): one edge per road with a driving lane ±1 — every road outside the
+junctions, and each junction's connecting roads with a lane ±1 — its polyline the road's reference line (lane 0,
+recovered from lane ±1's centre) from s = 0 to its end; nodes are the road-to-road links (the mean of the ends they
+join), so a junction turn follows the map's own connecting road.
+
+Spawn points ("the predetermined set"): every SPAWN_SPACING_M metres along every driving lane (±1, ±2) of every
+non-junction road, at least SPAWN_CLEAR_M from the road's ends, facing along the lane, kept where the car's footprint
+is clear; ordered by (road id, lane id, s).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ SAMPLE_M = 0.5
 MARGIN_M = 30.0
 SEED = 10
 SPAWN_SPACING_M = 20.0
+SPAWN_LANES = (1, 2)  # every driving lane of Town10HD (±1 inner, ±2 outer)
 SPAWN_CLEAR_M = 6.0
 BUILDING_CLEARANCE_M = 1.5
 LANE_WIDTH_M = 3.5  # every driving lane of Town10HD (checked by the builder)
@@ -175,10 +179,26 @@ def _trees(rng: np.random.Generator, rows: np.ndarray, free: np.ndarray) -> np.n
     return np.array(out, dtype=np.float64).reshape(-1, 4)
 
 
+def _inner_lane(road) -> int | None:
+    """The lane (±1) the road graph follows on `road`: a driving lane ±1 (on a junction's connecting road, one that
+    links the road before to the road after), or None. (Keeping only connecting lanes from lane ±1 to lane ±1 lines
+    their ends up with the roads' but leaves 11% of the spawn pairs without a route: the turns from the outer lanes.)"""
+    for ln in road.iter("lane"):
+        if ln.get("type") != "driving" or abs(int(ln.get("id"))) != 1:
+            continue
+        if road.get("junction") == "-1":
+            return int(ln.get("id"))
+        pred, succ = ln.find("link/predecessor"), ln.find("link/successor")
+        if pred is not None and succ is not None:
+            return int(ln.get("id"))
+    return None
+
+
 def _road_graph(xodr: str, carla_map, origin: np.ndarray):
-    """(node_xy, edges, polylines, road ids) of the non-junction roads; see the module docstring."""
+    """(node_xy, edges, polylines, road ids) of the roads and of the junctions' connecting roads from lane ±1 to
+    lane ±1; see the module docstring."""
     root = ET.fromstring(xodr)
-    roads = [r for r in root.findall("road") if r.get("junction") == "-1"]
+    roads = [(r, lane) for r in root.findall("road") if (lane := _inner_lane(r)) is not None]
     parent = {}
 
     def find(k):
@@ -189,22 +209,17 @@ def _road_graph(xodr: str, carla_map, origin: np.ndarray):
     def union(a, b):
         parent[find(a)] = find(b)
 
-    for r in roads:
+    for r, _ in roads:
         rid = int(r.get("id"))
         for end, tag in (("start", "predecessor"), ("end", "successor")):
             find(("r", rid, end))
             link = r.find("link")
             el = link.find(tag) if link is not None else None
-            if el is None:
-                continue
-            if el.get("elementType") == "junction":
-                union(("r", rid, end), ("j", int(el.get("elementId"))))
-            else:
+            if el is not None and el.get("elementType") == "road":
                 union(("r", rid, end), ("r", int(el.get("elementId")), el.get("contactPoint")))
     polys, ids, ends = [], [], []
-    for r in roads:
+    for r, lane in roads:
         rid, length = int(r.get("id")), float(r.get("length"))
-        lane = -1 if any(ln.get("id") == "-1" and ln.get("type") == "driving" for ln in r.iter("lane")) else 1
         n = max(2, int(math.ceil(length / 1.0)) + 1)
         pts = []
         for s in np.linspace(0.0, length - 1e-3, n):
@@ -248,7 +263,7 @@ def _spawn(rows: np.ndarray, road_ids: np.ndarray, polys, blocked: np.ndarray, o
         poly = polys[e]
         cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
         length = cum[-1]
-        lanes = sorted({int(v) for v in d[d[:, 1] == rid, 3]}, key=lambda v: (abs(v), v))
+        lanes = sorted({int(v) for v in d[d[:, 1] == rid, 3] if abs(v) in SPAWN_LANES}, key=lambda v: (abs(v), v))
         n = int((length - 2 * SPAWN_CLEAR_M) // SPAWN_SPACING_M) + 1 if length >= 2 * SPAWN_CLEAR_M else 0
         first = (length - (n - 1) * SPAWN_SPACING_M) / 2
         for lane in lanes:

@@ -10,14 +10,17 @@ Frame: prefnav's right-handed frame (x, −y of CARLA's, as `carla_route` uses),
 starts at (0, 0): `carla_to_town(x, −y)` = (x, −y) − origin_m. A route planned on the carla.Map by `carla_route` lines
 up with the raster after that shift.
 
-Start and goal points (the paper's "predetermined set"): `town.spawn`, fixed and ordered by (OpenDRIVE road id,
-lane id, s): every 20 m along every driving lane of every road outside the junctions, at least 6 m from the road's
-ends, facing along the lane, kept where the car's footprint is clear (`spawn_road_lane` gives each one's road and
-lane). Reset options `{"start": i, "goal": j}` index it; otherwise pairs ≥ min_start_goal_dist_m apart are drawn.
+Start and goal points (the paper's "predetermined set"): `town.spawn`, 136 points, fixed and ordered by (OpenDRIVE
+road id, lane id, s): every 20 m along every driving lane (±1, ±2) of every road outside the junctions, at least 6 m
+from the road's ends, facing along the lane, kept where the car's footprint is clear (`spawn_road_lane` gives each
+one's road and lane). Reset options `{"start": i, "goal": j}` index it; otherwise pairs ≥ min_start_goal_dist_m
+apart are drawn.
 
-Road graph (`node_xy`, `edges`, `edge_polylines`): one edge per non-junction road along its reference line (lane 0),
-from s = 0 to its end; nodes are the junctions and direct road-to-road links, so the modular driver plans on it as on
-the procedural town (lane ±1 is half a lane to the right of the reference line; lanes ±2 start a lane further out).
+Road graph (`node_xy`, `edges`, `edge_polylines`): one edge per road with a driving lane ±1 (the roads outside the
+junctions and the junctions' connecting roads) along its reference line (lane 0), from s = 0 to its end; nodes are the
+road-to-road links. The modular driver plans on it as on the procedural town (one lane each way, half a lane right of
+the reference line) — every spawn pair has a route — but Town10HD's two lanes each way and its connecting roads that
+start or end on the outer lanes make kinks its paths cannot follow: few of its drives succeed (docs/town10hd.md).
 """
 
 from __future__ import annotations
