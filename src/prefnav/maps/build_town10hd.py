@@ -15,10 +15,12 @@ trees are seeded discs just beyond the sidewalks' outer borders.
 Frame: prefnav's right-handed frame (x, −y of CARLA's, like `carla_route`), shifted by `origin_m` so the raster
 starts at (0, 0): town_xy = (x_carla, −y_carla) − origin_m (`prefnav.sim.town10hd.carla_to_town`).
 
-The road graph (for the modular driver): one edge per road with a driving lane ±1 — every road outside the
-junctions, and each junction's connecting roads with a lane ±1 — its polyline the road's reference line (lane 0,
-recovered from lane ±1's centre) from s = 0 to its end; nodes are the road-to-road links (the mean of the ends they
-join), so a junction turn follows the map's own connecting road.
+The road graph (for the modular driver, GRAPH = "lanes"): one edge per lane of `carla_route.RoadGraph` (every
+driving lane, junction lanes included, sampled every 1 m, from its entry to its successors' entry, in the driving
+direction), its polyline the lane's centre moved half a lane to the left, so the driver's path (half a lane to the
+right of an edge it drives forward) is the lane's centre; nodes join each lane's end to its successors' entries.
+(GRAPH = "roads", the first version: one edge per road along its reference line, nodes at the road links; its
+junction joins cut kerbs and medians.)
 
 Spawn points ("the predetermined set"): every SPAWN_SPACING_M metres along every driving lane (±1, ±2) of every
 non-junction road, at least SPAWN_CLEAR_M from the road's ends, facing along the lane, kept where the car's footprint
@@ -47,6 +49,7 @@ SEED = 10
 SPAWN_SPACING_M = 20.0
 SPAWN_LANES = (1, 2)  # every driving lane of Town10HD (±1 inner, ±2 outer)
 SPAWN_CLEAR_M = 6.0
+GRAPH = "lanes"
 BUILDING_CLEARANCE_M = 1.5
 LANE_WIDTH_M = 3.5  # every driving lane of Town10HD (checked by the builder)
 SHOULDER_COLOR = (120, 120, 118)
@@ -250,6 +253,67 @@ def _road_graph(xodr: str, carla_map, origin: np.ndarray):
     return node_xy, edges, polys, np.array(ids, dtype=np.int64)
 
 
+def _shift_left(poly: np.ndarray, dist_m: float) -> np.ndarray:
+    t = np.gradient(poly, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True) + 1e-12
+    return poly + dist_m * np.stack([-t[:, 1], t[:, 0]], axis=1)
+
+
+def _lane_graph(carla_map, origin: np.ndarray):
+    """(node_xy, edges, polylines, lane keys, lane centres): one directed edge per lane of `carla_route.RoadGraph`
+    (every driving lane, junction lanes included, a → b in the driving direction), its polyline the lane's centre
+    moved half a lane to the left, so the modular driver's path (half a lane right of the edge) is the lane's centre;
+    nodes join a lane's end to its successors' entries."""
+    from prefnav.sim.carla_route import RoadGraph
+
+    g = RoadGraph(carla_map, step_m=1.0, lane_changes=False)
+    parent = {}
+
+    def find(k):
+        while parent.setdefault(k, k) != k:
+            k = parent[k]
+        return k
+
+    keys = sorted(g.keys)
+    for k in keys:
+        find(("s", k))
+        for k2 in g.successors.get(k, []):
+            parent[find(("e", k))] = find(("s", k2))
+        find(("e", k))
+    names = sorted({find((t, k)) for k in keys for t in ("s", "e")}, key=str)
+    index = {n: i for i, n in enumerate(names)}
+    centres = [g.lane(k) - origin for k in keys]
+    polys = [_shift_left(c, LANE_WIDTH_M / 2) for c in centres]
+    edges = np.array([(index[find(("s", k))], index[find(("e", k))]) for k in keys], dtype=np.int64)
+    node_xy = np.zeros((len(names), 2))
+    count = np.zeros(len(names))
+    for (a, b), c in zip(edges, polys, strict=True):
+        node_xy[a] += c[0]
+        node_xy[b] += c[-1]
+        count[a] += 1
+        count[b] += 1
+    return node_xy / count[:, None], edges, polys, keys, centres
+
+
+def _assign_lanes(spawn: np.ndarray, road_lane: np.ndarray, keys, centres, polys):
+    """Each spawn point's lane edge (forward) and arc length along that edge's polyline."""
+    edge, s_m = [], []
+    for (x, y, _), (rid, lane) in zip(spawn, road_lane, strict=True):
+        best = None
+        for e, k in enumerate(keys):
+            if k[0] != rid or k[2] != lane:
+                continue
+            d = np.hypot(centres[e][:, 0] - x, centres[e][:, 1] - y)
+            i = int(np.argmin(d))
+            if best is None or d[i] < best[0]:
+                best = (d[i], e, i)
+        _, e, i = best
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polys[e], axis=0), axis=1))])
+        edge.append(e)
+        s_m.append(cum[i])
+    return np.array(edge, dtype=np.int64), np.ones(len(edge), dtype=bool), np.array(s_m)
+
+
 def _spawn(rows: np.ndarray, road_ids: np.ndarray, polys, blocked: np.ndarray, origin: np.ndarray):
     from prefnav.sim.town import footprint_blocked
     from prefnav.sim.vehicle import VehicleParams, footprint_offsets
@@ -340,6 +404,10 @@ def build_arrays(seed: int = SEED) -> dict[str, np.ndarray]:
     blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
     node_xy, edges, polys, road_ids = _road_graph(xodr, cmap, origin)
     spawn, spawn_edge, spawn_fwd, spawn_s, spawn_lane = _spawn(rows, road_ids, polys, blocked, origin)
+    if GRAPH == "lanes":
+        node_xy, edges, polys, keys, centres = _lane_graph(cmap, origin)
+        road_ids = np.array([k[0] for k in keys], dtype=np.int64)
+        spawn_edge, spawn_fwd, spawn_s = _assign_lanes(spawn, spawn_lane, keys, centres, polys)
     offsets = np.cumsum([0] + [len(p) for p in polys])
     return dict(format_version=np.array(FORMAT_VERSION), seed=np.array(seed), mpp=np.array(MPP),
                 origin_m=origin, extent_m=extent, xodr_sha256=np.array(maps.expected_sha256(NAME)),

@@ -16,11 +16,12 @@ from the road's ends, facing along the lane, kept where the car's footprint is c
 one's road and lane). Reset options `{"start": i, "goal": j}` index it; otherwise pairs ≥ min_start_goal_dist_m
 apart are drawn.
 
-Road graph (`node_xy`, `edges`, `edge_polylines`): one edge per road with a driving lane ±1 (the roads outside the
-junctions and the junctions' connecting roads) along its reference line (lane 0), from s = 0 to its end; nodes are the
-road-to-road links. The modular driver plans on it as on the procedural town (one lane each way, half a lane right of
-the reference line) — every spawn pair has a route — but Town10HD's two lanes each way and its connecting roads that
-start or end on the outer lanes make kinks its paths cannot follow: few of its drives succeed (docs/town10hd.md).
+Road graph (`node_xy`, `edges`, `edge_polylines`): one edge per driving lane (junction lanes included), a → b in the
+driving direction, its polyline the lane's centre moved half a lane (`spec.lane_width_m` / 2) to the left, so the
+modular driver's path, half a lane to the right of the edges it drives forward, runs on the lane centres; nodes join
+each lane's end to its successors' entries. Every spawn pair has a route. The driver's search (policies/modular.py)
+treats edges as two-way, so some routes drive a lane backwards (3.5 m to its left: the opposite lane, a median, a
+kerb); those drives fail (docs/town10hd.md).
 """
 
 from __future__ import annotations
