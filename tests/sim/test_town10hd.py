@@ -134,3 +134,24 @@ def test_rebuild_equals_shipped():
     assert built.keys() == shipped.keys()
     for k in built:
         np.testing.assert_array_equal(np.asarray(built[k]), shipped[k], err_msg=k)
+
+
+@pytest.mark.skipif(not HAS_CARLA, reason="the carla client is not installed")
+def test_a_carla_route_lines_up_with_the_raster(town):
+    from prefnav import maps
+    from prefnav.sim.carla_route import RoadGraph
+    from prefnav.sim.town10hd import carla_to_town
+
+    cmap = maps.carla_map("Town10HD")
+    graph = RoadGraph(cmap)
+    wps = [w for w in cmap.generate_waypoints(20.0) if not w.is_junction]
+    drivable = 0
+    total = 0
+    for a, b in ((wps[0], wps[len(wps) // 2]), (wps[5], wps[-5])):
+        route = graph.plan(a, b)
+        assert route is not None
+        xy = carla_to_town(route.path)
+        rows, cols = (xy[:, 1] / town.mpp).astype(int), (xy[:, 0] / town.mpp).astype(int)
+        drivable += int(np.isin(town.semantic[rows, cols], DRIVABLE_CLASSES).sum())
+        total += len(xy)
+    assert drivable == total
