@@ -104,3 +104,14 @@ def test_paper_protocol_is_the_paper_mix():
         GenerationConfig(protocol="clever")
     with pytest.raises(ValueError):
         GenerationConfig(designed_route_m=(50.0, 10.0))
+
+
+def test_summary_rows_of_another_env_count_its_own_endings():
+    from prefnav.gymenv.rollout import GymGenerationConfig, generate_gym_set
+
+    ts = generate_gym_set(GymGenerationConfig(env="corridor_env:make_corridor", n=6, policies=("random:0,0,1",),
+                                              env_kwargs={"max_steps": 5}), seed=0)
+    (row,) = summary_rows(ts)
+    outcomes = {k for k in row if k not in ("kind", "n", "success_rate", "mean_length") and not k.startswith("mean_")}
+    assert outcomes == set(ts.outcomes) and sum(row[o] for o in outcomes) == 6
+    assert "long_time" not in row and "mean_progress" in row

@@ -195,15 +195,22 @@ def _make_env(config: GenerationConfig):
 
 
 def summary_rows(ts: TrajectorySet) -> list[dict]:
-    """One row per kind: count, outcome counts, mean length and mean Φ (for summary.csv)."""
-    from prefnav.sim.env import OUTCOMES
+    """One row per kind: count, outcome counts (the town's four endings; for another env, those in the set), mean
+    length and mean Φ (for summary.csv)."""
+    from prefnav.sim.episode import OUTCOMES
 
+    if ts.meta.get("source") == "gym":
+        order = ("success", "collision", "terminated", "truncated")
+        seen = {o for o in ts.outcomes if o}
+        names = [o for o in order if o in seen] + sorted(seen - set(order))
+    else:
+        names = [o for o in OUTCOMES if o]
     rows = []
     for kind in sorted(set(ts.kinds), key=ts.kinds.index):
         idx = [i for i, k in enumerate(ts.kinds) if k == kind]
         c = Counter(ts.outcomes[i] for i in idx)
         row = {"kind": kind, "n": len(idx)}
-        row.update({o: c.get(o, 0) for o in OUTCOMES if o})
+        row.update({o: c.get(o, 0) for o in names})
         row["success_rate"] = c.get("success", 0) / len(idx)
         row["mean_length"] = float(np.mean([ts.length(i) for i in idx])) if ts.offsets is not None else float("nan")
         for j, name in enumerate(ts.feature_names):

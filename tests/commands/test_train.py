@@ -30,3 +30,23 @@ def test_train_command_user_errors(tmp_path, capsys):
     assert "neither" in capsys.readouterr().err
     assert main(["train", "--weights", "hand", "--vae", str(tmp_path / "v.pt"), "--out", str(tmp_path / "r")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_train_takes_every_preset_of_the_registry_and_default(tmp_path):
+    from prefnav.features import HAND_DESIGNED_WEIGHTS, PERSONAS_RAW
+
+    for spec, want in (("navigator", PERSONAS_RAW["navigator"]), ("default", HAND_DESIGNED_WEIGHTS)):
+        out = tmp_path / spec
+        assert main(["train", "--weights", spec, "--steps", "60", "--preset", "smoke", "--out", str(out)]) == 0
+        record = json.loads((out / "config.json").read_text())
+        assert record["w_raw"] == list(want) and record["train"]["algo"] == "sac"
+
+
+def test_train_refuses_what_the_town_cannot_do(tmp_path, capsys):
+    out = tmp_path / "r"
+    for argv, match in ((["--weights", "highway"], "missing ['success'"), (["--algo", "dqn", "--weights", "hand"],
+                        "discrete action space"), (["--preset", "highway", "--weights", "hand"], "Gymnasium env"),
+                        (["--weights", "hand", "--env-kwargs", "{}"], "give --env")):
+        assert main(["train", "--out", str(out), *argv]) == 2
+        assert match in capsys.readouterr().err
+        assert not out.exists()

@@ -88,3 +88,40 @@ def test_parallel_envs(tmp_path, tiny_config):
     result = train(config, PAPER_LEARNED_WEIGHTS, tmp_path / "par")
     assert result.num_timesteps == 160 and result.episodes >= 4
     assert json.loads((tmp_path / "par" / "final.json").read_text())["num_timesteps"] == 160
+
+
+def test_a_run_from_before_named_features_resumes(tmp_path, tiny_config):
+    """A config.json written before feature_names / env_kind / dqn existed is the same run (the town's names)."""
+    config = replace(tiny_config, steps=80, eval_freq=80, checkpoint_freq=80)
+    out = tmp_path / "old"
+    train(config, PAPER_LEARNED_WEIGHTS, out)
+    record = json.loads((out / "config.json").read_text())
+    del record["feature_names"]
+    for key in ("env_kind", "env_kwargs", "dqn"):
+        del record["train"][key]
+    (out / "config.json").write_text(json.dumps(record))
+    assert train(replace(config, steps=120), PAPER_LEARNED_WEIGHTS, out, resume=True).resumed_from == 80
+
+
+def test_dqn_on_a_gymnasium_env_with_named_weights_resumes(tmp_path):
+    """DQN on the 4-feature corridor (tests/corridor_env.py): weights by name, crash and resume, refusals."""
+    from prefnav.rl.weights_io import RewardWeights
+
+    config = TrainConfig(algo="dqn", env_kind="gym", env_factory="corridor_env:make_corridor", steps=160,
+                         learning_starts=40, batch_size=16, buffer_size=500, net_arch=(16, 16), eval_freq=80,
+                         eval_episodes=1, checkpoint_freq=80)
+    w = RewardWeights((1.0, 0.1, 2.0, 3.0), "test", ("progress", "energy", "crash", "goal"))
+    out = tmp_path / "dqn"
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        train(config, w, out, extra_callbacks=[Crash(100)])
+    with pytest.raises(ValueError, match="config differs"):  # the same weights under other names: another run
+        train(config, RewardWeights(w.w_raw, "test", ("energy", "progress", "crash", "goal")), out, resume=True)
+    result = train(config, w.aligned(("goal", "crash", "energy", "progress")), out, resume=True)
+    assert result.resumed_from == 80 and result.num_timesteps == 160
+    record = json.loads((out / "config.json").read_text())
+    assert record["feature_names"] == ["goal", "crash", "energy", "progress"] and record["w_raw"] == [3, 2, 0.1, 1]
+    with pytest.raises(ValueError, match="DRLNDT reads the town's"):
+        replace(config, algo="drlndt")
+    with pytest.raises(ValueError, match="cannot act in the action space Discrete"):
+        train(replace(config, algo="sac"), w, tmp_path / "sac")
+    assert not (tmp_path / "sac").exists()

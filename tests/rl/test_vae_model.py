@@ -3,17 +3,8 @@ import pytest
 import torch
 
 from prefnav.rl.envs import make_town
-from prefnav.rl.vae import (
-    ConvVAE,
-    FrozenEncoder,
-    VaeConfig,
-    collect_frames,
-    evaluate_vae,
-    load_vae,
-    to_tensor,
-    train_vae,
-    vae_run,
-)
+from prefnav.rl.vae import ConvVAE, FrozenEncoder, VaeConfig, evaluate_vae, load_vae, to_tensor, train_vae
+from prefnav.rl.vae_run import collect_frames, vae_run
 from prefnav.sim.env import EGO_NAMES
 
 
@@ -56,3 +47,14 @@ def test_vae_run_writes_the_run_folder(tmp_path, small_town):
         assert (tmp_path / name).is_file()
     with pytest.raises(ValueError, match="camera"):
         vae_run(VaeConfig(image_size=64, n_frames=48, batch_size=16), tmp_path / "x", seed=0, town=small_town)
+
+
+def test_the_model_module_builds_no_env():
+    """rl/vae.py is the model alone: importing it loads neither the env stack nor a simulator (no import circle)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, prefnav.rl.vae; bad = [m for m in ('prefnav.rl.envs', 'prefnav.rl.vae_run', "
+            "'prefnav.sim.env') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr

@@ -14,13 +14,18 @@ from prefnav.sim.episode import (
     EGO_NAMES,
     MPS_TO_KMH,
     EpisodeState,
+    Motion,
+    StepResult,
     clip_action,
     draw_start_goal,
     ego_vector,
     episode_info,
+    linear_reward,
     pair_ok_matrix,
     parse_reset_options,
     reset_state,
+    reward_weights_tuple,
+    step_episode,
     step_state,
 )
 
@@ -114,11 +119,30 @@ def test_clip_action():
 def test_info_layout():
     phi = (0.0, -3.0, 0.0, 0.0, 0.5, -1.0)
     info = episode_info("collision", 1.0, 2.0, 0.3, 4.0, 5.0, 7, 8, 9, phi)
-    assert list(info) == ["features", "phi", "outcome", "pos_m", "yaw_rad", "speed_kmh", "dist_to_goal_m",
-                          "start", "goal", "step"]
+    assert list(info) == ["features", "rewards", "phi", "outcome", "pos_m", "yaw_rad", "speed_kmh",
+                          "dist_to_goal_m", "start", "goal", "step"]
     assert info["features"] == features_dict(np.array(phi)) and list(info["features"]) == list(FEATURE_NAMES)
+    assert info["rewards"] is info["features"]  # HighwayEnv's name for the named per-step terms
     assert info["phi"].dtype == np.float64 and np.array_equal(info["phi"], phi)
-    assert list(episode_info("", 1.0, 2.0, 0.3, 0.0, 5.0, 7, 8, 0)) == list(info)[2:]
+    assert list(episode_info("", 1.0, 2.0, 0.3, 0.0, 5.0, 7, 8, 0)) == list(info)[3:]
+
+
+def test_step_episode_is_step_state_with_a_motion():
+    s0 = reset_state(0.0, 0.0, GOAL)
+    res = step_episode(s0, Motion(0.0, 0.0, 5.0, 2.0, 0.0, 10.0), (0.25, -0.5), GOAL, False, DT, RULES, W)
+    assert isinstance(res, StepResult) and res == step(s0, 0.0, 2.0, v0=5.0, v1=10.0)
+    assert res.reward == linear_reward(W, res.phi) == pytest.approx(float(np.dot(W, res.phi)))
+
+
+def test_reward_weights_by_name_or_in_order():
+    w, wt = reward_weights_tuple(dict(zip(FEATURE_NAMES[::-1], range(6, 0, -1), strict=True)))
+    np.testing.assert_array_equal(w, [1, 2, 3, 4, 5, 6])
+    assert wt == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    assert reward_weights_tuple([1, 2, 3, 4, 5, 6])[1] == wt
+    with pytest.raises(ValueError, match=r"missing \['velocity'\]; extra \['speed'\]"):
+        reward_weights_tuple({**dict(zip(FEATURE_NAMES[:5], range(5), strict=True)), "speed": 1.0})
+    with pytest.raises(ValueError, match="finite numbers for the features"):
+        reward_weights_tuple([1.0, 2.0])
 
 
 def test_ego_vector_order_and_clipping():

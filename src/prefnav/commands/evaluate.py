@@ -1,4 +1,5 @@
-"""`prefnav evaluate`: a trained policy on fixed seeded start/goal draws, with response time and episode GIFs."""
+"""`prefnav evaluate`: a trained policy on fixed seeded episodes (start/goal draws in the town), with response time,
+collision rate, the env's own return where it differs from the trained reward, and episode GIFs."""
 
 from __future__ import annotations
 
@@ -39,21 +40,24 @@ def run(args: argparse.Namespace) -> int:
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
 
-    from stable_baselines3 import SAC
-
-    from prefnav.fsio import atomic_write_json
-    from prefnav.rl.envs import make_env
-    from prefnav.rl.evaluate import evaluate_model
-    from prefnav.rl.train import TrainConfig
-
-    record = json.loads(record_path.read_text())
-    config = TrainConfig.from_dict(record["train"])
-    out = Path(args.out) if args.out else model_path.parent / "evaluate"
-    spec = config.env_spec(record["w_raw"])
     from dataclasses import replace
 
     from prefnav.commands.simargs import rl_env_overrides
+    from prefnav.fsio import atomic_write_json
+    from prefnav.rl.envs import make_env
+    from prefnav.rl.evaluate import evaluate_model
+    from prefnav.rl.train import TrainConfig, algo_class, record_weights
 
+    try:
+        record = json.loads(record_path.read_text())
+        config = TrainConfig.from_dict(record["train"])
+        spec = config.env_spec(record_weights(record))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CliError(f"{record_path}: not a readable training config ({exc})") from exc
+    out = Path(args.out) if args.out else model_path.parent / "evaluate"
+    if spec.kind == "gym" and (args.unbounded or args.success_radius_m is not None or args.sim != "town"):
+        raise CliError("--unbounded, --success-radius-m and --sim are the town's; this model was trained in "
+                       f"{spec.factory}")
     if args.unbounded:
         spec = replace(spec, max_route_m=None)
     if args.success_radius_m is not None:
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         spec = replace(spec, town=over["town"], factory=over["env_factory"], max_route_m=None, min_route_m=0.0)
     env = make_env(spec, render_mode="rgb_array" if args.videos else None)
     try:
-        model = SAC.load(model_path, device="cpu")
+        model = algo_class(config.algo).load(model_path, device="cpu")
         result = evaluate_model(model, env, args.episodes, args.seed, config.reward_scale, videos=args.videos,
                                 video_dir=out)
     finally:
@@ -72,7 +76,10 @@ def run(args: argparse.Namespace) -> int:
                                                 "unbounded": bool(args.unbounded),
                                                 "success_radius_m": dict(spec.town).get("success_radius_m"), **result})
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
-          f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, response_time "
+          f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, collision_rate "
+          f"{result.get('collision_rate', float('nan')):.3f}, response_time "
           f"{result['response_time'] * 1e3:.3f} ms (median per decision, 1 thread)")
+    if spec.w_raw is not None and "mean_env_return" in result:
+        print(f"the env's own reward: mean return {result['mean_env_return']:.3f} per episode")
     print(f"wrote {out / 'evaluation.json'}" + "".join(f", {p}" for p in result["videos"]))
     return 0

@@ -13,7 +13,7 @@ HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (r
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="sizes, steps and town")
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--weights", help="one learned weights.json (or 'paper') for every seed")
+    src.add_argument("--weights", help="one learned weights.json (or a preset: paper, navigator, ...) for every seed")
     src.add_argument("--learn-from", type=Path, metavar="TRAJECTORIES",
                      help="a trajectory set (`prefnav generate` folder): each seed learns its own weights from a "
                           "simulated user (MI + NUTS) into OUT/preference/seed_K, so the seeds cover both stages")
@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.cli import CliError
     from prefnav.commands.simargs import rl_env_overrides
+    from prefnav.features import FEATURE_NAMES
     from prefnav.rl.experiment import StaleRunError, get_preset, run_experiment
     from prefnav.rl.weights_io import load_weights
 
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         if args.success_radius_m is not None:
             preset = replace(preset, town={**preset.town, "success_radius_m": args.success_radius_m})
         if args.weights is not None:
-            weights = load_weights(args.weights)
+            weights = load_weights(args.weights, feature_names=FEATURE_NAMES)
             learned, source = weights.array, weights.source
         else:
             learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
@@ -85,6 +86,7 @@ def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, lis
     import json
 
     from prefnav.cli import CliError, main
+    from prefnav.features import FEATURE_NAMES
     from prefnav.fsio import atomic_write_csv
     from prefnav.metrics import cosine
     from prefnav.rl.weights_io import load_weights
@@ -107,7 +109,7 @@ def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, lis
             if main(argv + (["--resume"] if resume else [])) != 0:
                 raise CliError(f"the preference study of seed {seed} failed (see above)")
             w = json.loads((folder / "weights.json").read_text())
-        out[seed] = load_weights(folder / "weights.json").array.tolist()  # (validated as `prefnav train` does)
+        out[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()  # as train does
         w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
         rows.append({"seed": seed, "cosine_with_w_true": cosine(w["w_scaled"], w_true),
                      **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})

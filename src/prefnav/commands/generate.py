@@ -1,14 +1,19 @@
 """`prefnav generate`: roll the policies into a query-trajectory set (trajectories.npz, config, summary, PNG)
-in the embedded town or, with `--sim carla`, on a CARLA server."""
+in the embedded town, with `--sim carla` on a CARLA server, or with `--env MODULE:FACTORY` in any Gymnasium env
+that names its per-step reward terms (random, SB3-model or callable policies; no PNG)."""
 
 from __future__ import annotations
 
 import argparse
 
-from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
+from prefnav.commands.simargs import add_env_arguments, add_sim_arguments, carla_config, uses_carla
 
-HELP = ("generate a query-trajectory set in the town or on CARLA: designed route variants (default) or the paper's "
-        "modular, special and random policies")
+HELP = ("generate a query-trajectory set in the town or on CARLA (designed route variants, or the paper's modular, "
+        "special and random policies), or in any Gymnasium env (--env)")
+
+# town / CARLA flags and their defaults: refused with --env
+TOWN_ONLY = {"protocol": "designed", "town_seed": 0, "sim": "town", "carla_host": None, "carla_port": None,
+             "carla_town": None, "carla_timeout_s": None, "preset": None}
 
 PRESETS = {"smoke": {"n": 6, "max_steps": 150}}
 
@@ -27,6 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png-trajectories", type=int, default=8, help="how many paths to draw in the PNG")
     parser.add_argument("--force", action="store_true", help="replace a trajectory set already in --out")
     add_sim_arguments(parser)
+    add_env_arguments(parser)
+    parser.add_argument("--policy", action="append", default=None, metavar="SPEC",
+                        help="with --env, repeatable, taken in turn over the drives: random (default), "
+                             "random:p0,p1,... (a Discrete space's action probabilities), ALGO:PATH.zip (an SB3 model, "
+                             "e.g. dqn:runs/hw/best_model.zip), call:MODULE:FUNCTION (FUNCTION(rng) → a policy or "
+                             "obs → action)")
+    parser.add_argument("--feature-names", default=None, metavar="A,B,...",
+                        help="with --env: the names of info['phi']'s values, for an env that does not name them")
 
 
 def _resolve(args: argparse.Namespace) -> tuple[int, int]:
@@ -54,7 +67,6 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
     from rich.progress import Progress
-    from rich.table import Table
 
     from prefnav.cli import CliError
     from prefnav.fsio import atomic_write_bytes, atomic_write_csv
@@ -68,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
     if (out / "trajectories.npz").exists() and not args.force:
         raise CliError(f"{out} already holds a trajectory set (studies may refer to it): choose another --out, "
                        "or pass --force to replace it")
+    if args.env is not None:
+        return _run_gym(args, out, n, max_steps)
+    if args.policy is not None or args.feature_names is not None or args.env_kwargs is not None:
+        raise CliError("--policy, --feature-names and --env-kwargs are for a Gymnasium env: give --env")
     if uses_carla(args):
         carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
         cfg = GenerationConfig(n=n, sim="carla", carla=carla, protocol=args.protocol)
@@ -97,13 +113,7 @@ def run(args: argparse.Namespace) -> int:
     img = _trajectories_png(ts, picks)
     cv2.imwrite(str(out / "trajectories.png"), img[:, :, ::-1])
 
-    table = Table(title=f"{n} trajectories -> {out}")
-    for col in ("kind", "n", "success", "collision", "long_time", "timeout", "mean_length"):
-        table.add_column(col, justify="right" if col != "kind" else "left")
-    for r in rows:
-        table.add_row(r["kind"], str(r["n"]), str(r["success"]), str(r["collision"]), str(r["long_time"]),
-                      str(r["timeout"]), f"{r['mean_length']:.0f}")
-    console.print(table)
+    _print_summary(console, rows, f"{n} trajectories -> {out}")
     rate = modular_success_rate(ts)
     console.print(f"modular success rate: {rate:.0%}" if np.isfinite(rate) else "no modular trajectories")
     study = f"runs/study-{out.name}"
@@ -111,6 +121,61 @@ def run(args: argparse.Namespace) -> int:
                   f"--out {study}\n      or a simulated person:        prefnav learn --trajectories {out} "
                   f"--out {study}-sim", highlight=False)
     return 0
+
+
+def _run_gym(args: argparse.Namespace, out, n: int, max_steps: int) -> int:
+    """--env: roll the --policy specs in the env; trajectories.npz, config.json, summary.csv."""
+    import json
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from prefnav.cli import CliError
+    from prefnav.commands.simargs import env_kwargs, refuse_town_flags
+    from prefnav.fsio import atomic_write_bytes, atomic_write_csv
+    from prefnav.generation import summary_rows
+    from prefnav.gymenv.rollout import GymGenerationConfig, generate_gym_set
+
+    refuse_town_flags(args, TOWN_ONLY, tuple(TOWN_ONLY))
+    names = None if args.feature_names is None else tuple(v.strip() for v in args.feature_names.split(","))
+    try:
+        cfg = GymGenerationConfig(env=args.env, n=n, policies=tuple(args.policy or ("random",)),
+                                  env_kwargs=env_kwargs(args), max_steps=max_steps, feature_names=names)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    console = Console()
+    try:
+        with Progress(console=console, transient=True) as bar:
+            task = bar.add_task("rolling trajectories", total=n)
+            ts = generate_gym_set(cfg, seed=args.seed, progress=lambda i, total: bar.update(task, completed=i))
+    except (ValueError, TypeError, ImportError) as exc:  # a bad factory, policy or env; a missing extra
+        raise CliError(f"--env {args.env}: {exc}") from exc
+    out.mkdir(parents=True, exist_ok=True)
+    ts.save(out / "trajectories.npz")
+    config = {"command": "generate", "sim": "gym", "n": n, "seed": args.seed, "max_steps": max_steps,
+              "generation": cfg.to_dict(), "feature_names": list(ts.feature_names), "fingerprint": ts.fingerprint()}
+    atomic_write_bytes(out / "config.json", (json.dumps(config, indent=2) + "\n").encode())
+    rows = summary_rows(ts)
+    atomic_write_csv(out / "summary.csv", rows)
+    _print_summary(console, rows, f"{n} drives in {args.env} -> {out}")
+    console.print(f"features: {', '.join(ts.feature_names)}", highlight=False)
+    console.print(f"next: a simulated person:  prefnav learn --trajectories {out} --out runs/study-{out.name} "
+                  "--true-weights NAME=W,...", highlight=False)
+    return 0
+
+
+def _print_summary(console, rows: list[dict], title: str) -> None:
+    """The summary rows as a table: kind, count, each outcome, mean length."""
+    from rich.table import Table
+
+    outcomes = [k for k in rows[0] if k not in ("kind", "n", "success_rate", "mean_length")
+                and not k.startswith("mean_")]
+    table = Table(title=title)
+    for col in ("kind", "n", *outcomes, "mean_length"):
+        table.add_column(col, justify="right" if col != "kind" else "left")
+    for r in rows:
+        table.add_row(r["kind"], str(r["n"]), *(str(r[o]) for o in outcomes), f"{r['mean_length']:.0f}")
+    console.print(table)
 
 
 def _trajectories_png(ts, picks: list[int]):

@@ -165,8 +165,8 @@ def parse_weights(spec: str, features, seed: int):
             try:
                 w = np.array([float(v) for v in spec.split(",")])
             except ValueError as exc:
-                raise CliError(f"--true-weights: not a preset ({', '.join(sorted(PRESETS))}) nor a list of numbers: "
-                               f"{spec!r}") from exc
+                raise CliError(f"--true-weights: not a list of numbers, name=value pairs nor a preset "
+                               f"({', '.join(sorted(PRESETS))}): {spec!r}") from exc
     except ValueError as exc:
         raise CliError(f"--true-weights {spec!r}: {exc}") from exc
     w = np.asarray(w, np.float64)

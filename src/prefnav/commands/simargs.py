@@ -1,4 +1,5 @@
-"""Simulator selection flags shared by the commands that drive a simulator: `--sim town|carla` and the server.
+"""Simulator selection flags shared by the commands that drive a simulator: `--sim town|carla` and the server, or
+`--env MODULE:FACTORY` (any Gymnasium env naming its reward terms) with `--env-kwargs`.
 
 Precedence for the CARLA server settings: a flag on the command line > its environment variable (CARLA_HOST,
 CARLA_PORT, CARLA_TOWN, CARLA_TIMEOUT_S) > CarlaConfig's default.
@@ -72,3 +73,44 @@ def sim_argv(args: argparse.Namespace) -> list[str]:
         if getattr(args, name, None) is not None:
             argv += [flag, str(getattr(args, name))]
     return argv
+
+
+def add_env_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add --env and --env-kwargs (a Gymnasium env instead of the town)."""
+    g = parser.add_argument_group("any Gymnasium env (instead of the town)")
+    g.add_argument("--env", metavar="MODULE:FACTORY", default=None,
+                   help="an env factory, e.g. prefnav.gymenv.highway:make_highway; the env must name its per-step "
+                        "reward terms in info['rewards'] (or info['phi'] with a feature_names attribute)")
+    g.add_argument("--env-kwargs", metavar="JSON", default=None,
+                   help="keyword arguments of the factory as a JSON object, e.g. "
+                        "'{\"config\": {\"vehicles_count\": 10}}'")
+
+
+def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """--env-kwargs as a dict (CliError for bad JSON, something not an object, or kwargs without --env)."""
+    import json
+
+    from prefnav.cli import CliError
+
+    text = getattr(args, "env_kwargs", None)
+    if text is None:
+        return {}
+    if getattr(args, "env", None) is None:
+        raise CliError("--env-kwargs are the keyword arguments of --env's factory: give --env")
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--env-kwargs is not JSON: {exc}") from exc
+    if not isinstance(value, dict):
+        raise CliError(f"--env-kwargs must be a JSON object, got {text!r}")
+    return value
+
+
+def refuse_town_flags(args: argparse.Namespace, parser_defaults: dict[str, Any], town_only: tuple[str, ...]) -> None:
+    """With --env, a town / CARLA flag that was given is an error (CliError naming it)."""
+    from prefnav.cli import CliError
+
+    given = [f"--{name.replace('_', '-')}" for name in town_only
+             if getattr(args, name, None) != parser_defaults.get(name)]
+    if given:
+        raise CliError(f"{', '.join(given)}: town / CARLA options, not for --env {args.env}")

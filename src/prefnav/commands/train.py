@@ -1,67 +1,131 @@
-"""`prefnav train`: SAC or DRLNDT on the w_raw·φ reward of a weights.json (or the hand / paper weights)."""
+"""`prefnav train`: SAC, DRLNDT or DQN on the w_raw·φ reward of a weights.json (or a preset, or the env's own), in
+the town, on CARLA or in any Gymnasium env that names its reward terms (`--env MODULE:FACTORY`)."""
 
 from __future__ import annotations
 
 import argparse
 
-from prefnav.commands.simargs import add_sim_arguments
+from prefnav.commands.simargs import add_env_arguments, add_sim_arguments
 
-HELP = "train SAC or DRLNDT on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
+HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
+
+TOWN_PRESETS = ("smoke", "cpu", "paper")
+GYM_PRESET_NAMES = ("smoke", "default", "highway")
+# town / CARLA flags and their defaults: refused with --env
+TOWN_ONLY = {"vae": None, "sim": "town", "carla_host": None, "carla_port": None, "carla_town": None,
+             "carla_timeout_s": None}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=("sac", "drlndt"), default="sac",
-                        help="SAC, or DRLNDT (SAC with a transformer over the last states)")
-    parser.add_argument("--weights", required=True, help="weights.json path, 'hand' (Table 2) or 'paper'")
+    parser.add_argument("--algo", choices=("auto", "sac", "drlndt", "dqn"), default="auto",
+                        help="auto (default): SAC for continuous actions (the town), DQN for discrete ones "
+                             "(highway-env); DRLNDT is SAC with a transformer over the last states (town only)")
+    parser.add_argument("--weights", required=True,
+                        help="a weights.json (its feature_names must be the env's reward terms), a preset (hand, "
+                             "paper, navigator, cautious, hurried, highway) or default (the env's own reward)")
     parser.add_argument("--allow-incomplete", action="store_true",
                         help="train on the weights of a study that is not complete (its current estimate)")
     parser.add_argument("--steps", type=int, help="total env steps (default: the preset's)")
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent and the episodes")
-    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="sizes and town")
+    parser.add_argument("--preset", default=None, choices=sorted({*TOWN_PRESETS, *GYM_PRESET_NAMES}),
+                        help="sizes (and town): smoke, cpu (the town's default), paper; with --env smoke, default "
+                             "(its default) or highway (highway-env's documented DQN settings)")
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
+    parser.add_argument("--reward-scale", type=float, default=None,
+                        help="multiply the reward by this while training (default: the preset's)")
     parser.add_argument("--vae", help="vae.pt from `prefnav vae`; without it the state is the ego vector alone")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--eval-freq", type=int, help="evaluate every N steps (default: the preset's)")
     parser.add_argument("--checkpoint-freq", type=int, help="checkpoint every N steps (default: the preset's)")
     add_sim_arguments(parser)
+    add_env_arguments(parser)
+
+
+def town_config(args: argparse.Namespace):
+    """(TrainConfig, RewardWeights) for the town or CARLA."""
+    from dataclasses import replace
+
+    from prefnav.cli import CliError
+    from prefnav.commands.simargs import rl_env_overrides
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.experiment import get_preset
+    from prefnav.rl.train import with_overrides
+    from prefnav.rl.weights_io import DEFAULT, load_weights
+
+    if args.env_kwargs is not None:
+        raise CliError("--env-kwargs are the keyword arguments of --env's factory: give --env")
+    preset_name = args.preset or "cpu"
+    if preset_name not in TOWN_PRESETS:
+        raise CliError(f"--preset {preset_name} is for a Gymnasium env (--env); the town's are {TOWN_PRESETS}")
+    if args.algo == "dqn":
+        raise CliError("DQN needs a discrete action space; the town's is continuous: use --algo sac or drlndt")
+    spec = "hand" if args.weights == DEFAULT else args.weights  # the town's own reward is the hand weights
+    weights = load_weights(spec, allow_incomplete=args.allow_incomplete, feature_names=FEATURE_NAMES)
+    preset = get_preset(preset_name)
+    config = with_overrides(preset.train, algo="sac" if args.algo == "auto" else args.algo, steps=args.steps,
+                            seed=args.seed, n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),
+                            pixels=0 if args.vae else None, reward_scale=args.reward_scale,
+                            eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq)
+    return replace(config, **rl_env_overrides(args, dict(preset.town))), weights
+
+
+def gym_config(args: argparse.Namespace):
+    """(TrainConfig, RewardWeights or None: the env's own reward) for --env, after one look at the env."""
+    from prefnav.cli import CliError
+    from prefnav.commands.simargs import env_kwargs, refuse_town_flags
+    from prefnav.gymenv.factory import make_gym_env
+    from prefnav.gymenv.features import probe_feature_names
+    from prefnav.rl.gym_presets import get_gym_preset
+    from prefnav.rl.train import auto_algo, with_overrides
+    from prefnav.rl.weights_io import DEFAULT, load_weights
+
+    refuse_town_flags(args, TOWN_ONLY, tuple(TOWN_ONLY))
+    kwargs = env_kwargs(args)
+    preset_name = args.preset or "default"
+    if preset_name not in GYM_PRESET_NAMES:
+        raise CliError(f"--preset {preset_name} is the town's; with --env use one of {GYM_PRESET_NAMES}")
+    try:
+        probe = make_gym_env(args.env, kwargs)
+    except (ValueError, TypeError, ImportError) as exc:
+        raise CliError(f"--env {args.env}: {exc}") from exc
+    try:
+        names = probe_feature_names(probe, seed=args.seed)
+        algo = auto_algo(probe.action_space) if args.algo == "auto" else args.algo
+    finally:
+        probe.close()
+    weights = None if args.weights == DEFAULT else load_weights(args.weights, allow_incomplete=args.allow_incomplete,
+                                                                feature_names=names)
+    config = with_overrides(get_gym_preset(preset_name), algo=algo, steps=args.steps, seed=args.seed,
+                            n_envs=args.n_envs, reward_scale=args.reward_scale, eval_freq=args.eval_freq,
+                            checkpoint_freq=args.checkpoint_freq, env_factory=args.env, env_kwargs=kwargs)
+    return config, weights
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
     from pathlib import Path
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from prefnav.cli import CliError
-    from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.rl.experiment import get_preset
-    from prefnav.rl.train import train, with_overrides
-    from prefnav.rl.weights_io import load_weights
+    from prefnav.rl.train import train
 
     try:
-        weights = load_weights(args.weights, allow_incomplete=args.allow_incomplete)
-        preset = get_preset(args.preset)
-        config = with_overrides(preset.train, algo=args.algo, steps=args.steps, seed=args.seed,
-                                n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),
-                                pixels=0 if args.vae else None,
-                                eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq)
-        config = replace(config, **rl_env_overrides(args, dict(preset.town)))
+        config, weights = gym_config(args) if args.env is not None else town_config(args)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     if args.vae is not None and not Path(args.vae).is_file():
         raise CliError(f"--vae {args.vae}: no such file")
     out = Path(args.out)
+    source = "default (the env's own reward)" if weights is None else weights.source
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TimeRemainingColumn())
     try:
         with Progress(*columns) as bar:
-            task = bar.add_task(f"{args.algo} steps", total=config.steps)
-            result = train(config, weights.array, out, resume=args.resume, weights_source=weights.source,
+            task = bar.add_task(f"{config.algo} steps", total=config.steps)
+            result = train(config, weights, out, resume=args.resume, weights_source=source,
                            progress=lambda n, total: bar.update(task, completed=n))
-    except FileExistsError as exc:
-        raise CliError(str(exc)) from exc
-    except ValueError as exc:
+    except (FileExistsError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     f = result.final
     print(f"{result.num_timesteps} steps in {result.wall_s:.1f} s: {result.steps_per_s:.1f} env steps/s with updates"
@@ -69,4 +133,5 @@ def run(args: argparse.Namespace) -> int:
     print(f"training: {result.episodes} episodes, mean_length {f['mean_length']:.1f}, mean_reward "
           f"{f['mean_reward']:.2f}, success_rate {f['success_rate']:.3f}; best eval reward "
           f"{result.best_eval_reward:.2f}; run folder {out}")
+    print(f"next: prefnav evaluate --model {out / 'best_model.zip'}")
     return 0

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.cli import CliError
     from prefnav.rl.experiment import get_preset
-    from prefnav.rl.vae import vae_run
+    from prefnav.rl.vae_run import vae_run
 
     preset = get_preset(args.preset)
     overrides = {"n_frames": args.frames, "latent_dim": args.latent_dim, "image_size": args.image_size,

@@ -1,8 +1,9 @@
-"""Trajectory-generating policies for the town: the modular driver, special and random policies.
+"""Trajectory-generating policies: for the town, the modular driver, special and random policies (the kinds
+below); for any Gymnasium env, seeded random actions, an SB3 model or a callable (`policies.generic`).
 
 A policy is built with an explicit np.random.Generator, is told each new episode by `reset(env)` (after
-`env.reset`) and returns `act(obs, env) -> float32 (2,)` actions. Policies may read privileged env state (the
-town, the car pose, the goal): they generate query trajectories, they are not the RL agent.
+`env.reset`) and returns `act(obs, env)` actions (the town's: float32 (2,)). Town policies may read privileged env
+state (the town, the car pose, the goal): they generate query trajectories, they are not the RL agent.
 """
 
 from __future__ import annotations

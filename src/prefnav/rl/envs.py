@@ -1,24 +1,31 @@
-"""Build the RL env stack: town → camera recorder → [latent, ego] state → w_raw·φ reward → Monitor → history."""
+"""Build the RL env stack. kind "drive" (the town, CARLA): camera recorder → [latent, ego] state → w_raw·φ reward
+→ Monitor → history. kind "gym" (any Gymnasium env naming its reward terms): flat observation → w_raw·φ reward by
+name (or the env's own) → outcome → Monitor → history."""
 
 from __future__ import annotations
 
-import importlib
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from prefnav.features import FEATURE_NAMES
+from prefnav.gymenv.factory import resolve
+from prefnav.named_weights import check_names
 from prefnav.rl.wrappers import (
     BoundedPairs,
+    EpisodeOutcome,
     HistoryObservation,
     LinearReward,
     PixelEncoder,
     StateObservation,
     ThrottleRange,
 )
+
+KINDS: tuple[str, ...] = ("drive", "gym")
 
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 # factories whose envs share one world per server (CARLA): never two of them open at once
@@ -30,14 +37,6 @@ def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.En
     from prefnav.sim.env import TownConfig, TownEnv
 
     return TownEnv(TownConfig.from_dict(dict(town)), render_mode=render_mode)
-
-
-def resolve(factory: str) -> Callable[..., gym.Env]:
-    """'module:function' → the function (so that subprocess envs can rebuild it by name)."""
-    module, _, attr = factory.partition(":")
-    if not attr:
-        raise ValueError(f"env factory must look like 'module:function', got {factory!r}")
-    return getattr(importlib.import_module(module), attr)
 
 
 def ego_names(env: gym.Env) -> tuple[str, ...]:
@@ -72,9 +71,12 @@ class RecordCamera(gym.Wrapper):
 
 @dataclass(frozen=True)
 class EnvSpec:
-    """Everything a (sub)process needs to rebuild one training or evaluation env."""
+    """Everything a (sub)process needs to rebuild one training or evaluation env.
 
-    w_raw: tuple[float, ...]
+    w_raw: reward weights over `feature_names` (None: the env's own reward, kind "gym" only). kind "drive": the town
+    or CARLA, `factory(town, render_mode=)` and the driving options below; kind "gym": `factory(**env_kwargs)`."""
+
+    w_raw: tuple[float, ...] | None
     town: Mapping[str, Any] = field(default_factory=dict)
     reward_scale: float = 1.0
     vae_path: str | None = None
@@ -84,24 +86,76 @@ class EnvSpec:
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
+    feature_names: tuple[str, ...] = FEATURE_NAMES
+    kind: str = "drive"
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def with_town(self, **overrides: Any) -> EnvSpec:
         """The same spec with some town settings changed (e.g. success_radius_m)."""
         return replace(self, town={**dict(self.town), **overrides})
 
     def __post_init__(self) -> None:
-        if len(self.w_raw) != 6 or not np.all(np.isfinite(self.w_raw)):
-            raise ValueError(f"w_raw must be 6 finite numbers, got {self.w_raw}")
+        names = check_names(tuple(self.feature_names))
+        object.__setattr__(self, "feature_names", names)
+        if self.kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        if self.w_raw is None:
+            if self.kind == "drive":
+                raise ValueError("w_raw is required for the town / CARLA (their own reward is the hand weights)")
+        else:
+            w = tuple(float(x) for x in self.w_raw)
+            if len(w) != len(names) or not np.all(np.isfinite(w)):
+                raise ValueError(f"w_raw must be finite numbers, one per feature of {list(names)}, got {self.w_raw}")
+            object.__setattr__(self, "w_raw", w)
         if not self.reward_scale > 0:
             raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.history_len < 0:
             raise ValueError(f"history_len must be >= 0, got {self.history_len}")
         if self.pixels < 0 or (self.pixels and self.vae_path is not None):
             raise ValueError("pixels must be >= 0 and cannot be combined with a VAE")
+        if self.kind == "gym":
+            drive_only = {"town": bool(self.town), "vae_path": self.vae_path is not None, "pixels": self.pixels > 0,
+                          "max_route_m": self.max_route_m is not None, "min_route_m": self.min_route_m != 0.0,
+                          "min_throttle": self.min_throttle != -1.0}
+            used = [k for k, v in drive_only.items() if v]
+            if used:
+                raise ValueError(f"{', '.join(used)}: town / CARLA options, not for a Gymnasium env (kind 'gym')")
+        elif self.env_kwargs:
+            raise ValueError("env_kwargs are for a Gymnasium env (kind 'gym'); the town's settings go in town")
 
 
 def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None) -> gym.Env:
     """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
+    env = _gym_stack(spec, render_mode) if spec.kind == "gym" else _drive_stack(spec, render_mode)
+    if monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, info_keywords=("outcome",))
+    if spec.history_len > 0:
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ValueError(f"a history window (DRLNDT) needs a continuous (Box) action space, not {env.action_space}")
+        env = HistoryObservation(env, spec.history_len)
+    return env
+
+
+def _gym_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
+    """factory(**env_kwargs) → flat float32 observation → reward by name → outcome."""
+    from gymnasium.wrappers import FlattenObservation
+
+    from prefnav.gymenv.factory import make_gym_env
+    from prefnav.gymenv.features import env_feature_names
+
+    env = make_gym_env(spec.factory, spec.env_kwargs, render_mode)
+    space = env.observation_space
+    if not (isinstance(space, gym.spaces.Box) and len(space.shape) == 1):
+        env = FlattenObservation(env)
+    env = LinearReward(env, None if spec.w_raw is None else np.asarray(spec.w_raw), spec.reward_scale,
+                       spec.feature_names, env_feature_names(env))
+    return EpisodeOutcome(env)
+
+
+def _drive_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
+    """The town / CARLA: route bound, throttle range, camera recorder, [encoder(camera), ego] state, w_raw·φ."""
     import cv2
 
     cv2.setNumThreads(1)
@@ -125,14 +179,7 @@ def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None
         encoder = FrozenEncoder(load_vae(spec.vae_path)[0])
         latent_dim = encoder.latent_dim
     env = StateObservation(env, ego_names(env), encoder, latent_dim)
-    env = LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale)
-    if monitor:
-        from stable_baselines3.common.monitor import Monitor
-
-        env = Monitor(env, info_keywords=("outcome",))
-    if spec.history_len > 0:
-        env = HistoryObservation(env, spec.history_len)
-    return env
+    return LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale, spec.feature_names, FEATURE_NAMES)
 
 
 def make_vec_env(spec: EnvSpec, n_envs: int):

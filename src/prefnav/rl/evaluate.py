@@ -9,19 +9,24 @@ from typing import Any
 
 import numpy as np
 
+SPEED_KEYS: tuple[str, ...] = ("speed_kmh", "speed")  # the first that a step's info has is averaged per episode
+
 
 def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1.0, *,
                  deterministic: bool = True, time_decisions: bool = False,
                  record: int = 0) -> list[dict[str, Any]]:
     """Episode k starts from `env.reset(seed=seed + k)` (a fixed seeded start/goal draw).
 
-    Returns per-episode {length, reward (unscaled w_raw·Φ), outcome, success, decision_s?, frames?}; with
-    `time_decisions`, each `model.predict` call is timed; the first `record` episodes keep their camera frames.
+    Returns per-episode {length, reward (unscaled w_raw·Φ), outcome, success, collision, env_return (the env's
+    own reward summed, when the reward wrapper recorded it), mean_speed_kmh or mean_speed (the mean of info's
+    speed_kmh, else speed: the env's unit), decision_s?, frames?}; with `time_decisions`, each `model.predict`
+    call is timed; the first `record` episodes keep their camera frames.
     """
     episodes = []
     for k in range(n_episodes):
         obs, _ = env.reset(seed=int(seed + k))
         total, length, outcome = 0.0, 0, ""
+        env_return, speeds, speed_key = 0.0, [], None
         times: list[float] = []
         frames: list[np.ndarray] = []
         keep = k < record
@@ -37,11 +42,20 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
                 times.append(time.perf_counter() - t)
             obs, r, terminated, truncated, info = env.step(action)
             total += float(r)
+            env_return += float(info.get("env_reward", np.nan))
+            speed_key = speed_key or next((key for key in SPEED_KEYS if key in info), None)
+            if speed_key is not None:
+                speeds.append(float(info[speed_key]))
             length += 1
             outcome = str(info.get("outcome", ""))
             done = terminated or truncated
         ep: dict[str, Any] = {"seed": int(seed + k), "length": length, "reward": total / reward_scale,
-                              "outcome": outcome, "success": outcome == "success"}
+                              "outcome": outcome, "success": outcome == "success",
+                              "collision": outcome == "collision"}
+        if np.isfinite(env_return):
+            ep["env_return"] = env_return
+        if speeds:
+            ep[f"mean_{speed_key}"] = float(np.mean(speeds))
         if time_decisions:
             ep["decision_s"] = times
         if keep:
@@ -66,9 +80,15 @@ def _frame(env) -> np.ndarray | None:
 
 
 def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """mean_length, mean_reward, success_rate; collision_rate, mean_env_return and the mean speed where every
+    episode has them; response_time (median seconds per decision) where decisions were timed."""
     out = {"mean_length": float(np.mean([e["length"] for e in episodes])),
            "mean_reward": float(np.mean([e["reward"] for e in episodes])),
            "success_rate": float(np.mean([e["success"] for e in episodes]))}
+    for key, name in (("collision", "collision_rate"), ("env_return", "mean_env_return"),
+                      *((f"mean_{k}", f"mean_{k}") for k in SPEED_KEYS)):
+        if episodes and all(key in e for e in episodes):
+            out[name] = float(np.mean([e[key] for e in episodes]))
     times = [t for e in episodes for t in e.get("decision_s", [])]
     if times:
         out["response_time"] = float(np.median(times))

@@ -143,7 +143,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
         vae_path = str(out / "vae" / "vae.pt")
         if not Path(vae_path).exists():
             log("training the VAE")
-            from prefnav.rl.vae import vae_run
+            from prefnav.rl.vae_run import vae_run
 
             vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town)
     for seed in seeds:
@@ -174,15 +174,14 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
 
 def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
     """Evaluate the run's best model on the preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
-    from stable_baselines3 import SAC
-
     from prefnav.rl.envs import make_env
     from prefnav.rl.evaluate import evaluate_model
+    from prefnav.rl.train import algo_class, record_weights
 
     record = json.loads((folder / "config.json").read_text())
     config = TrainConfig.from_dict(record["train"])
-    spec = config.env_spec(record["w_raw"])
-    model = SAC.load(folder / "best_model.zip", device="cpu")
+    spec = config.env_spec(record_weights(record))
+    model = algo_class(config.algo).load(folder / "best_model.zip", device="cpu")
 
     def run(env_spec, videos: int = 0) -> dict[str, Any]:
         env = make_env(env_spec, render_mode="rgb_array" if videos else None)

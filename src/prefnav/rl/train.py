@@ -1,4 +1,5 @@
-"""Train SB3 SAC (flat [latent, ego]) or DRLNDT (SAC over a transformer on the history) on the w_raw·φ reward.
+"""Train SB3 SAC (flat [latent, ego]), DRLNDT (SAC over a transformer on the history) or DQN (a discrete action
+space, e.g. highway-env's meta-actions) on the w_raw·φ reward, or on a Gymnasium env's own reward.
 
 The run folder holds config.json, metrics.csv/jsonl (one row per finished training episode: mean_length and
 mean_reward over the last 100 episodes, success_rate over all so far), eval.csv/jsonl (periodic evaluation on
@@ -20,19 +21,58 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3 import SAC
+from stable_baselines3 import DQN, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
+from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
 from prefnav.rl import drlndt
 from prefnav.rl.drlndt import TransformerConfig
-from prefnav.rl.envs import DEFAULT_FACTORY, ONE_WORLD_FACTORIES, EnvSpec, make_env, make_vec_env
+from prefnav.rl.envs import DEFAULT_FACTORY, KINDS, ONE_WORLD_FACTORIES, EnvSpec, make_env, make_vec_env
 from prefnav.rl.replay import HistoryReplayBuffer
+from prefnav.rl.weights_io import RewardWeights, weights_from_record
 
-ALGOS = ("sac", "drlndt")
+ALGOS = ("sac", "drlndt", "dqn")
 METRIC_FIELDS = ("timestep", "episodes", "mean_length", "mean_reward", "success_rate", "ep_length", "ep_reward",
                  "outcome", "steps_per_s")
-EVAL_FIELDS = ("timestep", "mean_length", "mean_reward", "success_rate", "best")
+EVAL_FIELDS = ("timestep", "mean_length", "mean_reward", "success_rate", "collision_rate", "mean_env_return", "best")
+
+
+@dataclass(frozen=True)
+class DqnConfig:
+    """DQN's own settings (SB3 names); the defaults are highway-env's documented DQN example."""
+
+    target_update_interval: int = 50
+    exploration_fraction: float = 0.1
+    exploration_initial_eps: float = 1.0
+    exploration_final_eps: float = 0.05
+    tau: float = 1.0  # 1: the target network is copied every target_update_interval steps
+
+    def __post_init__(self) -> None:
+        if self.target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be >= 1, got {self.target_update_interval}")
+        if not (0 < self.exploration_fraction <= 1 and 0 <= self.exploration_final_eps <= self.exploration_initial_eps
+                <= 1 and 0 < self.tau <= 1):
+            raise ValueError("need 0 < exploration_fraction <= 1, 0 <= final eps <= initial eps <= 1, 0 < tau <= 1")
+
+
+def algo_class(algo: str) -> type[BaseAlgorithm]:
+    """The SB3 class that trains and loads `algo` (DRLNDT is SAC with its own policy and buffer)."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return DQN if algo == "dqn" else SAC
+
+
+def auto_algo(action_space) -> str:
+    """sac for a continuous (Box) action space, dqn for a Discrete one."""
+    import gymnasium as gym
+
+    if isinstance(action_space, gym.spaces.Box):
+        return "sac"
+    if isinstance(action_space, gym.spaces.Discrete):
+        return "dqn"
+    raise ValueError(f"no algorithm for the action space {action_space}: SAC needs a Box, DQN a Discrete space")
 
 
 @dataclass(frozen=True)
@@ -66,6 +106,9 @@ class TrainConfig:
     max_route_m: float | None = None
     min_route_m: float = 0.0
     min_throttle: float = -1.0
+    env_kind: str = "drive"  # "drive": the town / CARLA; "gym": env_factory(**env_kwargs), any Gymnasium env
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    dqn: DqnConfig = DqnConfig()
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -82,8 +125,17 @@ class TrainConfig:
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
         if isinstance(self.transformer, Mapping):
             object.__setattr__(self, "transformer", TransformerConfig(**self.transformer))
+        if isinstance(self.dqn, Mapping):
+            from prefnav.config import strict_from_dict
+
+            object.__setattr__(self, "dqn", strict_from_dict(DqnConfig, self.dqn))
+        if self.env_kind not in KINDS:
+            raise ValueError(f"env_kind must be one of {KINDS}, got {self.env_kind!r}")
+        if self.algo == "drlndt" and self.env_kind == "gym":
+            raise ValueError("DRLNDT reads the town's state history: use sac or dqn on a Gymnasium env")
         object.__setattr__(self, "net_arch", tuple(int(x) for x in self.net_arch))
         object.__setattr__(self, "town", dict(self.town))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
@@ -102,15 +154,47 @@ class TrainConfig:
     def history_len(self) -> int:
         return self.transformer.history_len if self.algo == "drlndt" else 0
 
-    def env_spec(self, w_raw: Sequence[float]) -> EnvSpec:
-        return EnvSpec(w_raw=tuple(float(x) for x in w_raw), town=self.town, reward_scale=self.reward_scale,
-                       vae_path=self.vae_path, history_len=self.history_len, factory=self.env_factory,
-                       pixels=self.pixels, max_route_m=self.max_route_m, min_route_m=self.min_route_m,
-                       min_throttle=self.min_throttle)
+    def env_spec(self, weights: RewardWeights | Sequence[float] | None) -> EnvSpec:
+        """The env of this run with reward weights (numbers: over FEATURE_NAMES; None: the env's own reward)."""
+        if weights is not None and not isinstance(weights, RewardWeights):
+            weights = RewardWeights(tuple(float(x) for x in weights), feature_names=FEATURE_NAMES)
+        w_raw, names = (None, ()) if weights is None else (weights.w_raw, weights.feature_names)
+        return EnvSpec(w_raw=w_raw, feature_names=names or FEATURE_NAMES, town=self.town,
+                       reward_scale=self.reward_scale, vae_path=self.vae_path, history_len=self.history_len,
+                       factory=self.env_factory, pixels=self.pixels, max_route_m=self.max_route_m,
+                       min_route_m=self.min_route_m, min_throttle=self.min_throttle, kind=self.env_kind,
+                       env_kwargs=self.env_kwargs)
 
 
-def build_model(config: TrainConfig, env, tensorboard_log: str | None = None) -> SAC:
-    """SB3 SAC; for DRLNDT with the history transformer and the single-frame history replay buffer."""
+def record_weights(record: Mapping[str, Any]) -> RewardWeights | None:
+    """The reward weights a training folder's config.json names (None: the env's own reward)."""
+    return weights_from_record(dict(record))
+
+
+def _named(record: Mapping[str, Any]) -> dict[str, float] | None:
+    """A run record's weights by feature name (a record from before feature_names: the town's)."""
+    if record.get("w_raw") is None:
+        return None
+    return dict(zip(record.get("feature_names") or FEATURE_NAMES, record["w_raw"], strict=True))
+
+
+def build_model(config: TrainConfig, env, tensorboard_log: str | None = None) -> BaseAlgorithm:
+    """SB3 SAC; for DRLNDT with the history transformer and the single-frame history replay buffer; DQN."""
+    import gymnasium as gym
+
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    if discrete != (config.algo == "dqn"):
+        need = "DQN (--algo dqn)" if discrete else "SAC (--algo sac)"
+        raise ValueError(f"{config.algo} cannot act in the action space {env.action_space}: use {need}")
+    if config.algo == "dqn":
+        d = config.dqn
+        return DQN("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
+                   learning_starts=config.learning_starts, batch_size=config.batch_size, tau=d.tau,
+                   gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.gradient_steps,
+                   target_update_interval=d.target_update_interval, exploration_fraction=d.exploration_fraction,
+                   exploration_initial_eps=d.exploration_initial_eps, exploration_final_eps=d.exploration_final_eps,
+                   policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=tensorboard_log,
+                   seed=config.seed, device="cpu", verbose=0)
     kwargs: dict[str, Any] = {}
     if config.algo == "drlndt":
         kwargs["policy_kwargs"] = drlndt.policy_kwargs(config.transformer, list(config.net_arch))
@@ -263,7 +347,7 @@ class PeriodicEval(StatefulCallback):
         _rewrite(self.out, "eval", EVAL_FIELDS, self.rows)
 
 
-def _save_model(model: SAC, path: Path) -> None:
+def _save_model(model: BaseAlgorithm, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     model.save(tmp)
     os.replace(tmp, path)
@@ -325,27 +409,28 @@ class TrainResult:
     final: Mapping[str, float]
 
 
-def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: bool = False,
+def train(config: TrainConfig, w_raw: RewardWeights | Sequence[float] | None, out: Path, *, resume: bool = False,
           weights_source: str = "", extra_callbacks: Sequence[BaseCallback] = (),
           progress: Callable[[int, int], None] | None = None) -> TrainResult:
-    """Train (or resume) one run in `out`; raises FileExistsError when `out` holds a run and resume is off."""
+    """Train (or resume) one run in `out` on the weights `w_raw` (numbers over FEATURE_NAMES, RewardWeights over
+    any names, None: the env's own reward); raises FileExistsError when `out` holds a run and resume is off."""
     import torch
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    record = json.loads(json.dumps({"train": config.to_dict(), "w_raw": [float(x) for x in w_raw],
-                                    "weights_source": weights_source}))
+    spec = config.env_spec(w_raw)
+    record = json.loads(json.dumps({"train": config.to_dict(), "w_raw": None if spec.w_raw is None else
+                                    list(spec.w_raw), "feature_names": None if spec.w_raw is None else
+                                    list(spec.feature_names), "weights_source": weights_source}))
     ckpt = latest_checkpoint(out)
     if (out / "config.json").exists():
         if not resume:
             raise FileExistsError(f"{out} already holds a run; pass resume to continue it")
         old = json.loads((out / "config.json").read_text())
-        if {**old["train"], "steps": 0} != {**record["train"], "steps": 0} or old["w_raw"] != record["w_raw"]:
+        new = record["train"]  # a field an older run lacks has its default there
+        if {**new, **old["train"], "steps": 0} != {**new, "steps": 0} or _named(old) != _named(record):
             raise ValueError(f"{out}: config differs from the run there (only steps may change on resume)")
-    atomic_write_json(out / "config.json", record)
     torch.set_num_threads(1)
 
-    spec = config.env_spec(w_raw)
     # On a one-world simulator (a CARLA server) a second env would share the training car's world: evaluate only
     # after training, once the training env is closed.
     one_world = spec.factory in ONE_WORLD_FACTORIES
@@ -359,17 +444,20 @@ def train(config: TrainConfig, w_raw: Sequence[float], out: Path, *, resume: boo
                                  config.reward_scale)
         resumed_from = 0
         if ckpt is not None:
-            model = SAC.load(ckpt / "model.zip", env=env, device="cpu", tensorboard_log=str(out / "tb"))
+            model = algo_class(config.algo).load(ckpt / "model.zip", env=env, device="cpu",
+                                                 tensorboard_log=str(out / "tb"))
             model.load_replay_buffer(ckpt / "replay.pkl")
             states = json.loads((ckpt / "callbacks.json").read_text())["states"]
             metrics.load_state_dict(states[0])
             evaluator.load_state_dict(states[1])
             resumed_from = int(model.num_timesteps)
         else:
+            model = build_model(config, env, tensorboard_log=str(out / "tb"))
             for stem in ("metrics", "eval"):
                 for ext in ("csv", "jsonl"):
                     (out / f"{stem}.{ext}").unlink(missing_ok=True)
-            model = build_model(config, env, tensorboard_log=str(out / "tb"))
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", record)  # once the run can start: a refused one leaves nothing
         checkpointer = Checkpointer(out, config.checkpoint_freq, [metrics, evaluator])
         callbacks: list[BaseCallback] = [metrics, evaluator, checkpointer, *extra_callbacks]
         if progress is not None:

@@ -1,4 +1,6 @@
-"""Convolutional VAE on camera frames: frame collection, training, and the frozen encoder mean as image state."""
+"""Convolutional VAE on camera frames: the model, training on frames, saving, and the frozen encoder mean as state.
+
+Gathering the frames in a simulator and the run folder are rl/vae_run.py's."""
 
 from __future__ import annotations
 
@@ -7,7 +9,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -104,43 +105,6 @@ def vae_loss(recon: torch.Tensor, x: torch.Tensor, mu: torch.Tensor, logvar: tor
     return rec + beta * kl
 
 
-def scripted_action(ego: dict[str, float], rng: np.random.Generator, style: str) -> np.ndarray:
-    """Frame-gathering drivers: "random" (uniform) or "seek" (steer towards the goal with noise)."""
-    if style == "random":
-        return rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
-    sin = ego.get("goal_sin", 0.0)
-    cos = ego.get("goal_cos", 1.0)
-    steer = np.clip(2.0 * math.atan2(sin, cos) / math.pi + rng.normal(0, 0.3), -1, 1)
-    speed = ego.get("speed_kmh", 0.0)
-    throttle = np.clip((35.0 - speed) / 20.0 + rng.normal(0, 0.3), -1, 1)
-    return np.array([steer, throttle], dtype=np.float32)
-
-
-def collect_frames(make_env: Callable[[], gym.Env], ego_names: tuple[str, ...], n_frames: int, seed: int,
-                   progress: Callable[[int], None] | None = None) -> np.ndarray:
-    """Drive the town with alternating random and goal-seeking drivers; returns uint8 (n_frames, H, W, 3)."""
-    rng = np.random.default_rng(seed)
-    env = make_env()
-    frames: list[np.ndarray] = []
-    episode = 0
-    try:
-        while len(frames) < n_frames:
-            style = "random" if episode % 2 else "seek"
-            obs, _ = env.reset(seed=int(rng.integers(2**31)))
-            done = False
-            while not done and len(frames) < n_frames:
-                frames.append(np.asarray(obs["camera"], dtype=np.uint8))
-                if progress is not None:
-                    progress(len(frames))
-                ego = dict(zip(ego_names, np.asarray(obs["ego"], dtype=np.float64).tolist(), strict=True))
-                obs, _, terminated, truncated, _ = env.step(scripted_action(ego, rng, style))
-                done = terminated or truncated
-            episode += 1
-    finally:
-        env.close()
-    return np.stack(frames)
-
-
 def train_vae(frames: np.ndarray, config: VaeConfig, seed: int,
               progress: Callable[[int, int, float], None] | None = None) -> tuple[ConvVAE, dict]:
     """Adam on a train split; returns the model (eval mode) and {"val_loss", "train_loss", "history"}."""
@@ -233,39 +197,3 @@ class FrozenEncoder:
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         x = to_tensor(np.asarray(frame, dtype=np.uint8)[None])
         return self.model.encode(x)[0][0].numpy()
-
-
-def vae_run(config: VaeConfig, out: Path, seed: int, town: dict | None = None, factory: str | None = None,
-            collect_progress: Callable[[int], None] | None = None,
-            train_progress: Callable[[int, int, float], None] | None = None) -> dict:
-    """Gather frames in the town, train, and write vae.pt, recon.png, metrics.json and config.json to `out`."""
-    import imageio.v3 as iio
-
-    from prefnav.fsio import atomic_write_json
-    from prefnav.rl.envs import DEFAULT_FACTORY, ego_names, resolve
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    make = resolve(factory or DEFAULT_FACTORY)
-    town_kwargs = {**(town or {}), "camera": True}
-    atomic_write_json(out / "config.json", {"vae": asdict(config), "seed": seed, "town": town_kwargs,
-                                            "factory": factory or DEFAULT_FACTORY})
-    probe = make(town_kwargs)
-    names = ego_names(probe)
-    shape = probe.observation_space["camera"].shape
-    probe.close()
-    if shape[:2] != (config.image_size, config.image_size):
-        raise ValueError(f"the town camera is {shape[0]}x{shape[1]} but the VAE expects {config.image_size}")
-    frames = collect_frames(lambda: make(town_kwargs), names, config.n_frames, seed, progress=collect_progress)
-    model, metrics = train_vae(frames, config, seed, progress=train_progress)
-    save_vae(out / "vae.pt", model, config)
-    pick = np.random.default_rng(seed + 1).choice(len(frames), size=min(8, len(frames)), replace=False)
-    import io as _io
-
-    buf = _io.BytesIO()
-    iio.imwrite(buf, reconstruction_grid(model, frames[np.sort(pick)]), extension=".png")
-    from prefnav.fsio import atomic_write_bytes
-
-    atomic_write_bytes(out / "recon.png", buf.getvalue())
-    atomic_write_json(out / "metrics.json", metrics)
-    return metrics

@@ -1,12 +1,16 @@
-"""Gymnasium wrappers: reward r_t = w_raw·φ_t, [VAE latent, ego] state, and the DRLNDT history window."""
+"""Gymnasium wrappers: reward r_t = w_raw·φ_t by name, outcome, [VAE latent, ego] state, the DRLNDT history window."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from prefnav.features import FEATURE_NAMES
+from prefnav.gymenv.features import FeatureReader, episode_outcome
 
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
 EGO_SCALE: dict[str, float] = {
@@ -18,18 +22,47 @@ EGO_SCALE: dict[str, float] = {
 
 
 class LinearReward(gym.Wrapper):
-    """Replace the env reward with `scale · w_raw·info["phi"]`; φ_t and the features stay in info."""
+    """Reward `scale · Σ_i w_raw[i] · φ_t[name_i]`, φ_t read by name from the step's info (info["rewards"], or
+    info["phi"] in `env_names` order); w_raw None keeps the env's own reward (times scale).
 
-    def __init__(self, env: gym.Env, w_raw: np.ndarray, scale: float = 1.0):
+    info gets `env_reward` (the env's own), `phi` (φ_t in `feature_names` order), `weighted_rewards` (name →
+    w_i · φ_i) and `reward` (the sum, times scale): the named terms and their weighted sum, as HighwayEnv's."""
+
+    def __init__(self, env: gym.Env, w_raw: np.ndarray | None, scale: float = 1.0,
+                 feature_names: Sequence[str] = FEATURE_NAMES, env_names: Sequence[str] | None = None):
         super().__init__(env)
-        self.w_raw = np.asarray(w_raw, dtype=np.float64)
         self.scale = float(scale)
+        self.w_raw = None if w_raw is None else np.asarray(w_raw, dtype=np.float64)
+        self.feature_names = tuple(feature_names)
+        if self.w_raw is not None and self.w_raw.shape != (len(self.feature_names),):
+            raise ValueError(f"{self.w_raw.size} weights for the features {list(self.feature_names)}")
+        self.read = FeatureReader(self.feature_names, env_names) if self.w_raw is not None else None
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["env_reward"] = float(reward)
-        r = self.scale * float(self.w_raw @ np.asarray(info["phi"], dtype=np.float64))
+        if self.read is None:
+            r = self.scale * float(reward)
+        else:
+            phi = self.read(info)
+            terms = self.w_raw * phi
+            info["phi"] = phi
+            info["weighted_rewards"] = dict(zip(self.feature_names, terms.tolist(), strict=True))
+            r = self.scale * float(terms.sum())
+            if not math.isfinite(r):
+                raise ValueError(f"the reward is not finite: φ_t = {info['weighted_rewards']}")
+        info["reward"] = r
         return obs, r, terminated, truncated, info
+
+
+class EpisodeOutcome(gym.Wrapper):
+    """info["outcome"] on every step: the env's own, else "" while running, then collision / success /
+    terminated / truncated (gymenv.features.episode_outcome)."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["outcome"] = episode_outcome(info, terminated, truncated)
+        return obs, reward, terminated, truncated, info
 
 
 class StateObservation(gym.ObservationWrapper):

@@ -1,9 +1,14 @@
-"""The episode contract shared by TownEnv and CarlaEnv: counters, outcome, φ_t and reward, ego vector, start/goal."""
+"""The episode contract shared by TownEnv and CarlaEnv: counters, outcome, φ_t and reward, ego vector, start/goal.
+
+φ_t is the driving feature set `FEATURE_NAMES`, named in every step's info (`info["rewards"]`, HighwayEnv's
+convention, read by prefnav's reward wrapper and trajectory recorder like any env's named reward terms).
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from operator import mul
 from typing import Any, NamedTuple, Protocol
 
 import gymnasium as gym
@@ -52,12 +57,48 @@ def reset_state(x_m: float, y_m: float, goal_xy: tuple[float, float]) -> Episode
     return EpisodeState(dist_to_goal_m=math.hypot(goal_xy[0] - x_m, goal_xy[1] - y_m))
 
 
-def reward_weights_tuple(reward_weights: np.ndarray | None) -> tuple[np.ndarray, tuple[float, ...]]:
-    """Validated (copy of w as float64, w as Python floats for the per-step reward); None → HAND_DESIGNED_WEIGHTS."""
-    w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)
+def reward_weights_tuple(reward_weights: np.ndarray | Mapping[str, float] | None
+                         ) -> tuple[np.ndarray, tuple[float, ...]]:
+    """Validated (copy of w as float64, w as Python floats for the per-step reward) in FEATURE_NAMES order.
+
+    reward_weights: None → HAND_DESIGNED_WEIGHTS; a mapping name → weight (every feature named once); or numbers
+    in FEATURE_NAMES order."""
+    if isinstance(reward_weights, Mapping):
+        from prefnav.named_weights import align
+
+        w = align(list(reward_weights.values()), list(reward_weights), FEATURE_NAMES, what="reward_weights")
+    else:
+        w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)
     if w.shape != (len(FEATURE_NAMES),) or not np.all(np.isfinite(w)):
-        raise ValueError(f"reward_weights must be {len(FEATURE_NAMES)} finite numbers, got {w}")
+        raise ValueError(f"reward_weights must be finite numbers for the features {list(FEATURE_NAMES)}, got {w}")
     return w.copy(), tuple(float(v) for v in w)
+
+
+def linear_reward(w: tuple[float, ...], phi: tuple[float, ...]) -> float:
+    """Σ_i w_i · φ_i over two equally long tuples (scalar Python: the env's hot path)."""
+    return sum(map(mul, w, phi))
+
+
+class Motion(NamedTuple):
+    """The car's position and speed before and after one step."""
+
+    x0_m: float
+    y0_m: float
+    v0_mps: float
+    x1_m: float
+    y1_m: float
+    v1_mps: float
+
+
+class StepResult(NamedTuple):
+    """What one step gives: the new state, the outcome, the Gymnasium flags, φ_t (FEATURE_NAMES order), w · φ_t."""
+
+    state: EpisodeState
+    outcome: str
+    terminated: bool
+    truncated: bool
+    phi: tuple[float, ...]
+    reward: float
 
 
 def clip_action(action: Any) -> tuple[float, float]:
@@ -78,14 +119,21 @@ def seg_point_dist(ax: float, ay: float, bx: float, by: float, px: float, py: fl
 
 def step_state(state: EpisodeState, x0_m: float, y0_m: float, v0_mps: float, x1_m: float, y1_m: float,
                v1_mps: float, action: tuple[float, float], goal_xy: tuple[float, float], collided: bool,
-               dt_s: float, rules: EpisodeRules, w: tuple[float, ...],
-               ) -> tuple[EpisodeState, str, bool, bool, tuple[float, ...], float]:
-    """One step from (x0, y0, v0) to (x1, y1, v1) → (state, outcome, terminated, truncated, φ_t, reward = w · φ_t).
+               dt_s: float, rules: EpisodeRules, w: tuple[float, ...]) -> StepResult:
+    """`step_episode` with the motion as six positional numbers (the form TownEnv and CarlaEnv call)."""
+    return step_episode(state, Motion(x0_m, y0_m, v0_mps, x1_m, y1_m, v1_mps), action, goal_xy, collided, dt_s,
+                        rules, w)
+
+
+def step_episode(state: EpisodeState, motion: Motion, action: tuple[float, float], goal_xy: tuple[float, float],
+                 collided: bool, dt_s: float, rules: EpisodeRules, w: tuple[float, ...]) -> StepResult:
+    """One step from (x0, y0, v0) to (x1, y1, v1) → StepResult (state, outcome, flags, φ_t, reward = w · φ_t).
 
     success: the segment (x0, y0)-(x1, y1) passes within success_radius_m of the goal. Outcome order: collision,
     success, timeout (slow_steps >= timeout_steps), long_time (steps >= max_steps); only that feature is set.
-    Scalar Python, no arrays (the town env's hot path): φ_t is 6 floats in FEATURE_NAMES order.
+    Scalar Python, no arrays (the town env's hot path): φ_t is a tuple in FEATURE_NAMES order.
     """
+    x0_m, y0_m, v0_mps, x1_m, y1_m, v1_mps = motion
     gx, gy = goal_xy
     prev_dist = state.dist_to_goal_m
     dist = math.hypot(gx - x1_m, gy - y1_m)
@@ -102,24 +150,24 @@ def step_state(state: EpisodeState, x0_m: float, y0_m: float, v0_mps: float, x1_
     phi = (R_SUCCESS * float(success), R_COLLISION * float(collision), R_LONG_TIME * float(long_time),
          R_TIMEOUT * float(timeout), prev_dist - dist,
          speed_kmh - lo if speed_kmh < lo else (hi - speed_kmh if speed_kmh > hi else 0.0))
-    reward = w[0] * phi[0] + w[1] * phi[1] + w[2] * phi[2] + w[3] * phi[3] + w[4] * phi[4] + w[5] * phi[5]
     terminated = collision or success
     truncated = timeout or long_time
     new = EpisodeState(steps, slow, action, (v1_mps - v0_mps) / dt_s, math.hypot(x1_m - x0_m, y1_m - y0_m), dist,
                        terminated or truncated)
-    return new, outcome, terminated, truncated, phi, reward
+    return StepResult(new, outcome, terminated, truncated, phi, linear_reward(w, phi))
 
 
 def episode_info(outcome: str, x_m: float, y_m: float, yaw_rad: float, speed_kmh: float, dist_to_goal_m: float,
                  start: int, goal: int, step: int, phi: tuple[float, ...] | None = None) -> dict[str, Any]:
-    """The contract's `info`: on a step (phi given) features (named φ_t) and phi ((6,) float64) come first."""
-    info: dict[str, Any] = {"features": None, "phi": phi, "outcome": outcome, "pos_m": np.array([x_m, y_m]),
-                            "yaw_rad": yaw_rad, "speed_kmh": speed_kmh, "dist_to_goal_m": dist_to_goal_m,
-                            "start": start, "goal": goal, "step": step}
+    """The contract's `info`: on a step (phi given) the named φ_t (`features`, and the same dict as `rewards`) and
+    phi (float64, FEATURE_NAMES order) come first."""
+    info: dict[str, Any] = {"features": None, "rewards": None, "phi": phi, "outcome": outcome,
+                            "pos_m": np.array([x_m, y_m]), "yaw_rad": yaw_rad, "speed_kmh": speed_kmh,
+                            "dist_to_goal_m": dist_to_goal_m, "start": start, "goal": goal, "step": step}
     if phi is None:  # reset
-        del info["features"], info["phi"]
+        del info["features"], info["rewards"], info["phi"]
     else:  # features_dict(np.array(phi)), without going through numpy scalars
-        info["features"] = dict(zip(FEATURE_NAMES, phi, strict=True))
+        info["features"] = info["rewards"] = dict(zip(FEATURE_NAMES, phi, strict=True))
         info["phi"] = np.array(phi)
     return info
 
