@@ -19,9 +19,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "prefnav"
 
 # Module pairs whose import circle is being removed by other work: their edges in both directions are left out.
 # Delete a pair once its modules no longer import each other (test_known_cycles_are_still_cycles says when).
-KNOWN_CYCLES: tuple[tuple[str, str], ...] = (
-    ("prefnav.rl.envs", "prefnav.rl.vae"),  # rl/envs.py <-> rl/vae.py: another engineer is untangling it
-)
+KNOWN_CYCLES: tuple[tuple[str, str], ...] = ()
 
 Edge = tuple[str, int, bool]  # (imported module, line, deferred: inside a function or class body)
 

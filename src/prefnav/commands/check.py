@@ -70,11 +70,11 @@ def training_problems(run: Path, cfg: dict) -> tuple[list[str], list[str]]:
     import zipfile
 
     from prefnav.fsio import read_jsonl
-    from prefnav.rl.weights_io import RewardWeights
+    from prefnav.rl.weights_io import weights_from_record
 
     found, facts = [], []
     try:
-        RewardWeights(tuple(cfg["w_raw"]), source="config.json")
+        weights_from_record(cfg)  # None: the env's own reward
     except (KeyError, TypeError, ValueError) as exc:
         found.append(f"config.json: its reward weights are unusable: {exc}")
     pointer = run / "checkpoints" / "latest.json"

@@ -241,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
                                        **study_limits(args))
             except ValueError as exc:
                 raise CliError(str(exc)) from exc
-            w, units = parse_weights(args.true_weights, trajset.d, args.seed)  # validate before creating the folder
+            w, units = parse_weights(args.true_weights, trajset.feature_names, args.seed)  # before the folder
             units = args.true_units or units
             study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
                      "seed": args.seed}

@@ -606,7 +606,9 @@ def start_server(
     sock = _bind(host, port)  # first: a busy port fails before any thread (media, belief warm-up) has started
     app = create_app(session, token, run_dir, allowed_hosts=allowed)
     port = sock.getsockname()[1]
-    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+    # log_config=None: uvicorn logs through the loggers as they are; its own config would bind handlers to whatever
+    # sys.stderr is now (a test's capture, closed later) and reconfigure the embedding program's logging
+    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off", log_config=None)
     server = uvicorn.Server(config)
     thread = threading.Thread(
         target=server.run, kwargs={"sockets": [sock]}, name="prefnav-serve", daemon=True
