@@ -142,7 +142,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
         "length": lengths,
     }
     if config.sim == "town":
-        meta["resimulate"] = ("prefnav.sim.render.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
+        meta["resimulate"] = ("prefnav.sim.replay.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
                               "actions[offsets[i]:offsets[i+1]])")
     else:  # replaying needs the server (and CARLA physics is not bit-exact): draw from the recorded states
         meta["resimulate"] = None
