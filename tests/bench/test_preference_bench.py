@@ -1,6 +1,8 @@
 import csv
 import json
 
+import pytest
+
 from prefnav.cli import main
 
 
@@ -36,6 +38,7 @@ def test_bench_preference_rejects_unknown_config(tmp_path, capsys):
     assert "optimizer+belief" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # ≈ 12 s: two full bench runs; the smoke test covers the command
 def test_bench_preference_pools_disjoint_runs(tmp_path, capsys):
     a, b, pooled = tmp_path / "a", tmp_path / "b", tmp_path / "p"
     for out, first in ((a, 0), (b, 1)):

@@ -16,6 +16,7 @@ def test_experiment_command_smoke(tmp_path, capsys):
     assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "0", "--out", str(out)]) == 2
 
 
+@pytest.mark.slow  # ≈ 40 s: two seeds each learn a study and train; the smoke test below covers the command
 def test_experiment_learns_weights_per_seed_and_refuses_stale_runs(tmp_path, capsys):
     import csv
     import json
