@@ -304,14 +304,13 @@ class TownScene:
 
 def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.ndarray, None] | None:
     """Top-down frames from the stored states when there is no town: path so far, car, start, goal."""
-    jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
-    if ts.states is None or ts.offsets is None or jx is None or jy is None or ts.length(i) == 0:
+    track = track_from_states(ts, i)
+    if track is None:
         return None
     from PIL import Image, ImageDraw
 
-    st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
-    xy = st[:, [jx, jy]]
-    jyaw = summary.column(ts, summary.YAW_NAMES)
+    xy = track.xy
+    has_yaw = summary.column(ts, summary.YAW_NAMES) is not None  # else a dot: no heading to draw
     start = summary.start_xy(ts, i) or (float(xy[0, 0]), float(xy[0, 1]))
     goal = summary.goal_xy(ts, i)
     pts = np.vstack([xy, [start]] + ([[goal]] if goal else []))
@@ -339,8 +338,8 @@ def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.n
         if k > 0:
             d.line([tuple(p) for p in path_px[: k + 1]], fill=(37, 99, 235), width=3)
         cx, cy = path_px[k]
-        if jyaw is not None:
-            yaw = float(st[k, jyaw])
+        if has_yaw:
+            yaw = float(track.yaw[k])
             c, s = math.cos(yaw), -math.sin(yaw)  # image y points down
             tri = [
                 (cx + 9 * c, cy + 9 * s),
