@@ -13,6 +13,8 @@ import importlib.util
 import sys
 from collections.abc import Sequence
 
+from prefnav.errors import UsageError
+
 # name -> (module, one-line help). The order is the order in `prefnav --help`.
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("prefnav.commands.demo", "the main job: generate, learn (MI + NUTS), train SAC, evaluate, report"),
@@ -28,8 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class CliError(Exception):
-    """A user-facing error: printed without a traceback, exit code 2."""
+CliError = UsageError  # the commands' name for it; library drivers (bench/) raise prefnav.errors.UsageError
 
 
 class RegistryChoices(Sequence[str]):

@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from prefnav.errors import UsageError
+
 HELP = ("the answering page: answer → next pair drawn (ms, headless Chromium), strict and --weak studies on one "
         "query set, median over the answers")
 
@@ -80,24 +82,23 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from prefnav.cli import CliError
     from prefnav.fsio import atomic_write_csv, atomic_write_json
 
     preset = dict(PRESETS[args.preset])
     answers = args.answers if args.answers is not None else preset["answers"]
     if answers < 1:
-        raise CliError("--answers must be >= 1")
+        raise UsageError("--answers must be >= 1")
     if not Path(args.chromium).exists():
-        raise CliError(f"no Chromium at {args.chromium} (apt-get install chromium)")
+        raise UsageError(f"no Chromium at {args.chromium} (apt-get install chromium)")
     try:
         from playwright.sync_api import sync_playwright
     except ImportError as exc:
-        raise CliError(f"`prefnav bench page` needs playwright (pip install playwright): {exc}") from exc
+        raise UsageError(f"`prefnav bench page` needs playwright (pip install playwright): {exc}") from exc
     from prefnav import generation
 
     out = args.out or Path("runs") / time.strftime("bench-page-%Y%m%d-%H%M%S")
     if out.exists() and any(out.iterdir()):
-        raise CliError(f"{out} is not empty: choose a new --out")
+        raise UsageError(f"{out} is not empty: choose a new --out")
     out.mkdir(parents=True, exist_ok=True)
     config = {"bench": "page", "preset": args.preset, "answers": answers, "seed": args.seed, **preset}
     atomic_write_json(out / "config.json", config)

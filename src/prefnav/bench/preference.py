@@ -16,6 +16,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from prefnav.errors import UsageError
+
 HELP = "Fig. 6 (cosine similarity vs queries, 4 configurations, paired seeds) and per-iteration CPU timings"
 
 CONFIGS = (("random", "metropolis"), ("random", "nuts"), ("mutual_information", "metropolis"),
@@ -195,9 +197,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = PreferenceBenchConfig(**{**asdict(base), **over})
     except ValueError as exc:
-        from prefnav.cli import CliError
 
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     out = args.out or Path("runs") / time.strftime("bench-preference-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"bench": "preference", "preset": args.preset, **asdict(cfg)})
@@ -317,7 +318,6 @@ def _pool(args: argparse.Namespace) -> int:
 
     from rich.console import Console
 
-    from prefnav.cli import CliError
     from prefnav.fsio import atomic_write_csv, atomic_write_json
 
     ints, texts = {"seed", "first", "n_answers", "divergences", "fallback"}, {"optimizer", "belief"}
@@ -330,11 +330,11 @@ def _pool(args: argparse.Namespace) -> int:
                     row = {k: v if k in texts else int(v) if k in ints else float(v) for k, v in rec.items()}
                     by_key.setdefault((row["optimizer"], row["belief"], row["seed"], row["n_answers"]), row)
         except OSError as exc:
-            raise CliError(f"--pool {run_dir}: cannot read {path}: {exc.strerror}") from exc
+            raise UsageError(f"--pool {run_dir}: cannot read {path}: {exc.strerror}") from exc
         except (KeyError, ValueError) as exc:
-            raise CliError(f"--pool {run_dir}: {path} is not a bench preference results.csv ({exc})") from exc
+            raise UsageError(f"--pool {run_dir}: {path} is not a bench preference results.csv ({exc})") from exc
     if not by_key:
-        raise CliError("--pool: no results")
+        raise UsageError("--pool: no results")
     rows = sorted(by_key.values(), key=lambda r: (r["optimizer"], r["belief"], r["seed"], r["n_answers"]))
     configs = tuple(dict.fromkeys((r["optimizer"], r["belief"]) for r in rows))
     out = args.out or Path("runs") / time.strftime("bench-preference-pooled-%Y%m%d-%H%M%S")

@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from prefnav.errors import UsageError
+
 HELP = ("CARLA routing on the packaged Town10HD map (offline carla client): routable fraction, route / straight-line "
         "ratio and planning time, with and without lane changes")
 
@@ -85,18 +87,17 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from prefnav import maps
-    from prefnav.cli import CliError
     from prefnav.fsio import atomic_write_csv, atomic_write_json
     from prefnav.sim.carla_route import RoadGraph
 
     if args.pairs < 1 or not args.spacing_m > 0 or args.min_dist_m < 0:
-        raise CliError("--pairs must be >= 1, --spacing-m > 0 and --min-dist-m >= 0")
+        raise UsageError("--pairs must be >= 1, --spacing-m > 0 and --min-dist-m >= 0")
     try:
         t = time.perf_counter()
         carla_map = maps.carla_map(args.map)
         map_s = time.perf_counter() - t
     except (ImportError, maps.MapChecksumError) as exc:
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     lc = {"change_m": args.change_m, "min_change_m": args.min_change_m, "change_penalty_m": args.penalty_m}
     graphs, build_s = {}, {}
     try:
@@ -107,10 +108,10 @@ def run(args: argparse.Namespace) -> int:
         waypoints = carla_map.generate_waypoints(args.spacing_m)
         pairs = draw_pairs(waypoints, args.pairs, args.seed, args.min_dist_m)
     except ValueError as exc:
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     out = args.out or Path("runs") / time.strftime("bench-route-%Y%m%d-%H%M%S")
     if out.exists() and any(out.iterdir()):
-        raise CliError(f"{out} is not empty: choose a new --out")
+        raise UsageError(f"{out} is not empty: choose a new --out")
     out.mkdir(parents=True, exist_ok=True)
     config = {"bench": "route", "map": args.map, "pairs": args.pairs, "seed": args.seed, "spacing_m": args.spacing_m,
               "min_dist_m": args.min_dist_m, "lane_change": lc, "step_m": graphs["lane_changes"].step_m,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
+from prefnav.errors import UsageError
 
 HELP = "simulator speed: env steps per CPU-second (town) or per second (CARLA), with and without the camera"
 
@@ -104,14 +105,13 @@ def _other_simulators() -> list[tuple[str, str]]:
 
 
 def _counts(args: argparse.Namespace, presets: dict) -> tuple[int, int, int]:
-    from prefnav.cli import CliError
 
     p = presets[args.preset]
     steps = args.steps if args.steps is not None else p["steps"]
     repeats = args.repeats if args.repeats is not None else p["repeats"]
     episodes = args.episodes if args.episodes is not None else p["episodes"]
     if steps < 1 or repeats < 1 or episodes < 0:
-        raise CliError("--steps and --repeats must be >= 1, --episodes >= 0")
+        raise UsageError("--steps and --repeats must be >= 1, --episodes >= 0")
     return steps, repeats, episodes
 
 
@@ -122,7 +122,6 @@ def run_carla(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from prefnav.cli import CliError
     from prefnav.sim.carla_env import CarlaEnv
     from prefnav.sim.carla_session import CarlaError
 
@@ -150,7 +149,7 @@ def run_carla(args: argparse.Namespace) -> int:
             console.print(f"modular driver: success rate {rate:.0%} over {episodes} episodes {counts} "
                           f"(success radius {cam_cfg.success_radius_m} m)")
     except (CarlaError, ImportError) as exc:
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     return 0
 
 
@@ -161,7 +160,6 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from prefnav.cli import CliError
     from prefnav.sim.env import TownConfig
 
     if uses_carla(args):
@@ -170,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cam_cfg = TownConfig(town_seed=args.town_seed, camera=True, camera_hw=tuple(args.camera_hw))
     except ValueError as exc:
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     cv2.setNumThreads(1)  # single-process, single-thread figures
     console = Console()
     table = Table(title=f"TownEnv steps per CPU-second (median of {repeats} x {steps} steps, resets included)")

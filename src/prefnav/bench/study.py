@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from prefnav.bench.preference import _single_thread_env
+from prefnav.errors import UsageError
 
 HELP = "simulated studies on fresh towns: the paper protocol vs designed pools, information rate and a stopping rule"
 
@@ -240,7 +241,6 @@ def run(args: argparse.Namespace) -> int:
     from rich.progress import Progress
     from rich.table import Table
 
-    from prefnav.cli import CliError
     from prefnav.features import FEATURE_NAMES
     from prefnav.fsio import atomic_write_csv, atomic_write_json
 
@@ -254,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = StudyBenchConfig(**{**asdict(base), **over})
     except (ValueError, TypeError) as exc:
-        raise CliError(str(exc)) from exc
+        raise UsageError(str(exc)) from exc
     out = args.out or Path("runs") / time.strftime("bench-study-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"bench": "study", "preset": args.preset, **asdict(cfg),
