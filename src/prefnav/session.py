@@ -186,6 +186,7 @@ class PreferenceSession:
         self._finished = False  # the person finished (after going on past the target)
         self._seq = 0
         self._belief: BeliefState = self._prior()
+        self._ecos: tuple[BeliefState, float] | None = None  # expected_cosine of the belief it was computed for
         self.last_select_cpu_s = float("nan")
         self.last_update_cpu_s = float("nan")
         # last: a constructor that raised must not leave a finalizer to give back a lock its caller still holds
@@ -499,8 +500,11 @@ class PreferenceSession:
     @property
     def expected_cosine(self) -> float:
         """‖E[w]‖ over the belief samples (reference gauge): for unit w, the expected cosine of the normalised
-        mean with w."""
-        return float(np.linalg.norm(self.reference_samples().mean(axis=0)))
+        mean with w. Computed once per belief (done, ask and the stopping rule all read it)."""
+        cached = self._ecos
+        if cached is None or cached[0] is not self._belief:
+            cached = self._ecos = (self._belief, float(np.linalg.norm(self.reference_samples().mean(axis=0))))
+        return cached[1]
 
     def modelled_seconds(self, q: Query) -> float:
         """The time model's seconds for a person to watch and answer query q."""
@@ -547,7 +551,7 @@ class PreferenceSession:
 
     def _last_taken(self) -> _Answer | _Skip | None:
         """The newest answer or skip (what undo takes back)."""
-        cands = [x for x in (self._answers[-1:] + self._skips[-1:])]
+        cands = self._answers[-1:] + self._skips[-1:]
         return max(cands, key=lambda x: x.seq) if cands else None
 
     def _take_back(self, last: _Answer | _Skip) -> None:
