@@ -384,19 +384,14 @@ class Study:
         from prefnav.session import AnswerError
 
         with self.lock:
-            s = self.session
-            q = s.ask()
-            pending = None if q is None else int(q.id)
             self._check_pending(body.query_id)
-            if s.n_answered == 0 and s.n_skipped == 0:
-                raise HTTPException(409, "There is no answer to undo.")
             try:
-                s.undo()
+                self.session.undo()  # AnswerError when there is nothing to undo
             except AnswerError as exc:
-                raise HTTPException(409, f"undo refused: {exc}") from exc
+                raise HTTPException(409, f"Undo refused: {exc}.") from exc
             self.finished.clear()
             self._rewrite_weights()
-        log.info("undid the answer before query %s", pending)
+        log.info("undid the answer before query %s", body.query_id)
 
     def timing(self, body: TimingBody) -> None:
         log.info("query %d: answer-to-next-query %.0f ms", body.query_id, body.roundtrip_ms)
