@@ -15,7 +15,8 @@ def test_roundtrip_with_steps(tmp_path):
     back = TrajectorySet.load(tmp_path / "t.npz")
     np.testing.assert_array_equal(back.phi, ts.phi)
     np.testing.assert_array_equal(back.states, ts.states)
-    assert back.kinds == ts.kinds and back.meta == ts.meta and back.length(0) == 3
+    assert back.kinds == ts.kinds and back.length(0) == 3
+    assert back.meta == {**ts.meta, "meta_version": 2, "source": "custom"}  # written in the declared form
     assert back.fingerprint() == ts.fingerprint()
 
 

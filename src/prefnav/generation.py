@@ -13,11 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.features import FEATURE_NAMES, trajectory_features
+from prefnav.set_meta import DRIVE_ACTION_NAMES, DRIVE_STATE_NAMES
 from prefnav.trajectory import TrajectorySet
 
-STATE_NAMES: tuple[str, ...] = ("x_m", "y_m", "yaw_rad", "speed_kmh", "accel_mps2", "dist_to_goal_m")
-SIMS: tuple[str, ...] = ("town", "carla")
+STATE_NAMES: tuple[str, ...] = DRIVE_STATE_NAMES
+SIMS: tuple[str, ...] = ("town", "town10hd", "carla")
 PROTOCOLS: tuple[str, ...] = ("designed", "paper")
 
 
@@ -31,7 +33,7 @@ class GenerationConfig:
     protocol: str = "designed"
     designed_frac: float = 0.6  # designed protocol: the share of the set in groups of route variants
     designed_route_m: tuple[float, float] = (40.0, 120.0)  # route length of a group (short clips cost less time)
-    town: dict | None = None  # TownConfig fields (camera is forced off while generating)
+    town: dict | None = None  # the town's config fields (TownConfig, Town10HDConfig; camera forced off)
     sim: str = "town"
     carla: dict | None = None  # CarlaConfig fields when sim == "carla" (camera forced off)
 
@@ -92,7 +94,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     group_pair: dict[int, dict[str, int]] = {}
     children = np.random.SeedSequence(seed).spawn(config.n)
     states, actions, step_phi, offsets = [], [], [], [0]
-    outcomes, starts, goals, ep_seeds, lengths, goal_xy = [], [], [], [], [], []
+    outcomes, starts, goals, ep_seeds, lengths, start_xy, goal_xy = [], [], [], [], [], [], []
     try:
         for i, (kind, group, ss) in enumerate(zip(kinds, groups, children, strict=True)):
             rng = np.random.default_rng(ss)
@@ -101,6 +103,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
             if group >= 0 and group not in group_pair:
                 group_pair[group] = route_pair(env, ep_seed, config.designed_route_m)
             obs, info = env.reset(seed=ep_seed, options=group_pair.get(group))
+            start_xy.append([float(v) for v in info["pos_m"]])
             policy.reset(env)
             done = False
             while not done:
@@ -116,7 +119,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
             outcomes.append(info["outcome"])
             starts.append(env.start_index)
             goals.append(env.goal_index)
-            goal_xy.append([float(v) for v in env.goal_xy] if config.sim == "carla" else None)
+            goal_xy.append([float(v) for v in env.goal_xy])
             ep_seeds.append(ep_seed)
             lengths.append(offsets[-1] - offsets[-2])
             if progress is not None:
@@ -129,24 +132,27 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     off = np.array(offsets, dtype=np.int64)
     phi = np.stack([trajectory_features(step_phi_arr[off[i]:off[i + 1]]) for i in range(config.n)])
     meta = {
+        "meta_version": set_meta.META_VERSION,
         **sim_meta,
+        "dt_s": float(env.dt_s),
         "seed": int(seed),
         "generation": {"n": config.n, "modular_frac": config.modular_frac, "special_frac": config.special_frac,
                        "sim": config.sim, "protocol": config.protocol, "designed_frac": config.designed_frac},
         "group": groups,
         "state_names": list(STATE_NAMES),
-        "action_names": ["steer", "throttle_brake"],
+        "action_names": list(DRIVE_ACTION_NAMES),
         "start": starts,
         "goal": goals,
+        "start_xy": start_xy,
+        "goal_xy": goal_xy,
         "episode_seed": ep_seeds,
         "length": lengths,
     }
-    if config.sim == "town":
+    if config.sim in set_meta.TOWN_SOURCES:
         meta["resimulate"] = ("prefnav.sim.replay.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
-                              "actions[offsets[i]:offsets[i+1]])")
+                              "actions[offsets[i]:offsets[i+1]], source=meta['source'])")
     else:  # replaying needs the server (and CARLA physics is not bit-exact): draw from the recorded states
         meta["resimulate"] = None
-        meta["goal_xy"] = goal_xy
     return TrajectorySet(phi=phi, feature_names=FEATURE_NAMES, kinds=tuple(kinds), outcomes=tuple(outcomes),
                          offsets=off, states=np.array(states, dtype=np.float32).reshape(-1, len(STATE_NAMES)),
                          actions=np.array(actions, dtype=np.float32).reshape(-1, 2), step_phi=step_phi_arr, meta=meta)
@@ -188,10 +194,10 @@ def _make_env(config: GenerationConfig):
 
         carla_cfg = CarlaConfig.from_dict({**(config.carla or {}), "camera": False})
         return CarlaEnv(carla_cfg), {"source": "carla", "carla_config": carla_cfg.to_dict()}
-    from prefnav.sim.env import TownConfig, TownEnv
+    from prefnav.sim.towns import make_town_env, town_config
 
-    town_cfg = TownConfig.from_dict({**(config.town or {}), "camera": False})
-    return TownEnv(town_cfg), {"source": "town", "town_config": town_cfg.to_dict()}
+    town_cfg = town_config(config.sim, {**(config.town or {}), "camera": False})
+    return make_town_env(config.sim, town_cfg), {"source": config.sim, "town_config": town_cfg.to_dict()}
 
 
 def summary_rows(ts: TrajectorySet) -> list[dict]:

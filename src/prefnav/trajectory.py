@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import atomic_write_bytes
 
@@ -38,7 +39,7 @@ class TrajectorySet:
     states: np.ndarray | None = None  # (T_total, k) float32; columns named in meta["state_names"]
     actions: np.ndarray | None = None  # (T_total, 2) float32
     step_phi: np.ndarray | None = None  # (T_total, d) float64
-    meta: dict[str, Any] = field(default_factory=dict)  # JSON-able: env config, seeds, start/goal per trajectory
+    meta: dict[str, Any] = field(default_factory=dict)  # JSON-able, the keys prefnav.set_meta declares
 
     def __post_init__(self) -> None:
         phi = np.asarray(self.phi, dtype=np.float64)
@@ -91,8 +92,10 @@ class TrajectorySet:
 
     # ------------------------------------------------------------------ I/O
     def save(self, path: str | os.PathLike) -> Path:
-        """Write atomically (temp file, fsync, rename) as an uncompressed-metadata npz."""
+        """Write atomically (temp file, fsync, rename) as an uncompressed-metadata npz, meta in its declared form."""
         path = Path(path)
+        meta = set_meta.upgrade(self.meta)
+        set_meta.validate(meta, self.n)  # a writer that breaks the schema fails here, not in a reader later
         arrays: dict[str, np.ndarray] = {"phi": self.phi}
         for name in ("offsets", "states", "actions", "step_phi"):
             arr = getattr(self, name)
@@ -103,7 +106,7 @@ class TrajectorySet:
             "feature_names": list(self.feature_names),
             "kinds": list(self.kinds),
             "outcomes": list(self.outcomes),
-            "meta": self.meta,
+            "meta": meta,
         }
         arrays["header_json"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
         buf = io.BytesIO()
@@ -129,6 +132,14 @@ class TrajectorySet:
             raise TrajectoryFileError(f"{path}: corrupt header: {exc}") from exc
         if header.get("format_version") != FORMAT_VERSION:
             raise TrajectoryFileError(f"{path}: format version {header.get('format_version')} != {FORMAT_VERSION}")
+        meta = header.get("meta", {})
+        if not isinstance(meta, dict):
+            raise TrajectoryFileError(f"{path}: meta must be a JSON object, got {type(meta).__name__}")
+        meta = set_meta.upgrade(meta)
+        try:
+            set_meta.validate(meta, len(data["phi"]))
+        except ValueError as exc:
+            raise TrajectoryFileError(f"{path}: meta: {exc}") from exc
         return cls(
             phi=data["phi"],
             feature_names=tuple(header["feature_names"]),
@@ -138,7 +149,7 @@ class TrajectorySet:
             states=data.get("states"),
             actions=data.get("actions"),
             step_phi=data.get("step_phi"),
-            meta=header.get("meta", {}),
+            meta=meta,
         )
 
 
@@ -147,4 +158,4 @@ def synthetic_set(n: int, d: int, rng: np.random.Generator, names: tuple[str, ..
     names = names if names is not None else (FEATURE_NAMES if d == len(FEATURE_NAMES) else
                                              tuple(f"f{j}" for j in range(d)))
     return TrajectorySet(phi=rng.standard_normal((n, d)), feature_names=names, kinds=("synthetic",) * n,
-                         meta={"source": "synthetic", "n": n, "d": d})
+                         meta={"meta_version": set_meta.META_VERSION, "source": "synthetic", "n": n, "d": d})

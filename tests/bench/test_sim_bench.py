@@ -21,7 +21,7 @@ def test_bench_sim_smoke(capsys):
         median, lo, hi = _row(out, label)
         assert 0 < lo <= median <= hi
     assert _row(out, "camera 64x64")[0] < _row(out, "no camera")[0]  # rendering the camera costs CPU
-    rate, counts = modular_success(0, 1)  # the same seeded episode the bench drove
+    rate, counts = modular_success(TownConfig(), 1)  # the same seeded episode the bench drove
     assert f"modular driver: success rate {rate:.0%} over 1 episodes {counts}" in out
     for name, module in (("MetaDrive", "metadrive"), ("highway-env", "highway_env")):
         status = "installed (not benchmarked here)" if importlib.util.find_spec(module) else "not installed"
@@ -92,3 +92,11 @@ def test_bench_sim_on_an_unreachable_carla_exits_2(monkeypatch, capsys):
                  "--carla-timeout-s", "0.5"]) == 2
     err = capsys.readouterr().err
     assert "localhost:2999" in err and "Traceback" not in err
+
+
+def test_bench_sim_on_town10hd(capsys):
+    assert main(["bench", "sim", "--sim", "town10hd", "--preset", "smoke", "--steps", "200", "--episodes", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "Town10HDEnv steps per CPU-second" in out
+    assert 0 < _row(out, "camera 64x64")[0] < _row(out, "no camera")[0]
+    assert main(["bench", "sim", "--sim", "town10hd", "--town-seed", "3"]) == 2

@@ -188,7 +188,7 @@ def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp
     states = np.concatenate([np.stack([np.arange(steps) * 0.5, np.full(steps, 3.0 * k), np.zeros(steps),
                                        np.full(steps, 5.0)], 1) for k in range(n)]).astype(np.float32)
     ts = TrajectorySet(phi=rng.standard_normal((n, 6)), offsets=np.arange(n + 1) * steps, states=states,
-                       meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"]})
+                       meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_kmh"]})
     ts.save(tmp_path / "set.npz")
     run_dir = tmp_path / "study"
     argv = [sys.executable, "-m", "prefnav.cli", "learn", "--user", "web", "--trajectories", str(tmp_path / "set.npz"),

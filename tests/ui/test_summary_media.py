@@ -63,10 +63,10 @@ def test_summary_from_positions_and_a_goal_point():
     ts = path_set(3, steps=40)
     s = summarize(ts, 1)
     st = ts.states[ts.steps(1)]
-    gx, gy = ts.meta["goals"][1]
+    gx, gy = ts.meta["goal_xy"][1]
     closest = float(np.hypot(st[:, 0] - gx, st[:, 1] - gy).min())
     assert s["closest_to_goal_m"] == pytest.approx(closest, abs=0.01)
-    assert s["mean_speed_kmh"] == pytest.approx(float(st[:, 3].mean() * 3.6), abs=0.06)
+    assert s["mean_speed_kmh"] == pytest.approx(float(st[:, 3].mean()), abs=0.06)
 
 
 def test_town_media_rendered_once_and_read_back(generated, tmp_path):
@@ -132,7 +132,7 @@ def test_track_heading_from_the_motion_when_there_is_no_yaw():
     st = ts.states.copy()
     st[ts.steps(0).start + 10 : ts.steps(0).start + 20, :2] = st[ts.steps(0).start + 10, :2]  # stands for 1 s
     no_yaw = TrajectorySet(phi=ts.phi, offsets=ts.offsets, states=st[:, [0, 1, 3]], outcomes=ts.outcomes,
-                           meta={**ts.meta, "state_names": ["x_m", "y_m", "speed_mps"]})
+                           meta={**ts.meta, "state_names": ["x_m", "y_m", "speed_kmh"]})
     yaw = np.array(MediaCache(no_yaw, None).manifest(0)["track"]["yaw_rad"])
     true = st[ts.steps(0), 2]
     moving = np.r_[0:10, 20:39]
@@ -202,7 +202,7 @@ def test_bare_paths_and_features_only(tmp_path):
     ts = path_set(2)
     m = MediaCache(ts, None).manifest(0)
     assert m["views"] == {} and len(m["track"]["x_m"]) == 40 and m["duration_s"] == pytest.approx(4.0)
-    assert m["goal_m"] == pytest.approx(ts.meta["goals"][0], abs=0.006) and m["ending"]["kind"] == "timeout"
+    assert m["goal_m"] == pytest.approx(ts.meta["goal_xy"][0], abs=0.006) and m["ending"]["kind"] == "timeout"
     assert m["start_m"] == pytest.approx(ts.states[0, :2].astype(float), abs=0.006)  # no start: where it began
     top, cam = media.DefaultRenderer(ts)(ts, 0)  # the sprite frames of the bare path, when asked for
     assert cam is None and top.shape[1:] == (media.PATH_VIEW_PX, media.PATH_VIEW_PX, 3)

@@ -51,7 +51,7 @@ def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:
         v = np.full(steps, rng.uniform(3, 12))
         x = np.cumsum(v * np.cos(yaw) * 0.1)
         y = np.cumsum(v * np.sin(yaw) * 0.1)
-        states.append(np.stack([x, y, yaw, v], 1))
+        states.append(np.stack([x, y, yaw, v * 3.6], 1))
         offsets.append(offsets[-1] + steps)
         goals.append([float(x[-1]) + 3.0, float(y[-1])])
     return TrajectorySet(
@@ -59,7 +59,7 @@ def path_set(n: int = 6, steps: int = 40, seed: int = 0) -> TrajectorySet:
         offsets=np.asarray(offsets),
         states=np.concatenate(states).astype(np.float32),
         outcomes=("timeout",) * n,
-        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "goals": goals},
+        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_kmh"], "goal_xy": goals},
     )
 
 
@@ -71,13 +71,13 @@ def speed_set(profiles: list[np.ndarray], dt: float = 0.1, seed: int = 0) -> Tra
         v = np.asarray(v, dtype=np.float64)
         x = np.cumsum(v * dt)
         y = np.full(len(v), 5.0 * k)
-        states.append(np.stack([x, y, np.zeros(len(v)), v], 1))
+        states.append(np.stack([x, y, np.zeros(len(v)), v * 3.6], 1))
         offsets.append(offsets[-1] + len(v))
     return TrajectorySet(
         phi=rng.standard_normal((len(profiles), 6)),
         offsets=np.asarray(offsets),
         states=np.concatenate(states).astype(np.float32),
         outcomes=("timeout",) * len(profiles),
-        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_mps"], "dt": dt,
-              "goals": [[float(s[-1, 0]) + 3.0, float(s[-1, 1])] for s in states]},
+        meta={"state_names": ["x_m", "y_m", "yaw_rad", "speed_kmh"], "dt_s": dt,
+              "goal_xy": [[float(s[-1, 0]) + 3.0, float(s[-1, 1])] for s in states]},
     )

@@ -56,11 +56,12 @@ def measure_rates(env, actions, seed: int = 0) -> tuple[float, float]:
     return len(actions) / max(wall, 1e-9), len(actions) / max(cpu, 1e-9)
 
 
-def measure_steps_per_cpu_s(config, steps: int, seed: int = 0) -> float:
-    """Steps per CPU-second of TownEnv under smoothed random actions (drawn beforehand), resets included."""
-    from prefnav.sim.env import TownEnv
+def measure_steps_per_cpu_s(config, steps: int, seed: int = 0, town: str = "town") -> float:
+    """Steps per CPU-second of an embedded town's env under smoothed random actions (drawn beforehand), resets
+    included."""
+    from prefnav.sim.towns import make_town_env
 
-    env = TownEnv(config)
+    env = make_town_env(town, config)
     try:
         return measure_rates(env, bench_actions(steps, seed), seed)[1]
     finally:
@@ -91,10 +92,11 @@ def modular_success_on(env, episodes: int, seed: int = 0) -> tuple[float, dict]:
     return c["success"] / max(episodes, 1), dict(c)
 
 
-def modular_success(town_seed: int, episodes: int, seed: int = 0) -> tuple[float, dict]:
-    from prefnav.sim.env import TownEnv
+def modular_success(config, episodes: int, seed: int = 0, town: str = "town") -> tuple[float, dict]:
+    """The modular driver's success rate and outcome counts in an embedded town (camera off)."""
+    from prefnav.sim.towns import make_town_env
 
-    return modular_success_on(TownEnv(town_seed=town_seed, camera=False), episodes, seed)
+    return modular_success_on(make_town_env(town, config.replace(camera=False)), episodes, seed)
 
 
 def _other_simulators() -> list[tuple[str, str]]:
@@ -160,27 +162,33 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from prefnav.sim.env import TownConfig
+    from prefnav.sim.towns import town_config
 
     if uses_carla(args):
         return run_carla(args)
     steps, repeats, episodes = _counts(args, PRESETS)
+    town = args.sim
+    if town != "town" and args.town_seed != 0:
+        raise UsageError(f"--town-seed seeds the procedural town; --sim {town} has a fixed map")
+    fields = {"camera": True, "camera_hw": tuple(args.camera_hw)} | ({"town_seed": args.town_seed}
+                                                                      if town == "town" else {})
     try:
-        cam_cfg = TownConfig(town_seed=args.town_seed, camera=True, camera_hw=tuple(args.camera_hw))
+        cam_cfg = town_config(town, fields)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     cv2.setNumThreads(1)  # single-process, single-thread figures
     console = Console()
-    table = Table(title=f"TownEnv steps per CPU-second (median of {repeats} x {steps} steps, resets included)")
+    name = {"town": "TownEnv", "town10hd": "Town10HDEnv"}[town]
+    table = Table(title=f"{name} steps per CPU-second (median of {repeats} x {steps} steps, resets included)")
     for col in ("config", "median", "min", "max"):
         table.add_column(col, justify="left" if col == "config" else "right")
     for label, cfg in ((f"camera {cam_cfg.camera_hw[0]}x{cam_cfg.camera_hw[1]}", cam_cfg),
                        ("no camera", cam_cfg.replace(camera=False))):
-        rates = [measure_steps_per_cpu_s(cfg, steps, seed=r) for r in range(repeats)]
+        rates = [measure_steps_per_cpu_s(cfg, steps, seed=r, town=town) for r in range(repeats)]
         table.add_row(label, f"{statistics.median(rates):,.0f}", f"{min(rates):,.0f}", f"{max(rates):,.0f}")
     console.print(table)
     if episodes:
-        rate, counts = modular_success(args.town_seed, episodes)
+        rate, counts = modular_success(cam_cfg, episodes, town=town)
         console.print(f"modular driver: success rate {rate:.0%} over {episodes} episodes {counts}")
     for name, status in _other_simulators():
         console.print(f"{name}: {status}")

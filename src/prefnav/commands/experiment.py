@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from exc
     over = rl_env_overrides(args, dict(preset.town))
     if over:
-        if preset.vae is not None:
+        if preset.vae is not None and args.sim == "carla":
             raise CliError(f"the {args.preset} preset trains a VAE on frames from the town; on CARLA use --preset cpu "
                            "(camera as a pixel grid) or smoke")
         town = over.pop("town")

@@ -1,5 +1,6 @@
 """`prefnav generate`: roll the policies into a query-trajectory set (trajectories.npz, config, summary, PNG)
-in the embedded town, with `--sim carla` on a CARLA server, or with `--env MODULE:FACTORY` in any Gymnasium env
+in the embedded town, in the embedded Town10HD (`--sim town10hd`), with `--sim carla` on a CARLA server, or with
+`--env MODULE:FACTORY` in any Gymnasium env
 that names its per-step reward terms (random, SB3-model or callable policies; no PNG)."""
 
 from __future__ import annotations
@@ -84,9 +85,13 @@ def run(args: argparse.Namespace) -> int:
         return _run_gym(args, out, n, max_steps)
     if args.policy is not None or args.feature_names is not None or args.env_kwargs is not None:
         raise CliError("--policy, --feature-names and --env-kwargs are for a Gymnasium env: give --env")
+    if args.sim != "town" and args.town_seed != 0:
+        raise CliError(f"--town-seed seeds the procedural town; --sim {args.sim} has a fixed map")
     if uses_carla(args):
         carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
         cfg = GenerationConfig(n=n, sim="carla", carla=carla, protocol=args.protocol)
+    elif args.sim == "town10hd":
+        cfg = GenerationConfig(n=n, sim="town10hd", town={"max_steps": max_steps}, protocol=args.protocol)
     else:
         cfg = GenerationConfig(n=n, town={"town_seed": args.town_seed, "max_steps": max_steps},
                                protocol=args.protocol)
@@ -99,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from exc
     out.mkdir(parents=True, exist_ok=True)
     ts.save(out / "trajectories.npz")
-    town_seed = None if cfg.sim == "carla" else args.town_seed
+    town_seed = args.town_seed if cfg.sim == "town" else None
     config = {"command": "generate", "sim": cfg.sim, "protocol": cfg.protocol, "n": n, "seed": args.seed,
               "town_seed": town_seed,
               "max_steps": max_steps, "preset": args.preset, "generation": ts.meta["generation"],
@@ -182,19 +187,18 @@ def _trajectories_png(ts, picks: list[int]):
     """RGB image of the picked paths: over the town map, or (CARLA) on a plain canvas fitted to the paths."""
     import numpy as np
 
+    from prefnav import set_meta
     from prefnav.sim.render import trajectories_image
 
     paths = [ts.states[ts.steps(i), :2] for i in picks]
-    if ts.meta.get("source") != "carla":
-        from prefnav.sim.env import TownConfig
-        from prefnav.sim.town import build_town
+    starts = [np.asarray(set_meta.point(ts.meta, "start_xy", i)) for i in picks]
+    goals = [np.asarray(set_meta.point(ts.meta, "goal_xy", i)) for i in picks]
+    source = ts.meta["source"]
+    if source in set_meta.TOWN_SOURCES:
+        from prefnav.sim.towns import load_town, town_config
 
-        town_obj = build_town(TownConfig.from_dict(ts.meta["town_config"]).town_spec)
-        starts = [town_obj.spawn[ts.meta["start"][i], :2] for i in picks]
-        goals = [town_obj.spawn[ts.meta["goal"][i], :2] for i in picks]
+        town_obj = load_town(source, town_config(source, ts.meta["town_config"]))
         return trajectories_image(town_obj, paths, starts, goals)
-    starts = [p[0] for p in paths if len(p)]
-    goals = [np.asarray(ts.meta["goal_xy"][i]) for i in picks]
     return paths_canvas(paths, starts, goals)
 
 

@@ -1,4 +1,5 @@
-"""Simulator selection flags shared by the commands that drive a simulator: `--sim town|carla` and the server, or
+"""Simulator selection flags shared by the commands that drive a simulator: `--sim town|town10hd|carla` and the
+CARLA server, or
 `--env MODULE:FACTORY` (any Gymnasium env naming its reward terms) with `--env-kwargs`.
 
 Precedence for the CARLA server settings: a flag on the command line > its environment variable (CARLA_HOST,
@@ -10,13 +11,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-SIMS: tuple[str, ...] = ("town", "carla")
+SIMS: tuple[str, ...] = ("town", "town10hd", "carla")
 
 
 def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
     """Add --sim and the --carla-* flags (all default None, so unset flags fall back to the env vars)."""
     g = parser.add_argument_group("simulator")
-    g.add_argument("--sim", choices=SIMS, default="town", help="embedded town (default) or a CARLA server")
+    g.add_argument("--sim", choices=SIMS, default="town",
+                   help="town: the embedded procedural town (default); town10hd: CARLA's Town10HD, embedded (no "
+                        "server); carla: a CARLA server")
     g.add_argument("--carla-host", default=None, help="CARLA server host (env CARLA_HOST, default localhost)")
     g.add_argument("--carla-port", type=int, default=None, help="CARLA RPC port (env CARLA_PORT, default 2000)")
     g.add_argument("--carla-town", default=None, help="CARLA map to load (env CARLA_TOWN, default Town10HD_Opt)")
@@ -45,17 +48,30 @@ def uses_carla(args: argparse.Namespace) -> bool:
     return getattr(args, "sim", "town") == "carla"
 
 
+def embedded_town(args: argparse.Namespace) -> str | None:
+    """The embedded town --sim names ("town", "town10hd"), or None for a CARLA server."""
+    sim = getattr(args, "sim", "town")
+    return None if sim == "carla" else sim
+
+
 CARLA_FACTORY = "prefnav.sim.carla_env:make_carla"
+TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
 # episode settings of an RL preset's town that mean the same on a CARLA server
 CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_steps", "timeout_speed_kmh")
 
 
 def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str, Any]:
-    """TrainConfig fields that move an RL preset onto a CARLA server (empty for the town).
+    """TrainConfig fields that move an RL preset onto Town10HD or a CARLA server (empty for the procedural town).
 
-    The preset's episode settings (goal radius, step limit, camera size) carry over; town-only settings (blocks,
-    the route-length bound, which needs the town's road graph) do not.
+    The preset's episode settings (goal radius, step limit, camera size) carry over; the procedural town's own
+    settings (blocks, town seed) do not. On Town10HD the route-length bound stays (its road graph bounds it as the
+    town's does); on a CARLA server it goes (it needs a road graph the server does not give).
     """
+    if getattr(args, "sim", "town") == "town10hd":
+        from prefnav.sim.towns import config_keys
+
+        keys = config_keys("town10hd")
+        return {"town": {k: v for k, v in town.items() if k in keys}, "env_factory": TOWN10HD_FACTORY}
     if not uses_carla(args):
         return {}
     shared = {k: v for k, v in town.items() if k in CARLA_SHARED_KEYS}
@@ -65,6 +81,8 @@ def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str
 
 def sim_argv(args: argparse.Namespace) -> list[str]:
     """The simulator flags of parsed args as a command line (for a driver that calls other commands)."""
+    if getattr(args, "sim", "town") == "town10hd":
+        return ["--sim", "town10hd"]
     if not uses_carla(args):
         return []
     argv = ["--sim", "carla"]

@@ -39,6 +39,13 @@ def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.En
     return TownEnv(TownConfig.from_dict(dict(town)), render_mode=render_mode)
 
 
+def make_town10hd(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
+    """The embedded Town10HD (prefnav.sim.town10hd.Town10HDEnv) built from Town10HDConfig keyword arguments."""
+    from prefnav.sim.town10hd import Town10HDConfig, Town10HDEnv
+
+    return Town10HDEnv(Town10HDConfig.from_dict(dict(town)), render_mode=render_mode)
+
+
 def ego_names(env: gym.Env) -> tuple[str, ...]:
     """The env's ego vector names: its `ego_names` attribute or its module's EGO_NAMES."""
     base = env.unwrapped

@@ -145,7 +145,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
             log("training the VAE")
             from prefnav.rl.vae_run import vae_run
 
-            vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town)
+            vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town, factory=preset.train.env_factory)
     for seed in seeds:
         weights = {"learned": (learned_by_seed[int(seed)], learned_source),
                    "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}

@@ -70,6 +70,7 @@ class TownEnv(gym.Env):
     """The embedded town as a Gymnasium env; see the module docstring for the contract."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    ego_names: tuple[str, ...] = EGO_NAMES  # the names of the ego vector (Town10HDEnv inherits them)
     config_class: type[EpisodeConfig] = TownConfig  # a subclass with another town names its config and make_town
 
     def __init__(self, config: TownConfig | dict | None = None, reward_weights: np.ndarray | None = None,
@@ -104,6 +105,11 @@ class TownEnv(gym.Env):
     def make_town(self, config) -> Town:
         """The town this env drives in (the procedural town of config.town_spec; Town10HDEnv: the packaged map)."""
         return build_town(config.town_spec)
+
+    @property
+    def dt_s(self) -> float:
+        """Seconds per step."""
+        return self.vehicle.dt_s
 
     # ------------------------------------------------------------------ privileged state (policies, renderers)
     @property

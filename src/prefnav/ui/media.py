@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.fsio import atomic_write_bytes
 from prefnav.querying.human_time import TimeModel, crawl_intervals_s, crawl_masks
 from prefnav.trajectory import TrajectorySet
@@ -143,12 +144,12 @@ def heading_from_motion(xy: np.ndarray, yaw0: float = 0.0, min_step_m: float = 1
 
 def track_from_states(ts: TrajectorySet, i: int) -> Track | None:
     """Trajectory i's track from its stored states (x, y columns; yaw, else heading from the motion)."""
-    jx, jy = summary.column(ts, summary.X_NAMES), summary.column(ts, summary.Y_NAMES)
+    jx, jy = summary.column(ts, summary.X_M), summary.column(ts, summary.Y_M)
     if ts.states is None or ts.offsets is None or jx is None or jy is None or ts.length(i) == 0:
         return None
     st = np.asarray(ts.states[ts.steps(i)], dtype=np.float64)
     xy = st[:, [jx, jy]]
-    jyaw = summary.column(ts, summary.YAW_NAMES)
+    jyaw = summary.column(ts, summary.YAW_RAD)
     yaw = np.unwrap(st[:, jyaw]) if jyaw is not None else heading_from_motion(xy)
     v = summary.speed_kmh(ts, i)
     t = np.arange(len(xy)) * summary.step_dt(ts)  # step k covers [k dt, (k + 1) dt), as the crawl intervals
@@ -156,46 +157,38 @@ def track_from_states(ts: TrajectorySet, i: int) -> Track | None:
 
 
 # ----------------------------------------------------------------------------- renderers
-TOWN_KEYS = ("town", "town_config", "town_cfg", "env_config", "env")
 TOPDOWN_PX = 280
 CAMERA_HW = (128, 128)
 
 
 def _point(ts: TrajectorySet, i: int, name: str) -> Any:
-    """Start or goal of trajectory i as stored in meta: a spawn index, or (x, y); None if absent."""
-    for key in (f"{name}s", name):
-        v = summary.per_trajectory(ts, key, i)
-        if v is not None:
-            return v
-    rows = ts.meta.get("trajectories")
-    if isinstance(rows, list) and len(rows) == ts.n and isinstance(rows[i], dict):
-        return rows[i].get(name)
-    return None
+    """Start or goal of trajectory i as the set declares it: a spawn index (an embedded town's set), else its
+    `start_xy` / `goal_xy` (x, y), else None."""
+    seq = ts.meta.get(name)
+    if ts.meta.get("source") in set_meta.TOWN_SOURCES and isinstance(seq, list) and i < len(seq):
+        return int(seq[i])
+    return set_meta.point(ts.meta, f"{name}_xy", i)
 
 
 class TownScene:
     """The embedded town a trajectory set was driven in (when its meta holds the town config)."""
 
-    def __init__(self, cfg: Any, town: Any):
-        self.cfg, self.town = cfg, town
+    def __init__(self, cfg: Any, town: Any, source: str = "town"):
+        self.cfg, self.town, self.source = cfg, town, source
         self._camera = None
 
     @classmethod
     def from_set(cls, ts: TrajectorySet) -> TownScene | None:
-        try:
-            from prefnav.sim.env import TownConfig
-            from prefnav.sim.town import build_town
-        except ImportError:
+        """The embedded town the set names (source town / town10hd and its town_config), else None."""
+        source = ts.meta.get("source")
+        if source not in set_meta.TOWN_SOURCES or not isinstance(ts.meta.get("town_config"), dict):
             return None
-        for key in TOWN_KEYS:
-            d = ts.meta.get(key)
-            if isinstance(d, dict):
-                try:
-                    cfg = TownConfig.from_dict(d)
-                except (TypeError, ValueError):
-                    continue
-                return cls(cfg, build_town(cfg.town_spec))
-        return None
+        try:
+            from prefnav.sim import towns
+        except ImportError:  # the sim extra is not installed: draw paths only
+            return None
+        cfg = towns.town_config(source, ts.meta["town_config"])
+        return cls(cfg, towns.load_town(source, cfg), source)
 
     def xy(self, point: Any) -> tuple[float, float] | None:
         if (
@@ -204,7 +197,7 @@ class TownScene:
             and 0 <= point < len(self.town.spawn)
         ):
             return float(self.town.spawn[point][0]), float(self.town.spawn[point][1])
-        return summary._xy(point)
+        return None if point is None else (float(point[0]), float(point[1]))
 
     def camera(self) -> Any:
         if self._camera is None:
@@ -232,7 +225,7 @@ class TownScene:
     def key(self) -> str:
         """Names the background: the same town spec and resolution give the same key."""
         spec = getattr(self.cfg, "town_spec", None)
-        return hashlib.sha1(f"{spec!r}|{self.px_per_m}|{self.town.color.shape}".encode()).hexdigest()[:12]
+        return hashlib.sha1(f"{self.source}|{spec!r}|{self.px_per_m}|{self.town.color.shape}".encode()).hexdigest()[:12]
 
     # ------------------------------------------------------------ frames
     def frames_from_track(self, track: Track, start: Any, goal: Any, topdown: bool = True
@@ -270,7 +263,7 @@ class TownScene:
     def resimulate(self, ts: TrajectorySet, i: int) -> Track | None:
         """Trajectory i's track re-simulated from its start/goal spawn indices and actions (deterministic
         dynamics: the stored drive exactly); pose 0 is the start, pose k + 1 follows action k."""
-        from prefnav.sim.env import TownEnv
+        from prefnav.sim.towns import make_town_env
 
         start, goal = _point(ts, i, "start"), _point(ts, i, "goal")
         if (
@@ -280,7 +273,7 @@ class TownScene:
             or not isinstance(goal, int)
         ):
             return None
-        env = TownEnv(self.cfg.replace(camera=False))
+        env = make_town_env(self.source, self.cfg.replace(camera=False))
         try:
             env.reset(options={"start": int(start), "goal": int(goal)})
             poses = [env.car_state]
@@ -310,7 +303,7 @@ def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.n
     from PIL import Image, ImageDraw
 
     xy = track.xy
-    has_yaw = summary.column(ts, summary.YAW_NAMES) is not None  # else a dot: no heading to draw
+    has_yaw = summary.column(ts, summary.YAW_RAD) is not None  # else a dot: no heading to draw
     start = summary.start_xy(ts, i) or (float(xy[0, 0]), float(xy[0, 1]))
     goal = summary.goal_xy(ts, i)
     pts = np.vstack([xy, [start]] + ([[goal]] if goal else []))

@@ -6,14 +6,13 @@ from typing import Any
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.states import (  # noqa: F401  (re-exported: the page's modules read them from here)
     DEFAULT_DT_S,
-    DIST_NAMES,
-    SPEED_KMH_NAMES,
-    SPEED_MS_NAMES,
-    X_NAMES,
-    Y_NAMES,
-    YAW_NAMES,
+    DIST_TO_GOAL_M,
+    X_M,
+    Y_M,
+    YAW_RAD,
     column,
     speed_kmh,
     step_dt,
@@ -28,46 +27,14 @@ OUTCOME_TEXT = {
 }
 
 
-def per_trajectory(ts: TrajectorySet, key: str, i: int) -> Any:
-    """meta[key][i] when meta[key] is a per-trajectory list (e.g. "starts", "goals"), else None."""
-    seq = ts.meta.get(key)
-    if isinstance(seq, list | tuple) and len(seq) == ts.n:
-        return seq[i]
-    return None
-
-
 def goal_xy(ts: TrajectorySet, i: int) -> tuple[float, float] | None:
-    for key in ("goals", "goal", "goal_xy"):
-        g = per_trajectory(ts, key, i)
-        xy = _xy(g)
-        if xy is not None:
-            return xy
-    return None
+    """Trajectory i's goal (x, y) in metres, where the set says (meta goal_xy)."""
+    return set_meta.point(ts.meta, "goal_xy", i)
 
 
 def start_xy(ts: TrajectorySet, i: int) -> tuple[float, float] | None:
-    for key in ("starts", "start", "start_xy"):
-        xy = _xy(per_trajectory(ts, key, i))
-        if xy is not None:
-            return xy
-    return None
-
-
-def _xy(point: Any) -> tuple[float, float] | None:
-    if isinstance(point, dict):
-        if "x" in point and "y" in point:
-            return float(point["x"]), float(point["y"])
-        for key in ("xy", "pos", "position"):
-            if key in point:
-                return _xy(point[key])
-        return None
-    if (
-        isinstance(point, list | tuple)
-        and len(point) >= 2
-        and all(isinstance(v, int | float) for v in point[:2])
-    ):
-        return float(point[0]), float(point[1])
-    return None
+    """Trajectory i's start (x, y) in metres, where the set says (meta start_xy)."""
+    return set_meta.point(ts.meta, "start_xy", i)
 
 
 def _feature(ts: TrajectorySet, i: int, name: str) -> float | None:
@@ -129,11 +96,11 @@ def _mean_speed_kmh(ts: TrajectorySet, i: int) -> float | None:
 
 
 def _closest_m(ts: TrajectorySet, st: np.ndarray, i: int, goal: tuple[float, float] | None) -> float | None:
-    j = column(ts, DIST_NAMES)
+    j = column(ts, DIST_TO_GOAL_M)
     if j is not None:
         return float(np.min(st[:, j]))
     g = goal or goal_xy(ts, i)
-    jx, jy = column(ts, X_NAMES), column(ts, Y_NAMES)
+    jx, jy = column(ts, X_M), column(ts, Y_M)
     if g is not None and jx is not None and jy is not None:
         return float(np.min(np.hypot(st[:, jx] - g[0], st[:, jy] - g[1])))
     return None
