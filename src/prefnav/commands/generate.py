@@ -1,6 +1,7 @@
 """`prefnav generate`: roll the policies into a query-trajectory set (trajectories.npz, config, summary, PNG)
 in the embedded town, in the embedded Town10HD (`--sim town10hd`), with `--sim carla` on a CARLA server, or with
-`--env MODULE:FACTORY` in any Gymnasium env that names its per-step reward terms (random, SB3-model or callable policies; no PNG)."""
+`--env MODULE:FACTORY` in any Gymnasium env that names its per-step reward terms (random, SB3-model or callable
+policies; no PNG)."""
 
 from __future__ import annotations
 
