@@ -98,3 +98,43 @@ def get_preset(name: str) -> WeightPreset:
     if name not in PRESETS:
         raise ValueError(f"no weight preset {name!r}; known: {', '.join(sorted(PRESETS))}")
     return PRESETS[name]
+
+
+def person_weights(spec: str, features: Sequence[str] | int, seed: int) -> tuple[np.ndarray, str]:
+    """A simulated person's w* over `features` (feature names, or only their count) and the units it is given in by
+    default ("raw" for a preset given in raw units, else "scaled"). spec: a preset (PRESETS), random, numbers in the
+    features' order (w1,w2,...) or weights by name (name=w,...: every feature named once). ValueError otherwise."""
+    names = None if isinstance(features, int | np.integer) else tuple(features)
+    d = len(names) if names is not None else int(features)
+    units = "scaled"
+    if spec in PRESETS:
+        preset = PRESETS[spec]
+        units = preset.units
+        w = preset.values if names is None else align(preset.values, preset.feature_names, names, what=spec)
+    elif spec == "random":
+        w = np.random.default_rng([seed, 3]).standard_normal(d)
+    elif "=" in spec:
+        if names is None:
+            raise ValueError("name=value weights: the spec needs the trajectory set's feature names")
+        pairs = [item.partition("=") for item in spec.split(",")]
+        given = [k.strip() for k, _, _ in pairs]
+        if len(set(given)) != len(given) or mismatch(given, names):
+            raise ValueError(f"the weights must name each feature of the set once: {mismatch(given, names) or 'a name is given twice'}"
+                             f" (features {list(names)})")
+        try:
+            w = align([float(v) for _, _, v in pairs], given, names)
+        except ValueError as exc:
+            raise ValueError(f"not name=number pairs: {exc}") from exc
+    else:
+        try:
+            w = np.array([float(v) for v in spec.split(",")])
+        except ValueError:
+            raise ValueError(f"not a list of numbers, name=value pairs nor a preset ({', '.join(sorted(PRESETS))})"
+                             ) from None
+    w = np.asarray(w, np.float64)
+    if w.shape != (d,):
+        raise ValueError(f"it has {w.size} numbers but the trajectory set has {d} features"
+                         + (f" ({', '.join(names)})" if names is not None else ""))
+    if not np.all(np.isfinite(w)) or np.linalg.norm(w) == 0:
+        raise ValueError("the weights must be finite and not all zero")
+    return w, units

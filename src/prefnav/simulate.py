@@ -1,6 +1,9 @@
 """Drive a PreferenceSession with a simulated SoftmaxUser, recording Fig. 6 metrics after every answer.
 
-This is a driver (it owns the loop); progress display and files stay with its caller via `on_answer`.
+`run_simulated` is the loop alone (progress display stays with its caller via `on_answer`); `create_study`,
+`open_study` and `answer_study` are a simulated study in a run folder: study.json (who answers, w* in the study's
+units), metrics.jsonl / metrics.csv / cosine.png and weights.json, as `prefnav learn`, the demo and the experiment
+use it.
 """
 
 from __future__ import annotations
@@ -13,9 +16,12 @@ import numpy as np
 
 from prefnav import metrics
 from prefnav.features import FeatureScaling, unit
-from prefnav.fsio import atomic_write_csv
+from prefnav.fsio import append_jsonl, atomic_write_csv, read_jsonl
 from prefnav.learning.users import SoftmaxUser
-from prefnav.session import PreferenceSession
+from prefnav.named_weights import person_weights
+from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
+from prefnav.store import STUDY
+from prefnav.trajectory import TrajectorySet
 
 UNITS = ("scaled", "raw")
 
@@ -91,3 +97,79 @@ def run_simulated(session: PreferenceSession, user: SoftmaxUser, seed: int,
         if on_answer is not None:
             on_answer(row)
     return rows
+
+
+METRICS_LOG = "metrics.jsonl"
+
+
+def create_study(out: Path, trajset: TrajectorySet, config: SessionConfig, true_weights: str,
+                 true_units: str | None = None, user: str = "sim") -> tuple[PreferenceSession, dict[str, Any]]:
+    """A new study in `out` with its study.json, written with the study's first files (a kill never leaves one
+    without the other). true_weights: the simulated person's w* (named_weights.person_weights; a web study records
+    it only as the spec); true_units overrides the spec's own units. ValueError / RunFolderError on bad input."""
+    w, units = person_weights(true_weights, trajset.feature_names, config.seed)
+    units = true_units or units
+    study: dict[str, Any] = {"user": user, "true_weights_spec": true_weights, "true_units": units,
+                             "seed": config.seed}
+
+    def study_json(session: PreferenceSession) -> dict[str, Any]:
+        study["w_true_scaled"] = person_w(session, w, units).tolist()
+        return {STUDY: study}
+
+    return PreferenceSession.create(Path(out), trajset, config, extra_files=study_json), study
+
+
+def open_study(out: Path) -> tuple[PreferenceSession, dict[str, Any]]:
+    """The study in `out` and its study.json (RunFolderError when the file is missing, unreadable or does not fit)."""
+    import json
+
+    session = PreferenceSession.open(Path(out))
+    try:
+        study = json.loads((Path(out) / STUDY).read_text())
+        w = np.asarray(study["w_true_scaled"], np.float64) if study.get("user") != "web" else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise RunFolderError(f"{out}/{STUDY} is missing or unreadable ({exc}): this folder's simulated person is "
+                             "unknown; start a new study") from exc
+    if w is not None and w.shape != (session.trajset.d,):
+        raise RunFolderError(f"{out}/{STUDY}: w_true_scaled does not fit {session.trajset.d} features")
+    return session, study
+
+
+def answer_study(session: PreferenceSession, out: Path, study: dict[str, Any],
+                 on_answer: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Answer the rest of a simulated study with its person, log a metrics row per answer (metrics.jsonl), then write
+    metrics.csv, cosine.png and weights.json. Returns the study's metrics rows, one per answer on disk."""
+    out = Path(out)
+    w_true = np.asarray(study["w_true_scaled"], np.float64)
+    config = session.config
+    user = SoftmaxUser(w_true, beta=config.beta, delta=config.delta if config.weak else 0.0)
+
+    def logged(row: dict[str, Any]) -> None:
+        append_jsonl(out / METRICS_LOG, row)
+        if on_answer is not None:
+            on_answer(row)
+
+    run_simulated(session, user, int(study.get("seed", config.seed)), logged)
+    rows, added = complete_rows(session, read_jsonl(out / METRICS_LOG)[0], w_true)
+    for row in added:
+        append_jsonl(out / METRICS_LOG, row)
+    write_metrics(out, rows, f"{config.optimizer} + {config.belief}")
+    session.write_weights()
+    return rows
+
+
+def simulated_study(out: Path, trajset: TrajectorySet | None, config: SessionConfig | None, true_weights: str,
+                    on_answer: Callable[[dict[str, Any]], None] | None = None) -> PreferenceSession:
+    """A whole simulated study in `out`: resumed where it stopped when `out` holds one (trajset and config may then
+    be None), else created; a complete one is left as it is."""
+    if (Path(out) / "config.json").is_file():
+        session, study = open_study(out)
+        if study.get("true_weights_spec", true_weights) != true_weights:
+            raise RunFolderError(f"{out} holds a study of w* {study.get('true_weights_spec')!r}, not {true_weights!r}")
+    else:
+        if trajset is None or config is None:
+            raise ValueError(f"{out} holds no study: give the trajectory set and the session config")
+        session, study = create_study(out, trajset, config, true_weights)
+    if not (session.done and (Path(out) / "weights.json").is_file()):
+        answer_study(session, out, study, on_answer)
+    return session

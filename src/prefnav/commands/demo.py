@@ -54,6 +54,56 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_sim_arguments(p)
 
 
+def _generate(args: argparse.Namespace, preset: DemoPreset, gen: Path, console) -> None:
+    """Stage 1: the designed (or paper) query pool in the chosen simulator, as `prefnav generate` writes it."""
+    from rich.progress import Progress
+
+    from prefnav.commands.generate import PRESETS as GENERATE_PRESETS
+    from prefnav.commands.simargs import carla_config, uses_carla
+    from prefnav.generation import GenerationConfig, modular_success_rate
+    from prefnav.set_folder import write_set_folder
+
+    max_steps = GENERATE_PRESETS.get(preset.generate_preset or "", {}).get("max_steps", 1000)
+    n, protocol = preset.n_trajectories, args.protocol
+    if uses_carla(args):
+        cfg = GenerationConfig(n=n, sim="carla", protocol=protocol,
+                               carla=carla_config(args, max_steps=max_steps, camera=False).to_dict())
+    else:
+        cfg = GenerationConfig(n=n, sim=args.sim, protocol=protocol, town={"max_steps": max_steps})
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("rolling trajectories", total=n)
+        ts, _ = write_set_folder(gen, cfg, args.seed, {"command": "demo", "max_steps": max_steps},
+                                 progress=lambda i, total: bar.update(task, completed=i))
+    console.print(f"{ts.n} drives -> {gen}; the modular driver reached its goal in "
+                  f"{modular_success_rate(ts):.0%} of its drives", highlight=False)
+
+
+def _learn(args: argparse.Namespace, preset: DemoPreset, gen: Path, pref: Path, stop_at: float, max_queries: int,
+           console) -> None:
+    """Stage 2: a simulated person answers information-rate queries until the stopping rule holds (resumable)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from prefnav.cli import CliError
+    from prefnav.commands.learn import print_verdict
+    from prefnav.session import RunFolderError, SessionConfig
+    from prefnav.simulate import simulated_study
+    from prefnav.trajectory import TrajectorySet
+
+    config = SessionConfig(optimizer="information_rate", stop_at=stop_at, n_queries=max_queries,
+                           n_samples=preset.samples, seed=args.seed)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("expected cosine {task.fields[ec]:.3f}"), console=console, transient=True) as bar:
+        task = bar.add_task("answers", total=max_queries, ec=float("nan"))
+        try:
+            session = simulated_study(pref, TrajectorySet.load(gen / "trajectories.npz"), config, args.true_weights,
+                                      on_answer=lambda row: bar.update(task, completed=row["n_answers"],
+                                                                       ec=row["expected_cosine"]))
+        except (RunFolderError, ValueError) as exc:  # a bad --true-weights, a folder of another study
+            raise CliError(f"{pref}: {exc}") from exc
+    console.print(f"{session.n_answered} answers -> {pref / 'weights.json'}", highlight=False)
+    print_verdict(console, session)
+
+
 def _stage(console, name: str, done: bool) -> bool:
     console.rule(f"[bold]{name}" + (" (done, skipped)" if done else ""))
     return not done
@@ -85,15 +135,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < stop_at < 1 or max_queries < 1:
         raise CliError("--stop-at must be in (0, 1) and --max-queries >= 1")
     if _stage(console, "1/4 generate query trajectories in the town", (gen / "trajectories.npz").is_file()):
-        argv = ["generate", "--out", str(gen), "--n", str(preset.n_trajectories), "--seed", seed,
-                "--protocol", args.protocol]
-        call(argv + (["--preset", preset.generate_preset] if preset.generate_preset else []) + sim)
+        _generate(args, preset, gen, console)
     if _stage(console, "2/4 learn reward weights (information rate + NUTS, simulated person)",
               (pref / "weights.json").is_file()):
-        resume = (pref / "config.json").is_file()
-        call(["learn", "--trajectories", str(gen), "--out", str(pref), "--optimizer", "information_rate",
-              "--stop-at", str(stop_at), "--max-queries", str(max_queries), "--samples", str(preset.samples),
-              "--seed", seed, "--true-weights", args.true_weights] + (["--resume"] if resume else []))
+        _learn(args, preset, gen, pref, stop_at, max_queries, console)
     steps = args.train_steps if args.train_steps is not None else preset.train_steps
     if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
         resume = (sac / "checkpoints" / "latest.json").is_file()

@@ -81,37 +81,37 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, list[float]]:
-    """`prefnav learn` per seed (resumed when cut off, skipped when done); returns each seed's w_raw and writes
+    """A simulated study per seed (resumed when cut off, skipped when done); returns each seed's w_raw and writes
     OUT/learned_weights.csv (each seed's w_raw and its cosine with w*)."""
     import json
 
-    from prefnav.cli import CliError, main
+    from rich.progress import Progress
+
+    from prefnav.cli import CliError
+    from prefnav.commands.learn import load_trajectories, parse_weights
     from prefnav.features import FEATURE_NAMES
     from prefnav.fsio import atomic_write_csv
     from prefnav.metrics import cosine
     from prefnav.rl.weights_io import load_weights
+    from prefnav.session import RunFolderError, SessionConfig
+    from prefnav.simulate import simulated_study
 
-    def complete_weights(path: Path) -> dict | None:
-        try:
-            w = json.loads(path.read_text())
-        except (OSError, ValueError):
-            return None
-        return w if isinstance(w, dict) and w.get("complete") else None
-
+    trajset = load_trajectories(argparse.Namespace(trajectories=args.learn_from, synthetic=0, dim=0, seed=0))
+    parse_weights(args.true_weights, trajset.feature_names, 0)  # a bad w* before any folder
     out, rows = {}, []
-    for seed in seeds:
-        folder = Path(args.out) / "preference" / f"seed_{seed}"
-        w = complete_weights(folder / "weights.json")
-        if w is None:
-            resume = (folder / "config.json").is_file()
-            argv = ["learn", "--trajectories", str(args.learn_from), "--out", str(folder), "--seed", str(seed),
-                    "--queries", str(args.queries), "--true-weights", args.true_weights]
-            if main(argv + (["--resume"] if resume else [])) != 0:
-                raise CliError(f"the preference study of seed {seed} failed (see above)")
+    with Progress(transient=True) as bar:
+        for seed in seeds:
+            folder = Path(args.out) / "preference" / f"seed_{seed}"
+            task = bar.add_task(f"preference study, seed {seed}", total=args.queries)
+            try:
+                simulated_study(folder, trajset, SessionConfig(n_queries=args.queries, seed=seed), args.true_weights,
+                                on_answer=lambda row, task=task: bar.update(task, completed=row["n_answers"]))
+            except (RunFolderError, ValueError) as exc:
+                raise CliError(f"the preference study of seed {seed}: {exc}") from exc
             w = json.loads((folder / "weights.json").read_text())
-        out[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()  # as train does
-        w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
-        rows.append({"seed": seed, "cosine_with_w_true": cosine(w["w_scaled"], w_true),
-                     **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})
+            out[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()  # as train
+            w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
+            rows.append({"seed": seed, "cosine_with_w_true": cosine(w["w_scaled"], w_true),
+                         **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})
     atomic_write_csv(Path(args.out) / "learned_weights.csv", rows)
     return out

@@ -61,17 +61,15 @@ def _resolve(args: argparse.Namespace) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
-    import cv2
     import numpy as np
     from rich.console import Console
     from rich.progress import Progress
 
     from prefnav.cli import CliError
-    from prefnav.fsio import atomic_write_bytes, atomic_write_csv
-    from prefnav.generation import GenerationConfig, generate_set, modular_success_rate, summary_rows
+    from prefnav.generation import GenerationConfig, modular_success_rate
+    from prefnav.set_folder import write_set_folder
     from prefnav.sim.carla_session import CarlaError
 
     n, max_steps = _resolve(args)
@@ -96,28 +94,15 @@ def run(args: argparse.Namespace) -> int:
         cfg = GenerationConfig(n=n, town={"town_seed": args.town_seed, "max_steps": max_steps},
                                protocol=args.protocol)
     console = Console()
+    extra = {"command": "generate", "n": n, "seed": args.seed, "max_steps": max_steps, "preset": args.preset,
+             "town_seed": args.town_seed if cfg.sim == "town" else None}
     try:
         with Progress(console=console, transient=True) as bar:
             task = bar.add_task("rolling trajectories", total=n)
-            ts = generate_set(cfg, seed=args.seed, progress=lambda i, total: bar.update(task, completed=i))
+            ts, rows = write_set_folder(out, cfg, args.seed, extra, args.png_trajectories,
+                                        progress=lambda i, total: bar.update(task, completed=i))
     except (CarlaError, ImportError) as exc:  # server unreachable or failing, no `carla` client installed
         raise CliError(str(exc)) from exc
-    out.mkdir(parents=True, exist_ok=True)
-    ts.save(out / "trajectories.npz")
-    town_seed = args.town_seed if cfg.sim == "town" else None
-    config = {"command": "generate", "sim": cfg.sim, "protocol": cfg.protocol, "n": n, "seed": args.seed,
-              "town_seed": town_seed,
-              "max_steps": max_steps, "preset": args.preset, "generation": ts.meta["generation"],
-              "town_config": ts.meta.get("town_config"), "carla_config": ts.meta.get("carla_config"),
-              "fingerprint": ts.fingerprint()}
-    atomic_write_bytes(out / "config.json", (json.dumps(config, indent=2) + "\n").encode())
-    rows = summary_rows(ts)
-    atomic_write_csv(out / "summary.csv", rows)
-
-    picks = list(range(min(args.png_trajectories, ts.n)))
-    img = _trajectories_png(ts, picks)
-    cv2.imwrite(str(out / "trajectories.png"), img[:, :, ::-1])
-
     _print_summary(console, rows, f"{n} trajectories -> {out}")
     rate = modular_success_rate(ts)
     console.print(f"modular success rate: {rate:.0%}" if np.isfinite(rate) else "no modular trajectories")
@@ -181,48 +166,3 @@ def _print_summary(console, rows: list[dict], title: str) -> None:
     for r in rows:
         table.add_row(r["kind"], str(r["n"]), *(str(r[o]) for o in outcomes), f"{r['mean_length']:.0f}")
     console.print(table)
-
-
-def _trajectories_png(ts, picks: list[int]):
-    """RGB image of the picked paths: over the town map, or (CARLA) on a plain canvas fitted to the paths."""
-    import numpy as np
-
-    from prefnav import set_meta
-    from prefnav.sim.render import trajectories_image
-
-    paths = [ts.states[ts.steps(i), :2] for i in picks]
-    starts = [np.asarray(set_meta.point(ts.meta, "start_xy", i)) for i in picks]
-    goals = [np.asarray(set_meta.point(ts.meta, "goal_xy", i)) for i in picks]
-    source = ts.meta["source"]
-    if source in set_meta.TOWN_SOURCES:
-        from prefnav.sim.towns import load_town, town_config
-
-        town_obj = load_town(source, town_config(source, ts.meta["town_config"]))
-        return trajectories_image(town_obj, paths, starts, goals)
-    return paths_canvas(paths, starts, goals)
-
-
-def paths_canvas(paths, starts, goals, width_px: int = 768, margin_m: float = 10.0):
-    """Paths (metres, right-handed) drawn on a dark canvas, y up, with start and goal markers."""
-    import cv2
-    import numpy as np
-
-    from prefnav.sim.render import GOAL_COLOR, START_COLOR, TRAJ_COLORS
-
-    pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in [*paths, *starts, *goals]]
-    allp = np.vstack(pts) if pts else np.zeros((1, 2))
-    lo, hi = allp.min(axis=0) - margin_m, allp.max(axis=0) + margin_m
-    scale = width_px / max(hi[0] - lo[0], 1.0)
-    h = int(np.clip((hi[1] - lo[1]) * scale, 64, 4 * width_px))
-    img = np.full((h, width_px, 3), 40, dtype=np.uint8)
-
-    def px(xy):
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        return np.stack([(xy[:, 0] - lo[0]) * scale, h - (xy[:, 1] - lo[1]) * scale], axis=1).astype(np.int32)
-
-    for k, p in enumerate(paths):
-        if len(p) > 1:
-            cv2.polylines(img, [px(p)], False, TRAJ_COLORS[k % len(TRAJ_COLORS)], 2, cv2.LINE_AA)
-    for xy, color in [*((s, START_COLOR) for s in starts), *((g, GOAL_COLOR) for g in goals)]:
-        cv2.circle(img, tuple(int(v) for v in px(xy)[0]), 6, color, -1, cv2.LINE_AA)
-    return img

@@ -133,49 +133,14 @@ def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
 
 
 def parse_weights(spec: str, features, seed: int):
-    """The simulated person's w* over `features` (the set's feature names, or only their count d) and the units it
-    is given in by default ("raw" for a person, else "scaled"). spec: a preset (named_weights.PRESETS), random,
-    numbers in the set's order (w1,w2,...) or weights by name (name=w,...: every feature named once)."""
-    import numpy as np
-
+    """named_weights.person_weights for --true-weights (CliError naming the flag)."""
     from prefnav.cli import CliError
-    from prefnav.named_weights import PRESETS, align, mismatch
+    from prefnav.named_weights import person_weights
 
-    names = None if isinstance(features, int | np.integer) else tuple(features)
-    d = len(names) if names is not None else int(features)
-    units = "scaled"
     try:
-        if spec in PRESETS:
-            preset = PRESETS[spec]
-            units = preset.units
-            w = preset.values if names is None else align(preset.values, preset.feature_names, names,
-                                                          what=f"--true-weights {spec}")
-        elif spec == "random":
-            w = np.random.default_rng([seed, 3]).standard_normal(d)
-        elif "=" in spec:
-            if names is None:
-                raise CliError("--true-weights name=value needs the trajectory set's feature names")
-            pairs = [item.partition("=") for item in spec.split(",")]
-            given = [k.strip() for k, _, _ in pairs]
-            if len(set(given)) != len(given) or mismatch(given, names):
-                raise CliError(f"--true-weights must name each feature of the set once: "
-                               f"{mismatch(given, names) or 'a name is given twice'} (features {list(names)})")
-            w = align([float(v) for _, _, v in pairs], given, names)
-        else:
-            try:
-                w = np.array([float(v) for v in spec.split(",")])
-            except ValueError as exc:
-                raise CliError(f"--true-weights: not a list of numbers, name=value pairs nor a preset "
-                               f"({', '.join(sorted(PRESETS))}): {spec!r}") from exc
+        return person_weights(spec, features, seed)
     except ValueError as exc:
         raise CliError(f"--true-weights {spec!r}: {exc}") from exc
-    w = np.asarray(w, np.float64)
-    if w.shape != (d,):
-        raise CliError(f"--true-weights has {w.size} numbers but the trajectory set has {d} features"
-                       + (f" ({', '.join(names)})" if names is not None else ""))
-    if not np.all(np.isfinite(w)) or np.linalg.norm(w) == 0:
-        raise CliError("--true-weights must be finite and not all zero")
-    return w, units
 
 
 def load_trajectories(args):
@@ -198,33 +163,21 @@ def load_trajectories(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
 
     import numpy as np
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from prefnav.cli import CliError
-    from prefnav.fsio import append_jsonl, read_jsonl
-    from prefnav.learning.users import SoftmaxUser
-    from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
-    from prefnav.simulate import complete_rows, person_w, run_simulated, write_metrics
-    from prefnav.store import STUDY
+    from prefnav.session import RunFolderError, SessionConfig
+    from prefnav.simulate import answer_study, create_study, open_study
 
     console = Console(stderr=True)
     out = args.out or Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S")
     try:
         if args.resume:
-            session = PreferenceSession.open(out)
+            session, study = open_study(out)
             _refuse_changed_settings(args, session.config)
-            try:
-                study = json.loads((out / STUDY).read_text())
-                w_saved = np.asarray(study["w_true_scaled"], np.float64) if study.get("user") != "web" else None
-            except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-                raise CliError(f"{out}/study.json is missing or unreadable ({exc}): this folder's simulated "
-                               "person is unknown; start a new study") from exc
-            if w_saved is not None and w_saved.shape != (session.trajset.d,):
-                raise CliError(f"{out}/study.json: w_true_scaled does not fit {session.trajset.d} features")
         else:
             trajset = load_trajectories(args)
             if args.user == "web" and args.port is not None and not 0 <= args.port <= 65535:
@@ -241,17 +194,9 @@ def run(args: argparse.Namespace) -> int:
                                        **study_limits(args))
             except ValueError as exc:
                 raise CliError(str(exc)) from exc
-            w, units = parse_weights(args.true_weights, trajset.feature_names, args.seed)  # before the folder
-            units = args.true_units or units
-            study = {"user": args.user, "true_weights_spec": args.true_weights, "true_units": units,
-                     "seed": args.seed}
-
-            def study_json(session):  # written with the study, so a kill never leaves one without the other
-                study["w_true_scaled"] = person_w(session, w, units).tolist()
-                return {STUDY: study}
-
+            parse_weights(args.true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
             try:
-                session = PreferenceSession.create(out, trajset, config, extra_files=study_json)
+                session, study = create_study(out, trajset, config, args.true_weights, args.true_units, args.user)
             except RunFolderError as exc:
                 if "already holds a study" not in str(exc):
                     raise
@@ -286,21 +231,11 @@ def run(args: argparse.Namespace) -> int:
                   f"  prefnav serve --session {out}", file=sys.stderr)
             raise
     else:
-        w_true = np.asarray(study["w_true_scaled"], np.float64)
-        user = SoftmaxUser(w_true, beta=session.config.beta, delta=session.config.delta if session.config.weak else 0.0)
         with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TextColumn("cos {task.fields[cos]:.3f}"), TimeElapsedColumn(), console=console) as bar:
             task = bar.add_task("queries", total=session.n_queries, completed=session.n_answered, cos=float("nan"))
-
-            def on_answer(row):
-                append_jsonl(out / "metrics.jsonl", row)
-                bar.update(task, completed=row["n_answers"], cos=row["cos_mean"])
-
-            run_simulated(session, user, int(study.get("seed", args.seed)), on_answer)
-        rows, added = complete_rows(session, read_jsonl(out / "metrics.jsonl")[0], w_true)
-        for row in added:
-            append_jsonl(out / "metrics.jsonl", row)
-        write_metrics(out, rows, f"{session.config.optimizer} + {session.config.belief}")
+            answer_study(session, out, study,
+                         lambda row: bar.update(task, completed=row["n_answers"], cos=row["cos_mean"]))
     path = session.write_weights()
     est = session.estimate()
     console.print(f"weights.json written: {path}")
