@@ -57,3 +57,25 @@ def test_verdict_names_a_person_who_went_on_and_a_pool_that_ran_out():
     assert not verdict(low, "person", 0.95).trustworthy
     v = verdict(low, "exhausted", 0.95)
     assert not v.trustworthy and "skipped" in v.lines[0]
+
+
+def test_a_set_says_what_its_own_features_signs_mean():
+    """A set of another env's features declares its implied signs: the study warns in the set's words."""
+    from prefnav.learning.users import SoftmaxUser
+    from prefnav.session import PreferenceSession, SessionConfig
+    from prefnav.simulate import run_simulated
+    from prefnav.trajectory import TrajectorySet
+
+    rng = np.random.default_rng(4)
+    phi = np.c_[rng.integers(0, 2, 40), rng.uniform(0, 20, 40), rng.uniform(0, 1, 40)].astype(float)
+    meta = {"implied_signs": {"crashed": -1, "progress_m": 1},
+            "wrong_sign_means": {"crashed": "pays for crashing into the wall"}}
+    ts = TrajectorySet(phi=phi, feature_names=("crashed", "progress_m", "comfort"), meta=meta)
+    session = PreferenceSession.in_memory(ts, SessionConfig(n_queries=12, n_samples=200, seed=1))
+    w_wrong = session.person_weights(np.array([0.8, 0.1, 0.1]))  # a person who likes crashes: the reward will too
+    run_simulated(session, SoftmaxUser(w_wrong, beta=5.0), seed=1)
+    v = session.weights_json()["verdict"]
+    assert any("pays for crashing into the wall" in w and "(crashed weight)" in w for w in v["warnings"])
+    assert not any("comfort" in w for w in v["warnings"])  # no implied sign: nothing to warn about
+    est = session.estimate()
+    assert np.isnan(est.implied_sign_probability[2]) and est.implied_sign_probability[0] < 0.05

@@ -29,9 +29,9 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from prefnav import __version__
+from prefnav import __version__, set_meta
 from prefnav.config import strict_from_dict
-from prefnav.features import IMPLIED_SIGNS, SCALINGS, FeatureScaling, fit_scaling, identity_scaling
+from prefnav.features import SCALINGS, FeatureScaling, fit_scaling, identity_scaling
 from prefnav.fsio import atomic_write_json
 from prefnav.identify import find_gauge
 from prefnav.learning import belief as belief_mod
@@ -90,7 +90,7 @@ class SessionConfig:
     playback_speed: float = 2.0  # the person's time model (querying.human_time.TimeModel)
     decision_s: float = 4.0
     identify: bool = True  # learn only the weights preferences can identify (prefnav.identify); False: all d
-    prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s = IMPLIED_SIGNS
+    prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s = the set's implied signs
 
     def __post_init__(self) -> None:
         if self.n_queries < 1:
@@ -173,7 +173,8 @@ class PreferenceSession:
         self._learned = self.gauge.keep if config.identify else np.ones(trajset.d, dtype=bool)
         self._phi_learn = self._phi_scaled[:, self._learned]
         names = [n for n, k in zip(trajset.feature_names, self._learned, strict=True) if k]
-        self._sign = np.array([IMPLIED_SIGNS.get(n, 0) for n in names], np.float32)  # the sign prior's s
+        self._implied = set_meta.implied_signs(trajset.meta, trajset.feature_names)  # per feature: sign it must have
+        self._sign = np.array([self._implied[n] for n in names], np.float32)  # the sign prior's s
         self._pairs = acquisition.all_pairs(trajset.n)
         self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
         self.time_model = config.time_model()
@@ -711,7 +712,7 @@ class PreferenceSession:
         names = tuple(self.trajset.feature_names)
         ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(names), dtype=bool)
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
-        implied = np.array([IMPLIED_SIGNS.get(name, 0) for name in names], dtype=np.float64)
+        implied = np.array([self._implied[name] for name in names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
         return Estimate(names, mean, s.std(axis=0), self.scaling.to_raw(mean),
                         self.n_answered if n is None else n, float(np.linalg.norm(m)), sign_p, implied_p)
@@ -740,7 +741,8 @@ class PreferenceSession:
             "implied_sign_probability": [None if np.isnan(p) else float(p) for p in est.implied_sign_probability],
             "human_seconds": seconds["total_s"],
             "human_seconds_detail": seconds,
-            "verdict": verdict(est, self.stopped_because, self.config.stop_at)._asdict(),
+            "verdict": verdict(est, self.stopped_because, self.config.stop_at,
+                               wrong_sign_means=set_meta.wrong_sign_means(self.trajset.meta, est.names))._asdict(),
             "belief": self.config.belief,
             "optimizer": self.config.optimizer,
             "beta": self.config.beta,

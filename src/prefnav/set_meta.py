@@ -12,6 +12,11 @@ Version 2 (META_VERSION), every key optional unless said:
   `length` (steps).
 - The env: `town_config` (a town source's env config dict: TownConfig for "town", Town10HDConfig for "town10hd"),
   `carla_config` ("carla"), `env` and `env_kwargs` ("gym": the factory and its keyword arguments).
+- What the features mean (the verdict's sign warnings): `implied_signs` ({feature: +1 or −1}: the sign a weight
+  must have for the reward to mean what the feature's definition says) and `wrong_sign_means` ({feature: what a
+  reward with the other sign does, e.g. "pays for a crash"}) and `feature_notes` ({feature: one plain line on
+  what the feature counts and what a positive weight does}, for the page). A set that names none gets the town's
+  (prefnav.features.IMPLIED_SIGNS) for the features of the town's names, and no warning for the others.
 - Provenance: `seed`, `generation` (the generation config), `resimulate` (how to replay, or null).
 
 Sets written before the schema (no `meta_version`) are brought to it by `upgrade` when a file is read: their
@@ -21,7 +26,7 @@ CARLA set's `goal_xy` was already per trajectory.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 META_VERSION = 2
@@ -74,6 +79,16 @@ def validate(meta: Mapping[str, Any], n: int) -> None:
         for i, p in enumerate(meta.get(key) or ()):
             if p is not None and not _is_xy(p):
                 raise ValueError(f"{key}[{i}] must be [x, y] in metres or null, got {p!r}")
+    signs = meta.get("implied_signs")
+    if signs is not None and not (isinstance(signs, dict) and all(isinstance(k, str) and v in (-1, 0, 1)
+                                                                  and not isinstance(v, bool)
+                                                                  for k, v in signs.items())):
+        raise ValueError(f"implied_signs must map feature names to -1, 0 or 1, got {signs!r}")
+    for key in ("wrong_sign_means", "feature_notes"):
+        table = meta.get(key)
+        if table is not None and not (isinstance(table, dict) and all(isinstance(k, str) and isinstance(v, str)
+                                                                      for k, v in table.items())):
+            raise ValueError(f"{key} must map feature names to sentences, got {table!r}")
     if meta["source"] in TOWN_SOURCES and not isinstance(meta.get("town_config"), dict):
         raise ValueError(f"a {meta['source']!r} set needs its town_config (a dict)")
 
@@ -100,3 +115,32 @@ def point(meta: Mapping[str, Any], key: str, i: int) -> tuple[float, float] | No
     if not isinstance(seq, list) or i >= len(seq) or seq[i] is None:
         return None
     return float(seq[i][0]), float(seq[i][1])
+
+
+def implied_signs(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, int]:
+    """The sign each of `names` must have (0: none): the set's implied_signs, else the town's by name."""
+    from prefnav.features import IMPLIED_SIGNS
+
+    declared = meta.get("implied_signs")
+    table = declared if isinstance(declared, dict) else IMPLIED_SIGNS
+    return {n: int(table.get(n, 0)) for n in names}
+
+
+def wrong_sign_means(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, str]:
+    """What a reward with the wrong sign on each of `names` does: the set's wrong_sign_means, else the town's."""
+    from prefnav.features import WRONG_SIGN_MEANS
+
+    return _sentences(meta, "wrong_sign_means", WRONG_SIGN_MEANS, names)
+
+
+def feature_notes(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, str]:
+    """The page's plain line per feature of `names`: the set's feature_notes, else the town's."""
+    from prefnav.features import FEATURE_NOTES
+
+    return _sentences(meta, "feature_notes", FEATURE_NOTES, names)
+
+
+def _sentences(meta: Mapping[str, Any], key: str, town: Mapping[str, str], names: Sequence[str]) -> dict[str, str]:
+    declared = meta.get(key)
+    table = declared if isinstance(declared, dict) else town
+    return {n: table[n] for n in names if n in table}

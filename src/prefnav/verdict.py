@@ -3,6 +3,7 @@ the reward as learned may pay for what its feature definitions penalise."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -21,8 +22,9 @@ class Verdict(NamedTuple):
 
 
 def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
-            confidence: float = SIGN_CONFIDENCE) -> Verdict:
-    """The verdict of an Estimate (session.Estimate) after a study that stopped for `stopped_because`."""
+            confidence: float = SIGN_CONFIDENCE, wrong_sign_means: Mapping[str, str] = WRONG_SIGN_MEANS) -> Verdict:
+    """The verdict of an Estimate (session.Estimate) after a study that stopped for `stopped_because`;
+    wrong_sign_means says what a wrong-signed weight does, per feature (the trajectory set's, set_meta)."""
     names = list(est.names)
     sign_p = np.asarray(est.sign_probability, dtype=np.float64)
     implied_p = np.asarray(est.implied_sign_probability, dtype=np.float64)
@@ -32,7 +34,7 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
     warnings = []
     for n, p in zip(names, implied_p, strict=True):
         if np.isfinite(p) and 1.0 - p > 1.0 - confidence:
-            warnings.append(f"the reward as learned {WRONG_SIGN_MEANS.get(n, f'has a wrong-signed {n} weight')} "
+            warnings.append(f"the reward as learned {wrong_sign_means.get(n, f'has a wrong-signed {n} weight')} "
                             f"with probability {1.0 - p:.2f} ({n} weight)")
     lines = []
     ec = float(est.expected_cosine)

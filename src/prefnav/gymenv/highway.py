@@ -28,7 +28,20 @@ def make_highway(config: Mapping[str, Any] | None = None, env_id: str = "highway
 
 
 class HighwayTiming(gym.Wrapper):
-    """The env unchanged, plus `dt_s`: seconds per step (1 / the config's policy_frequency)."""
+    """The env unchanged, plus `dt_s` (seconds per step: 1 / the config's policy_frequency) and what its reward
+    terms mean, for a study's verdict and page (prefnav.set_meta): a crash must cost, leaving the road must cost;
+    the lane and the speed a person prefers are theirs to say (no implied sign)."""
+
+    implied_signs = {"collision_reward": -1, "right_lane_reward": 0, "high_speed_reward": 0, "on_road_reward": 1}
+    wrong_sign_means = {"collision_reward": "pays for a crash", "on_road_reward": "pays for leaving the road"}
+    feature_notes = {
+        "collision_reward": "1 on the step the car crashes, so a negative weight penalises crashes",
+        "right_lane_reward": "the lane index from 0 (leftmost) to 1 (rightmost) each step, so a positive weight "
+                             "rewards keeping right",
+        "high_speed_reward": "the speed scaled from 0 (20 m/s or slower) to 1 (30 m/s) each step, so a positive "
+                             "weight rewards driving fast",
+        "on_road_reward": "1 each step the car is on the road, so a positive weight rewards staying on it",
+    }
 
     @property
     def dt_s(self) -> float:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.gymenv.features import (
     FeatureReader,
     env_attr,
@@ -144,6 +145,8 @@ def roll_set(env, policies: Sequence[Callable[[np.random.Generator], Any]], seed
     phi = np.stack([phi_steps[off[i]:off[i + 1]].sum(axis=0) for i in range(n)])
     dt_s = env_attr(env, "dt_s")
     full_meta = {
+        "meta_version": set_meta.META_VERSION,
+        "source": "gym",
         **(meta or {}),
         "seed": int(seed),
         "feature_names": list(reader.names),
@@ -156,5 +159,9 @@ def roll_set(env, policies: Sequence[Callable[[np.random.Generator], Any]], seed
     }
     if isinstance(dt_s, int | float) and dt_s > 0:
         full_meta["dt_s"] = float(dt_s)  # the env's seconds per step (the time model's clip length)
+    for key in ("implied_signs", "wrong_sign_means", "feature_notes"):  # what the env's reward terms mean
+        table = env_attr(env, key)
+        if isinstance(table, Mapping):
+            full_meta[key] = {str(k): v for k, v in table.items() if k in reader.names}
     return TrajectorySet(phi=phi, feature_names=reader.names, kinds=tuple(labels), outcomes=tuple(outcomes),
                          offsets=off, states=states, actions=act, step_phi=phi_steps, meta=full_meta)

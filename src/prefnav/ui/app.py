@@ -22,7 +22,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from prefnav.features import FEATURE_NOTES
+from prefnav import set_meta
 from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
 from prefnav.ui import LOOPBACK_NAMES
@@ -205,7 +205,7 @@ class Study:
             return None, None
         s = self.session
         chart = {"names": list(est.names), "mean": [float(v) for v in est.mean], "std": [float(v) for v in est.std]}
-        weights = []
+        weights, notes = [], set_meta.feature_notes(s.trajset.meta, est.names)
         for j, name in enumerate(est.names):
             p = float(est.sign_probability[j])
             weights.append({
@@ -214,7 +214,7 @@ class Study:
                 "reference": math.isnan(p),
                 "sign_probability": None if math.isnan(p) else round(p, 3),
                 "determined": (not math.isnan(p)) and p >= SIGN_CONFIDENCE,
-                "note": FEATURE_NOTES.get(name),
+                "note": notes.get(name),
             })
         trust = {
             "expected_cosine": round(float(est.expected_cosine), 4),
