@@ -82,7 +82,7 @@ def plan_episodes(config: GenerationConfig) -> list[tuple[str, int]]:
 def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
-    from prefnav.policies import make_policy
+    from prefnav.policies import make_policy, run_episode
     from prefnav.sim.env import EGO_NAMES
 
     config = config or GenerationConfig()
@@ -102,23 +102,17 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
             policy = make_policy(kind, rng)
             if group >= 0 and group not in group_pair:
                 group_pair[group] = route_pair(env, ep_seed, config.designed_route_m)
-            obs, info = env.reset(seed=ep_seed, options=group_pair.get(group))
-            start_xy.append([float(v) for v in info["pos_m"]])
-            policy.reset(env)
-            done = False
-            while not done:
-                a = np.asarray(policy.act(obs, env), dtype=np.float32)
-                obs, _, term, trunc, info = env.step(a)
-                done = term or trunc
+            ep = run_episode(env, policy, seed=ep_seed, options=group_pair.get(group))
+            start_xy.append([float(v) for v in ep.reset_info["pos_m"]])
+            for info, ego in zip(ep.infos, ep.ego, strict=True):
                 x, y = info["pos_m"]
-                states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(obs["ego"][accel_i]),
-                               info["dist_to_goal_m"]))
-                actions.append(a)
+                states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(ego[accel_i]), info["dist_to_goal_m"]))
                 step_phi.append(info["phi"])
+            actions.extend(ep.actions)
             offsets.append(len(actions))
-            outcomes.append(info["outcome"])
-            starts.append(env.start_index)
-            goals.append(env.goal_index)
+            outcomes.append(ep.outcome)
+            starts.append(ep.start)
+            goals.append(ep.goal)
             goal_xy.append([float(v) for v in env.goal_xy])
             ep_seeds.append(ep_seed)
             lengths.append(offsets[-1] - offsets[-2])

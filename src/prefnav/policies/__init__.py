@@ -9,7 +9,7 @@ state (the town, the car pose, the goal): they generate query trajectories, they
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -60,16 +60,30 @@ def make_policy(kind: str, rng: np.random.Generator) -> Policy:
     return reg[kind](rng)
 
 
-def run_episode(env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None):
-    """Roll one episode; returns (actions (T, 2) float32, infos list, final outcome, start, goal)."""
-    obs, info = env.reset(seed=seed, options=options)
+class Episode(NamedTuple):
+    """One rolled episode: per step the action, the step's info and the ego vector after it; how it ended."""
+
+    actions: np.ndarray  # (T, 2) float32
+    infos: list[dict]
+    outcome: str
+    start: int  # spawn indices of the start and the goal
+    goal: int
+    ego: np.ndarray  # (T, k) float32: obs["ego"] after each step
+    reset_info: dict  # the info of the reset (the start pose)
+
+
+def run_episode(env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None) -> Episode:
+    """Roll one episode of `policy` in a town / CARLA env from reset(seed, options) to its end."""
+    obs, reset_info = env.reset(seed=seed, options=options)
     policy.reset(env)
-    actions, infos = [], []
+    actions, infos, egos = [], [], []
     while True:
         a = np.asarray(policy.act(obs, env), dtype=np.float32)
         obs, _, terminated, truncated, info = env.step(a)
         actions.append(a)
         infos.append(info)
+        egos.append(obs["ego"])
         if terminated or truncated:
             break
-    return np.array(actions, dtype=np.float32).reshape(-1, 2), infos, info["outcome"], env.start_index, env.goal_index
+    return Episode(np.array(actions, dtype=np.float32).reshape(-1, 2), infos, info["outcome"], int(env.start_index),
+                   int(env.goal_index), np.array(egos, dtype=np.float32), reset_info)
