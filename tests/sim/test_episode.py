@@ -26,7 +26,6 @@ from prefnav.sim.episode import (
     reset_state,
     reward_weights_tuple,
     step_episode,
-    step_state,
 )
 
 RULES = SimpleNamespace(max_steps=10, timeout_steps=3, timeout_speed_kmh=1.0, success_radius_m=0.5,
@@ -37,7 +36,7 @@ DT = 0.1
 
 
 def step(state, x0, x1, v0=0.0, v1=10.0, collided=False, rules=RULES):
-    return step_state(state, x0, 0.0, v0, x1, 0.0, v1, (0.25, -0.5), GOAL, collided, DT, rules, W)
+    return step_episode(state, Motion(x0, 0.0, v0, x1, 0.0, v1), (0.25, -0.5), GOAL, collided, DT, rules, W)
 
 
 def test_reset_state_and_one_plain_step_in_closed_form():
@@ -127,10 +126,11 @@ def test_info_layout():
     assert list(episode_info("", 1.0, 2.0, 0.3, 0.0, 5.0, 7, 8, 0)) == list(info)[3:]
 
 
-def test_step_episode_is_step_state_with_a_motion():
+def test_a_step_result_carries_the_new_state_and_the_reward_w_dot_phi():
     s0 = reset_state(0.0, 0.0, GOAL)
     res = step_episode(s0, Motion(0.0, 0.0, 5.0, 2.0, 0.0, 10.0), (0.25, -0.5), GOAL, False, DT, RULES, W)
-    assert isinstance(res, StepResult) and res == step(s0, 0.0, 2.0, v0=5.0, v1=10.0)
+    assert isinstance(res, StepResult) and res.state.steps == 1 and res.state.prev_action == (0.25, -0.5)
+    assert res.state.accel_mps2 == pytest.approx((10.0 - 5.0) / DT) and res.state.disp_m == pytest.approx(2.0)
     assert res.reward == linear_reward(W, res.phi) == pytest.approx(float(np.dot(W, res.phi)))
 
 

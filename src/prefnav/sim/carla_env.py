@@ -32,6 +32,7 @@ from prefnav.sim.episode import (
     EGO_NAMES,
     MPS_TO_KMH,
     EpisodeState,
+    Motion,
     check_index_range,
     clip_action,
     draw_start_goal,
@@ -42,7 +43,7 @@ from prefnav.sim.episode import (
     parse_reset_options,
     reset_state,
     reward_weights_tuple,
-    step_state,
+    step_episode,
 )
 from prefnav.sim.episode_config import EpisodeConfig
 
@@ -237,8 +238,8 @@ class CarlaEnv(gym.Env):
         nv = float(velocity.length())
         self._state = (nx, ny, nyaw, nv)
         self.path.append((nx, ny))
-        self._episode, outcome, terminated, truncated, phi, reward = step_state(
-            self._episode, x, y, v, nx, ny, nv, act, self.goal_xy, bool(collisions), FIXED_DELTA_S, self.config,
+        self._episode, outcome, terminated, truncated, phi, reward = step_episode(
+            self._episode, Motion(x, y, v, nx, ny, nv), act, self.goal_xy, bool(collisions), FIXED_DELTA_S, self.config,
             self._w)
         info = episode_info(outcome, nx, ny, nyaw, nv * MPS_TO_KMH, self._episode.dist_to_goal_m, self.start_index,
                             self.goal_index, self._episode.steps, phi)

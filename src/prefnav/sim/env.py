@@ -26,6 +26,7 @@ from prefnav.sim.episode import (
     MPS_TO_KMH,
     OUTCOMES,
     EpisodeState,
+    Motion,
     clip_action,
     draw_start_goal,
     ego_vector,
@@ -35,7 +36,7 @@ from prefnav.sim.episode import (
     parse_reset_options,
     reset_state,
     reward_weights_tuple,
-    step_state,
+    step_episode,
 )
 from prefnav.sim.episode_config import EpisodeConfig
 from prefnav.sim.render import topdown_image
@@ -147,8 +148,9 @@ class TownEnv(gym.Env):
         nx, ny, nyaw, nv = self._state = step_scalar(x, y, yaw, v, steer, tb, self.vehicle)
         self.path.append((nx, ny))
         collision = footprint_blocked(self.town.blocked, self.town.mpp, nx, ny, nyaw, self._footprint)
-        self._episode, outcome, terminated, truncated, phi, reward = step_state(
-            self._episode, x, y, v, nx, ny, nv, act, self.goal_xy, collision, self.vehicle.dt_s, self.config, self._w)
+        self._episode, outcome, terminated, truncated, phi, reward = step_episode(
+            self._episode, Motion(x, y, v, nx, ny, nv), act, self.goal_xy, collision, self.vehicle.dt_s, self.config,
+            self._w)
         info = episode_info(outcome, nx, ny, nyaw, nv * MPS_TO_KMH, self._episode.dist_to_goal_m, self.start_index,
                             self.goal_index, self._episode.steps, phi)
         return self._obs(), reward, terminated, truncated, info

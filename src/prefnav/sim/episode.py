@@ -117,14 +117,6 @@ def seg_point_dist(ax: float, ay: float, bx: float, by: float, px: float, py: fl
     return math.hypot(ax + t * dx - px, ay + t * dy - py)
 
 
-def step_state(state: EpisodeState, x0_m: float, y0_m: float, v0_mps: float, x1_m: float, y1_m: float,
-               v1_mps: float, action: tuple[float, float], goal_xy: tuple[float, float], collided: bool,
-               dt_s: float, rules: EpisodeRules, w: tuple[float, ...]) -> StepResult:
-    """`step_episode` with the motion as six positional numbers (the form TownEnv and CarlaEnv call)."""
-    return step_episode(state, Motion(x0_m, y0_m, v0_mps, x1_m, y1_m, v1_mps), action, goal_xy, collided, dt_s,
-                        rules, w)
-
-
 def step_episode(state: EpisodeState, motion: Motion, action: tuple[float, float], goal_xy: tuple[float, float],
                  collided: bool, dt_s: float, rules: EpisodeRules, w: tuple[float, ...]) -> StepResult:
     """One step from (x0, y0, v0) to (x1, y1, v1) → StepResult (state, outcome, flags, φ_t, reward = w · φ_t).
