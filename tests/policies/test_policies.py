@@ -15,7 +15,7 @@ def env():
 
 @pytest.mark.parametrize("kind", ALL_KINDS)
 def test_each_kind_runs_and_is_deterministic(env, kind):
-    a1, infos, outcome, s, g = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
+    a1, infos, outcome, s, g, *_ = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
     a2, *_ = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
     assert np.array_equal(a1, a2)
     assert a1.dtype == np.float32 and a1.shape[1] == 2 and np.all(np.abs(a1) <= 1.0)
@@ -25,12 +25,12 @@ def test_each_kind_runs_and_is_deterministic(env, kind):
 def test_special_policies_behave(env):
     """Standing still never moves and times out after timeout_steps; full throttle gains the vehicle's full
     acceleration every step on a constant heading until it leaves the road."""
-    acts, infos, outcome, _, _ = run_episode(env, make_policy("special_still", np.random.default_rng(0)), seed=0)
+    acts, infos, outcome, _, _, *_ = run_episode(env, make_policy("special_still", np.random.default_rng(0)), seed=0)
     assert outcome == "timeout" and len(acts) == env.config.timeout_steps
     assert all(i["speed_kmh"] == 0.0 for i in infos)
     assert all(np.array_equal(i["pos_m"], infos[0]["pos_m"]) for i in infos)
     full = make_policy("special_full_throttle", np.random.default_rng(0))
-    acts, infos, outcome, _, _ = run_episode(env, full, seed=0)
+    acts, infos, outcome, _, _, *_ = run_episode(env, full, seed=0)
     speed = np.array([i["speed_kmh"] for i in infos])
     gain = env.vehicle.max_accel_mps2 * env.vehicle.dt_s * 3.6  # km/h per step at full throttle
     np.testing.assert_allclose(np.diff(speed, prepend=0.0), gain)
@@ -77,7 +77,7 @@ def test_designed_variants_change_what_they_should():
     pair = route_pair(env, 2, (40.0, 120.0))
     res = {}
     for kind in DESIGNED_KINDS:
-        acts, infos, outcome, s, g = run_episode(env, make_policy(kind, np.random.default_rng(1)), seed=2,
+        acts, infos, outcome, s, g, *_ = run_episode(env, make_policy(kind, np.random.default_rng(1)), seed=2,
                                                  options=pair)
         assert (s, g) == (pair["start"], pair["goal"])
         res[kind] = (outcome, np.array([i["speed_kmh"] for i in infos]), acts)

@@ -136,7 +136,7 @@ def test_modular_driver_reaches_most_goals_and_keeps_to_its_lane(server):
     policy = make_policy("modular", np.random.default_rng(0))
     outcomes, worst = [], 0.0
     for k in range(10):
-        _, infos, outcome, _, _ = run_episode(env, policy, seed=100 + k)
+        _, infos, outcome, _, _, *_ = run_episode(env, policy, seed=100 + k)
         outcomes.append(outcome)
         worst = max(worst, max(lane_offset_m(server, i["pos_m"]) for i in infos[::4]))
     env.close()
@@ -147,8 +147,8 @@ def test_modular_driver_reaches_most_goals_and_keeps_to_its_lane(server):
 @pytest.mark.parametrize("kind", ALL_KINDS)
 def test_every_kind_runs_on_carla_and_is_deterministic(server, kind):
     env = CarlaEnv(CarlaConfig(camera=False, timeout_s=0.5, max_steps=120))
-    a1, _, outcome, s1, g1 = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
-    a2, _, _, s2, g2 = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
+    a1, _, outcome, s1, g1, *_ = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
+    a2, _, _, s2, g2, *_ = run_episode(env, make_policy(kind, np.random.default_rng(3)), seed=11)
     env.close()
     assert np.array_equal(a1, a2) and (s1, g1) == (s2, g2)
     assert a1.dtype == np.float32 and a1.shape[1] == 2 and np.all(np.abs(a1) <= 1.0)
@@ -157,7 +157,7 @@ def test_every_kind_runs_on_carla_and_is_deterministic(server, kind):
 
 def test_random_route_follows_lanes_not_the_goal(server):
     env = CarlaEnv(CarlaConfig(camera=False, timeout_s=0.5, max_steps=300))
-    _, infos, outcome, _, _ = run_episode(env, make_policy("random_route", np.random.default_rng(5)), seed=2)
+    _, infos, outcome, _, _, *_ = run_episode(env, make_policy("random_route", np.random.default_rng(5)), seed=2)
     env.close()
     assert max(lane_offset_m(server, i["pos_m"]) for i in infos[::4]) < 1.75
     assert sum(i["speed_kmh"] > 10 for i in infos) > 100
@@ -290,7 +290,7 @@ def test_modular_driver_changes_lanes_and_arrives_on_two_lane_roads(server):
     policy = make_policy("modular", np.random.default_rng(0))
     outcomes, changes, worst = [], 0, 0.0
     for k in range(8):
-        _, infos, outcome, s, g = run_episode(env, policy, seed=200 + k)
+        _, infos, outcome, s, g, *_ = run_episode(env, policy, seed=200 + k)
         graph = road_graph(env)
         route = graph.plan(graph.locate(env.session.spawn_points[s]), graph.locate(env.session.spawn_points[g]))
         changes += len(route.lane_changes)
