@@ -253,13 +253,6 @@ class TownScene:
             front.append(cam.render(float(xy[k, 0]), float(xy[k, 1]), float(yaw[k])).copy())
         return (np.stack(top) if topdown else None), np.stack(front)
 
-    def frames_from_states(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Top-down (town, path so far, start, goal, car) and camera frames at sampled steps of the states."""
-        track = track_from_states(ts, i)
-        if track is None:
-            return None
-        return self.frames_from_track(track, _point(ts, i, "start"), _point(ts, i, "goal"))
-
     def resimulate(self, ts: TrajectorySet, i: int) -> Track | None:
         """Trajectory i's track re-simulated from its start/goal spawn indices and actions (deterministic
         dynamics: the stored drive exactly); pose 0 is the start, pose k + 1 follows action k."""
@@ -286,13 +279,6 @@ class TownScene:
             env.close()
         p = np.asarray(poses, dtype=np.float64)
         return Track(np.arange(len(p)) * summary.step_dt(ts), p[:, :2], np.unwrap(p[:, 2]), p[:, 3] * 3.6)
-
-    def frames_from_actions(self, ts: TrajectorySet, i: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Top-down and camera frames of trajectory i re-simulated from its actions (see resimulate)."""
-        track = self.resimulate(ts, i)
-        if track is None:
-            return None
-        return self.frames_from_track(track, _point(ts, i, "start"), _point(ts, i, "goal"))
 
 
 def path_frames(ts: TrajectorySet, i: int, px: int = PATH_VIEW_PX) -> tuple[np.ndarray, None] | None:
