@@ -108,13 +108,73 @@ def test_a_step_onto_the_sidewalk_collides(town):
     assert math.isfinite(float(town.height_m.max()))
 
 
-def test_every_spawn_pair_has_a_route_on_the_road_graph(town):
-    from prefnav.policies.modular import route_edges
+def test_town_says_its_edges_are_directed_lanes_with_lane_changes(town):
+    """Town10HD's edges are one-way lanes; its lane changes join side-by-side lanes of one road and one direction
+    (never a lane's own successor) within the from lane; the procedural town keeps two-way roads and no changes."""
+    from prefnav.sim.town import TownSpec, build_town
 
+    assert town.directed and len(town.lane_change_edges) > 20
+    road = load_town10hd_arrays()["edge_road_id"]
+    for (a, b), (w0, w1) in zip(town.lane_change_edges, town.lane_change_window_m, strict=True):
+        assert a != b and road[a] == road[b] and town.edges[a, 1] != town.edges[b, 0]
+        assert 0.0 <= w0 < w1 <= town.edge_length_m[a] + 1e-6
+    proc = build_town(TownSpec(blocks_x=2, blocks_y=2))
+    assert not proc.directed and proc.lane_change_edges.shape == (0, 2) and proc.lane_change_window_m.shape == (0, 2)
+
+
+def test_town_rejects_malformed_lane_changes(town):
+    import dataclasses
+
+    with pytest.raises(ValueError):
+        dataclasses.replace(town, lane_change_edges=np.zeros((2, 3), dtype=np.int64))
+    with pytest.raises(ValueError):
+        dataclasses.replace(town, lane_change_edges=np.array([[0, len(town.edges)]]),
+                            lane_change_window_m=np.array([[0.0, 1.0]]))
+    with pytest.raises(ValueError):
+        dataclasses.replace(town, lane_change_edges=np.array([[0, 1]]), lane_change_window_m=np.array([[5.0, 1.0]]))
+
+
+def test_every_spawn_pair_has_a_route_that_drives_every_lane_forward(town):
+    """A seeded sample of spawn pairs: each has a route, and each step is forward, onto a successor lane or a lane
+    change of the town (a lane driven backwards puts the path on the opposite lane, a median or a kerb)."""
+    from prefnav.policies.modular import lane_change_steps, next_steps, route_edges
+
+    changes = {(int(a), int(b)) for a, b in town.lane_change_edges}
     rng = np.random.default_rng(0)
+    with_change = 0
     for i, j in rng.integers(0, town.n_spawn, size=(300, 2)):
-        if i != j:
-            assert route_edges(town, int(i), int(j)) != [], (i, j)
+        if i == j:
+            continue
+        seq = route_edges(town, int(i), int(j))
+        assert seq != [], (i, j)
+        if seq is None:
+            continue
+        assert all(f for _, f in seq), (i, j, seq)
+        assert seq[0][0] == town.spawn_edge[i] and seq[-1][0] == town.spawn_edge[j]
+        kinds = set(lane_change_steps(town, seq))
+        for k, ((e1, _), step) in enumerate(zip(seq, seq[1:], strict=False)):
+            assert (step in next_steps(town, e1, True)) != (k in kinds), (i, j, k)
+            assert k not in kinds or (e1, step[0]) in changes
+        with_change += bool(kinds)
+    assert with_change > 50  # lane changes are used, not only present
+
+
+def test_route_paths_stay_on_the_road(town):
+    """Along the lane path of a route from every start (to a seeded goal; lane changes included), the car's
+    footprint, heading along the path, never touches a blocked pixel."""
+    from prefnav.policies.modular import lane_path, route_edges
+
+    fp = footprint_offsets(DEFAULT_VEHICLE)
+    rng = np.random.default_rng(1)
+    for i in range(town.n_spawn):
+        j = (i + int(rng.integers(1, town.n_spawn))) % town.n_spawn
+        path = lane_path(town, int(i), route_edges(town, int(i), int(j)), int(j), extend_m=0.0)
+        d = path[2:] - path[:-2]
+        yaw = np.arctan2(d[:, 1], d[:, 0])[:, None]
+        x = path[1:-1, :1] + fp[:, 0] * np.cos(yaw) - fp[:, 1] * np.sin(yaw)
+        y = path[1:-1, 1:] + fp[:, 0] * np.sin(yaw) + fp[:, 1] * np.cos(yaw)
+        hit = town.blocked[(y / town.mpp).astype(int), (x / town.mpp).astype(int)].any(axis=1)
+        assert not hit.any(), (i, j, path[1:-1][hit][:3])
 
 
 def test_modular_driver_runs():

@@ -19,8 +19,12 @@ The road graph (for the modular driver, GRAPH = "lanes"): one edge per lane of `
 driving lane, junction lanes included, sampled every 1 m, from its entry to its successors' entry, in the driving
 direction), its polyline the lane's centre moved half a lane to the left, so the driver's path (half a lane to the
 right of an edge it drives forward) is the lane's centre; nodes join each lane's end to its successors' entries.
+The edges are directed (`directed`: a lane is driven a → b only). Lane changes come from the same RoadGraph's
+(`Waypoint.lane_change` allows the change, the neighbour is a driving lane of the same road and direction, neither
+is in a junction): `lane_change_edges` (from edge, to edge) and `lane_change_window_m`, the stretch of the from edge,
+in arc length along its polyline, over which RoadGraph plans changes to that neighbour (merged, one row per stretch).
 (GRAPH = "roads", the first version: one edge per road along its reference line, nodes at the road links; its
-junction joins cut kerbs and medians.)
+junction joins cut kerbs and medians; undirected, no lane changes.)
 
 Spawn points ("the predetermined set"): every SPAWN_SPACING_M metres along every driving lane (±1, ±2) of every
 non-junction road, at least SPAWN_CLEAR_M from the road's ends, facing along the lane, kept where the car's footprint
@@ -53,7 +57,7 @@ GRAPH = "lanes"
 BUILDING_CLEARANCE_M = 1.5
 LANE_WIDTH_M = 3.5  # every driving lane of Town10HD (checked by the builder)
 SHOULDER_COLOR = (120, 120, 118)
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: directed, lane_change_edges, lane_change_window_m
 DEFAULT_OUT = Path(__file__).with_name(f"{NAME}.town.npz")
 
 
@@ -260,13 +264,14 @@ def _shift_left(poly: np.ndarray, dist_m: float) -> np.ndarray:
 
 
 def _lane_graph(carla_map, origin: np.ndarray):
-    """(node_xy, edges, polylines, lane keys, lane centres): one directed edge per lane of `carla_route.RoadGraph`
-    (every driving lane, junction lanes included, a → b in the driving direction), its polyline the lane's centre
-    moved half a lane to the left, so the modular driver's path (half a lane right of the edge) is the lane's centre;
-    nodes join a lane's end to its successors' entries."""
+    """(node_xy, edges, polylines, lane keys, lane centres, lane-change edges, their windows): one directed edge per
+    lane of `carla_route.RoadGraph` (every driving lane, junction lanes included, a → b in the driving direction), its
+    polyline the lane's centre moved half a lane to the left, so the modular driver's path (half a lane right of the
+    edge) is the lane's centre; nodes join a lane's end to its successors' entries; lane changes as in
+    `_change_windows`."""
     from prefnav.sim.carla_route import RoadGraph
 
-    g = RoadGraph(carla_map, step_m=1.0, lane_changes=False)
+    g = RoadGraph(carla_map, step_m=1.0, lane_changes=True)
     parent = {}
 
     def find(k):
@@ -292,7 +297,31 @@ def _lane_graph(carla_map, origin: np.ndarray):
         node_xy[b] += c[-1]
         count[a] += 1
         count[b] += 1
-    return node_xy / count[:, None], edges, polys, keys, centres
+    change_edges, change_window = _change_windows(g, keys, polys)
+    return node_xy / count[:, None], edges, polys, keys, centres, change_edges, change_window
+
+
+def _change_windows(g, keys, polys) -> tuple[np.ndarray, np.ndarray]:
+    """Lane changes as (from edge, to edge) rows and, per row, the arc lengths (m) along the from edge's polyline
+    between which a change may run: the merged spans [i, i + n] of `g.changes` (a change from sample i of length n
+    samples), i.e. where the marking allows the change and the neighbour is the same same-direction driving lane."""
+    index = {k: e for e, k in enumerate(keys)}
+    spans: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for c in g.changes:
+        spans.setdefault((index[c.a], index[c.b]), []).append((c.i, c.i + c.j - c.j0))
+    rows, windows = [], []
+    for (a, b), ss in sorted(spans.items()):
+        cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polys[a], axis=0), axis=1))])
+        ss.sort()
+        lo, hi = ss[0]
+        for i0, i1 in ss[1:] + [(math.inf, math.inf)]:
+            if i0 > hi:
+                rows.append((a, b))
+                windows.append((cum[lo], cum[min(hi, len(cum) - 1)]))
+                lo, hi = i0, i1
+            else:
+                hi = max(hi, i1)
+    return np.array(rows, dtype=np.int64).reshape(-1, 2), np.array(windows, dtype=np.float64).reshape(-1, 2)
 
 
 def _assign_lanes(spawn: np.ndarray, road_lane: np.ndarray, keys, centres, polys):
@@ -405,16 +434,19 @@ def build_arrays(seed: int = SEED) -> dict[str, np.ndarray]:
     node_xy, edges, polys, road_ids = _road_graph(xodr, cmap, origin)
     spawn, spawn_edge, spawn_fwd, spawn_s, spawn_lane = _spawn(rows, road_ids, polys, blocked, origin)
     if GRAPH == "lanes":
-        node_xy, edges, polys, keys, centres = _lane_graph(cmap, origin)
+        node_xy, edges, polys, keys, centres, change_edges, change_window = _lane_graph(cmap, origin)
         road_ids = np.array([k[0] for k in keys], dtype=np.int64)
         spawn_edge, spawn_fwd, spawn_s = _assign_lanes(spawn, spawn_lane, keys, centres, polys)
+    else:
+        change_edges, change_window = np.zeros((0, 2), dtype=np.int64), np.zeros((0, 2))
     offsets = np.cumsum([0] + [len(p) for p in polys])
     return dict(format_version=np.array(FORMAT_VERSION), seed=np.array(seed), mpp=np.array(MPP),
                 origin_m=origin, extent_m=extent, xodr_sha256=np.array(maps.expected_sha256(NAME)),
                 semantic=sem, height_m=height, color=color, buildings=buildings, trees=trees, node_xy=node_xy,
                 edges=edges, edge_road_id=road_ids, edge_points=np.vstack(polys), edge_offsets=offsets,
                 spawn=spawn, spawn_edge=spawn_edge, spawn_forward=spawn_fwd, spawn_s_m=spawn_s,
-                spawn_road_lane=spawn_lane, lane_width_m=np.array(LANE_WIDTH_M))
+                spawn_road_lane=spawn_lane, lane_width_m=np.array(LANE_WIDTH_M), directed=np.array(GRAPH == "lanes"),
+                lane_change_edges=change_edges, lane_change_window_m=change_window)
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:

@@ -81,6 +81,23 @@ class Town:
     height_m: np.ndarray  # (H, W) float32 obstacle height (0 where none)
     color: np.ndarray  # (H, W, 3) uint8 top-down colours
     extent_m: tuple[float, float] = field(default=(0.0, 0.0))  # width (x), height (y)
+    # True: each edge is one driving lane, driven from a to b only (a route never drives it backwards); False: each
+    # edge is a two-way road, driven either way on its right lane (the procedural town).
+    directed: bool = False
+    # Lane changes between side-by-side edges of one direction: (m, 2) int rows (from edge, to edge) and, per row, the
+    # arc lengths (m) along the from edge's polyline between which a change may run. Empty in the procedural town.
+    lane_change_edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    lane_change_window_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.float64))
+
+    def __post_init__(self) -> None:
+        n_changes, n_edges = len(self.lane_change_edges), len(self.edges)
+        if np.shape(self.lane_change_edges) != (n_changes, 2) or np.shape(self.lane_change_window_m) != (n_changes, 2):
+            raise ValueError(f"lane_change_edges and lane_change_window_m must both be (m, 2), got "
+                             f"{np.shape(self.lane_change_edges)} and {np.shape(self.lane_change_window_m)}")
+        if n_changes and not ((self.lane_change_edges >= 0) & (self.lane_change_edges < n_edges)).all():
+            raise ValueError(f"lane_change_edges must index the {n_edges} edges")
+        if n_changes and not (np.diff(self.lane_change_window_m, axis=1) >= 0).all():
+            raise ValueError("each lane_change_window_m row must be (start_m, end_m) with start_m <= end_m")
 
     @property
     def mpp(self) -> float:

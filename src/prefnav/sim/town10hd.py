@@ -18,10 +18,11 @@ apart are drawn.
 
 Road graph (`node_xy`, `edges`, `edge_polylines`): one edge per driving lane (junction lanes included), a → b in the
 driving direction, its polyline the lane's centre moved half a lane (`spec.lane_width_m` / 2) to the left, so the
-modular driver's path, half a lane to the right of the edges it drives forward, runs on the lane centres; nodes join
-each lane's end to its successors' entries. Every spawn pair has a route. The driver's search (policies/modular.py)
-treats edges as two-way, so some routes drive a lane backwards (3.5 m to its left: the opposite lane, a median, a
-kerb); those drives fail (docs/town10hd.md).
+modular driver's path, half a lane to the right of the edges it drives, runs on the lane centres; nodes join each
+lane's end to its successors' entries. The town says its edges are directed (`Town.directed`: a lane is never driven
+backwards) and carries its lane changes (`lane_change_edges`: from lane, to the lane beside it on the same road and in
+the same direction, where the marking allows a change; `lane_change_window_m`: where along the from lane). The modular
+driver (policies/modular.py) searches forward along lane successors and lane changes; every spawn pair has a route.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from prefnav.sim.episode_config import EpisodeConfig
 from prefnav.sim.town import DRIVABLE_CLASSES, Town, TownSpec
 
 NPZ_NAME = "Town10HD.town.npz"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 __all__ = ["Town10HDConfig", "Town10HDEnv", "carla_to_town", "load_town10hd", "load_town10hd_arrays"]
 
@@ -76,7 +77,9 @@ def load_town10hd() -> Town:
     return Town(spec=spec, node_xy=a["node_xy"], edges=a["edges"], edge_polylines=polys, edge_length_m=lengths,
                 buildings=a["buildings"], trees=a["trees"], spawn=a["spawn"], spawn_edge=a["spawn_edge"],
                 spawn_forward=a["spawn_forward"], spawn_s_m=a["spawn_s_m"], semantic=a["semantic"], blocked=blocked,
-                height_m=a["height_m"], color=a["color"], extent_m=tuple(float(v) for v in a["extent_m"]))
+                height_m=a["height_m"], color=a["color"], extent_m=tuple(float(v) for v in a["extent_m"]),
+                directed=bool(a["directed"]), lane_change_edges=a["lane_change_edges"],
+                lane_change_window_m=a["lane_change_window_m"])
 
 
 def carla_to_town(xy_rh: Any) -> np.ndarray:
