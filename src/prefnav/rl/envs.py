@@ -21,6 +21,7 @@ from prefnav.rl.wrappers import (
     HistoryObservation,
     LinearReward,
     PixelEncoder,
+    PoseInfo,
     StateObservation,
     ThrottleRange,
 )
@@ -167,7 +168,7 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
 
     cv2.setNumThreads(1)
     town = {**spec.town, "camera": spec.vae_path is not None or spec.pixels > 0}
-    env: gym.Env = resolve(spec.factory)(town, render_mode=render_mode)
+    env: gym.Env = PoseInfo(resolve(spec.factory)(town, render_mode=render_mode))  # poses for goal relabelling
     if spec.max_route_m is not None:
         env = BoundedPairs(env, spec.max_route_m, spec.min_route_m)
     if spec.min_throttle != -1.0:

@@ -55,6 +55,16 @@ class LinearReward(gym.Wrapper):
         return obs, r, terminated, truncated, info
 
 
+class PoseInfo(gym.Wrapper):
+    """info["pose_before"] = (x_m, y_m, yaw_rad) of the car before the step (the env's `car_state`)."""
+
+    def step(self, action):
+        x, y, yaw, _ = self.env.unwrapped.car_state
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["pose_before"] = (float(x), float(y), float(yaw))
+        return obs, reward, terminated, truncated, info
+
+
 class EpisodeOutcome(gym.Wrapper):
     """info["outcome"] on every step: the env's own, else "" while running, then collision / success /
     terminated / truncated (gymenv.features.episode_outcome)."""
