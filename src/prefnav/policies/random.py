@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prefnav.policies.modular import DriverParams, ModularDriver, extend_straight, is_town, lane_path
+from prefnav.policies.modular import DriverParams, ModularDriver, extend_straight, is_town, lane_path, next_steps
 
 
 class UniformRandom:
@@ -104,11 +104,10 @@ class RandomRoute(ModularDriver):
         town = env.town
         e, f = int(town.spawn_edge[env.start_index]), bool(town.spawn_forward[env.start_index])
         seq = [(e, f)]
-        for _ in range(40):
-            v = int(town.edges[e, 1] if f else town.edges[e, 0])
-            options = [e2 for e2 in town.node_edges(v) if e2 != e]
-            e = int(self.rng.choice(options))
-            f = bool(town.edges[e, 0] == v)
-            seq.append((e, f))
+        for _ in range(40):  # successors only: never a lane backwards on a town whose lanes have directions
+            options = next_steps(town, *seq[-1])
+            if not options:
+                break
+            seq.append(options[int(self.rng.choice(len(options)))])
         self.params = DriverParams(target_speed_kmh=float(self.rng.uniform(20.0, 45.0)))
         return lane_path(town, env.start_index, seq, goal=None), None
