@@ -137,9 +137,21 @@ class HistoryObservation(gym.Wrapper):
         return self._push(obs, a), reward, terminated, truncated, info
 
 
+_ROUTE_LENGTHS: dict[tuple, np.ndarray] = {}
+
+
 def route_lengths(town) -> np.ndarray:
     """(n, n) lane-path length in metres from spawn i to spawn j without U-turns (the modular driver's route);
-    inf where no route exists and on the diagonal."""
+    inf where no route exists and on the diagonal. Computed once per town and process (read-only)."""
+    key = (town.spec, bool(getattr(town, "directed", False)), town.n_spawn, tuple(town.extent_m))
+    if key not in _ROUTE_LENGTHS:
+        lengths = _route_lengths(town)
+        lengths.setflags(write=False)
+        _ROUTE_LENGTHS[key] = lengths
+    return _ROUTE_LENGTHS[key]
+
+
+def _route_lengths(town) -> np.ndarray:
     from prefnav.policies.modular import lane_path, route_edges
 
     n = town.n_spawn
