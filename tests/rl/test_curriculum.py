@@ -80,3 +80,29 @@ def test_the_wrapper_draws_the_stages_pairs_and_sets_its_radius():
     out = env.reset(options={"start": 0, "goal": 5})[1]  # explicit pairs pass through
     assert (out["start"], out["goal"]) == (0, 5)
     assert np.isfinite(lengths).sum() > 0
+
+
+def test_the_callback_moves_the_training_envs_on_and_resumes_its_state(tmp_path):
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from prefnav.rl.curriculum import CurriculumCallback
+    from prefnav.rl.wrappers import StateObservation
+
+    # stage 0's radius covers the whole town: every episode succeeds at once and the stage is left after 3
+    cfg = CurriculumConfig(stages=(Stage(40.0, 500.0), Stage(None, 0.5)), advance_at=1.0, window=3)
+
+    def make():
+        env = CurriculumPairs(TownEnv(blocks=(2, 2), camera=False, max_steps=20), cfg)
+        return Monitor(StateObservation(env, TownEnv.ego_names, None))
+
+    vec = DummyVecEnv([make])
+    model = SAC("MlpPolicy", vec, learning_starts=1_000, buffer_size=500, seed=0, device="cpu")
+    cb = CurriculumCallback(cfg, out=tmp_path)
+    model.learn(60, callback=cb)
+    assert cb.state.stage == 1 and [r["stage"] for r in cb.log_rows] == [0, 1]
+    assert vec.env_method("set_stage", 1) and vec.envs[0].unwrapped.config.success_radius_m == 0.5
+    again = CurriculumCallback(cfg, out=tmp_path)
+    again.load_state_dict({**cb.state_dict(), "n_rows": 1})  # a checkpoint taken before the move
+    assert again.state.stage == 1 and len((tmp_path / "curriculum.jsonl").read_text().splitlines()) == 1
