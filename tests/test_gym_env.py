@@ -14,7 +14,7 @@ from prefnav.cli import main
 from prefnav.gymenv.features import FeatureReader, episode_outcome, info_scalars, probe_feature_names
 from prefnav.gymenv.rollout import GymGenerationConfig, generate_gym_set
 from prefnav.policies.generic import check_spec, policy_factory, sample_action
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.trajectory import TrajectorySet
 
 ENV = "corridor_env:make_corridor"
@@ -93,8 +93,9 @@ def test_rollout_records_named_features_and_is_seeded():
 def test_reward_wrapper_by_name_and_the_envs_own():
     w = {"goal": 3.0, "crash": 2.0, "energy": 0.5, "progress": 1.0}  # another order than the env's
     names = tuple(w)
-    env = make_env(EnvSpec(w_raw=tuple(w.values()), feature_names=names, factory=ENV, kind="gym"), monitor=False)
-    own = make_env(EnvSpec(w_raw=None, factory=ENV, kind="gym", reward_scale=2.0), monitor=False)
+    corridor = EnvConfig(kind="gym", factory=ENV)
+    env = make_env(EnvSpec(corridor, w_raw=tuple(w.values()), feature_names=names), monitor=False)
+    own = make_env(EnvSpec(corridor, w_raw=None, reward_scale=2.0), monitor=False)
     env.reset(seed=1)
     own.reset(seed=1)
     rng = np.random.default_rng(0)
@@ -112,10 +113,10 @@ def test_reward_wrapper_by_name_and_the_envs_own():
             own.reset(seed=int(rng.integers(100)))
             break
     with pytest.raises(ValueError, match="town / CARLA options"):
-        EnvSpec(w_raw=None, factory=ENV, kind="gym", pixels=4)
+        EnvConfig(kind="gym", factory=ENV, pixels=4)
     with pytest.raises(ValueError, match="w_raw is required"):
-        EnvSpec(w_raw=None)
-    wrong = make_env(EnvSpec(w_raw=(1.0, 1.0), feature_names=("progress", "speed"), factory=ENV, kind="gym"))
+        EnvSpec(EnvConfig(), w_raw=None)
+    wrong = make_env(EnvSpec(EnvConfig(kind="gym", factory=ENV), w_raw=(1.0, 1.0), feature_names=("progress", "speed")))
     wrong.reset(seed=0)
     with pytest.raises(ValueError, match=r"missing \['speed'\]; extra \['energy', 'crash', 'goal'\]"):
         wrong.step(1)
@@ -136,7 +137,7 @@ def test_four_feature_env_end_to_end(tmp_path, capsys):
     assert main(["train", "--env", ENV, "--weights", str(study / "weights.json"), "--preset", "smoke", "--steps",
                  "300", "--out", str(run)]) == 0
     record = json.loads((run / "config.json").read_text())
-    assert record["train"]["algo"] == "dqn" and record["feature_names"] == list(FEATURES)
+    assert record["train"]["agent"]["algo"] == "dqn" and record["feature_names"] == list(FEATURES)
     assert record["w_raw"] == pytest.approx(weights["w_raw"])
     assert json.loads((run / "final.json").read_text())["num_timesteps"] == 300
     capsys.readouterr()
@@ -148,7 +149,7 @@ def test_four_feature_env_end_to_end(tmp_path, capsys):
     sac = tmp_path / "sac"
     assert main(["train", "--env", ENV, "--env-kwargs", '{"continuous": true}', "--weights",
                  str(study / "weights.json"), "--preset", "smoke", "--steps", "200", "--out", str(sac)]) == 0
-    assert json.loads((sac / "config.json").read_text())["train"]["algo"] == "sac"
+    assert json.loads((sac / "config.json").read_text())["train"]["agent"]["algo"] == "sac"
     # the trained agent drives the next pool (an SB3 model as a generating policy)
     more = tmp_path / "more"
     assert main(["generate", "--env", ENV, "--n", "2", "--policy", f"dqn:{run / 'best_model.zip'}",

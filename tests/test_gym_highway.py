@@ -13,7 +13,7 @@ from prefnav.cli import main  # noqa: E402
 from prefnav.gymenv.features import probe_feature_names  # noqa: E402
 from prefnav.gymenv.highway import FACTORY, default_weights, make_highway  # noqa: E402
 from prefnav.named_weights import HIGHWAY_CONFIG_WEIGHTS, HIGHWAY_FEATURES, PRESETS  # noqa: E402
-from prefnav.rl.envs import EnvSpec, make_env  # noqa: E402
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env  # noqa: E402
 
 SMALL = {"vehicles_count": 5, "duration": 10}
 
@@ -28,8 +28,8 @@ def test_highway_names_its_terms_and_its_step_time():
 
 
 def test_the_highway_preset_is_highway_envs_own_reward_step_by_step():
-    spec = EnvSpec(w_raw=PRESETS["highway"].values, feature_names=HIGHWAY_FEATURES, factory=FACTORY, kind="gym",
-                   env_kwargs={"config": SMALL})
+    spec = EnvSpec(EnvConfig(kind="gym", factory=FACTORY, env_kwargs={"config": SMALL}),
+                   w_raw=PRESETS["highway"].values, feature_names=HIGHWAY_FEATURES)
     env = make_env(spec, monitor=False)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
@@ -52,6 +52,6 @@ def test_highway_cli_generate_and_train_smoke(tmp_path):
     assert main(["train", "--env", FACTORY, "--env-kwargs", kwargs, "--weights", "highway", "--preset", "smoke",
                  "--steps", "60", "--out", str(tmp_path / "r")]) == 0
     record = json.loads((tmp_path / "r" / "config.json").read_text())
-    assert record["train"]["algo"] == "dqn" and record["feature_names"] == list(HIGHWAY_FEATURES)
+    assert record["train"]["agent"]["algo"] == "dqn" and record["feature_names"] == list(HIGHWAY_FEATURES)
     rows = [json.loads(line) for line in (tmp_path / "r" / "eval.jsonl").read_text().splitlines()]
     assert rows and all(r["mean_reward"] == pytest.approx(r["mean_env_return"]) for r in rows)

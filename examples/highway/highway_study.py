@@ -113,11 +113,13 @@ def train_config(size: Size, seed: int, reward_scale: float):
     """highway-env's documented DQN, sized to `size`."""
     from prefnav.rl.gym_presets import get_gym_preset
 
-    steps = size.steps
-    return replace(get_gym_preset("highway"), algo="dqn", steps=steps, seed=seed, learning_starts=min(200, steps // 3),
-                   eval_freq=max(steps // 5, 1), eval_episodes=3 if steps >= 1000 else 1,
-                   checkpoint_freq=max(steps // 5, 1), env_factory=FACTORY, env_kwargs={"config": size.env_config},
-                   reward_scale=reward_scale)
+    steps, preset = size.steps, get_gym_preset("highway")
+    return replace(preset,
+                   agent=replace(preset.agent, algo="dqn", steps=steps, seed=seed, learning_starts=min(200, steps // 3),
+                                 reward_scale=reward_scale),
+                   env=replace(preset.env, factory=FACTORY, env_kwargs={"config": size.env_config}),
+                   eval=replace(preset.eval, eval_freq=max(steps // 5, 1), eval_episodes=3 if steps >= 1000 else 1,
+                                checkpoint_freq=max(steps // 5, 1)))
 
 
 def agents(out: Path, size: Size, learned) -> dict[str, list[dict[str, Any]]]:
@@ -144,17 +146,16 @@ def evaluate(folder: Path, size: Size) -> dict[str, Any]:
     """The final model on the fixed evaluation seeds (kept in eval_final.json)."""
     from prefnav.rl.envs import make_env
     from prefnav.rl.evaluate import run_episodes, summarize
-    from prefnav.rl.train import TrainConfig, algo_class, record_weights
+    from prefnav.rl.run_folder import read_run
 
     path = folder / "eval_final.json"
     if path.is_file():
         return json.loads(path.read_text())
-    record = json.loads((folder / "config.json").read_text())
-    config = TrainConfig.from_dict(record["train"])
-    model = algo_class(config.algo).load(folder / "final_model.zip", device="cpu")
-    env = make_env(config.env_spec(record_weights(record)), monitor=False)
+    run = read_run(folder)
+    model = run.load_model(folder / "final_model.zip")
+    env = make_env(run.spec, monitor=False)
     try:
-        summary = summarize(run_episodes(model, env, size.eval_episodes, EVAL_SEED, config.reward_scale))
+        summary = summarize(run_episodes(model, env, size.eval_episodes, EVAL_SEED, run.spec.reward_scale))
     finally:
         env.close()
     atomic_write_json(path, summary)
@@ -175,10 +176,10 @@ class RandomAgent:
 
 def random_baseline(size: Size) -> dict[str, Any]:
     """A uniform random policy on the same evaluation seeds and highway-env's own reward."""
-    from prefnav.rl.envs import EnvSpec, make_env
+    from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
     from prefnav.rl.evaluate import run_episodes, summarize
 
-    env = make_env(EnvSpec(w_raw=None, factory=FACTORY, kind="gym", env_kwargs={"config": size.env_config}),
+    env = make_env(EnvSpec(EnvConfig(kind="gym", factory=FACTORY, env_kwargs={"config": size.env_config}), w_raw=None),
                    monitor=False)
     try:
         return summarize(run_episodes(RandomAgent(env.action_space, EVAL_SEED), env, size.eval_episodes, EVAL_SEED))

@@ -16,13 +16,15 @@ def test_evaluate_command_smoke(tmp_path, capsys):
 
 
 def test_evaluate_unbounded_drops_the_route_bound(tmp_path, capsys):
-    from prefnav.rl.train import TrainConfig, train
+    from prefnav.rl.envs import EnvConfig
+    from prefnav.rl.train import train
+    from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig
 
     run = tmp_path / "run"
     town = {"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 30}
-    cfg = TrainConfig(steps=80, learning_starts=40, batch_size=16, buffer_size=200, net_arch=(16, 16),
-                      eval_freq=80, eval_episodes=1, checkpoint_freq=80, town=town, pixels=4, max_route_m=60.0,
-                      min_throttle=-0.5)
+    cfg = TrainConfig(AgentConfig(steps=80, learning_starts=40, batch_size=16, buffer_size=200, net_arch=(16, 16)),
+                      EnvConfig(town=town, pixels=4, max_route_m=60.0, min_throttle=-0.5),
+                      EvalConfig(eval_freq=80, eval_episodes=1, checkpoint_freq=80))
     train(cfg, (1.0, 0.2, 0.9, 0.4, 0.01, 0.001), run)
     for flag in ([], ["--unbounded"]):
         out = tmp_path / f"eval{len(flag)}"

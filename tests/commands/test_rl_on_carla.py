@@ -12,9 +12,9 @@ def test_train_and_evaluate_on_carla(tmp_path, fake_server):
     assert main(["train", "--algo", "sac", "--weights", "paper", "--preset", "smoke", "--out", str(out), *CARLA]) == 0
     record = json.loads((out / "config.json").read_text())
     train = record["train"]
-    assert train["env_factory"] == "prefnav.sim.carla_env:make_carla"
-    assert train["town"]["timeout_s"] == 0.5 and train["max_route_m"] is None
-    assert train["town"]["max_steps"] == 60  # the smoke preset's episode settings carry over
+    assert train["env"]["factory"] == "prefnav.sim.carla_env:make_carla"
+    assert train["env"]["town"]["timeout_s"] == 0.5 and train["env"]["max_route_m"] is None
+    assert train["env"]["town"]["max_steps"] == 60  # the smoke preset's episode settings carry over
     assert fake_server.alive_actors() == [] and fake_server.settings.synchronous_mode is False
     ev = tmp_path / "ev"
     model = out / "best_model.zip"

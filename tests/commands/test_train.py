@@ -39,7 +39,7 @@ def test_train_takes_every_preset_of_the_registry_and_default(tmp_path):
         out = tmp_path / spec
         assert main(["train", "--weights", spec, "--steps", "60", "--preset", "smoke", "--out", str(out)]) == 0
         record = json.loads((out / "config.json").read_text())
-        assert record["w_raw"] == list(want) and record["train"]["algo"] == "sac"
+        assert record["w_raw"] == list(want) and record["train"]["agent"]["algo"] == "sac"
 
 
 def test_train_refuses_what_the_town_cannot_do(tmp_path, capsys):

@@ -62,7 +62,7 @@ def test_the_example_runs_end_to_end_and_continues(tmp_path, capsys):
         assert stats["mean_speed"][0] > 0
         assert (out / "train" / agent / "seed_0" / "final_model.zip").is_file()
     learned = json.loads((out / "train" / "learned" / "seed_0" / "config.json").read_text())
-    assert learned["w_raw"] == pytest.approx(results["learned_w_raw"]) and learned["train"]["algo"] == "dqn"
+    assert learned["w_raw"] == pytest.approx(results["learned_w_raw"]) and learned["train"]["agent"]["algo"] == "dqn"
     assert json.loads((out / "train" / "default" / "seed_0" / "config.json").read_text())["w_raw"] is None
     assert "DQN, learned reward" in (out / "results.md").read_text()
     capsys.readouterr()

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from prefnav.rl.drlndt import TransformerConfig
-from prefnav.rl.train import TrainConfig
+from prefnav.rl.envs import EnvConfig
+from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig
 
 SMALL_TOWN = {"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 40}
 
@@ -23,6 +24,6 @@ def small_town() -> dict:
 
 @pytest.fixture
 def tiny_config() -> TrainConfig:
-    return TrainConfig(steps=240, learning_starts=60, batch_size=16, buffer_size=500, net_arch=(16, 16),
-                       transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16),
-                       eval_freq=120, eval_episodes=1, checkpoint_freq=80, town=SMALL_TOWN)
+    return TrainConfig(AgentConfig(steps=240, learning_starts=60, batch_size=16, buffer_size=500, net_arch=(16, 16),
+                                   transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16)),
+                       EnvConfig(town=SMALL_TOWN), EvalConfig(eval_freq=120, eval_episodes=1, checkpoint_freq=80))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.rl.evaluate import evaluate_model, response_time, run_episodes, summarize
 
 
@@ -21,18 +21,18 @@ def test_summarize():
 
 
 def test_episodes_are_fixed_by_seed_and_reward_unscaled(small_town):
-    spec = EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town, reward_scale=0.1)
+    spec = EnvSpec(EnvConfig(town=small_town), w_raw=tuple(PAPER_LEARNED_WEIGHTS), reward_scale=0.1)
     a = run_episodes(StraightAhead(), make_env(spec), 3, seed=7, reward_scale=0.1)
     b = run_episodes(StraightAhead(), make_env(spec), 3, seed=7, reward_scale=0.1)
     assert [e["reward"] for e in a] == [e["reward"] for e in b]
     assert all(e["outcome"] in ("success", "collision", "long_time", "timeout") for e in a)
-    env = make_env(EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town))
+    env = make_env(EnvSpec(EnvConfig(town=small_town), w_raw=tuple(PAPER_LEARNED_WEIGHTS)))
     c = run_episodes(StraightAhead(), env, 3, seed=7)
     np.testing.assert_allclose([e["reward"] for e in c], [e["reward"] for e in a])
 
 
 def test_evaluate_model_writes_gifs(tmp_path, small_town):
-    spec = EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town)
+    spec = EnvSpec(EnvConfig(town=small_town), w_raw=tuple(PAPER_LEARNED_WEIGHTS))
     result = evaluate_model(StraightAhead(), make_env(spec, render_mode="rgb_array"), 2, seed=0, videos=1,
                             video_dir=tmp_path)
     assert len(result["videos"]) == 1 and result["response_time"] > 0

@@ -10,9 +10,9 @@ from prefnav.rl.experiment import POLICIES, PRESETS, Preset, get_preset, run_dir
 def test_presets_are_valid_and_frozen():
     assert set(PRESETS) == {"smoke", "cpu", "paper"}
     paper = get_preset("paper")
-    t = paper.train.transformer
+    t = paper.train.agent.transformer
     assert (t.history_len, t.n_heads, t.head_dim, t.mlp_dim) == (50, 6, 64, 512)
-    assert paper.vae.latent_dim == 256 and paper.vae.n_frames == 65_536 and paper.train.steps == 50_000_000
+    assert paper.vae.latent_dim == 256 and paper.vae.n_frames == 65_536 and paper.train.agent.steps == 50_000_000
     with pytest.raises(ValueError, match="unknown preset"):
         get_preset("huge")
     with pytest.raises(ValueError, match="videos"):
@@ -42,7 +42,7 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
     run_experiment(preset, PAPER_LEARNED_WEIGHTS, "paper", [0], out)
     assert (run_dir(out, POLICIES[0], 0) / "final.json").read_bytes() == before
     resumed = json.loads((run_dir(out, POLICIES[3], 0) / "final.json").read_text())
-    assert resumed["resumed_from"] == preset.train.steps
+    assert resumed["resumed_from"] == preset.train.agent.steps
 
 
 def test_table4_reports_unbounded_success_when_present(tmp_path):

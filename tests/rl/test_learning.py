@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from prefnav.rl.train import TrainConfig, train
+from prefnav.rl.envs import EnvConfig
+from prefnav.rl.train import train
+from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig
 
 # A sparse learned-type reward (as `prefnav learn` gives with 40 queries): success dominates, tiny shaping.
 LEARNED_LIKE = (1.58, 0.17, 0.87, 0.44, 0.0013, 0.00012)
@@ -15,8 +17,9 @@ LEARNED_LIKE = (1.58, 0.17, 0.87, 0.44, 0.0013, 0.00012)
 @pytest.mark.slow
 def test_sac_learns_to_reach_goals_ahead(tmp_path):
     town = {"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 100, "camera_hw": (32, 32)}
-    cfg = TrainConfig(steps=4_000, learning_starts=1_000, reward_scale=10.0, eval_freq=2_000, eval_episodes=10,
-                      checkpoint_freq=10_000, town=town, pixels=12, max_route_m=30.0, min_throttle=-0.5, seed=3)
+    cfg = TrainConfig(AgentConfig(steps=4_000, learning_starts=1_000, reward_scale=10.0, seed=3),
+                      EnvConfig(town=town, pixels=12, max_route_m=30.0, min_throttle=-0.5),
+                      EvalConfig(eval_freq=2_000, eval_episodes=10, checkpoint_freq=10_000))
     train(cfg, LEARNED_LIKE, tmp_path)
     rows = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert max(r["success_rate"] for r in rows) >= 0.8
@@ -25,8 +28,9 @@ def test_sac_learns_to_reach_goals_ahead(tmp_path):
 @pytest.mark.slow
 def test_without_the_throttle_range_random_warmup_never_succeeds(tmp_path):
     town = {"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 100, "camera": False}
-    cfg = TrainConfig(steps=1_000, learning_starts=1_000, reward_scale=10.0, eval_freq=10_000, eval_episodes=1,
-                      checkpoint_freq=10_000, town=town, max_route_m=30.0, seed=3)
+    cfg = TrainConfig(AgentConfig(steps=1_000, learning_starts=1_000, reward_scale=10.0, seed=3),
+                      EnvConfig(town=town, max_route_m=30.0),
+                      EvalConfig(eval_freq=10_000, eval_episodes=1, checkpoint_freq=10_000))
     train(cfg, LEARNED_LIKE, tmp_path)
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert rows and all(r["outcome"] != "success" for r in rows)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.rl.wrappers import BoundedPairs, PixelEncoder, route_lengths
 from prefnav.sim.env import TownConfig, TownEnv
 
@@ -50,11 +50,11 @@ def test_pixel_encoder_grid():
 
 
 def test_make_env_with_pixels_and_bounds(small_town):
-    env = make_env(EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town, pixels=6, max_route_m=80.0))
+    env = make_env(EnvSpec(EnvConfig(town=small_town, pixels=6, max_route_m=80.0), w_raw=tuple(PAPER_LEARNED_WEIGHTS)))
     obs, _ = env.reset(seed=1)
     assert obs.shape == (36 + 8,) and np.all(obs[:36] >= 0) and np.all(obs[:36] <= 1)
     with pytest.raises(ValueError):
-        EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), pixels=4, vae_path="x.pt")
+        EnvConfig(pixels=4, vae_path="x.pt")
 
 
 def test_throttle_range_maps_the_action_centre_to_mild_throttle(small_town):
@@ -78,5 +78,5 @@ def test_cpu_preset_bounds_training_and_reports_unbounded_eval():
     preset = get_preset("cpu")
     cfg = preset.train_config(__import__("prefnav.rl.experiment", fromlist=["POLICIES"]).POLICIES[0], 1, None)
     spec = cfg.env_spec(tuple(PAPER_LEARNED_WEIGHTS))
-    assert spec.max_route_m == 70.0 and spec.pixels == 12 and spec.vae_path is None and cfg.seed == 1
-    assert cfg.town["success_radius_m"] == 2.0
+    assert spec.env.max_route_m == 70.0 and spec.env.pixels == 12 and spec.env.vae_path is None
+    assert cfg.agent.seed == 1 and cfg.env.town["success_radius_m"] == 2.0

@@ -3,7 +3,7 @@ import pytest
 from gymnasium import spaces
 
 from prefnav.features import HAND_DESIGNED_WEIGHTS
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.rl.replay import HistoryReplayBuffer
 
 
@@ -21,7 +21,7 @@ def _drive(env, n_steps, rng):
 
 @pytest.mark.parametrize("buffer_size", [400, 97])  # 97 < steps: the buffer wraps around
 def test_gathered_windows_equal_the_env_windows(small_town, buffer_size):
-    env = make_env(EnvSpec(w_raw=tuple(HAND_DESIGNED_WEIGHTS), town={**small_town, "max_steps": 15},
+    env = make_env(EnvSpec(EnvConfig(town={**small_town, "max_steps": 15}), w_raw=tuple(HAND_DESIGNED_WEIGHTS),
                            history_len=5))
     rng = np.random.default_rng(0)
     steps = _drive(env, 150, rng)

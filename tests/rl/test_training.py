@@ -1,13 +1,16 @@
 import csv
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
-from prefnav.rl.train import TrainConfig, latest_checkpoint, train, window_metrics
+from prefnav.rl.callbacks import window_metrics
+from prefnav.rl.envs import EnvConfig
+from prefnav.rl.run_folder import latest_checkpoint, read_run
+from prefnav.rl.train import train
+from prefnav.rl.train_config import LEGACY_ENV_NAMES, AgentConfig, EvalConfig, TrainConfig, with_overrides
 
 
 def test_window_metrics_follow_the_paper():
@@ -18,13 +21,29 @@ def test_window_metrics_follow_the_paper():
                  "success_rate": 0.2}
 
 
-def test_config_validation():
+def flat(train: dict) -> dict:
+    """A nested config.json "train" in the flat layout of run folders from before the split."""
+    old_name = {new: old for old, new in LEGACY_ENV_NAMES.items()}
+    return {**train["agent"], **train["eval"], **{old_name.get(k, k): v for k, v in train["env"].items()}}
+
+
+def test_config_validation_and_round_trip(tiny_config):
     with pytest.raises(ValueError, match="unknown TrainConfig keys"):
         TrainConfig.from_dict({"algo": "sac", "lr": 1})
+    with pytest.raises(ValueError, match="unknown TrainConfig.agent keys"):
+        TrainConfig.from_dict({"agent": {"lr": 1}})
     with pytest.raises(ValueError, match="algo"):
-        TrainConfig(algo="ppo")
-    c = TrainConfig.from_dict({**TrainConfig().to_dict(), "transformer": {"history_len": 3}})
-    assert c.transformer.history_len == 3 and c.history_len == 0
+        AgentConfig(algo="ppo")
+    with pytest.raises(ValueError, match="eval_freq"):
+        EvalConfig(eval_freq=0)
+    c = TrainConfig.from_dict({**TrainConfig().to_dict(), "agent": {"transformer": {"history_len": 3}}})
+    assert c.agent.transformer.history_len == 3 and c.history_len == 0
+    drl = with_overrides(tiny_config, agent={"algo": "drlndt", "steps": None})
+    assert drl.history_len == 4 and drl.agent.steps == tiny_config.agent.steps
+    record = json.loads(json.dumps(drl.to_dict()))  # what config.json holds, read back
+    assert set(record) == {"agent", "env", "eval"} and TrainConfig.from_dict(record).to_dict() == record
+    assert TrainConfig.from_flat(flat(record)).to_dict() == record == TrainConfig.from_dict(flat(record)).to_dict()
+    assert not EnvConfig().one_world and EnvConfig(factory="prefnav.sim.carla_env:make_carla").one_world
 
 
 def _rows(path):
@@ -34,7 +53,7 @@ def _rows(path):
 
 @pytest.mark.parametrize("algo", ["sac", "drlndt"])
 def test_train_writes_metrics_and_models(tmp_path, tiny_config, algo):
-    config = replace(tiny_config, algo=algo)
+    config = with_overrides(tiny_config, agent={"algo": algo})
     result = train(config, PAPER_LEARNED_WEIGHTS, tmp_path / algo, weights_source="paper")
     out = tmp_path / algo
     assert result.num_timesteps == 240 and result.steps_per_s > 0 and result.episodes >= 5
@@ -63,16 +82,16 @@ class Crash(BaseCallback):
 
 
 def test_crash_and_resume(tmp_path, tiny_config):
-    config = replace(tiny_config, algo="drlndt")
+    config = with_overrides(tiny_config, agent={"algo": "drlndt"})
     out = tmp_path / "run"
     with pytest.raises(RuntimeError, match="simulated crash"):
         train(config, PAPER_LEARNED_WEIGHTS, out, extra_callbacks=[Crash(200)])
     ckpt = latest_checkpoint(out)
     assert ckpt is not None and ckpt.name == "step_0000000160"
-    saved = json.loads((ckpt / "callbacks.json").read_text())["states"][0]
+    saved = json.loads((ckpt / "callbacks.json").read_text())["states"]["metrics"]
     assert not (out / "final.json").exists()
     with pytest.raises(ValueError, match="config differs"):
-        train(replace(config, batch_size=8), PAPER_LEARNED_WEIGHTS, out, resume=True)
+        train(with_overrides(config, agent={"batch_size": 8}), PAPER_LEARNED_WEIGHTS, out, resume=True)
     result = train(config, PAPER_LEARNED_WEIGHTS, out, resume=True)
     assert result.resumed_from == 160 and result.num_timesteps == 240
     rows = _rows(out / "metrics.csv")
@@ -84,32 +103,42 @@ def test_crash_and_resume(tmp_path, tiny_config):
 
 
 def test_parallel_envs(tmp_path, tiny_config):
-    config = replace(tiny_config, algo="drlndt", n_envs=2, steps=160, eval_freq=160, checkpoint_freq=160)
+    config = with_overrides(tiny_config, agent={"algo": "drlndt", "n_envs": 2, "steps": 160},
+                            eval={"eval_freq": 160, "checkpoint_freq": 160})
     result = train(config, PAPER_LEARNED_WEIGHTS, tmp_path / "par")
     assert result.num_timesteps == 160 and result.episodes >= 4
     assert json.loads((tmp_path / "par" / "final.json").read_text())["num_timesteps"] == 160
 
 
 def test_a_run_from_before_named_features_resumes(tmp_path, tiny_config):
-    """A config.json written before feature_names / env_kind / dqn existed is the same run (the town's names)."""
-    config = replace(tiny_config, steps=80, eval_freq=80, checkpoint_freq=80)
+    """An older run folder: a flat config.json written before feature_names / env_kind / dqn existed, and a
+    checkpoint whose callback states are a list. It reads back as the same run and resumes."""
+    config = with_overrides(tiny_config, agent={"steps": 80}, eval={"eval_freq": 80, "checkpoint_freq": 80})
     out = tmp_path / "old"
     train(config, PAPER_LEARNED_WEIGHTS, out)
     record = json.loads((out / "config.json").read_text())
     del record["feature_names"]
+    record["train"] = flat(record["train"])
     for key in ("env_kind", "env_kwargs", "dqn"):
         del record["train"][key]
     (out / "config.json").write_text(json.dumps(record))
-    assert train(replace(config, steps=120), PAPER_LEARNED_WEIGHTS, out, resume=True).resumed_from == 80
+    callbacks = latest_checkpoint(out) / "callbacks.json"
+    states = json.loads(callbacks.read_text())
+    callbacks.write_text(json.dumps({**states, "states": [states["states"]["metrics"], states["states"]["eval"]]}))
+    assert read_run(out).config.to_dict() == config.to_dict()
+    result = train(with_overrides(config, agent={"steps": 120}), PAPER_LEARNED_WEIGHTS, out, resume=True)
+    assert result.resumed_from == 80 and result.num_timesteps == 120
+    assert TrainConfig.from_dict(json.loads((out / "config.json").read_text())["train"]).agent.steps == 120
 
 
 def test_dqn_on_a_gymnasium_env_with_named_weights_resumes(tmp_path):
     """DQN on the 4-feature corridor (tests/corridor_env.py): weights by name, crash and resume, refusals."""
     from prefnav.rl.weights_io import RewardWeights
 
-    config = TrainConfig(algo="dqn", env_kind="gym", env_factory="corridor_env:make_corridor", steps=160,
-                         learning_starts=40, batch_size=16, buffer_size=500, net_arch=(16, 16), eval_freq=80,
-                         eval_episodes=1, checkpoint_freq=80)
+    config = TrainConfig(AgentConfig(algo="dqn", steps=160, learning_starts=40, batch_size=16, buffer_size=500,
+                                     net_arch=(16, 16)),
+                         EnvConfig(kind="gym", factory="corridor_env:make_corridor"),
+                         EvalConfig(eval_freq=80, eval_episodes=1, checkpoint_freq=80))
     w = RewardWeights((1.0, 0.1, 2.0, 3.0), "test", ("progress", "energy", "crash", "goal"))
     out = tmp_path / "dqn"
     with pytest.raises(RuntimeError, match="simulated crash"):
@@ -121,7 +150,7 @@ def test_dqn_on_a_gymnasium_env_with_named_weights_resumes(tmp_path):
     record = json.loads((out / "config.json").read_text())
     assert record["feature_names"] == ["goal", "crash", "energy", "progress"] and record["w_raw"] == [3, 2, 0.1, 1]
     with pytest.raises(ValueError, match="DRLNDT reads the town's"):
-        replace(config, algo="drlndt")
+        with_overrides(config, agent={"algo": "drlndt"})
     with pytest.raises(ValueError, match="cannot act in the action space Discrete"):
-        train(replace(config, algo="sac"), w, tmp_path / "sac")
+        train(with_overrides(config, agent={"algo": "sac"}), w, tmp_path / "sac")
     assert not (tmp_path / "sac").exists()

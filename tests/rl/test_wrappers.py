@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.rl.wrappers import HistoryObservation, LinearReward, StateObservation
 from prefnav.sim.env import EGO_NAMES, TownConfig, TownEnv
 
@@ -60,10 +60,10 @@ def test_history_window_pads_then_slides(small_town):
 
 
 def test_make_env_stack_and_spec_validation(small_town):
-    env = make_env(EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), town=small_town, history_len=2))
+    env = make_env(EnvSpec(EnvConfig(town=small_town), w_raw=tuple(PAPER_LEARNED_WEIGHTS), history_len=2))
     obs, _ = env.reset(seed=1)
     assert obs.shape == (2, len(EGO_NAMES) + 3)
     with pytest.raises(ValueError, match="w_raw"):
-        EnvSpec(w_raw=(1.0, 2.0))
+        EnvSpec(EnvConfig(), w_raw=(1.0, 2.0))
     with pytest.raises(ValueError, match="reward_scale"):
-        EnvSpec(w_raw=tuple(PAPER_LEARNED_WEIGHTS), reward_scale=0)
+        EnvSpec(EnvConfig(), w_raw=tuple(PAPER_LEARNED_WEIGHTS), reward_scale=0)

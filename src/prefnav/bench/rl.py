@@ -103,8 +103,9 @@ def throughput(preset_name: str, steps: int, folder) -> dict[str, float]:
         save_vae(vae_path, ConvVAE(preset.vae.image_size, preset.vae.latent_dim), preset.vae)
     out = {}
     for policy in (POLICIES[2], POLICIES[0]):  # SAC, DRLNDT
-        config = replace(preset.train_config(policy, 0, str(vae_path) if vae_path else None), steps=steps,
-                         learning_starts=min(100, steps // 2), eval_freq=10 * steps, checkpoint_freq=10 * steps)
+        config = preset.train_config(policy, 0, str(vae_path) if vae_path else None)
+        config = replace(config, agent=replace(config.agent, steps=steps, learning_starts=min(100, steps // 2)),
+                         eval=replace(config.eval, eval_freq=10 * steps, checkpoint_freq=10 * steps))
         result = train(config, PAPER_LEARNED_WEIGHTS, Path(folder) / policy.algo)
         out[f"{policy.algo}_steps_per_s"] = result.steps_per_s
     return out

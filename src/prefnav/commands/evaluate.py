@@ -24,7 +24,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
     from prefnav.cli import CliError
@@ -40,41 +39,38 @@ def run(args: argparse.Namespace) -> int:
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
 
-    from dataclasses import replace
-
     from prefnav.commands.simargs import rl_env_overrides
     from prefnav.fsio import atomic_write_json
     from prefnav.rl.envs import make_env
     from prefnav.rl.evaluate import evaluate_model
-    from prefnav.rl.train import TrainConfig, algo_class, record_weights
+    from prefnav.rl.run_folder import read_run
 
     try:
-        record = json.loads(record_path.read_text())
-        config = TrainConfig.from_dict(record["train"])
-        spec = config.env_spec(record_weights(record))
+        run = read_run(model_path.parent)
+        spec = run.spec
     except (ValueError, KeyError, TypeError) as exc:
         raise CliError(f"{record_path}: not a readable training config ({exc})") from exc
     out = Path(args.out) if args.out else model_path.parent / "evaluate"
-    if spec.kind == "gym" and (args.unbounded or args.success_radius_m is not None or args.sim != "town"):
+    if spec.env.kind == "gym" and (args.unbounded or args.success_radius_m is not None or args.sim != "town"):
         raise CliError("--unbounded, --success-radius-m and --sim are the town's; this model was trained in "
-                       f"{spec.factory}")
+                       f"{spec.env.factory}")
     if args.unbounded:
-        spec = replace(spec, max_route_m=None)
+        spec = spec.with_env(max_route_m=None)
     if args.success_radius_m is not None:
         spec = spec.with_town(success_radius_m=args.success_radius_m)
-    over = rl_env_overrides(args, dict(config.town))
+    over = rl_env_overrides(args, dict(run.config.env.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
-        spec = replace(spec, town=over["town"], factory=over["env_factory"], max_route_m=None, min_route_m=0.0)
+        spec = spec.with_env(**over)
     env = make_env(spec, render_mode="rgb_array" if args.videos else None)
     try:
-        model = algo_class(config.algo).load(model_path, device="cpu")
-        result = evaluate_model(model, env, args.episodes, args.seed, config.reward_scale, videos=args.videos,
+        model = run.load_model(model_path)
+        result = evaluate_model(model, env, args.episodes, args.seed, spec.reward_scale, videos=args.videos,
                                 video_dir=out)
     finally:
         env.close()
     atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed,
                                                 "unbounded": bool(args.unbounded),
-                                                "success_radius_m": dict(spec.town).get("success_radius_m"), **result})
+                                                "success_radius_m": spec.env.town.get("success_radius_m"), **result})
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
           f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, collision_rate "
           f"{result.get('collision_rate', float('nan')):.3f}, response_time "

@@ -61,10 +61,10 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"the {args.preset} preset trains a VAE on frames from the town; on CARLA use --preset cpu "
                            "(camera as a pixel grid) or smoke")
         town = over.pop("town")
-        preset = replace(preset, town=town, train=replace(preset.train, **over))
+        preset = replace(preset, town=town, train=replace(preset.train, env=replace(preset.train.env, **over)))
     console = Console()
     with Progress(console=console) as bar:
-        task = bar.add_task("steps", total=preset.train.steps)
+        task = bar.add_task("steps", total=preset.train.agent.steps)
         try:
             tables = run_experiment(preset, learned, source, seeds, Path(args.out),
                                     log=lambda s: (console.log(s), bar.reset(task)),

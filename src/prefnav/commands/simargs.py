@@ -51,7 +51,7 @@ CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_step
 
 
 def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str, Any]:
-    """TrainConfig fields that move an RL preset onto a CARLA server (empty for the town).
+    """EnvConfig fields that move an RL preset onto a CARLA server (empty for the town).
 
     The preset's episode settings (goal radius, step limit, camera size) carry over; town-only settings (blocks,
     the route-length bound, which needs the town's road graph) do not.
@@ -59,7 +59,7 @@ def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str
     if not uses_carla(args):
         return {}
     shared = {k: v for k, v in town.items() if k in CARLA_SHARED_KEYS}
-    return {"town": carla_config(args, **shared).to_dict(), "env_factory": CARLA_FACTORY, "max_route_m": None,
+    return {"town": carla_config(args, **shared).to_dict(), "factory": CARLA_FACTORY, "max_route_m": None,
             "min_route_m": 0.0}
 
 

@@ -50,7 +50,7 @@ def town_config(args: argparse.Namespace):
     from prefnav.commands.simargs import rl_env_overrides
     from prefnav.features import FEATURE_NAMES
     from prefnav.rl.experiment import get_preset
-    from prefnav.rl.train import with_overrides
+    from prefnav.rl.train_config import with_overrides
     from prefnav.rl.weights_io import DEFAULT, load_weights
 
     if args.env_kwargs is not None:
@@ -63,11 +63,14 @@ def town_config(args: argparse.Namespace):
     spec = "hand" if args.weights == DEFAULT else args.weights  # the town's own reward is the hand weights
     weights = load_weights(spec, allow_incomplete=args.allow_incomplete, feature_names=FEATURE_NAMES)
     preset = get_preset(preset_name)
-    config = with_overrides(preset.train, algo="sac" if args.algo == "auto" else args.algo, steps=args.steps,
-                            seed=args.seed, n_envs=args.n_envs, vae_path=args.vae, town=dict(preset.town),
-                            pixels=0 if args.vae else None, reward_scale=args.reward_scale,
-                            eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq)
-    return replace(config, **rl_env_overrides(args, dict(preset.town))), weights
+    config = with_overrides(
+        preset.train,
+        agent={"algo": "sac" if args.algo == "auto" else args.algo, "steps": args.steps, "seed": args.seed,
+               "n_envs": args.n_envs, "reward_scale": args.reward_scale},
+        env={"vae_path": args.vae, "town": dict(preset.town), "pixels": 0 if args.vae else None},
+        eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
+    carla = rl_env_overrides(args, dict(preset.town))  # its None values clear town-only settings
+    return (replace(config, env=replace(config.env, **carla)) if carla else config), weights
 
 
 def gym_config(args: argparse.Namespace):
@@ -77,7 +80,8 @@ def gym_config(args: argparse.Namespace):
     from prefnav.gymenv.factory import make_gym_env
     from prefnav.gymenv.features import probe_feature_names
     from prefnav.rl.gym_presets import get_gym_preset
-    from prefnav.rl.train import auto_algo, with_overrides
+    from prefnav.rl.models import auto_algo
+    from prefnav.rl.train_config import with_overrides
     from prefnav.rl.weights_io import DEFAULT, load_weights
 
     refuse_town_flags(args, TOWN_ONLY, tuple(TOWN_ONLY))
@@ -96,9 +100,11 @@ def gym_config(args: argparse.Namespace):
         probe.close()
     weights = None if args.weights == DEFAULT else load_weights(args.weights, allow_incomplete=args.allow_incomplete,
                                                                 feature_names=names)
-    config = with_overrides(get_gym_preset(preset_name), algo=algo, steps=args.steps, seed=args.seed,
-                            n_envs=args.n_envs, reward_scale=args.reward_scale, eval_freq=args.eval_freq,
-                            checkpoint_freq=args.checkpoint_freq, env_factory=args.env, env_kwargs=kwargs)
+    config = with_overrides(get_gym_preset(preset_name),
+                            agent={"algo": algo, "steps": args.steps, "seed": args.seed, "n_envs": args.n_envs,
+                                   "reward_scale": args.reward_scale},
+                            env={"factory": args.env, "env_kwargs": kwargs},
+                            eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     return config, weights
 
 
@@ -122,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                TimeRemainingColumn())
     try:
         with Progress(*columns) as bar:
-            task = bar.add_task(f"{config.algo} steps", total=config.steps)
+            task = bar.add_task(f"{config.agent.algo} steps", total=config.agent.steps)
             result = train(config, weights, out, resume=args.resume, weights_source=source,
                            progress=lambda n, total: bar.update(task, completed=n))
     except (FileExistsError, ValueError) as exc:

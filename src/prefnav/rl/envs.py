@@ -28,8 +28,6 @@ from prefnav.rl.wrappers import (
 KINDS: tuple[str, ...] = ("drive", "gym")
 
 DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
-# factories whose envs share one world per server (CARLA): never two of them open at once
-ONE_WORLD_FACTORIES = ("prefnav.sim.carla_env:make_carla",)
 
 
 def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
@@ -70,47 +68,25 @@ class RecordCamera(gym.Wrapper):
 
 
 @dataclass(frozen=True)
-class EnvSpec:
-    """Everything a (sub)process needs to rebuild one training or evaluation env.
+class EnvConfig:
+    """Which env a run trains in and how it is wrapped (the `env` part of a TrainConfig).
 
-    w_raw: reward weights over `feature_names` (None: the env's own reward, kind "gym" only). kind "drive": the town
-    or CARLA, `factory(town, render_mode=)` and the driving options below; kind "gym": `factory(**env_kwargs)`."""
+    kind "drive": the town or CARLA, `factory(town, render_mode=)` and the driving options below; kind "gym":
+    `factory(**env_kwargs)`, any Gymnasium env naming its reward terms."""
 
-    w_raw: tuple[float, ...] | None
-    town: Mapping[str, Any] = field(default_factory=dict)
-    reward_scale: float = 1.0
-    vae_path: str | None = None
-    history_len: int = 0  # 0: flat [latent, ego] for SAC; n > 0: DRLNDT window of n frames
+    kind: str = "drive"
     factory: str = DEFAULT_FACTORY
+    town: Mapping[str, Any] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    vae_path: str | None = None
     pixels: int = 0  # > 0 (and no VAE): the camera as a pixels x pixels grayscale grid (PixelEncoder)
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
-    feature_names: tuple[str, ...] = FEATURE_NAMES
-    kind: str = "drive"
-    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-
-    def with_town(self, **overrides: Any) -> EnvSpec:
-        """The same spec with some town settings changed (e.g. success_radius_m)."""
-        return replace(self, town={**dict(self.town), **overrides})
 
     def __post_init__(self) -> None:
-        names = check_names(tuple(self.feature_names))
-        object.__setattr__(self, "feature_names", names)
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
-        if self.w_raw is None:
-            if self.kind == "drive":
-                raise ValueError("w_raw is required for the town / CARLA (their own reward is the hand weights)")
-        else:
-            w = tuple(float(x) for x in self.w_raw)
-            if len(w) != len(names) or not np.all(np.isfinite(w)):
-                raise ValueError(f"w_raw must be finite numbers, one per feature of {list(names)}, got {self.w_raw}")
-            object.__setattr__(self, "w_raw", w)
-        if not self.reward_scale > 0:
-            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
-        if self.history_len < 0:
-            raise ValueError(f"history_len must be >= 0, got {self.history_len}")
         if self.pixels < 0 or (self.pixels and self.vae_path is not None):
             raise ValueError("pixels must be >= 0 and cannot be combined with a VAE")
         if self.kind == "gym":
@@ -122,11 +98,59 @@ class EnvSpec:
                 raise ValueError(f"{', '.join(used)}: town / CARLA options, not for a Gymnasium env (kind 'gym')")
         elif self.env_kwargs:
             raise ValueError("env_kwargs are for a Gymnasium env (kind 'gym'); the town's settings go in town")
+        object.__setattr__(self, "town", dict(self.town))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+
+    @property
+    def one_world(self) -> bool:
+        """True when the factory declares `one_world = True`: its envs share one world per server (CARLA), so never
+        two of them may be open at once."""
+        return bool(getattr(resolve(self.factory), "one_world", False))
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """Everything a (sub)process needs to rebuild one training or evaluation env: the env and its reward.
+
+    w_raw: reward weights over `feature_names` (None: the env's own reward, kind "gym" only), multiplied by
+    `reward_scale`; history_len 0: the flat [latent, ego] state for SAC, n > 0: DRLNDT's window of n frames."""
+
+    env: EnvConfig
+    w_raw: tuple[float, ...] | None
+    feature_names: tuple[str, ...] = FEATURE_NAMES
+    reward_scale: float = 1.0
+    history_len: int = 0
+
+    def with_env(self, **changes: Any) -> EnvSpec:
+        """The same reward on the env with some settings changed (e.g. max_route_m=None)."""
+        return replace(self, env=replace(self.env, **changes))
+
+    def with_town(self, **overrides: Any) -> EnvSpec:
+        """The same spec with some town settings changed (e.g. success_radius_m)."""
+        return self.with_env(town={**dict(self.env.town), **overrides})
+
+    def __post_init__(self) -> None:
+        if isinstance(self.env, Mapping):
+            object.__setattr__(self, "env", EnvConfig(**self.env))
+        names = check_names(tuple(self.feature_names))
+        object.__setattr__(self, "feature_names", names)
+        if self.w_raw is None:
+            if self.env.kind == "drive":
+                raise ValueError("w_raw is required for the town / CARLA (their own reward is the hand weights)")
+        else:
+            w = tuple(float(x) for x in self.w_raw)
+            if len(w) != len(names) or not np.all(np.isfinite(w)):
+                raise ValueError(f"w_raw must be finite numbers, one per feature of {list(names)}, got {self.w_raw}")
+            object.__setattr__(self, "w_raw", w)
+        if not self.reward_scale > 0:
+            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
+        if self.history_len < 0:
+            raise ValueError(f"history_len must be >= 0, got {self.history_len}")
 
 
 def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None) -> gym.Env:
     """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
-    env = _gym_stack(spec, render_mode) if spec.kind == "gym" else _drive_stack(spec, render_mode)
+    env = _gym_stack(spec, render_mode) if spec.env.kind == "gym" else _drive_stack(spec, render_mode)
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 
@@ -145,7 +169,7 @@ def _gym_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
     from prefnav.gymenv.factory import make_gym_env
     from prefnav.gymenv.features import env_feature_names
 
-    env = make_gym_env(spec.factory, spec.env_kwargs, render_mode)
+    env = make_gym_env(spec.env.factory, spec.env.env_kwargs, render_mode)
     space = env.observation_space
     if not (isinstance(space, gym.spaces.Box) and len(space.shape) == 1):
         env = FlattenObservation(env)
@@ -159,24 +183,25 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
     import cv2
 
     cv2.setNumThreads(1)
-    town = {**spec.town, "camera": spec.vae_path is not None or spec.pixels > 0}
-    env: gym.Env = resolve(spec.factory)(town, render_mode=render_mode)
-    if spec.max_route_m is not None:
-        env = BoundedPairs(env, spec.max_route_m, spec.min_route_m)
-    if spec.min_throttle != -1.0:
-        env = ThrottleRange(env, spec.min_throttle)
+    cfg = spec.env
+    town = {**cfg.town, "camera": cfg.vae_path is not None or cfg.pixels > 0}
+    env: gym.Env = resolve(cfg.factory)(town, render_mode=render_mode)
+    if cfg.max_route_m is not None:
+        env = BoundedPairs(env, cfg.max_route_m, cfg.min_route_m)
+    if cfg.min_throttle != -1.0:
+        env = ThrottleRange(env, cfg.min_throttle)
     env = RecordCamera(env)
     encoder, latent_dim = None, 0
-    if spec.pixels > 0:
-        encoder = PixelEncoder(spec.pixels)
+    if cfg.pixels > 0:
+        encoder = PixelEncoder(cfg.pixels)
         latent_dim = encoder.latent_dim
-    if spec.vae_path is not None:
+    if cfg.vae_path is not None:
         import torch
 
         from prefnav.rl.vae import FrozenEncoder, load_vae
 
         torch.set_num_threads(1)
-        encoder = FrozenEncoder(load_vae(spec.vae_path)[0])
+        encoder = FrozenEncoder(load_vae(cfg.vae_path)[0])
         latent_dim = encoder.latent_dim
     env = StateObservation(env, ego_names(env), encoder, latent_dim)
     return LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale, spec.feature_names, FEATURE_NAMES)

@@ -17,7 +17,8 @@ import numpy as np
 
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.rl.drlndt import TransformerConfig
-from prefnav.rl.train import TrainConfig
+from prefnav.rl.envs import EnvConfig
+from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig
 from prefnav.rl.vae import VaeConfig
 
 PAPER_SUCCESS_RADIUS_M = 0.5  # the paper's goal radius; a preset with another one is also judged by this
@@ -63,15 +64,18 @@ class Preset:
             raise ValueError(f"videos ({self.videos}) cannot exceed final_eval_episodes")
 
     def train_config(self, policy: Policy, seed: int, vae_path: str | None) -> TrainConfig:
-        return replace(self.train, algo=policy.algo, seed=seed, vae_path=vae_path, town=dict(self.town))
+        t = self.train
+        return replace(t, agent=replace(t.agent, algo=policy.algo, seed=seed),
+                       env=replace(t.env, vae_path=vae_path, town=dict(self.town)))
 
 
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke",
-        train=TrainConfig(steps=300, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
-                          transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16),
-                          eval_freq=150, eval_episodes=1, checkpoint_freq=150),
+        train=TrainConfig(
+            agent=AgentConfig(steps=300, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
+                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16)),
+            eval=EvalConfig(eval_freq=150, eval_episodes=1, checkpoint_freq=150)),
         vae=VaeConfig(image_size=32, latent_dim=8, n_frames=64, batch_size=16, epochs=1),
         final_eval_episodes=2, videos=1, town={"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 60},
     ),
@@ -86,21 +90,24 @@ PRESETS: dict[str, Preset] = {
         #   fresh policy never leave standstill (brake 7 m/s² vs throttle 3.5 m/s²);
         # - reward_scale 10 (the learned w_raw gives +1.6 for success and ~1e-3 per step: at 0.1 SAC's
         #   entropy term swamps it), the same scale for every policy.
-        train=TrainConfig(steps=15_000, learning_starts=1_000, batch_size=128, buffer_size=65_536,
-                          learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
-                          transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
-                          reward_scale=10.0, eval_freq=2_500, eval_episodes=10, checkpoint_freq=2_500,
-                          pixels=12, max_route_m=70.0, min_throttle=-0.5),
+        train=TrainConfig(
+            agent=AgentConfig(steps=15_000, learning_starts=1_000, batch_size=128, buffer_size=65_536,
+                              learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
+                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
+                              reward_scale=10.0),
+            env=EnvConfig(pixels=12, max_route_m=70.0, min_throttle=-0.5),
+            eval=EvalConfig(eval_freq=2_500, eval_episodes=10, checkpoint_freq=2_500)),
         vae=None,
         final_eval_episodes=30, videos=1,
         town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 200, "camera_hw": (32, 32)},
     ),
     "paper": Preset(
         name="paper",
-        train=TrainConfig(steps=50_000_000, learning_starts=10_000, batch_size=128, buffer_size=65_536,
-                          learning_rate=1e-4, gamma=0.99, net_arch=(256, 256),
-                          transformer=TransformerConfig(history_len=50, n_heads=6, head_dim=64, mlp_dim=512),
-                          eval_freq=100_000, eval_episodes=20, checkpoint_freq=100_000),
+        train=TrainConfig(
+            agent=AgentConfig(steps=50_000_000, learning_starts=10_000, batch_size=128, buffer_size=65_536,
+                              learning_rate=1e-4, gamma=0.99, net_arch=(256, 256),
+                              transformer=TransformerConfig(history_len=50, n_heads=6, head_dim=64, mlp_dim=512)),
+            eval=EvalConfig(eval_freq=100_000, eval_episodes=20, checkpoint_freq=100_000)),
         vae=VaeConfig(image_size=640, latent_dim=256, n_frames=65_536, batch_size=16, lr=1e-4, epochs=10),
         final_eval_episodes=100, videos=3,
     ),
@@ -176,18 +183,17 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
     """Evaluate the run's best model on the preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
     from prefnav.rl.envs import make_env
     from prefnav.rl.evaluate import evaluate_model
-    from prefnav.rl.train import algo_class, record_weights
+    from prefnav.rl.run_folder import read_run
 
-    record = json.loads((folder / "config.json").read_text())
-    config = TrainConfig.from_dict(record["train"])
-    spec = config.env_spec(record_weights(record))
-    model = algo_class(config.algo).load(folder / "best_model.zip", device="cpu")
+    trained = read_run(folder)
+    spec = trained.spec
+    model = trained.load_model(folder / "best_model.zip")
 
     def run(env_spec, videos: int = 0) -> dict[str, Any]:
         env = make_env(env_spec, render_mode="rgb_array" if videos else None)
         try:
             return evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
-                                  config.reward_scale, videos=videos, video_dir=folder / "videos")
+                                  spec.reward_scale, videos=videos, video_dir=folder / "videos")
         finally:
             env.close()
 
@@ -195,9 +201,9 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
         return {k: r[k] for k in ("mean_length", "mean_reward", "success_rate")}
 
     result = run(spec, videos=preset.videos)
-    if config.max_route_m is not None:  # the same policy on the town's own (unbounded) start/goal draw
-        result["unbounded"] = headline(run(replace(spec, max_route_m=None)))
-    if dict(spec.town).get("success_radius_m", PAPER_SUCCESS_RADIUS_M) != PAPER_SUCCESS_RADIUS_M:
+    if spec.env.max_route_m is not None:  # the same policy on the town's own (unbounded) start/goal draw
+        result["unbounded"] = headline(run(spec.with_env(max_route_m=None)))
+    if dict(spec.env.town).get("success_radius_m", PAPER_SUCCESS_RADIUS_M) != PAPER_SUCCESS_RADIUS_M:
         # the same policy and draws, judged by the paper's 0.5 m goal radius
         result["paper_radius"] = {"success_radius_m": PAPER_SUCCESS_RADIUS_M,
                                   **headline(run(spec.with_town(success_radius_m=PAPER_SUCCESS_RADIUS_M)))}

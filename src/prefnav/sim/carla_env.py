@@ -268,6 +268,10 @@ def make_carla(config: Mapping[str, Any], render_mode: str | None = None) -> Car
     return CarlaEnv(CarlaConfig.from_dict(dict(config)), render_mode=render_mode)
 
 
+# One world per server: a second env would share the training car's world (rl.envs.EnvConfig.one_world).
+make_carla.one_world = True  # type: ignore[attr-defined]
+
+
 def register() -> None:
     """Register `prefnav/Carla-v0` with gymnasium (idempotent; importing `carla` waits for the first reset)."""
     if ENV_ID not in gym.registry:

@@ -1,0 +1,78 @@
+"""The learners: SB3 SAC, DRLNDT (SAC with the history transformer and the single-frame history buffer) and DQN —
+built from an AgentConfig, saved atomically, loaded for evaluation or resume."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3 import DQN, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from prefnav.rl import drlndt
+from prefnav.rl.replay import HistoryReplayBuffer
+from prefnav.rl.train_config import ALGOS, AgentConfig
+
+
+def algo_class(algo: str) -> type[BaseAlgorithm]:
+    """The SB3 class that trains and loads `algo` (DRLNDT is SAC with its own policy and buffer)."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return DQN if algo == "dqn" else SAC
+
+
+def auto_algo(action_space) -> str:
+    """sac for a continuous (Box) action space, dqn for a Discrete one."""
+    import gymnasium as gym
+
+    if isinstance(action_space, gym.spaces.Box):
+        return "sac"
+    if isinstance(action_space, gym.spaces.Discrete):
+        return "dqn"
+    raise ValueError(f"no algorithm for the action space {action_space}: SAC needs a Box, DQN a Discrete space")
+
+
+def check_action_space(agent: AgentConfig, action_space) -> None:
+    """ValueError unless the algorithm can act in the space (DQN: Discrete; SAC, DRLNDT: Box)."""
+    import gymnasium as gym
+
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    if discrete != (agent.algo == "dqn"):
+        need = "DQN (--algo dqn)" if discrete else "SAC (--algo sac)"
+        raise ValueError(f"{agent.algo} cannot act in the action space {action_space}: use {need}")
+
+
+def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None) -> BaseAlgorithm:
+    """A fresh learner for `env` with the agent's hyperparameters and seed."""
+    check_action_space(agent, env.action_space)
+    common: dict[str, Any] = {
+        "learning_rate": agent.learning_rate, "buffer_size": agent.buffer_size,
+        "learning_starts": agent.learning_starts, "batch_size": agent.batch_size, "gamma": agent.gamma,
+        "train_freq": agent.train_freq, "gradient_steps": agent.gradient_steps, "tensorboard_log": tensorboard_log,
+        "seed": agent.seed, "device": "cpu", "verbose": 0}
+    if agent.algo == "dqn":
+        d = agent.dqn
+        return DQN("MlpPolicy", env, tau=d.tau, target_update_interval=d.target_update_interval,
+                   exploration_fraction=d.exploration_fraction, exploration_initial_eps=d.exploration_initial_eps,
+                   exploration_final_eps=d.exploration_final_eps, policy_kwargs={"net_arch": list(agent.net_arch)},
+                   **common)
+    if agent.algo == "drlndt":
+        return SAC("MlpPolicy", env, tau=agent.tau,
+                   policy_kwargs=drlndt.policy_kwargs(agent.transformer, list(agent.net_arch)),
+                   replay_buffer_class=HistoryReplayBuffer, replay_buffer_kwargs={"seed": agent.seed}, **common)
+    return SAC("MlpPolicy", env, tau=agent.tau, policy_kwargs={"net_arch": list(agent.net_arch)}, **common)
+
+
+def load_model(agent: AgentConfig, path: Path, env=None, tensorboard_log: str | None = None) -> BaseAlgorithm:
+    """A saved learner of this agent's algorithm (with `env`: ready to continue training)."""
+    extra = {} if tensorboard_log is None else {"tensorboard_log": tensorboard_log}
+    return algo_class(agent.algo).load(path, env=env, device="cpu", **extra)
+
+
+def save_model(model: BaseAlgorithm, path: Path) -> None:
+    """model.save to path through a temporary name (a reader never sees half a zip)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    model.save(tmp)
+    os.replace(tmp, path)
