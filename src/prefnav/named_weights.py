@@ -119,8 +119,9 @@ def person_weights(spec: str, features: Sequence[str] | int, seed: int) -> tuple
         pairs = [item.partition("=") for item in spec.split(",")]
         given = [k.strip() for k, _, _ in pairs]
         if len(set(given)) != len(given) or mismatch(given, names):
-            raise ValueError(f"the weights must name each feature of the set once: {mismatch(given, names) or 'a name is given twice'}"
-                             f" (features {list(names)})")
+            problem = mismatch(given, names) or "a name is given twice"
+            raise ValueError(f"the weights must name each feature of the set once: {problem} (features "
+                             f"{list(names)})")
         try:
             w = align([float(v) for _, _, v in pairs], given, names)
         except ValueError as exc:

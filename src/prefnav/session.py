@@ -90,7 +90,7 @@ class SessionConfig:
     playback_speed: float = 2.0  # the person's time model (querying.human_time.TimeModel)
     decision_s: float = 4.0
     identify: bool = True  # learn only the weights preferences can identify (prefnav.identify); False: all d
-    prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s = the set's implied signs
+    prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s: the set's signs
 
     def __post_init__(self) -> None:
         if self.n_queries < 1:

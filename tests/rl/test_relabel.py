@@ -6,7 +6,7 @@ import pytest
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.named_weights import get_preset
-from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
 from prefnav.rl.relabel import (
     GoalLayout,
     GoalRelabelBuffer,
@@ -21,7 +21,7 @@ TOWN = {"blocks": (2, 2), "max_steps": 80, "success_radius_m": 2.0}
 
 def _episode(seed: int, history_len: int = 0, pixels: int = 0):
     """Roll a drive toward its goal; returns (env, obs list, infos, rewards, dones, goal)."""
-    spec = EnvSpec(w_raw=W, town=TOWN, reward_scale=10.0, history_len=history_len, pixels=pixels)
+    spec = EnvSpec(env=EnvConfig(town=TOWN, pixels=pixels), w_raw=W, reward_scale=10.0, history_len=history_len)
     env = make_env(spec, monitor=False)
     obs, _ = env.reset(seed=seed)
     base = env.unwrapped

@@ -61,7 +61,7 @@ CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_step
 
 
 def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str, Any]:
-    """TrainConfig fields that move an RL preset onto Town10HD or a CARLA server (empty for the procedural town).
+    """EnvConfig fields that move an RL preset onto Town10HD or a CARLA server (empty for the procedural town).
 
     The preset's episode settings (goal radius, step limit, camera size) carry over; the procedural town's own
     settings (blocks, town seed) do not. On Town10HD the route-length bound stays (its road graph bounds it as the
@@ -71,11 +71,11 @@ def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str
         from prefnav.sim.towns import config_keys
 
         keys = config_keys("town10hd")
-        return {"town": {k: v for k, v in town.items() if k in keys}, "env_factory": TOWN10HD_FACTORY}
+        return {"town": {k: v for k, v in town.items() if k in keys}, "factory": TOWN10HD_FACTORY}
     if not uses_carla(args):
         return {}
     shared = {k: v for k, v in town.items() if k in CARLA_SHARED_KEYS}
-    return {"town": carla_config(args, **shared).to_dict(), "env_factory": CARLA_FACTORY, "max_route_m": None,
+    return {"town": carla_config(args, **shared).to_dict(), "factory": CARLA_FACTORY, "max_route_m": None,
             "min_route_m": 0.0}
 
 
