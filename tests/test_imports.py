@@ -155,7 +155,7 @@ def test_the_walk_sees_the_whole_package(graph):
     assert any(deferred for _, _, deferred in edges) and any(not deferred for _, _, deferred in edges)
     # `from prefnav.learning import nuts` is an edge to the submodule, not to the package
     assert "prefnav.learning.nuts" in {t for t, _, _ in graph["prefnav.learning.belief"]}
-    assert "prefnav.sim.env" in {t for t, _, _ in graph["prefnav.sim.replay"]}
+    assert "prefnav.sim.towns" in {t for t, _, _ in graph["prefnav.sim.replay"]}
 
 
 def test_known_cycles_are_still_cycles(graph):

@@ -87,7 +87,7 @@ def test_the_callback_moves_the_training_envs_on_and_resumes_its_state(tmp_path)
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from prefnav.rl.curriculum import CurriculumCallback
+    from prefnav.rl.callbacks import CurriculumCallback
     from prefnav.rl.wrappers import StateObservation
 
     # stage 0's radius covers the whole town: every episode succeeds at once and the stage is left after 3
@@ -106,3 +106,31 @@ def test_the_callback_moves_the_training_envs_on_and_resumes_its_state(tmp_path)
     again = CurriculumCallback(cfg, out=tmp_path)
     again.load_state_dict({**cb.state_dict(), "n_rows": 1})  # a checkpoint taken before the move
     assert again.state.stage == 1 and len((tmp_path / "curriculum.jsonl").read_text().splitlines()) == 1
+
+
+@pytest.mark.parametrize("algo", ["sac", "drlndt"])
+def test_training_with_a_curriculum_and_relabelled_goals_resumes(tmp_path, tiny_config, algo):
+    import json
+
+    from prefnav.features import HAND_DESIGNED_WEIGHTS
+    from prefnav.rl.relabel import GoalRelabelBuffer, GoalRelabelHistoryBuffer
+    from prefnav.rl.run_folder import latest_checkpoint
+    from prefnav.rl.train import train
+    from prefnav.rl.train_config import TrainConfig, with_overrides
+
+    cur = CurriculumConfig(stages=(Stage(40.0, 500.0), Stage(None, 0.5)), advance_at=1.0, window=2)
+    config = with_overrides(tiny_config, agent={"algo": algo, "relabel": 0.5, "steps": 160},
+                            env={"curriculum": cur, "town": {**tiny_config.env.town, "success_radius_m": 0.5}})
+    assert TrainConfig.from_dict(json.loads(json.dumps(config.to_dict()))).to_dict() == config.to_dict()
+    out = tmp_path / algo
+    first = train(with_overrides(config, agent={"steps": 80}), HAND_DESIGNED_WEIGHTS, out)
+    assert first.num_timesteps == 80 and latest_checkpoint(out) is not None
+    rows = [json.loads(line) for line in (out / "curriculum.jsonl").read_text().splitlines()]
+    assert [r["stage"] for r in rows] == [0, 1]  # stage 0's episodes all succeed: left after two
+    result = train(config, HAND_DESIGNED_WEIGHTS, out, resume=True)
+    assert result.resumed_from == 80 and result.num_timesteps == 160
+    assert [json.loads(line)["stage"] for line in (out / "curriculum.jsonl").read_text().splitlines()] == [0, 1]
+    from stable_baselines3 import SAC
+
+    buffer = SAC.load(out / "final_model.zip", device="cpu").replay_buffer_class
+    assert buffer is (GoalRelabelHistoryBuffer if algo == "drlndt" else GoalRelabelBuffer)

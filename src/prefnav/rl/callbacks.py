@@ -22,6 +22,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
+from prefnav.rl.curriculum import CurriculumConfig, CurriculumState, advance
 
 METRIC_FIELDS = ("timestep", "episodes", "mean_length", "mean_reward", "success_rate", "ep_length", "ep_reward",
                  "outcome", "steps_per_s")
@@ -282,3 +283,53 @@ class Progress(BaseCallback):
     def _on_step(self) -> bool:
         self.fn(int(self.num_timesteps), self.total)
         return True
+
+
+class CurriculumCallback(StatefulCallback):
+    """Applies `advance` to every finished training episode; on a new stage it moves the training envs on
+    (`set_stage` through the vector env), logs it (curriculum.jsonl, the SB3 logger) and keeps its state for
+    checkpoints (`key`)."""
+
+    key = "curriculum"
+
+    def __init__(self, config: CurriculumConfig, out=None):
+        super().__init__()
+        self.config = config
+        self.state = CurriculumState()
+        self.out = out
+        self.log_rows: list[dict[str, Any]] = []
+
+    def _on_training_start(self) -> None:
+        self._apply(self.state.stage, log=not self.log_rows)
+
+    def _apply(self, stage: int, log: bool = True) -> None:
+        pairs = self.training_env.env_method("set_stage", stage)
+        self.logger.record("curriculum/stage", stage)
+        if log:
+            s = self.config.stages[stage]
+            row = {"timestep": int(self.num_timesteps), "stage": stage, "max_route_m": s.max_route_m,
+                   "success_radius_m": s.success_radius_m, "pairs": int(pairs[0])}
+            self.log_rows.append(row)
+            if self.out is not None:
+                append_jsonl(Path(self.out) / "curriculum.jsonl", row)
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+            if not done:
+                continue
+            before = self.state.stage
+            self.state = advance(self.state, info.get("outcome") == "success", self.config)
+            if self.state.stage != before:
+                self._apply(self.state.stage)
+        return True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"stage": self.state.stage, "outcomes": list(self.state.outcomes), "n_rows": len(self.log_rows)}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.state = CurriculumState(int(state["stage"]), tuple(bool(v) for v in state["outcomes"]))
+        if self.out is not None:
+            rows, _ = read_jsonl(Path(self.out) / "curriculum.jsonl")
+            self.log_rows = rows[: int(state["n_rows"])]  # rows written after the checkpoint are dropped
+            atomic_write_bytes(Path(self.out) / "curriculum.jsonl",
+                               "".join(json.dumps(r, sort_keys=True) + "\n" for r in self.log_rows).encode())

@@ -3,23 +3,20 @@ stage, as the training success rate rises.
 
 `CurriculumConfig` is the schedule (stages of a route-length bound and a goal radius, the last one usually the
 town's whole draw at 0.5 m); `CurriculumPairs` is the env wrapper that draws a stage's pairs and sets its radius;
-`advance` is the rule, a pure function of the stage's recent outcomes; `CurriculumCallback` (rl/train.py's
-lifecycle) applies it to the training envs and keeps its state in checkpoints. Evaluation envs never wrap it: they
+`advance` is the rule, a pure function of the stage's recent outcomes; `rl.callbacks.CurriculumCallback` applies
+it to the training envs and keeps its state in checkpoints. Evaluation envs never wrap it: they
 measure the final task from the first step.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
 
 from prefnav.config import strict_from_dict
 from prefnav.rl.wrappers import route_lengths
@@ -167,57 +164,3 @@ def stages_text(stages: Sequence[Stage]) -> str:
     """The inverse of parse_stages."""
     return ",".join(f"{'all' if s.max_route_m is None else f'{s.max_route_m:g}'}:{s.success_radius_m:g}"
                     for s in stages)
-
-
-class CurriculumCallback(BaseCallback):
-    """Applies `advance` to every finished training episode; on a new stage it moves the training envs on
-    (`set_stage` through the vector env), logs it (curriculum.jsonl, the SB3 logger) and keeps its state for
-    checkpoints (`key`)."""
-
-    key = "curriculum"
-
-    def __init__(self, config: CurriculumConfig, out=None):
-        super().__init__()
-        self.config = config
-        self.state = CurriculumState()
-        self.out = out
-        self.log_rows: list[dict[str, Any]] = []
-
-    def _on_training_start(self) -> None:
-        self._apply(self.state.stage, log=not self.log_rows)
-
-    def _apply(self, stage: int, log: bool = True) -> None:
-        pairs = self.training_env.env_method("set_stage", stage)
-        self.logger.record("curriculum/stage", stage)
-        if log:
-            s = self.config.stages[stage]
-            row = {"timestep": int(self.num_timesteps), "stage": stage, "max_route_m": s.max_route_m,
-                   "success_radius_m": s.success_radius_m, "pairs": int(pairs[0])}
-            self.log_rows.append(row)
-            if self.out is not None:
-                from prefnav.fsio import append_jsonl
-
-                append_jsonl(Path(self.out) / "curriculum.jsonl", row)
-
-    def _on_step(self) -> bool:
-        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
-            if not done:
-                continue
-            before = self.state.stage
-            self.state = advance(self.state, info.get("outcome") == "success", self.config)
-            if self.state.stage != before:
-                self._apply(self.state.stage)
-        return True
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"stage": self.state.stage, "outcomes": list(self.state.outcomes), "n_rows": len(self.log_rows)}
-
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        self.state = CurriculumState(int(state["stage"]), tuple(bool(v) for v in state["outcomes"]))
-        if self.out is not None:
-            from prefnav.fsio import atomic_write_bytes, read_jsonl
-
-            rows, _ = read_jsonl(Path(self.out) / "curriculum.jsonl")
-            self.log_rows = rows[: int(state["n_rows"])]  # rows written after the checkpoint are dropped
-            atomic_write_bytes(Path(self.out) / "curriculum.jsonl",
-                               "".join(json.dumps(r, sort_keys=True) + "\n" for r in self.log_rows).encode())

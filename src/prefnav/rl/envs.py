@@ -15,6 +15,7 @@ import numpy as np
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.factory import resolve
 from prefnav.named_weights import check_names
+from prefnav.rl.curriculum import CurriculumConfig, CurriculumPairs
 from prefnav.rl.wrappers import (
     BoundedPairs,
     EpisodeOutcome,
@@ -91,8 +92,13 @@ class EnvConfig:
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
+    curriculum: CurriculumConfig | None = None  # training envs: stages of route bound and goal radius (rl.curriculum)
 
     def __post_init__(self) -> None:
+        if isinstance(self.curriculum, Mapping):
+            object.__setattr__(self, "curriculum", CurriculumConfig.from_dict(self.curriculum))
+        if self.curriculum is not None and self.max_route_m is not None:
+            raise ValueError("a curriculum bounds the routes itself, stage by stage: leave max_route_m unset")
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
         if self.pixels < 0 or (self.pixels and self.vae_path is not None):
@@ -100,7 +106,7 @@ class EnvConfig:
         if self.kind == "gym":
             drive_only = {"town": bool(self.town), "vae_path": self.vae_path is not None, "pixels": self.pixels > 0,
                           "max_route_m": self.max_route_m is not None, "min_route_m": self.min_route_m != 0.0,
-                          "min_throttle": self.min_throttle != -1.0}
+                          "min_throttle": self.min_throttle != -1.0, "curriculum": self.curriculum is not None}
             used = [k for k, v in drive_only.items() if v]
             if used:
                 raise ValueError(f"{', '.join(used)}: town / CARLA options, not for a Gymnasium env (kind 'gym')")
@@ -156,9 +162,11 @@ class EnvSpec:
             raise ValueError(f"history_len must be >= 0, got {self.history_len}")
 
 
-def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None) -> gym.Env:
-    """One wrapped env; in a subprocess it loads its own frozen VAE encoder (one torch thread)."""
-    env = _gym_stack(spec, render_mode) if spec.env.kind == "gym" else _drive_stack(spec, render_mode)
+def make_env(spec: EnvSpec, monitor: bool = True, render_mode: str | None = None,
+             training: bool = False) -> gym.Env:
+    """One wrapped env (`training`: with the curriculum, if any); in a subprocess it loads its own frozen VAE
+    encoder (one torch thread)."""
+    env = _gym_stack(spec, render_mode) if spec.env.kind == "gym" else _drive_stack(spec, render_mode, training)
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 
@@ -186,7 +194,7 @@ def _gym_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
     return EpisodeOutcome(env)
 
 
-def _drive_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
+def _drive_stack(spec: EnvSpec, render_mode: str | None, training: bool = False) -> gym.Env:
     """The town / CARLA: route bound, throttle range, camera recorder, [encoder(camera), ego] state, w_raw·φ."""
     import cv2
 
@@ -196,6 +204,8 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
     env: gym.Env = PoseInfo(resolve(cfg.factory)(town, render_mode=render_mode))  # poses for goal relabelling
     if cfg.max_route_m is not None:
         env = BoundedPairs(env, cfg.max_route_m, cfg.min_route_m)
+    if cfg.curriculum is not None and training:  # evaluation envs measure the town's own task from the start
+        env = CurriculumPairs(env, cfg.curriculum)
     if cfg.min_throttle != -1.0:
         env = ThrottleRange(env, cfg.min_throttle)
     env = RecordCamera(env)
@@ -219,5 +229,5 @@ def make_vec_env(spec: EnvSpec, n_envs: int):
     """DummyVecEnv for one env, SubprocVecEnv (forkserver) for several; seeds come from the SB3 model's seed."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    fns = [lambda: make_env(spec) for _ in range(n_envs)]
+    fns = [lambda: make_env(spec, training=True) for _ in range(n_envs)]
     return DummyVecEnv(fns) if n_envs == 1 else SubprocVecEnv(fns)

@@ -11,6 +11,7 @@ from stable_baselines3 import DQN, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from prefnav.rl import drlndt
+from prefnav.rl.relabel import GoalLayout, GoalRelabelBuffer, GoalRelabelHistoryBuffer
 from prefnav.rl.replay import HistoryReplayBuffer
 from prefnav.rl.train_config import ALGOS, AgentConfig
 
@@ -43,8 +44,10 @@ def check_action_space(agent: AgentConfig, action_space) -> None:
         raise ValueError(f"{agent.algo} cannot act in the action space {action_space}: use {need}")
 
 
-def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None) -> BaseAlgorithm:
-    """A fresh learner for `env` with the agent's hyperparameters and seed."""
+def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None,
+                goal_layout: GoalLayout | None = None) -> BaseAlgorithm:
+    """A fresh learner for `env` with the agent's hyperparameters and seed; with agent.relabel > 0 its replay
+    buffer relabels that share of each batch with future goals (`goal_layout`: where the state keeps them)."""
     check_action_space(agent, env.action_space)
     common: dict[str, Any] = {
         "learning_rate": agent.learning_rate, "buffer_size": agent.buffer_size,
@@ -57,11 +60,31 @@ def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None) -> 
                    exploration_fraction=d.exploration_fraction, exploration_initial_eps=d.exploration_initial_eps,
                    exploration_final_eps=d.exploration_final_eps, policy_kwargs={"net_arch": list(agent.net_arch)},
                    **common)
+    relabel = {}
+    if agent.relabel > 0:
+        if goal_layout is None:
+            raise ValueError("goal relabelling needs the state's goal layout")
+        relabel = {"layout": goal_layout, "fraction": agent.relabel, "seed": agent.seed}
     if agent.algo == "drlndt":
+        buffer = GoalRelabelHistoryBuffer if relabel else HistoryReplayBuffer
         return SAC("MlpPolicy", env, tau=agent.tau,
                    policy_kwargs=drlndt.policy_kwargs(agent.transformer, list(agent.net_arch)),
-                   replay_buffer_class=HistoryReplayBuffer, replay_buffer_kwargs={"seed": agent.seed}, **common)
+                   replay_buffer_class=buffer, replay_buffer_kwargs={"seed": agent.seed, **relabel}, **common)
+    if relabel:
+        common.update(replay_buffer_class=GoalRelabelBuffer, replay_buffer_kwargs=relabel)
     return SAC("MlpPolicy", env, tau=agent.tau, policy_kwargs={"net_arch": list(agent.net_arch)}, **common)
+
+
+def goal_layout(spec, observation_space) -> GoalLayout:
+    """Where the states of `spec`'s env keep the ego vector (after the encoder's latent), and its reward."""
+    from prefnav.sim.episode import EGO_NAMES
+    from prefnav.sim.episode_config import EpisodeConfig
+
+    shape = observation_space.shape
+    d_state = shape[-1] - (2 + 1) if len(shape) == 2 else shape[0]  # a DRLNDT frame: [state, action (2), valid]
+    radius = float(spec.env.town.get("success_radius_m", EpisodeConfig.success_radius_m))
+    return GoalLayout(offset=d_state - len(EGO_NAMES), w_raw=tuple(spec.w_raw), reward_scale=spec.reward_scale,
+                      success_radius_m=radius, feature_names=tuple(spec.feature_names))
 
 
 def load_model(agent: AgentConfig, path: Path, env=None, tensorboard_log: str | None = None) -> BaseAlgorithm:

@@ -22,9 +22,16 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from prefnav.fsio import atomic_write_json
-from prefnav.rl.callbacks import Checkpointer, EpisodeMetrics, PeriodicEval, Progress, load_states
+from prefnav.rl.callbacks import (
+    Checkpointer,
+    CurriculumCallback,
+    EpisodeMetrics,
+    PeriodicEval,
+    Progress,
+    load_states,
+)
 from prefnav.rl.envs import EnvSpec, make_env, make_vec_env
-from prefnav.rl.models import build_model, load_model, save_model
+from prefnav.rl.models import build_model, goal_layout, load_model, save_model
 from prefnav.rl.run_folder import latest_checkpoint, named_weights, run_record
 from prefnav.rl.train_config import TrainConfig
 from prefnav.rl.weights_io import RewardWeights
@@ -55,6 +62,7 @@ class Run:
     metrics: EpisodeMetrics
     evaluator: PeriodicEval
     checkpointer: Checkpointer
+    curriculum: CurriculumCallback | None = None
     model: Any = None
     resumed_from: int = 0
 
@@ -115,15 +123,23 @@ def setup(config: TrainConfig, spec: EnvSpec, out: Path) -> Run:
     ev, scale = config.eval, config.agent.reward_scale
     metrics = EpisodeMetrics(out, scale, ev.metrics_window)
     evaluator = PeriodicEval(out, eval_env, ev.eval_freq, ev.eval_episodes, ev.eval_seed, scale, save=save_model)
-    checkpointer = Checkpointer(out, ev.checkpoint_freq, [metrics, evaluator])
-    return Run(out, config, spec, one_world, env, eval_env, metrics, evaluator, checkpointer)
+    stateful: list = [metrics, evaluator]
+    curriculum = None
+    if config.env.curriculum is not None:
+        curriculum = CurriculumCallback(config.env.curriculum, out=out)
+        stateful.append(curriculum)
+    checkpointer = Checkpointer(out, ev.checkpoint_freq, stateful)
+    return Run(out, config, spec, one_world, env, eval_env, metrics, evaluator, checkpointer, curriculum)
 
 
 def new_model(run: Run) -> None:
     """A fresh model; the logs of an earlier, refused or empty attempt are cleared."""
-    run.model = build_model(run.config.agent, run.env, tensorboard_log=str(run.out / "tb"))
+    layout = goal_layout(run.spec, run.env.observation_space) if run.config.agent.relabel else None
+    run.model = build_model(run.config.agent, run.env, tensorboard_log=str(run.out / "tb"), goal_layout=layout)
     run.metrics.log.clear()
     run.evaluator.log.clear()
+    if run.curriculum is not None:
+        (run.out / "curriculum.jsonl").unlink(missing_ok=True)
 
 
 def resume_from(run: Run, checkpoint: Path) -> None:
@@ -131,7 +147,7 @@ def resume_from(run: Run, checkpoint: Path) -> None:
     run.model = load_model(run.config.agent, checkpoint / "model.zip", env=run.env,
                            tensorboard_log=str(run.out / "tb"))
     run.model.load_replay_buffer(checkpoint / "replay.pkl")
-    load_states(checkpoint, [run.metrics, run.evaluator])
+    load_states(checkpoint, run.checkpointer.stateful)
     run.resumed_from = int(run.model.num_timesteps)
 
 
@@ -139,6 +155,8 @@ def learn(run: Run, remaining: int, extra_callbacks: Sequence[BaseCallback],
           progress: Callable[[int, int], None] | None) -> float:
     """model.learn for the remaining steps with the run's callbacks; returns the wall seconds it took."""
     callbacks: list[BaseCallback] = [run.metrics, run.evaluator, run.checkpointer, *extra_callbacks]
+    if run.curriculum is not None:
+        callbacks.insert(0, run.curriculum)
     if progress is not None:
         callbacks.append(Progress(progress, run.config.agent.steps))
     t0 = time.perf_counter()

@@ -55,6 +55,7 @@ class AgentConfig:
     transformer: TransformerConfig = TransformerConfig()
     reward_scale: float = 1.0
     dqn: DqnConfig = DqnConfig()
+    relabel: float = 0.0  # share of each replay batch shown with a goal reached later (drive envs; rl.relabel)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -66,6 +67,8 @@ class AgentConfig:
             raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
         if not (self.learning_rate > 0 and 0 < self.gamma <= 1 and 0 < self.tau <= 1 and self.reward_scale > 0):
             raise ValueError("need learning_rate > 0, 0 < gamma <= 1, 0 < tau <= 1, reward_scale > 0")
+        if not 0 <= self.relabel <= 1 or (self.relabel and self.algo == "dqn"):
+            raise ValueError(f"relabel must be in [0, 1] (SAC and DRLNDT only), got {self.relabel} for {self.algo}")
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
         if isinstance(self.transformer, Mapping):
@@ -116,6 +119,8 @@ class TrainConfig:
                 object.__setattr__(self, name, strict_from_dict(cls, getattr(self, name), f"TrainConfig.{name}"))
         if self.agent.algo == "drlndt" and self.env.kind == "gym":
             raise ValueError("DRLNDT reads the town's state history: use sac or dqn on a Gymnasium env")
+        if self.agent.relabel and self.env.kind == "gym":
+            raise ValueError("goal relabelling recomputes the town's goal features: not for a Gymnasium env")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
