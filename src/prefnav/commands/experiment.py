@@ -11,7 +11,9 @@ HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (r
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "paper"), help="sizes, steps and town")
+    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "cpu-town", "paper"),
+                        help="sizes, steps and town: cpu (routes <= 70 m, 2 m radius), cpu-town (the town's whole "
+                             "draw at 0.5 m: curriculum and goal relabelling), smoke, paper")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--weights", help="one learned weights.json (or a preset: paper, navigator, ...) for every seed")
     src.add_argument("--learn-from", type=Path, metavar="TRAJECTORIES",

@@ -9,11 +9,12 @@ from prefnav.commands.simargs import add_env_arguments, add_sim_arguments
 
 HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
 
-TOWN_PRESETS = ("smoke", "cpu", "paper")
+TOWN_PRESETS = ("smoke", "cpu", "cpu-town", "paper")
 GYM_PRESET_NAMES = ("smoke", "default", "highway")
 # town / CARLA flags and their defaults: refused with --env
 TOWN_ONLY = {"vae": None, "sim": "town", "carla_host": None, "carla_port": None, "carla_town": None,
-             "carla_timeout_s": None}
+             "carla_timeout_s": None, "success_radius_m": None, "unbounded": False, "curriculum": None,
+             "relabel": None}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,8 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent and the episodes")
     parser.add_argument("--preset", default=None, choices=sorted({*TOWN_PRESETS, *GYM_PRESET_NAMES}),
-                        help="sizes (and town): smoke, cpu (the town's default), paper; with --env smoke, default "
-                             "(its default) or highway (highway-env's documented DQN settings)")
+                        help="sizes (and town): smoke, cpu (the town's default: routes <= 70 m, 2 m), cpu-town "
+                             "(the town's whole draw at 0.5 m, with a curriculum and relabelling), paper; with --env "
+                             "smoke, default (its default) or highway (highway-env's documented DQN settings)")
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
     parser.add_argument("--reward-scale", type=float, default=None,
                         help="multiply the reward by this while training (default: the preset's)")
@@ -38,8 +40,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--eval-freq", type=int, help="evaluate every N steps (default: the preset's)")
     parser.add_argument("--checkpoint-freq", type=int, help="checkpoint every N steps (default: the preset's)")
+    add_task_arguments(parser)
     add_sim_arguments(parser)
     add_env_arguments(parser)
+
+
+def add_task_arguments(parser: argparse.ArgumentParser) -> None:
+    """The task and how it is learned (town / CARLA): goal radius, the route bound, a curriculum, relabelling."""
+    g = parser.add_argument_group("the navigation task (town)")
+    g.add_argument("--success-radius-m", type=float, default=None,
+                   help="goal radius for success in training and evaluation (default: the preset's)")
+    g.add_argument("--unbounded", action="store_true",
+                   help="the town's whole start/goal draw instead of the preset's route bound")
+    g.add_argument("--curriculum", metavar="STAGES", default=None,
+                   help="train through stages BOUND_M:RADIUS_M,... (BOUND_M 'all': the whole draw), e.g. "
+                        "'70:2,120:1,all:0.5'; a stage is left at 60%% success over its last 50 episodes; "
+                        "'none' turns a preset's off. Evaluation always measures the final task")
+    g.add_argument("--relabel", type=float, default=None, metavar="FRACTION",
+                   help="share of each replay batch shown with a goal the car reached later in its episode "
+                        "(hindsight relabelling; 0 turns it off; default: the preset's)")
+
+
+def task_overrides(args: argparse.Namespace, config):
+    """The TrainConfig with --success-radius-m, --unbounded, --curriculum and --relabel applied (CliError)."""
+    from dataclasses import replace
+
+    from prefnav.cli import CliError
+    from prefnav.rl.curriculum import CurriculumConfig, parse_stages
+
+    env, agent = config.env, config.agent
+    if args.success_radius_m is not None:
+        if not args.success_radius_m > 0:
+            raise CliError("--success-radius-m must be > 0")
+        env = replace(env, town={**env.town, "success_radius_m": args.success_radius_m})
+    if args.unbounded:
+        env = replace(env, max_route_m=None, min_route_m=0.0)
+    if args.curriculum is not None:
+        try:
+            cur = None if args.curriculum == "none" else CurriculumConfig(stages=parse_stages(args.curriculum))
+        except ValueError as exc:
+            raise CliError(f"--curriculum {args.curriculum!r}: {exc}") from exc
+        env = replace(env, curriculum=cur, max_route_m=None if cur is not None else env.max_route_m)
+    if args.relabel is not None:
+        agent = replace(agent, relabel=args.relabel)
+    try:
+        return replace(config, env=env, agent=agent)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
 
 
 def town_config(args: argparse.Namespace):
@@ -70,7 +117,8 @@ def town_config(args: argparse.Namespace):
         env={"vae_path": args.vae, "town": dict(preset.town), "pixels": 0 if args.vae else None},
         eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     carla = rl_env_overrides(args, dict(preset.town))  # its None values clear town-only settings
-    return (replace(config, env=replace(config.env, **carla)) if carla else config), weights
+    config = replace(config, env=replace(config.env, **carla)) if carla else config
+    return task_overrides(args, config), weights
 
 
 def gym_config(args: argparse.Namespace):

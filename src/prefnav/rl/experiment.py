@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
+from prefnav.rl.curriculum import CurriculumConfig, Stage
 from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.envs import EnvConfig
 from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig
@@ -100,6 +101,26 @@ PRESETS: dict[str, Preset] = {
         vae=None,
         final_eval_episodes=30, videos=1,
         town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 200, "camera_hw": (32, 32)},
+    ),
+    "cpu-town": Preset(
+        name="cpu-town",
+        # The paper's task on the cpu preset's town: the town's whole start/goal draw (810 pairs >= 40 m apart,
+        # routes 93 / 190 / 283 m at p10 / p50 / p90) at the paper's 0.5 m goal radius, 500 steps. State, actions
+        # and reward scale as cpu. Training goes through a curriculum (rl.curriculum: routes <= 70 m at 2 m, then
+        # longer routes and tighter radii, a stage left at 60% success over its last 50 episodes) and relabels
+        # half of each replay batch with a goal the car reached later (rl.relabel); evaluation always measures
+        # the final task.
+        train=TrainConfig(
+            agent=AgentConfig(steps=200_000, learning_starts=1_000, batch_size=128, buffer_size=200_000,
+                              learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
+                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
+                              reward_scale=10.0, relabel=0.5),
+            env=EnvConfig(pixels=12, min_throttle=-0.5, curriculum=CurriculumConfig(stages=(
+                Stage(70.0, 2.0), Stage(120.0, 1.5), Stage(200.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))),
+            eval=EvalConfig(eval_freq=10_000, eval_episodes=20, checkpoint_freq=10_000)),
+        vae=None,
+        final_eval_episodes=50, videos=1,
+        town={"blocks": (2, 2), "success_radius_m": 0.5, "max_steps": 500, "camera_hw": (32, 32)},
     ),
     "paper": Preset(
         name="paper",
