@@ -50,3 +50,20 @@ def test_train_refuses_what_the_town_cannot_do(tmp_path, capsys):
         assert main(["train", "--out", str(out), *argv]) == 2
         assert match in capsys.readouterr().err
         assert not out.exists()
+
+
+def test_train_takes_the_task_flags(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "cur"
+    assert main(["train", "--weights", "navigator", "--preset", "smoke", "--steps", "60", "--curriculum",
+                 "40:2,all:0.5", "--relabel", "0.3", "--success-radius-m", "0.5", "--out", str(out)]) == 0
+    train = json.loads((out / "config.json").read_text())["train"]
+    assert [s["max_route_m"] for s in train["env"]["curriculum"]["stages"]] == [40.0, None]
+    assert train["agent"]["relabel"] == 0.3 and train["env"]["town"]["success_radius_m"] == 0.5
+    assert (out / "curriculum.jsonl").is_file()
+    for argv, msg in ((["--curriculum", "40"], "BOUND_M:RADIUS_M"), (["--curriculum", "70:1,40:2"], "as hard"),
+                      (["--relabel", "2"], "relabel"), (["--success-radius-m", "0"], "> 0")):
+        assert main(["train", "--weights", "navigator", "--preset", "smoke", "--out", str(tmp_path / "x"),
+                     *argv]) == 2
+        assert msg in capsys.readouterr().err
