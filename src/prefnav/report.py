@@ -118,11 +118,13 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
     sac = out / "sac"
     rows = _csv(sac / "metrics.csv")
     final = _json(sac / "final.json")
+    backend = _json(sac / "config.json").get("train", {}).get("agent", {}).get("backend", "sb3")  # flat: sb3
     lines += ["## 3. SAC trained on the learned reward", ""]
     if final:
         f = final.get("final", {})
         lines += [f"{final.get('num_timesteps')} environment steps in {final.get('wall_s', 0) / 60:.1f} min "
-                  f"({final.get('steps_per_s', 0):.0f} steps/s with updates), {final.get('episodes')} episodes.",
+                  f"({final.get('steps_per_s', 0):.0f} steps/s with updates, {backend} backend), "
+                  f"{final.get('episodes')} episodes.",
                   f"Last window: mean_length {f.get('mean_length', float('nan')):.1f}, mean_reward "
                   f"{f.get('mean_reward', float('nan')):.3f}, success_rate {f.get('success_rate', float('nan')):.3f}."]
     png = training_curves(rows, out / "training.png")

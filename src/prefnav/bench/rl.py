@@ -1,10 +1,13 @@
-"""`prefnav bench rl`: policy response time at the paper's sizes and training throughput (env steps/s with updates)."""
+"""`prefnav bench rl`: policy response time at the paper's sizes, and training throughput (env steps per CPU-second
+with updates) of SAC and DRLNDT on both backends, sb3 (torch) and sbx (JAX), in one process."""
 
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-HELP = "RL: response_time of SAC and DRLNDT (paper: n=50, 6 heads x 64, MLP 512) and training throughput"
+HELP = ("RL: response_time of SAC and DRLNDT (paper: n=50, 6 heads x 64, MLP 512) and training throughput on the sb3 "
+        "and sbx backends")
 
 SIZES = {
     # name: (latent_dim, history_len, n_heads, head_dim, mlp_dim, net_arch)
@@ -18,7 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="network sizes for response time; smoke also shortens the throughput runs")
     parser.add_argument("--throughput-preset", default=None, choices=("smoke", "cpu", "paper"),
                         help="training sizes for throughput (default: cpu, or smoke with --preset smoke)")
-    parser.add_argument("--steps", type=int, help="training steps per throughput run (default 1500; smoke 150)")
+    parser.add_argument("--steps", type=int, help="env steps per timed throughput run (default 500; smoke 60)")
+    parser.add_argument("--repeats", type=int, help="timed runs per algorithm and backend, median reported "
+                                                    "(default 5; smoke 1)")
     parser.add_argument("--decisions", type=int, default=300, help="timed model.predict calls")
     parser.add_argument("--out", help="write the results here as JSON")
 
@@ -86,14 +91,24 @@ def encode_time(image_size: int, latent_dim: int, n: int = 50) -> float:
     return float(np.median(times))
 
 
-def throughput(preset_name: str, steps: int, folder) -> dict[str, float]:
-    """Env steps/s with SAC updates for SAC and DRLNDT at a preset's sizes and state (pixels, or an untrained VAE)."""
+def throughput(preset_name: str, steps: int, repeats: int, folder) -> dict[str, Any]:
+    """Env steps per CPU-second with updates for SAC and DRLNDT on both backends, at a preset's sizes and state.
+
+    One model per (algorithm, backend), all in this process: each first learns past learning_starts (100 steps of
+    random actions, then updates: the JIT compiles there), then the four take turns, `repeats` times, learning
+    `steps` more steps (time.process_time, so another job on the machine does not count). The median run is
+    reported, with the ratio sbx / sb3 per algorithm."""
+    import time
     from dataclasses import replace
     from pathlib import Path
 
+    import numpy as np
+
     from prefnav.features import PAPER_LEARNED_WEIGHTS
+    from prefnav.rl.envs import make_vec_env
     from prefnav.rl.experiment import POLICIES, get_preset
-    from prefnav.rl.train import train
+    from prefnav.rl.models import build_model
+    from prefnav.rl.train_config import BACKENDS
     from prefnav.rl.vae import ConvVAE, save_vae
 
     preset = get_preset(preset_name)
@@ -101,21 +116,43 @@ def throughput(preset_name: str, steps: int, folder) -> dict[str, float]:
     if preset.vae is not None:
         vae_path = Path(folder) / "vae.pt"
         save_vae(vae_path, ConvVAE(preset.vae.image_size, preset.vae.latent_dim), preset.vae)
-    out = {}
-    for policy in (POLICIES[2], POLICIES[0]):  # SAC, DRLNDT
-        config = preset.train_config(policy, 0, str(vae_path) if vae_path else None)
-        config = replace(config, agent=replace(config.agent, steps=steps, learning_starts=min(100, steps // 2)),
-                         eval=replace(config.eval, eval_freq=10 * steps, checkpoint_freq=10 * steps))
-        result = train(config, PAPER_LEARNED_WEIGHTS, Path(folder) / policy.algo)
-        out[f"{policy.algo}_steps_per_s"] = result.steps_per_s
+    runs: dict[tuple[str, str], tuple[Any, Any]] = {}
+    try:
+        for policy in (POLICIES[2], POLICIES[0]):  # SAC, DRLNDT
+            for backend in BACKENDS:
+                config = preset.train_config(policy, 0, str(vae_path) if vae_path else None)
+                agent = replace(config.agent, backend=backend, learning_starts=min(100, steps))
+                env = make_vec_env(replace(config, agent=agent).env_spec(PAPER_LEARNED_WEIGHTS), 1)
+                model = build_model(agent, env)
+                model.learn(agent.learning_starts + max(10, steps // 10))  # warm-up: buffer, first updates, JIT
+                runs[policy.algo, backend] = model, env
+        rates: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
+        for _ in range(repeats):
+            for key, (model, _) in runs.items():
+                t0 = time.process_time()
+                model.learn(steps, reset_num_timesteps=False)
+                rates[key].append(steps / (time.process_time() - t0))
+    finally:
+        for _, env in runs.values():
+            env.close()
+    out: dict[str, Any] = {}
+    for (algo, backend), values in rates.items():
+        out[f"{algo}_{backend}_steps_per_cpu_s"] = round(float(np.median(values)), 1)
+        out[f"{algo}_{backend}_steps_per_cpu_s_runs"] = [round(v, 1) for v in values]
+    for algo in ("sac", "drlndt"):
+        out[f"{algo}_sbx_over_sb3"] = round(out[f"{algo}_sbx_steps_per_cpu_s"] / out[f"{algo}_sb3_steps_per_cpu_s"], 2)
     return out
 
 
 def run(args: argparse.Namespace) -> int:
     import json
+    import os
     import platform
     import tempfile
 
+    from prefnav.xla_threads import use_one_thread
+
+    use_one_thread()  # before JAX starts its CPU backend
     import torch
 
     from prefnav.fsio import atomic_write_json
@@ -123,19 +160,25 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     smoke = args.preset == "smoke"
     tp_preset = args.throughput_preset or ("smoke" if smoke else "cpu")
-    steps = args.steps or (150 if smoke else 1500)
+    steps = args.steps or (60 if smoke else 500)
+    repeats = args.repeats or (1 if smoke else 5)
     latent = SIZES[args.preset][0]
     result = {"preset": args.preset, "cpu": platform.processor() or platform.machine(), "torch_threads": 1,
+              "xla_flags": os.environ.get("XLA_FLAGS", ""), "pjrt_nproc": os.environ.get("PJRT_NPROC", ""),
               **response_times(args.preset, args.decisions),
               "vae_encode_s": encode_time(640 if not smoke else 32, latent, n=10 if not smoke else 3)}
     with tempfile.TemporaryDirectory() as tmp:
-        result.update({"throughput_preset": tp_preset, "throughput_steps": steps, **throughput(tp_preset, steps, tmp)})
+        result.update({"throughput_preset": tp_preset, "throughput_steps": steps, "throughput_repeats": repeats,
+                       **throughput(tp_preset, steps, repeats, tmp)})
     print(f"response_time (median per decision, 1 thread): SAC {result['sac_response_time_s'] * 1e3:.3f} ms, "
           f"DRLNDT {result['drlndt_response_time_s'] * 1e3:.3f} ms at {args.preset} size "
           f"(targets 1 ms and 5 ms at paper size)")
     print(f"VAE encode of one {'640x640' if not smoke else '32x32'} frame: {result['vae_encode_s'] * 1e3:.2f} ms")
-    print(f"training throughput ({tp_preset} preset, env steps/s with updates): SAC {result['sac_steps_per_s']:.1f}, "
-          f"DRLNDT {result['drlndt_steps_per_s']:.1f}")
+    print(f"training throughput, env steps per CPU-second with updates ({tp_preset} preset, median of {repeats} x "
+          f"{steps} steps, one thread):")
+    for algo, label in (("sac", "SAC"), ("drlndt", "DRLNDT")):
+        print(f"  {label:6s}  sb3 {result[f'{algo}_sb3_steps_per_cpu_s']:7.1f}  sbx "
+              f"{result[f'{algo}_sbx_steps_per_cpu_s']:7.1f}  sbx/sb3 {result[f'{algo}_sbx_over_sb3']:.2f}x")
     if args.out:
         atomic_write_json(args.out, result)
     print(json.dumps(result, sort_keys=True))

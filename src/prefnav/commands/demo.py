@@ -14,6 +14,7 @@ from pathlib import Path
 
 from prefnav.commands.simargs import add_sim_arguments, sim_argv
 
+DEFAULT_BACKEND = "sbx"  # SAC on JAX: docs/benchmarks.md, `prefnav bench rl`
 HELP = "the main job: generate trajectories, learn weights (MI + NUTS), train SAC, evaluate, write report.md"
 
 
@@ -51,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop-at", type=float, default=None, metavar="COS",
                    help="stop the study once the expected cosine reaches COS (default: the preset's 0.95)")
     p.add_argument("--max-queries", type=int, default=None, help="the study's budget (default: the preset's)")
+    p.add_argument("--backend", choices=("sb3", "sbx"), default=None,
+                   help="SAC's training backend (default sbx: JAX, about twice the env steps per CPU-second of sb3, "
+                        "see `prefnav bench rl`; a resumed training stage keeps its own)")
     add_sim_arguments(p)
 
 
@@ -97,9 +101,10 @@ def run(args: argparse.Namespace) -> int:
     steps = args.train_steps if args.train_steps is not None else preset.train_steps
     if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
         resume = (sac / "checkpoints" / "latest.json").is_file()
+        backend = args.backend or (None if resume else DEFAULT_BACKEND)  # None: train resumes with the run's own
         call(["train", "--algo", "sac", "--weights", str(pref / "weights.json"), "--preset", preset.train_preset,
-              "--out", str(sac), "--seed", seed] + (["--steps", str(steps)] if steps else [])
-             + (["--resume"] if resume else []) + sim)
+              "--out", str(sac), "--seed", seed] + (["--backend", backend] if backend else [])
+             + (["--steps", str(steps)] if steps else []) + (["--resume"] if resume else []) + sim)
     model = sac / "best_model.zip" if (sac / "best_model.zip").is_file() else sac / "final_model.zip"
     if _stage(console, "4/4 evaluate", (ev / "evaluation.json").is_file()):
         call(["evaluate", "--model", str(model), "--episodes", str(preset.eval_episodes), "--videos",

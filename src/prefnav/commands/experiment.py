@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--success-radius-m", type=float,
                         help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
+    parser.add_argument("--backend", choices=("sb3", "sbx"), default=None,
+                        help="training backend of the four policies (see `prefnav train --help`; default: the "
+                             "preset's, sb3)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
     add_sim_arguments(parser)
 
@@ -55,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
             learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
     except ValueError as exc:
         raise CliError(str(exc)) from exc
+    if args.backend is not None:
+        preset = replace(preset, train=replace(preset.train, agent=replace(preset.train.agent, backend=args.backend)))
     over = rl_env_overrides(args, dict(preset.town))
     if over:
         if preset.vae is not None:

@@ -11,6 +11,7 @@ HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CS
 
 TOWN_PRESETS = ("smoke", "cpu", "paper")
 GYM_PRESET_NAMES = ("smoke", "default", "highway")
+BACKEND_NAMES = ("sb3", "sbx")  # prefnav.rl.train_config.BACKENDS (not imported: building the parser stays light)
 # town / CARLA flags and their defaults: refused with --env
 TOWN_ONLY = {"vae": None, "sim": "town", "carla_host": None, "carla_port": None, "carla_town": None,
              "carla_timeout_s": None}
@@ -31,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default=None, choices=sorted({*TOWN_PRESETS, *GYM_PRESET_NAMES}),
                         help="sizes (and town): smoke, cpu (the town's default), paper; with --env smoke, default "
                              "(its default) or highway (highway-env's documented DQN settings)")
+    parser.add_argument("--backend", choices=BACKEND_NAMES, default=None,
+                        help="sb3 (Stable-Baselines3 on torch) or sbx (SBX on JAX: the same SAC / DRLNDT and "
+                             "hyperparameters, about twice the env steps per CPU-second; not dqn); default sb3, "
+                             "with --resume the run's own")
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
     parser.add_argument("--reward-scale", type=float, default=None,
                         help="multiply the reward by this while training (default: the preset's)")
@@ -40,6 +45,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint-freq", type=int, help="checkpoint every N steps (default: the preset's)")
     add_sim_arguments(parser)
     add_env_arguments(parser)
+
+
+def backend(args: argparse.Namespace) -> str | None:
+    """--backend; with --resume and no --backend the backend the run in --out was trained with (None: the
+    preset's)."""
+    from pathlib import Path
+
+    from prefnav.rl.run_folder import read_run
+
+    if args.backend is not None or not args.resume or not (Path(args.out) / "config.json").is_file():
+        return args.backend
+    try:
+        return read_run(Path(args.out)).config.agent.backend
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{args.out}/config.json: not a readable training config ({exc})") from exc
 
 
 def town_config(args: argparse.Namespace):
@@ -65,8 +85,8 @@ def town_config(args: argparse.Namespace):
     preset = get_preset(preset_name)
     config = with_overrides(
         preset.train,
-        agent={"algo": "sac" if args.algo == "auto" else args.algo, "steps": args.steps, "seed": args.seed,
-               "n_envs": args.n_envs, "reward_scale": args.reward_scale},
+        agent={"algo": "sac" if args.algo == "auto" else args.algo, "backend": backend(args), "steps": args.steps,
+               "seed": args.seed, "n_envs": args.n_envs, "reward_scale": args.reward_scale},
         env={"vae_path": args.vae, "town": dict(preset.town), "pixels": 0 if args.vae else None},
         eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     carla = rl_env_overrides(args, dict(preset.town))  # its None values clear town-only settings
@@ -101,8 +121,8 @@ def gym_config(args: argparse.Namespace):
     weights = None if args.weights == DEFAULT else load_weights(args.weights, allow_incomplete=args.allow_incomplete,
                                                                 feature_names=names)
     config = with_overrides(get_gym_preset(preset_name),
-                            agent={"algo": algo, "steps": args.steps, "seed": args.seed, "n_envs": args.n_envs,
-                                   "reward_scale": args.reward_scale},
+                            agent={"algo": algo, "backend": backend(args), "steps": args.steps, "seed": args.seed,
+                                   "n_envs": args.n_envs, "reward_scale": args.reward_scale},
                             env={"factory": args.env, "env_kwargs": kwargs},
                             eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     return config, weights
@@ -114,6 +134,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from prefnav.cli import CliError
+    from prefnav.xla_threads import use_one_thread
+
+    use_one_thread()  # the sbx backend's JAX on one thread, as torch is in training
     from prefnav.rl.train import train
 
     try:
@@ -128,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                TimeRemainingColumn())
     try:
         with Progress(*columns) as bar:
-            task = bar.add_task(f"{config.agent.algo} steps", total=config.agent.steps)
+            task = bar.add_task(f"{config.agent.algo} ({config.agent.backend}) steps", total=config.agent.steps)
             result = train(config, weights, out, resume=args.resume, weights_source=source,
                            progress=lambda n, total: bar.update(task, completed=n))
     except (FileExistsError, ValueError) as exc:

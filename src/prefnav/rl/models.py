@@ -1,5 +1,6 @@
-"""The learners: SB3 SAC, DRLNDT (SAC with the history transformer and the single-frame history buffer) and DQN —
-built from an AgentConfig, saved atomically, loaded for evaluation or resume."""
+"""The learners: SAC, DRLNDT (SAC over the history transformer, with the single-frame history buffer) and DQN on
+a backend — sb3 (Stable-Baselines3, torch) or sbx (SBX, JAX: rl/sbx_sac.py, rl/drlndt_jax.py) — built from an
+AgentConfig, saved atomically, loaded with the backend they were trained with."""
 
 from __future__ import annotations
 
@@ -7,18 +8,24 @@ import os
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3 import DQN, SAC
-from stable_baselines3.common.base_class import BaseAlgorithm
-
-from prefnav.rl import drlndt
 from prefnav.rl.replay import HistoryReplayBuffer
-from prefnav.rl.train_config import ALGOS, AgentConfig
+from prefnav.rl.train_config import ALGOS, BACKENDS, AgentConfig
 
 
-def algo_class(algo: str) -> type[BaseAlgorithm]:
-    """The SB3 class that trains and loads `algo` (DRLNDT is SAC with its own policy and buffer)."""
+def algo_class(algo: str, backend: str = "sb3") -> type:
+    """The class that trains and loads `algo` on `backend` (DRLNDT is SAC with its own policy and buffer)."""
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "sbx":
+        if algo == "dqn":
+            raise ValueError("the sbx backend trains sac and drlndt; train dqn with the sb3 backend")
+        from prefnav.rl.sbx_sac import SAC as SbxSAC
+
+        return SbxSAC
+    from stable_baselines3 import DQN, SAC
+
     return DQN if algo == "dqn" else SAC
 
 
@@ -43,34 +50,46 @@ def check_action_space(agent: AgentConfig, action_space) -> None:
         raise ValueError(f"{agent.algo} cannot act in the action space {action_space}: use {need}")
 
 
-def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None) -> BaseAlgorithm:
+def _policy(agent: AgentConfig) -> tuple[Any, dict[str, Any]]:
+    """(policy, policy_kwargs) of the agent on its backend."""
+    if agent.algo != "drlndt":
+        return "MlpPolicy", {"net_arch": list(agent.net_arch)}
+    if agent.backend == "sbx":
+        from prefnav.rl import drlndt_jax
+
+        return drlndt_jax.DrlndtPolicy, drlndt_jax.policy_kwargs(agent.transformer, list(agent.net_arch))
+    from prefnav.rl import drlndt
+
+    return "MlpPolicy", drlndt.policy_kwargs(agent.transformer, list(agent.net_arch))
+
+
+def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None):
     """A fresh learner for `env` with the agent's hyperparameters and seed."""
     check_action_space(agent, env.action_space)
+    cls = algo_class(agent.algo, agent.backend)
+    policy, policy_kwargs = _policy(agent)
     common: dict[str, Any] = {
         "learning_rate": agent.learning_rate, "buffer_size": agent.buffer_size,
         "learning_starts": agent.learning_starts, "batch_size": agent.batch_size, "gamma": agent.gamma,
-        "train_freq": agent.train_freq, "gradient_steps": agent.gradient_steps, "tensorboard_log": tensorboard_log,
-        "seed": agent.seed, "device": "cpu", "verbose": 0}
+        "train_freq": agent.train_freq, "gradient_steps": agent.gradient_steps, "policy_kwargs": policy_kwargs,
+        "tensorboard_log": tensorboard_log, "seed": agent.seed, "device": "cpu", "verbose": 0}
     if agent.algo == "dqn":
         d = agent.dqn
-        return DQN("MlpPolicy", env, tau=d.tau, target_update_interval=d.target_update_interval,
+        return cls(policy, env, tau=d.tau, target_update_interval=d.target_update_interval,
                    exploration_fraction=d.exploration_fraction, exploration_initial_eps=d.exploration_initial_eps,
-                   exploration_final_eps=d.exploration_final_eps, policy_kwargs={"net_arch": list(agent.net_arch)},
-                   **common)
+                   exploration_final_eps=d.exploration_final_eps, **common)
     if agent.algo == "drlndt":
-        return SAC("MlpPolicy", env, tau=agent.tau,
-                   policy_kwargs=drlndt.policy_kwargs(agent.transformer, list(agent.net_arch)),
-                   replay_buffer_class=HistoryReplayBuffer, replay_buffer_kwargs={"seed": agent.seed}, **common)
-    return SAC("MlpPolicy", env, tau=agent.tau, policy_kwargs={"net_arch": list(agent.net_arch)}, **common)
+        common.update(replay_buffer_class=HistoryReplayBuffer, replay_buffer_kwargs={"seed": agent.seed})
+    return cls(policy, env, tau=agent.tau, **common)
 
 
-def load_model(agent: AgentConfig, path: Path, env=None, tensorboard_log: str | None = None) -> BaseAlgorithm:
-    """A saved learner of this agent's algorithm (with `env`: ready to continue training)."""
+def load_model(agent: AgentConfig, path: Path, env=None, tensorboard_log: str | None = None):
+    """A saved learner of this agent's algorithm and backend (with `env`: ready to continue training)."""
     extra = {} if tensorboard_log is None else {"tensorboard_log": tensorboard_log}
-    return algo_class(agent.algo).load(path, env=env, device="cpu", **extra)
+    return algo_class(agent.algo, agent.backend).load(path, env=env, device="cpu", **extra)
 
 
-def save_model(model: BaseAlgorithm, path: Path) -> None:
+def save_model(model, path: Path) -> None:
     """model.save to path through a temporary name (a reader never sees half a zip)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")

@@ -1,4 +1,4 @@
-"""TrainConfig: one training run as three parts — the agent (algorithm, sizes), the env, and the evaluation
+"""TrainConfig: one training run as three parts — the agent (algorithm, backend, sizes), the env, and the evaluation
 and checkpoint cadence — with its config.json form (the nested layout, and the flat layout of older run folders)."""
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from prefnav.rl.envs import EnvConfig, EnvSpec
 from prefnav.rl.weights_io import RewardWeights
 
 ALGOS = ("sac", "drlndt", "dqn")
+BACKENDS = ("sb3", "sbx")  # sb3: Stable-Baselines3 on torch; sbx: SBX, the same SAC in JAX / Flax (rl/sbx_sac.py)
 
 
 @dataclass(frozen=True)
@@ -37,9 +38,13 @@ class DqnConfig:
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """The learner. Paper (Table 1): buffer 65,536, lr 1e-4..1e-3, γ 0.99, batch 128, 50 M steps."""
+    """The learner. Paper (Table 1): buffer 65,536, lr 1e-4..1e-3, γ 0.99, batch 128, 50 M steps.
+
+    `backend` is the implementation of the algorithm, with the same hyperparameters: sb3 or sbx (sac and drlndt).
+    A run folder records it and its models load with it; a config.json from before backends was sb3."""
 
     algo: str = "sac"
+    backend: str = "sb3"
     steps: int = 20_000
     seed: int = 0
     n_envs: int = 1
@@ -59,6 +64,10 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.backend == "sbx" and self.algo == "dqn":  # sbx's DQN lacks SB3's gradient clipping (norm 10)
+            raise ValueError("the sbx backend trains sac and drlndt; train dqn with the sb3 backend")
         for name in ("steps", "n_envs", "buffer_size", "batch_size", "train_freq", "gradient_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
