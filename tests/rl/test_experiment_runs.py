@@ -8,7 +8,11 @@ from prefnav.rl.experiment import POLICIES, PRESETS, Preset, get_preset, run_dir
 
 
 def test_presets_are_valid_and_frozen():
-    assert set(PRESETS) == {"smoke", "cpu", "paper"}
+    assert set(PRESETS) == {"smoke", "cpu", "cpu-town", "paper"}
+    town = get_preset("cpu-town")  # the paper's task: the whole draw at 0.5 m, reached through the curriculum
+    assert town.train.env.max_route_m is None and town.town["success_radius_m"] == 0.5
+    final = town.train.env.curriculum.final
+    assert final.max_route_m is None and final.success_radius_m == 0.5
     paper = get_preset("paper")
     t = paper.train.agent.transformer
     assert (t.history_len, t.n_heads, t.head_dim, t.mlp_dim) == (50, 6, 64, 512)

@@ -11,6 +11,7 @@ HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CS
 
 TOWN_PRESETS = ("smoke", "cpu", "cpu-town", "paper")
 GYM_PRESET_NAMES = ("smoke", "default", "highway")
+BACKEND_NAMES = ("sb3", "sbx")  # prefnav.rl.train_config.BACKENDS (not imported: building the parser stays light)
 # town / CARLA flags and their defaults: refused with --env
 TOWN_ONLY = {"vae": None, "sim": "town", "carla_host": None, "carla_port": None, "carla_town": None,
              "carla_timeout_s": None, "success_radius_m": None, "unbounded": False, "curriculum": None,
@@ -33,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sizes (and town): smoke, cpu (the town's default: routes <= 70 m, 2 m), cpu-town "
                              "(the town's whole draw at 0.5 m, with a curriculum and relabelling), paper; with --env "
                              "smoke, default (its default) or highway (highway-env's documented DQN settings)")
+    parser.add_argument("--backend", choices=BACKEND_NAMES, default=None,
+                        help="sb3 (Stable-Baselines3 on torch) or sbx (SBX on JAX: the same SAC / DRLNDT and "
+                             "hyperparameters, about twice the env steps per CPU-second; not dqn); default sb3, "
+                             "with --resume the run's own")
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
     parser.add_argument("--reward-scale", type=float, default=None,
                         help="multiply the reward by this while training (default: the preset's)")
@@ -89,6 +94,21 @@ def task_overrides(args: argparse.Namespace, config):
         raise CliError(str(exc)) from exc
 
 
+def backend(args: argparse.Namespace) -> str | None:
+    """--backend; with --resume and no --backend the backend the run in --out was trained with (None: the
+    preset's)."""
+    from pathlib import Path
+
+    from prefnav.rl.run_folder import read_run
+
+    if args.backend is not None or not args.resume or not (Path(args.out) / "config.json").is_file():
+        return args.backend
+    try:
+        return read_run(Path(args.out)).config.agent.backend
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{args.out}/config.json: not a readable training config ({exc})") from exc
+
+
 def town_config(args: argparse.Namespace):
     """(TrainConfig, RewardWeights) for the town or CARLA."""
     from dataclasses import replace
@@ -112,8 +132,8 @@ def town_config(args: argparse.Namespace):
     preset = get_preset(preset_name)
     config = with_overrides(
         preset.train,
-        agent={"algo": "sac" if args.algo == "auto" else args.algo, "steps": args.steps, "seed": args.seed,
-               "n_envs": args.n_envs, "reward_scale": args.reward_scale},
+        agent={"algo": "sac" if args.algo == "auto" else args.algo, "backend": backend(args), "steps": args.steps,
+               "seed": args.seed, "n_envs": args.n_envs, "reward_scale": args.reward_scale},
         env={"vae_path": args.vae, "town": dict(preset.town), "pixels": 0 if args.vae else None},
         eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     carla = rl_env_overrides(args, dict(preset.town))  # its None values clear town-only settings
@@ -149,8 +169,8 @@ def gym_config(args: argparse.Namespace):
     weights = None if args.weights == DEFAULT else load_weights(args.weights, allow_incomplete=args.allow_incomplete,
                                                                 feature_names=names)
     config = with_overrides(get_gym_preset(preset_name),
-                            agent={"algo": algo, "steps": args.steps, "seed": args.seed, "n_envs": args.n_envs,
-                                   "reward_scale": args.reward_scale},
+                            agent={"algo": algo, "backend": backend(args), "steps": args.steps, "seed": args.seed,
+                                   "n_envs": args.n_envs, "reward_scale": args.reward_scale},
                             env={"factory": args.env, "env_kwargs": kwargs},
                             eval={"eval_freq": args.eval_freq, "checkpoint_freq": args.checkpoint_freq})
     return config, weights
@@ -162,6 +182,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from prefnav.cli import CliError
+    from prefnav.xla_threads import use_one_thread
+
+    use_one_thread()  # the sbx backend's JAX on one thread, as torch is in training
     from prefnav.rl.train import train
 
     try:
@@ -176,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
                TimeRemainingColumn())
     try:
         with Progress(*columns) as bar:
-            task = bar.add_task(f"{config.agent.algo} steps", total=config.agent.steps)
+            task = bar.add_task(f"{config.agent.algo} ({config.agent.backend}) steps", total=config.agent.steps)
             result = train(config, weights, out, resume=args.resume, weights_source=source,
                            progress=lambda n, total: bar.update(task, completed=n))
     except (FileExistsError, ValueError) as exc:
