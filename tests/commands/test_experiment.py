@@ -55,3 +55,38 @@ def test_experiment_needs_one_weight_source(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["experiment", "--preset", "smoke", "--seeds", "1", "--out", str(tmp_path / "x")])
     assert "--weights" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--ray-address", "127.0.0.1:6379"], "--ray-address needs --executor ray"),
+    (["--gpus"], "--gpus needs --executor ray"),
+    (["--executor", "ray", "--gpus", "0"], "--gpus must be > 0"),
+    (["--executor", "ray", "--sim", "carla"], "one world"),
+    (["--policies", "sac_aprl,ppo"], "unknown policies ['ppo']"),
+])
+def test_executor_flags_are_checked_before_anything_runs(tmp_path, capsys, extra, says):
+    out = tmp_path / "exp"
+    assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "1", "--out", str(out),
+                 *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_ray_missing_or_unreachable_is_one_line(tmp_path, capsys, monkeypatch):
+    import socket
+    import sys
+
+    argv = ["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "1", "--out", str(tmp_path / "x"),
+            "--executor", "ray"]
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    pytest.importorskip("ray")
+    assert main(argv + ["--ray-address", f"127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"no Ray cluster answers at 127.0.0.1:{port}" in err and len(err.splitlines()) == 1
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "pip install 'prefnav[ray]'" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "x").exists()

@@ -24,19 +24,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
+    parser.add_argument("--policies", help="comma-separated policy keys to run (default: all four: "
+                                           "drlndt_aprl, drlndt_hand, sac_aprl, sac_hand)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="in-process",
+                        help="where the runs execute: one after another in this process, or each (policy, seed) "
+                             "run as a Ray task, several at once (needs prefnav[ray]) (default: %(default)s)")
+    parser.add_argument("--ray-address", metavar="HOST:PORT",
+                        help="with --executor ray: an existing cluster (`ray start --head` prints its address); "
+                             "without it a local cluster on this machine's cores is started and shut down")
+    parser.add_argument("--gpus", type=float, nargs="?", const=1.0, metavar="N",
+                        help="with --executor ray: GPUs each run asks Ray for (N, or 1 when given alone)")
     add_sim_arguments(parser)
+
+
+EXECUTORS = ("in-process", "ray")
+
+
+def make_executor(args: argparse.Namespace):
+    """The executor the flags name (Ray is not started, nor imported, until it is entered)."""
+    from prefnav.cli import CliError
+    from prefnav.commands.simargs import uses_carla
+    from prefnav.rl.executors import InProcessExecutor, RayExecutor, RaySettings
+
+    if args.executor != "ray":
+        for flag, value in (("--ray-address", args.ray_address), ("--gpus", args.gpus)):
+            if value is not None:
+                raise CliError(f"{flag} needs --executor ray")
+        return InProcessExecutor()
+    if args.gpus is not None and not args.gpus > 0:
+        raise CliError("--gpus must be > 0")
+    if uses_carla(args):
+        raise CliError("a CARLA server has one world: run the experiment on CARLA with --executor in-process")
+    try:
+        return RayExecutor(RaySettings(address=args.ray_address, gpus=args.gpus or 0.0))
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
 
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from rich.console import Console
-    from rich.progress import Progress
-
     from prefnav.cli import CliError
     from prefnav.commands.simargs import rl_env_overrides
     from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.experiment import StaleRunError, get_preset, run_experiment
+    from prefnav.rl.experiment import get_policies, get_preset
     from prefnav.rl.weights_io import load_weights
 
     if args.seeds < 1:
@@ -44,15 +75,13 @@ def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seeds))
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
+    executor = make_executor(args)
     try:
+        policies = get_policies(None if args.policies is None else [k.strip() for k in args.policies.split(",")])
         preset = get_preset(args.preset)
         if args.success_radius_m is not None:
             preset = replace(preset, town={**preset.town, "success_radius_m": args.success_radius_m})
-        if args.weights is not None:
-            weights = load_weights(args.weights, feature_names=FEATURE_NAMES)
-            learned, source = weights.array, weights.source
-        else:
-            learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
+        weights = None if args.weights is None else load_weights(args.weights, feature_names=FEATURE_NAMES)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     over = rl_env_overrides(args, dict(preset.town))
@@ -62,15 +91,46 @@ def run(args: argparse.Namespace) -> int:
                            "(camera as a pixel grid) or smoke")
         town = over.pop("town")
         preset = replace(preset, town=town, train=replace(preset.train, **over))
-    console = Console()
+    with executor:  # Ray is joined (or started) before the stages: a bad address fails before any work
+        if weights is not None:
+            learned, source = weights.array, weights.source
+        else:  # the preference studies run here, on the driver, before the runs
+            learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
+        return _experiment(args, preset, learned, source, seeds, policies, executor)
+
+
+def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: list[int], policies,
+                executor) -> int:
+    """run_experiment under a progress bar (training steps in process, finished runs on Ray); prints the tables,
+    or the failed runs (exit 1)."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from prefnav.cli import CliError
+    from prefnav.rl.experiment import RunsFailedError, StaleRunError, run_experiment
+
+    console, failed, n_runs = Console(), None, len(seeds) * len(policies)
     with Progress(console=console) as bar:
-        task = bar.add_task("steps", total=preset.train.steps)
+        if executor.in_process:
+            task = bar.add_task("steps", total=preset.train.steps)
+            kwargs = {"log": lambda s: (console.log(s), bar.reset(task)),
+                      "progress": lambda n, total: bar.update(task, completed=n)}
+        else:
+            task = bar.add_task("runs", total=n_runs)
+            kwargs = {"log": console.log, "finished": lambda n, total: bar.update(task, completed=n)}
         try:
-            tables = run_experiment(preset, learned, source, seeds, Path(args.out),
-                                    log=lambda s: (console.log(s), bar.reset(task)),
-                                    progress=lambda n, total: bar.update(task, completed=n))
+            tables = run_experiment(preset, learned, source, seeds, Path(args.out), executor=executor,
+                                    policies=policies, **kwargs)
         except StaleRunError as exc:
             raise CliError(str(exc)) from exc
+        except RunsFailedError as exc:
+            failed = exc
+    if failed is not None:
+        console.print(f"{len(failed.failures)} of {n_runs} runs failed (tracebacks in {args.out}/runs.json; rerun "
+                      "the same command to resume them):", markup=False)
+        for o in failed.failures:
+            console.print(f"  {o.job.policy.label} seed {o.job.seed} ({o.job.folder}): {o.error}", markup=False)
+        return 1
     for name in ("table3", "table4"):
         console.print(name)
         for row in tables[name]:

@@ -1,7 +1,8 @@
 """The paper's Tables 3-4 / Fig. 8 experiment: DRLNDT and SAC, each on learned (APRL) and hand weights, same seeds.
 
 Resumable: the VAE, every finished run (final.json) and every final evaluation are kept and skipped on a rerun;
-an unfinished run resumes from its last checkpoint.
+an unfinished run resumes from its last checkpoint. The VAE is trained here; each (policy, seed) run is a `RunJob`
+that an executor (`rl/executors.py`: in this process, or a Ray task) runs in its own folder.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import io
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ import numpy as np
 
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.rl.drlndt import TransformerConfig
+from prefnav.rl.executors import Executor, InProcessExecutor
 from prefnav.rl.train import TrainConfig
 from prefnav.rl.vae import VaeConfig
 
@@ -25,6 +28,16 @@ PAPER_SUCCESS_RADIUS_M = 0.5  # the paper's goal radius; a preset with another o
 
 class StaleRunError(ValueError):
     """A run folder holds a run trained with other weights than the experiment would give it now."""
+
+
+class RunsFailedError(RuntimeError):
+    """Some runs failed (each reported in `failures`); the others finished, and a rerun resumes the failed ones."""
+
+    def __init__(self, failures: Sequence[Any], total: int):
+        self.failures = tuple(failures)
+        names = "; ".join(f"{o.job.policy.label} seed {o.job.seed}: {o.error}" for o in self.failures)
+        super().__init__(f"{len(self.failures)} of {total} runs failed ({names}); rerun the same command to resume "
+                         "them")
 
 
 @dataclass(frozen=True)
@@ -117,18 +130,79 @@ def run_dir(out: Path, policy: Policy, seed: int) -> Path:
     return Path(out) / "runs" / policy.key / f"seed_{seed}"
 
 
+def get_policies(keys: Sequence[str] | None) -> tuple[Policy, ...]:
+    """The policies by key, in POLICIES order (None: all four)."""
+    if keys is None:
+        return POLICIES
+    known = {p.key for p in POLICIES}
+    unknown = sorted(set(keys) - known)
+    if unknown or not keys:
+        raise ValueError(f"unknown policies {unknown}; choose from {[p.key for p in POLICIES]}")
+    return tuple(p for p in POLICIES if p.key in set(keys))
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One (policy, seed) run: everything its folder needs, picklable for a Ray task."""
+
+    policy: Policy
+    seed: int
+    folder: str
+    config: TrainConfig
+    w_raw: tuple[float, ...]
+    weights_source: str
+    preset: Preset
+
+    def __post_init__(self) -> None:
+        if self.config.seed != self.seed or self.config.algo != self.policy.algo:
+            raise ValueError(f"{self.folder}: the train config's seed and algo must be the run's")
+
+    def state(self) -> str:
+        """What running it now does: `done` (skipped), `resuming` or `training`."""
+        folder = Path(self.folder)
+        return "done" if (folder / "final.json").exists() else (
+            "resuming" if (folder / "config.json").exists() else "training")
+
+    def check_weights(self) -> None:
+        """StaleRunError when the folder holds a run trained with other weights."""
+        config = Path(self.folder) / "config.json"
+        if config.exists():
+            trained = json.loads(config.read_text()).get("w_raw")
+            if trained is None or not np.allclose(trained, self.w_raw, rtol=1e-12, atol=0):
+                raise StaleRunError(f"{self.folder} was trained with w_raw {trained}, not {list(self.w_raw)}: use "
+                                    "another --out, or remove that run folder to train it again")
+
+
+def run_job(job: RunJob, progress: Callable[[int, int], None] | None = None) -> str:
+    """Train (or resume) the run in its folder unless finished, then its final evaluation unless done; returns the
+    state it found (`done`, `resuming`, `training`). Decided where it runs, so a resubmitted task resumes."""
+    from prefnav.rl.train import train
+
+    folder, state = Path(job.folder), job.state()
+    if state != "done":
+        train(job.config, list(job.w_raw), folder, resume=state == "resuming", weights_source=job.weights_source,
+              progress=progress)
+    if not (folder / "eval_final.json").exists():
+        final_eval(folder, job.preset)
+    return state
+
+
 def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Sequence[float]], learned_source: str,
                    seeds: Sequence[int], out: Path, *, log: Callable[[str], None] = lambda s: None,
-                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Train and evaluate the four policies on every seed; write tables and figures; returns the table rows.
+                   progress: Callable[[int, int], None] | None = None, executor: Executor | None = None,
+                   policies: Sequence[Policy] = POLICIES,
+                   finished: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Train and evaluate the policies on every seed; write tables and figures; returns the table rows.
 
     `learned` is one w_raw for every seed, or a w_raw per seed (each seed's own preference study). A run folder
-    that was trained with other weights than the ones it would get now is an error, never silently reused.
+    that was trained with other weights than the ones it would get now is an error, never silently reused; every
+    folder is checked before any run starts. The runs go to `executor` (default: this process, one after another;
+    `progress` sees the training steps there); `finished(n, total)` after each run. Runs that fail are written to
+    runs.json and raised together (RunsFailedError) once the others are done; the tables need every run.
     """
     import torch
 
     from prefnav.features import HAND_DESIGNED_WEIGHTS
-    from prefnav.rl.train import train
 
     out = Path(out)
     per_seed = isinstance(learned, Mapping)
@@ -137,7 +211,8 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
                                             "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
                                                 int(seeds[0])], "learned_per_seed": per_seed,
-                                            "learned_source": learned_source})
+                                            "learned_source": learned_source,
+                                            "policies": [p.key for p in policies]})
     vae_path = None
     if preset.vae is not None:
         vae_path = str(out / "vae" / "vae.pt")
@@ -146,30 +221,51 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
             from prefnav.rl.vae_run import vae_run
 
             vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town)
+    jobs = []
     for seed in seeds:
         weights = {"learned": (learned_by_seed[int(seed)], learned_source),
                    "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
-        for policy in POLICIES:
-            folder = run_dir(out, policy, seed)
+        for policy in policies:
             w, source = weights[policy.weights]
-            if (folder / "config.json").exists():
-                trained = json.loads((folder / "config.json").read_text()).get("w_raw")
-                if trained is None or not np.allclose(trained, w, rtol=1e-12, atol=0):
-                    raise StaleRunError(f"{folder} was trained with w_raw {trained}, not {w}: use another --out, "
-                                     "or remove that run folder to train it again")
-            if (folder / "final.json").exists():
-                log(f"{policy.label} seed {seed}: done, skipped")
-            else:
-                resume = (folder / "config.json").exists()
-                log(f"{policy.label} seed {seed}: {'resuming' if resume else 'training'}")
-                train(preset.train_config(policy, seed, vae_path), w, folder, resume=resume,
-                      weights_source=source, progress=progress)
-            if not (folder / "eval_final.json").exists():
-                final_eval(folder, preset)
+            jobs.append(RunJob(policy, int(seed), str(run_dir(out, policy, seed)),
+                               preset.train_config(policy, int(seed), vae_path), tuple(w), source, preset))
+    for job in jobs:
+        job.check_weights()
+    executor = executor or InProcessExecutor()
+    fn = partial(run_job, progress=progress) if executor.in_process else run_job
+    outcomes = []
+    for outcome in executor.map(fn, jobs, started=lambda job: log(_started(job))):
+        outcomes.append(outcome)
+        job = outcome.job
+        if not outcome.ok:
+            log(f"{job.policy.label} seed {job.seed}: FAILED: {outcome.error}")
+        elif outcome.value != "done":
+            log(f"{job.policy.label} seed {job.seed}: finished in {outcome.wall_s:.0f} s ({outcome.cpu_s:.0f} s CPU"
+                + (f", {outcome.host})" if not executor.in_process else ")"))
+        if finished is not None:
+            finished(len(outcomes), len(jobs))
+    write_runs(out, sorted(outcomes, key=lambda o: jobs.index(o.job)))  # in the order of the jobs
+    failures = [o for o in outcomes if not o.ok]
+    if failures:
+        raise RunsFailedError(failures, len(jobs))
     torch.set_num_threads(1)
-    tables = write_tables(out, seeds)
-    plot_fig8(out, seeds)
+    tables = write_tables(out, seeds, policies)
+    plot_fig8(out, seeds, policies)
     return tables
+
+
+def _started(job: RunJob) -> str:
+    state = job.state()
+    return f"{job.policy.label} seed {job.seed}: " + ("done, skipped" if state == "done" else state)
+
+
+def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
+    """runs.json: per run of this invocation its state, where it ran, wall and CPU seconds, and any error."""
+    rows = [{"policy": o.job.policy.key, "seed": o.job.seed, "folder": o.job.folder,
+             "state": o.value if o.ok else "failed", "host": o.host, "wall_s": o.wall_s, "cpu_s": o.cpu_s,
+             "error": o.error, "traceback": o.traceback or None} for o in outcomes]
+    atomic_write_json(Path(out) / "runs.json", rows)
+    return Path(out) / "runs.json"
 
 
 def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
@@ -210,10 +306,11 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(v)), float(np.std(v))
 
 
-def write_tables(out: Path, seeds: Sequence[int]) -> dict[str, list[dict[str, Any]]]:
+def write_tables(out: Path, seeds: Sequence[int], policies: Sequence[Policy] = POLICIES
+                 ) -> dict[str, list[dict[str, Any]]]:
     """Table 3 (training: the last-100-episode window at the end) and Table 4 (best model, evaluation)."""
     t3, t4 = [], []
-    for policy in POLICIES:
+    for policy in policies:
         finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds]
         evals = [json.loads((run_dir(out, policy, s) / "eval_final.json").read_text()) for s in seeds]
         row3: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
@@ -273,7 +370,7 @@ def _curves(out: Path, policy: Policy, seeds: Sequence[int], stem: str, key: str
         return grid, np.nanmean(np.stack(ys), axis=0)
 
 
-def plot_fig8(out: Path, seeds: Sequence[int]) -> Path:
+def plot_fig8(out: Path, seeds: Sequence[int], policies: Sequence[Policy] = POLICIES) -> Path:
     """Fig. 8: training (top) and evaluation (bottom) mean_reward, mean_length, success_rate over timesteps."""
     import matplotlib
 
@@ -285,7 +382,7 @@ def plot_fig8(out: Path, seeds: Sequence[int]) -> Path:
     for row, (stem, name) in enumerate((("metrics", "training"), ("eval", "evaluation"))):
         for col, key in enumerate(keys):
             ax = axes[row, col]
-            for policy in POLICIES:
+            for policy in policies:
                 x, y = _curves(out, policy, seeds, stem, key)
                 if x is not None:
                     ax.plot(x, y, label=policy.label)
