@@ -20,6 +20,7 @@ import numpy as np
 
 from prefnav.config import strict_from_dict
 from prefnav.rl.wrappers import route_lengths
+from prefnav.sim.episode import pair_ok_matrix
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,9 @@ class CurriculumPairs(gym.Wrapper):
                                  "m in this town")
         base.config = base.config.replace(success_radius_m=stage.success_radius_m)
         self.stage = k
-        return len(self.pairs) if stage.max_route_m is not None else int(np.isfinite(self._lengths).sum())
+        if stage.max_route_m is not None:
+            return len(self.pairs)
+        return int(pair_ok_matrix(base.town.spawn, base.config.min_start_goal_dist_m).sum())  # the env's own draw
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if not len(self.pairs) or (options and ("start" in options or "goal" in options)):
