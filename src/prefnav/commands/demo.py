@@ -26,6 +26,7 @@ class DemoPreset:
     samples: int
     train_preset: str
     train_steps: int | None  # None: the train preset's own budget
+    relabel: float = 0.5  # share of SAC's replay batches relabelled with reached goals (docs/benchmarks.md)
     eval_episodes: int
     videos: int
     generate_preset: str | None = None
@@ -33,7 +34,7 @@ class DemoPreset:
 
 PRESETS = {
     "default": DemoPreset(n_trajectories=50, max_queries=150, stop_at=0.95, samples=1000, train_preset="cpu",
-                          train_steps=None, eval_episodes=20, videos=2),
+                          train_steps=30_000, eval_episodes=20, videos=2),
     "smoke": DemoPreset(n_trajectories=14, max_queries=4, stop_at=0.95, samples=200, train_preset="smoke",
                         train_steps=None, eval_episodes=2, videos=1, generate_preset="smoke"),
 }
@@ -148,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
         resume = (sac / "checkpoints" / "latest.json").is_file()
         backend = args.backend or (None if resume else DEFAULT_BACKEND)  # None: train resumes with the run's own
         call(["train", "--algo", "sac", "--weights", str(pref / "weights.json"), "--preset", preset.train_preset,
-              "--out", str(sac), "--seed", seed] + (["--backend", backend] if backend else [])
+              "--out", str(sac), "--seed", seed, "--relabel", str(preset.relabel)]
+             + (["--backend", backend] if backend else [])
              + (["--steps", str(steps)] if steps else []) + (["--resume"] if resume else []) + sim)
     model = sac / "best_model.zip" if (sac / "best_model.zip").is_file() else sac / "final_model.zip"
     if _stage(console, "4/4 evaluate", (ev / "evaluation.json").is_file()):
