@@ -26,10 +26,10 @@ class DemoPreset:
     samples: int
     train_preset: str
     train_steps: int | None  # None: the train preset's own budget
-    relabel: float = 0.5  # share of SAC's replay batches relabelled with reached goals (docs/benchmarks.md)
     eval_episodes: int
     videos: int
     generate_preset: str | None = None
+    relabel: float = 0.5  # share of SAC's replay batches relabelled with reached goals (docs/benchmarks.md)
 
 
 PRESETS = {
