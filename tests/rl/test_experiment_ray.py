@@ -19,6 +19,8 @@ from prefnav.rl.experiment import (  # noqa: E402
     run_experiment,
 )
 
+# ray.init starts its processes by fork + exec; JAX (imported by other tests) warns at any fork
+pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 POLICIES = get_policies(["sac_aprl", "sac_hand"])  # the two SAC runs of seed 0
 TIMING = ("response_time", "response_time_std")  # measured seconds, not results
 
