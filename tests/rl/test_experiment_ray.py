@@ -126,3 +126,12 @@ def test_the_command_runs_on_the_cluster_and_reports_failures(ray_cluster, in_pr
     assert main(argv) == 1
     printed = capsys.readouterr().out
     assert "1 of 2 runs failed" in printed and "SAC (hand weights) seed 0" in printed
+
+
+def test_runs_asking_for_a_gpu_the_cluster_lacks_are_refused(ray_cluster):
+    from prefnav.errors import UsageError
+
+    with pytest.raises(UsageError, match="asks for 1 GPU, but the Ray cluster has 0"):
+        RayExecutor(RaySettings(gpus=1.0)).start()
+    (outcome,) = ray_cluster.map(eval, ["1 + 1"])  # the module's cluster is still up
+    assert outcome.value == 2
