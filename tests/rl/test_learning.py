@@ -15,9 +15,10 @@ LEARNED_LIKE = (1.58, 0.17, 0.87, 0.44, 0.0013, 0.00012)
 
 
 @pytest.mark.slow
-def test_sac_learns_to_reach_goals_ahead(tmp_path):
+@pytest.mark.parametrize("backend", ["sb3", "sbx"])
+def test_sac_learns_to_reach_goals_ahead(tmp_path, backend):
     town = {"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 100, "camera_hw": (32, 32)}
-    cfg = TrainConfig(AgentConfig(steps=4_000, learning_starts=1_000, reward_scale=10.0, seed=3),
+    cfg = TrainConfig(AgentConfig(steps=4_000, learning_starts=1_000, reward_scale=10.0, seed=3, backend=backend),
                       EnvConfig(town=town, pixels=12, max_route_m=30.0, min_throttle=-0.5),
                       EvalConfig(eval_freq=2_000, eval_episodes=10, checkpoint_freq=10_000))
     train(cfg, LEARNED_LIKE, tmp_path)
