@@ -8,6 +8,9 @@ import os
 from pathlib import Path
 from typing import Any
 
+from stable_baselines3 import DQN, SAC
+
+from prefnav.rl import drlndt
 from prefnav.rl.replay import HistoryReplayBuffer
 from prefnav.rl.train_config import ALGOS, BACKENDS, AgentConfig
 
@@ -21,11 +24,9 @@ def algo_class(algo: str, backend: str = "sb3") -> type:
     if backend == "sbx":
         if algo == "dqn":
             raise ValueError("the sbx backend trains sac and drlndt; train dqn with the sb3 backend")
-        from prefnav.rl.sbx_sac import SAC as SbxSAC
+        from prefnav.rl.sbx_sac import SAC as SbxSAC  # JAX, Flax and SBX load only for this backend
 
         return SbxSAC
-    from stable_baselines3 import DQN, SAC
-
     return DQN if algo == "dqn" else SAC
 
 
@@ -58,8 +59,6 @@ def _policy(agent: AgentConfig) -> tuple[Any, dict[str, Any]]:
         from prefnav.rl import drlndt_jax
 
         return drlndt_jax.DrlndtPolicy, drlndt_jax.policy_kwargs(agent.transformer, list(agent.net_arch))
-    from prefnav.rl import drlndt
-
     return "MlpPolicy", drlndt.policy_kwargs(agent.transformer, list(agent.net_arch))
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.rl.envs import EnvSpec
+from prefnav.rl.models import load_model
 from prefnav.rl.train_config import TrainConfig
 from prefnav.rl.weights_io import RewardWeights, weights_from_record
 
@@ -48,9 +49,7 @@ class TrainedRun:
         return self.config.env_spec(self.weights)
 
     def load_model(self, path: Path, env=None):
-        """A saved model of this run (e.g. folder / "best_model.zip") with the run's algorithm."""
-        from prefnav.rl.models import load_model
-
+        """A saved model of this run (e.g. folder / "best_model.zip") with the run's algorithm and backend."""
         return load_model(self.config.agent, Path(path), env=env)
 
 

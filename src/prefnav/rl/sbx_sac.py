@@ -42,5 +42,6 @@ class SAC(sbx.SAC):
     """SBX's SAC; its update (critics, target networks, actor, entropy coefficient) donates the train states."""
 
     policy_aliases: ClassVar = {**sbx.SAC.policy_aliases, "MlpPolicy": SACPolicy}  # type: ignore[misc]
+    # SBX 0.28's update function (the classmethod's jitted function's Python original), jitted again with donation
     _train = classmethod(jax.jit(sbx.SAC.__dict__["_train"].__func__.__wrapped__, static_argnames=_STATIC,
                                  donate_argnames=_DONATED))
