@@ -50,18 +50,18 @@ def test_flax_transformer_equals_the_torch_one(n_layers):
     obs[:, :2, -1] = 0.0  # two padding frames
     obs[1, :5, -1] = 0.0  # only the newest frame is real
     flax_net = drlndt_jax.HistoryTransformer(heads, head_dim, mlp, n_layers)
-    got = flax_net.apply(flax_params(net, heads, head_dim), jnp.asarray(obs.numpy()))
+    got = jax.jit(flax_net.apply)(flax_params(net, heads, head_dim), jnp.asarray(obs.numpy()))
     np.testing.assert_allclose(np.asarray(got), _np(net(obs)), rtol=1e-5, atol=1e-5)
 
 
 def test_actor_and_critic_read_the_window_and_dropout_is_refused():
-    window = jnp.ones((4, 3, 6))
+    window, actions, key = jnp.ones((4, 3, 6)), jnp.zeros((4, 2)), jax.random.PRNGKey(0)
     actor = drlndt_jax.HistoryActor(net_arch=(8,), action_dim=2, n_heads=2, head_dim=4, mlp_dim=8)
-    dist = actor.apply(actor.init(jax.random.PRNGKey(0), window), window)
-    assert dist.mode().shape == (4, 2)
+    mode = jax.eval_shape(lambda: actor.apply(actor.init(key, window), window).mode())  # shapes only: no compile
+    assert mode.shape == (4, 2)
     critic = drlndt_jax.HistoryCritic(net_arch=(8,), n_heads=2, head_dim=4, mlp_dim=8)
-    params = critic.init(jax.random.PRNGKey(1), window, jnp.zeros((4, 2)))
-    assert critic.apply(params, window, jnp.zeros((4, 2))).shape == (2, 4, 1)  # twin Q-networks
+    params = jax.eval_shape(critic.init, key, window, actions)
+    assert jax.eval_shape(critic.apply, params, window, actions).shape == (2, 4, 1)  # twin Q-networks
     assert {"HistoryTransformer_0", "VectorCritic_0"} <= set(params["params"])  # one transformer for both
     with pytest.raises(ValueError, match="no dropout"):
         drlndt_jax.policy_kwargs(TransformerConfig(dropout=0.1), [8])
