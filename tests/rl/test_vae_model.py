@@ -58,3 +58,18 @@ def test_the_model_module_builds_no_env():
             "'prefnav.sim.env') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_two_trainings_in_one_process_with_one_seed_give_one_vae():
+    """The initial weights come from the seed, not from torch's global generator (which the first run moved)."""
+    import numpy as np
+    import torch
+
+    from prefnav.rl.vae import VaeConfig, train_vae
+
+    frames = np.random.default_rng(0).integers(0, 255, (24, 32, 32, 3), dtype=np.uint8)
+    config = VaeConfig(image_size=32, latent_dim=4, n_frames=24, batch_size=8, epochs=1)
+    a, _ = train_vae(frames, config, seed=3)
+    torch.rand(5)  # whatever else the process draws in between
+    b, _ = train_vae(frames, config, seed=3)
+    assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values(), strict=True))

@@ -110,7 +110,9 @@ def train_vae(frames: np.ndarray, config: VaeConfig, seed: int,
     """Adam on a train split; returns the model (eval mode) and {"val_loss", "train_loss", "history"}."""
     gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
-    model = ConvVAE(config.image_size, config.latent_dim, config.max_channels)
+    with torch.random.fork_rng(devices=[]):  # the initial weights from the seed, the caller's torch RNG untouched
+        torch.manual_seed(seed)
+        model = ConvVAE(config.image_size, config.latent_dim, config.max_channels)
     order = rng.permutation(len(frames))
     n_val = max(1, int(round(config.val_fraction * len(frames))))
     val_x, train_idx = to_tensor(frames[order[:n_val]]), order[n_val:]
