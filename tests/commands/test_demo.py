@@ -21,3 +21,12 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     # a second run resumes: every stage is done, nothing is redone or rewritten
     assert main(["demo", "--preset", "smoke", "--out", str(out)]) == 0
     assert (out / "preference" / "answers.jsonl").read_bytes() == before
+    # the training stage is `prefnav train` with the demo's settings: the same run record
+    record = json.loads((out / "sac" / "config.json").read_text())
+    assert record["train"]["agent"]["backend"] == "sbx" and record["train"]["agent"]["relabel"] == 0.5
+    cli = tmp_path / "cli"
+    assert main(["train", "--algo", "sac", "--weights", str(out / "preference" / "weights.json"), "--preset", "smoke",
+                 "--seed", "0", "--relabel", "0.5", "--backend", "sbx", "--steps", "60", "--out", str(cli)]) == 0
+    same = json.loads((cli / "config.json").read_text())
+    same["train"]["agent"]["steps"] = record["train"]["agent"]["steps"]
+    assert same == record

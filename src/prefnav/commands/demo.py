@@ -12,9 +12,10 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from prefnav.commands.simargs import add_sim_arguments, sim_argv
+from prefnav.commands.simargs import add_sim_arguments
 
 DEFAULT_BACKEND = "sbx"  # SAC on JAX: docs/benchmarks.md, `prefnav bench rl`
+EVAL_SEED = 50_000  # evaluation episode k starts from reset(seed=EVAL_SEED + k), as `prefnav evaluate`
 HELP = "the main job: generate trajectories, learn weights (MI + NUTS), train SAC, evaluate, write report.md"
 
 
@@ -109,6 +110,41 @@ def _learn(args: argparse.Namespace, preset: DemoPreset, gen: Path, pref: Path, 
     print_verdict(console, session)
 
 
+def _train(args: argparse.Namespace, preset: DemoPreset, steps: int | None, pref: Path, sac: Path, console) -> None:
+    """Stage 3: SAC on the study's weights, the train preset's task on the chosen simulator (resumable)."""
+    from dataclasses import replace
+
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    from prefnav.cli import CliError
+    from prefnav.commands.simargs import rl_env_overrides
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.experiment import get_preset
+    from prefnav.rl.run_folder import read_run
+    from prefnav.rl.train import train
+    from prefnav.rl.train_config import with_overrides
+    from prefnav.rl.weights_io import load_weights
+
+    resume = (sac / "checkpoints" / "latest.json").is_file()
+    backend = args.backend or (read_run(sac).config.agent.backend if resume else DEFAULT_BACKEND)
+    task = get_preset(preset.train_preset)
+    config = with_overrides(task.train, agent={"algo": "sac", "seed": args.seed, "steps": steps, "backend": backend,
+                                               "relabel": preset.relabel}, env={"town": dict(task.town)})
+    over = rl_env_overrides(args, dict(task.town))  # the same simulator as the drives
+    config = replace(config, env=replace(config.env, **over)) if over else config
+    weights = load_weights(pref / "weights.json", feature_names=FEATURE_NAMES)
+    try:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      console=console, transient=True) as bar:
+            t = bar.add_task("SAC steps", total=config.agent.steps)
+            result = train(config, weights, sac, resume=resume, weights_source=weights.source,
+                           progress=lambda n, total: bar.update(t, completed=n))
+    except (FileExistsError, ValueError) as exc:
+        raise CliError(f"{sac}: {exc}") from exc
+    console.print(f"{result.num_timesteps} steps ({backend}) in {result.wall_s:.0f} s, training success_rate "
+                  f"{result.final['success_rate']:.3f} -> {sac}", highlight=False)
+
+
 def _stage(console, name: str, done: bool) -> bool:
     console.rule(f"[bold]{name}" + (" (done, skipped)" if done else ""))
     return not done
@@ -119,21 +155,13 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.console import Console
 
-    from prefnav.cli import CliError, main
+    from prefnav.cli import CliError
 
     preset = PRESETS[args.preset]
     out: Path = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
     t0 = time.perf_counter()
-    seed = str(args.seed)
-    sim = sim_argv(args)  # generate, train and evaluate run on the same simulator
-
-    def call(argv: list[str]) -> None:
-        rc = main(argv)
-        if rc != 0:
-            raise CliError(f"stage `prefnav {' '.join(argv)}` failed with exit code {rc}")
-
     gen, pref, sac, ev = out / "trajectories", out / "preference", out / "sac", out / "evaluate"
     stop_at = args.stop_at if args.stop_at is not None else preset.stop_at
     max_queries = args.max_queries if args.max_queries is not None else preset.max_queries
@@ -146,16 +174,15 @@ def run(args: argparse.Namespace) -> int:
         _learn(args, preset, gen, pref, stop_at, max_queries, console)
     steps = args.train_steps if args.train_steps is not None else preset.train_steps
     if _stage(console, "3/4 train SAC on the learned reward", (sac / "final.json").is_file()):
-        resume = (sac / "checkpoints" / "latest.json").is_file()
-        backend = args.backend or (None if resume else DEFAULT_BACKEND)  # None: train resumes with the run's own
-        call(["train", "--algo", "sac", "--weights", str(pref / "weights.json"), "--preset", preset.train_preset,
-              "--out", str(sac), "--seed", seed, "--relabel", str(preset.relabel)]
-             + (["--backend", backend] if backend else [])
-             + (["--steps", str(steps)] if steps else []) + (["--resume"] if resume else []) + sim)
+        _train(args, preset, steps, pref, sac, console)
     model = sac / "best_model.zip" if (sac / "best_model.zip").is_file() else sac / "final_model.zip"
     if _stage(console, "4/4 evaluate", (ev / "evaluation.json").is_file()):
-        call(["evaluate", "--model", str(model), "--episodes", str(preset.eval_episodes), "--videos",
-              str(preset.videos), "--out", str(ev)] + sim)
+        from prefnav.rl.evaluate import evaluate_run
+
+        r = evaluate_run(model, preset.eval_episodes, EVAL_SEED, ev, preset.videos)
+        console.print(f"{preset.eval_episodes} episodes: success_rate {r['success_rate']:.3f}, mean_length "
+                      f"{r['mean_length']:.1f}, collision_rate {r.get('collision_rate', float('nan')):.3f} -> "
+                      f"{ev / 'evaluation.json'}", highlight=False)
     from prefnav.report import write_demo_report
 
     report = write_demo_report(out, wall_s=time.perf_counter() - t0)

@@ -40,9 +40,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--success-radius-m must be > 0")
 
     from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.fsio import atomic_write_json
-    from prefnav.rl.envs import make_env
-    from prefnav.rl.evaluate import evaluate_model
+    from prefnav.rl.evaluate import evaluate_run
     from prefnav.rl.run_folder import read_run
 
     try:
@@ -61,16 +59,7 @@ def run(args: argparse.Namespace) -> int:
     over = rl_env_overrides(args, dict(run.config.env.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
         spec = spec.with_env(**over)
-    env = make_env(spec, render_mode="rgb_array" if args.videos else None)
-    try:
-        model = run.load_model(model_path)
-        result = evaluate_model(model, env, args.episodes, args.seed, spec.reward_scale, videos=args.videos,
-                                video_dir=out)
-    finally:
-        env.close()
-    atomic_write_json(out / "evaluation.json", {"model": str(model_path), "seed": args.seed,
-                                                "unbounded": bool(args.unbounded),
-                                                "success_radius_m": spec.env.town.get("success_radius_m"), **result})
+    result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec)
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
           f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, collision_rate "
           f"{result.get('collision_rate', float('nan')):.3f}, response_time "

@@ -170,3 +170,28 @@ def evaluate_model(model, env, n_episodes: int, seed: int, reward_scale: float =
     summary = summarize(episodes)
     rows = [{k: v for k, v in ep.items() if k not in ("frames", "decision_s")} for ep in episodes]
     return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths}
+
+
+def evaluate_run(model_path, episodes: int, seed: int, out, videos: int = 0, spec=None) -> dict:
+    """A model of a `train` run folder on `episodes` seeded episodes of its own env (or of `spec`, a changed copy
+    of the run's EnvSpec), with GIFs in `out`; writes and returns out/evaluation.json's content."""
+    from pathlib import Path
+
+    from prefnav.fsio import atomic_write_json
+    from prefnav.rl.envs import make_env
+    from prefnav.rl.run_folder import read_run
+
+    model_path, out = Path(model_path), Path(out)
+    run = read_run(model_path.parent)
+    spec = run.spec if spec is None else spec
+    env = make_env(spec, render_mode="rgb_array" if videos else None)
+    try:
+        result = evaluate_model(run.load_model(model_path), env, episodes, seed, spec.reward_scale, videos=videos,
+                                video_dir=out)
+    finally:
+        env.close()
+    record = {"model": str(model_path), "seed": seed, "unbounded": spec.env.max_route_m is None
+              and run.spec.env.max_route_m is not None,
+              "success_radius_m": spec.env.town.get("success_radius_m"), **result}
+    atomic_write_json(out / "evaluation.json", record)
+    return record
