@@ -21,6 +21,7 @@ def test_bench_preference_smoke(tmp_path, capsys):
     assert (out / "fig6.png").stat().st_size > 1000
 
 
+@pytest.mark.slow  # ≈ 8 s; test_bench_preference_smoke covers the command in the default run
 def test_bench_preference_chosen_configs_and_seed_range(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["bench", "preference", "--preset", "smoke", "--configs", "mutual_information+nuts",
