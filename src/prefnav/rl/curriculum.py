@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefnav.config import strict_from_dict
-from prefnav.rl.wrappers import route_lengths
+from prefnav.rl.wrappers import reset_among, route_lengths
 from prefnav.sim.episode import pair_ok_matrix
 
 
@@ -130,13 +130,7 @@ class CurriculumPairs(gym.Wrapper):
         return int(pair_ok_matrix(base.town.spawn, base.config.min_start_goal_dist_m).sum())  # the env's own draw
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if not len(self.pairs) or (options and ("start" in options or "goal" in options)):
-            return self.env.reset(seed=seed, options=options)
-        if seed is not None:
-            self.env.unwrapped.np_random, _ = gym.utils.seeding.np_random(seed)
-        k = int(self.env.unwrapped.np_random.integers(len(self.pairs)))
-        start, goal = (int(v) for v in self.pairs[k])
-        return self.env.reset(options={**(options or {}), "start": start, "goal": goal})
+        return reset_among(self.env, self.pairs, seed, options)  # no pairs (a whole-draw stage): the env's own
 
 
 def stage_rows(config: CurriculumConfig, lengths: np.ndarray) -> list[dict[str, Any]]:

@@ -192,13 +192,19 @@ class BoundedPairs(gym.Wrapper):
         self.route_m = lengths[self.pairs[:, 0], self.pairs[:, 1]]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if options and ("start" in options or "goal" in options):
-            return self.env.reset(seed=seed, options=options)
-        if seed is not None:
-            self.env.unwrapped.np_random, _ = gym.utils.seeding.np_random(seed)
-        k = int(self.env.unwrapped.np_random.integers(len(self.pairs)))
-        start, goal = (int(v) for v in self.pairs[k])
-        return self.env.reset(options={**(options or {}), "start": start, "goal": goal})
+        return reset_among(self.env, self.pairs, seed, options)
+
+
+def reset_among(env: gym.Env, pairs: np.ndarray, seed: int | None, options: dict | None):
+    """env.reset on a (start, goal) row of `pairs` drawn with the env's own seeded np_random (reset(seed=k)
+    repeats); explicit start / goal options, or no pairs, reset as the env does."""
+    if not len(pairs) or (options and ("start" in options or "goal" in options)):
+        return env.reset(seed=seed, options=options)
+    if seed is not None:
+        env.unwrapped.np_random, _ = gym.utils.seeding.np_random(seed)
+    k = int(env.unwrapped.np_random.integers(len(pairs)))
+    start, goal = (int(v) for v in pairs[k])
+    return env.reset(options={**(options or {}), "start": start, "goal": goal})
 
 
 class PixelEncoder:
