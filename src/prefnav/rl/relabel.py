@@ -153,6 +153,22 @@ class _Relabel:
         """Which of n sampled transitions to relabel."""
         return self.rng.random(n) < self.fraction
 
+    def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
+        """A batch as the parent buffer builds it, `fraction` of it shown with future goals."""
+        envs = self.rng.integers(0, self.n_envs, size=len(batch_inds))
+        obs, nxt = self._states(batch_inds, envs)
+        done = (self.dones[batch_inds, envs] * (1 - self.timeouts[batch_inds, envs])).reshape(-1, 1)
+        reward = self.rewards[batch_inds, envs].reshape(-1, 1).copy()
+        pick = self._split(len(batch_inds))
+        if pick.any():
+            i, e = batch_inds[pick], envs[pick]
+            goals = self._future_goals(i, e)
+            obs[pick], nxt[pick] = self._relabel_states(obs[pick], nxt[pick], i, e, goals)
+            reward[pick], done[pick] = self._relabel_rewards(i, e, goals)
+        data = (self._normalize_obs(obs, env), self.actions[batch_inds, envs, :], self._normalize_obs(nxt, env),
+                done, self._normalize_reward(reward, env))
+        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
 
 class GoalRelabelBuffer(_Relabel, ReplayBuffer):
     """SB3 ReplayBuffer over flat states [latent, ego] that relabels `fraction` of each batch with future goals."""
@@ -175,23 +191,16 @@ class GoalRelabelBuffer(_Relabel, ReplayBuffer):
         upper = self.buffer_size if self.full else self.pos
         return self._get_samples(self.rng.integers(0, upper, size=batch_size), env=env)
 
-    def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
-        envs = self.rng.integers(0, self.n_envs, size=len(batch_inds))
-        obs = self.observations[batch_inds, envs].astype(np.float32, copy=True)
-        nxt = self.next_observations[batch_inds, envs].astype(np.float32, copy=True)
-        done = (self.dones[batch_inds, envs] * (1 - self.timeouts[batch_inds, envs])).reshape(-1, 1)
-        reward = self.rewards[batch_inds, envs].reshape(-1, 1).copy()
-        pick = self._split(len(batch_inds))
-        if pick.any():
-            i, e = batch_inds[pick], envs[pick]
-            goals = self._future_goals(i, e)
-            cols = list(self.layout.columns)
-            obs[np.ix_(pick, cols)] = goal_inputs(self.pose_before[i, e], goals, self.layout)
-            nxt[np.ix_(pick, cols)] = goal_inputs(self.pose_after[i, e], goals, self.layout)
-            reward[pick], done[pick] = self._relabel_rewards(i, e, goals)
-        data = (self._normalize_obs(obs, env), self.actions[batch_inds, envs, :], self._normalize_obs(nxt, env),
-                done, self._normalize_reward(reward, env))
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+    def _states(self, batch_inds: np.ndarray, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (self.observations[batch_inds, envs].astype(np.float32, copy=True),
+                self.next_observations[batch_inds, envs].astype(np.float32, copy=True))
+
+    def _relabel_states(self, obs, nxt, i, e, goals) -> tuple[np.ndarray, np.ndarray]:
+        """The states' goal inputs for the new goals, from the poses before and after each step."""
+        cols = list(self.layout.columns)
+        obs[:, cols] = goal_inputs(self.pose_before[i, e], goals, self.layout)
+        nxt[:, cols] = goal_inputs(self.pose_after[i, e], goals, self.layout)
+        return obs, nxt
 
 
 class GoalRelabelHistoryBuffer(_Relabel, HistoryReplayBuffer):
@@ -211,28 +220,18 @@ class GoalRelabelHistoryBuffer(_Relabel, HistoryReplayBuffer):
         self._record(np.asarray(done), infos)
         super().add(obs, next_obs, action, reward, done, infos)
 
-    def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
-        envs = self.rng.integers(0, self.n_envs, size=len(batch_inds))
-        obs, nxt = self.windows(batch_inds, envs)
-        done = (self.dones[batch_inds, envs] * (1 - self.timeouts[batch_inds, envs])).reshape(-1, 1)
-        reward = self.rewards[batch_inds, envs].reshape(-1, 1).copy()
-        pick = self._split(len(batch_inds))
-        if pick.any():
-            i, e = batch_inds[pick], envs[pick]
-            goals = self._future_goals(i, e)
-            n = self.history_len
-            back = np.arange(n - 1, -1, -1)
-            frame_idx = (i[:, None] - back[None, :]) % self.buffer_size  # the steps whose frames the window holds
-            poses = self.pose_before[frame_idx, e[:, None]]  # obs frame of step t: the pose before step t
-            next_poses = np.concatenate([poses[:, 1:], self.pose_after[i, e][:, None]], axis=1)
-            cols = list(self.layout.columns)
-            sub_obs, sub_nxt = obs[pick], nxt[pick]
-            valid_o, valid_n = sub_obs[..., -1:] > 0, sub_nxt[..., -1:] > 0
-            g = np.broadcast_to(goals[:, None, :], (len(i), n, 2))
-            sub_obs[..., cols] = np.where(valid_o, goal_inputs(poses, g, self.layout), sub_obs[..., cols])
-            sub_nxt[..., cols] = np.where(valid_n, goal_inputs(next_poses, g, self.layout), sub_nxt[..., cols])
-            obs[pick], nxt[pick] = sub_obs, sub_nxt
-            reward[pick], done[pick] = self._relabel_rewards(i, e, goals)
-        data = (self._normalize_obs(obs, env), self.actions[batch_inds, envs, :], self._normalize_obs(nxt, env),
-                done, self._normalize_reward(reward, env))
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+    def _states(self, batch_inds: np.ndarray, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.windows(batch_inds, envs)
+
+    def _relabel_states(self, obs, nxt, i, e, goals) -> tuple[np.ndarray, np.ndarray]:
+        """Every real frame of both windows gets the new goals' inputs for the pose of its own step."""
+        n = self.history_len
+        back = np.arange(n - 1, -1, -1)
+        frame_idx = (i[:, None] - back[None, :]) % self.buffer_size  # the steps whose frames the window holds
+        poses = self.pose_before[frame_idx, e[:, None]]  # obs frame of step t: the pose before step t
+        next_poses = np.concatenate([poses[:, 1:], self.pose_after[i, e][:, None]], axis=1)
+        cols = list(self.layout.columns)
+        g = np.broadcast_to(goals[:, None, :], (len(i), n, 2))
+        obs[..., cols] = np.where(obs[..., -1:] > 0, goal_inputs(poses, g, self.layout), obs[..., cols])
+        nxt[..., cols] = np.where(nxt[..., -1:] > 0, goal_inputs(next_poses, g, self.layout), nxt[..., cols])
+        return obs, nxt
