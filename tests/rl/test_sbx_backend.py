@@ -3,24 +3,13 @@
 import json
 
 import pytest
-from stable_baselines3.common.callbacks import BaseCallback
+from crashing import Crash
 
 from prefnav.cli import main
 from prefnav.features import PAPER_LEARNED_WEIGHTS
 from prefnav.rl.run_folder import read_run
 from prefnav.rl.train import train
 from prefnav.rl.train_config import AgentConfig, with_overrides
-
-
-class Crash(BaseCallback):
-    def __init__(self, at: int):
-        super().__init__()
-        self.at = at
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self.at:
-            raise RuntimeError("simulated crash")
-        return True
 
 
 @pytest.mark.parametrize("algo", ["sac", pytest.param("drlndt", marks=pytest.mark.slow)])

@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 import pytest
-from stable_baselines3.common.callbacks import BaseCallback
+from crashing import Crash
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
 from prefnav.rl.callbacks import window_metrics
@@ -68,17 +68,6 @@ def test_train_writes_metrics_and_models(tmp_path, tiny_config, algo):
     assert any((out / "tb").rglob("events.out.tfevents*"))
     with pytest.raises(FileExistsError):
         train(config, PAPER_LEARNED_WEIGHTS, out)
-
-
-class Crash(BaseCallback):
-    def __init__(self, at: int):
-        super().__init__()
-        self.at = at
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self.at:
-            raise RuntimeError("simulated crash")
-        return True
 
 
 def test_crash_and_resume(tmp_path, tiny_config):

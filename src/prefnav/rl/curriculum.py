@@ -133,16 +133,6 @@ class CurriculumPairs(gym.Wrapper):
         return reset_among(self.env, self.pairs, seed, options)  # no pairs (a whole-draw stage): the env's own
 
 
-def stage_rows(config: CurriculumConfig, lengths: np.ndarray) -> list[dict[str, Any]]:
-    """Per stage: its bound, radius and how many start/goal pairs it draws from (for logs and docs)."""
-    rows = []
-    for k, s in enumerate(config.stages):
-        bound = math.inf if s.max_route_m is None else s.max_route_m
-        n = int(((lengths >= config.min_route_m) & (lengths <= bound)).sum())
-        rows.append({"stage": k, "max_route_m": s.max_route_m, "success_radius_m": s.success_radius_m, "pairs": n})
-    return rows
-
-
 def parse_stages(text: str) -> tuple[Stage, ...]:
     """'40:2,70:2,70:1,all:0.5' → stages (route bound in metres or `all`, then the goal radius in metres)."""
     stages = []
