@@ -34,16 +34,16 @@ DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 
 def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     """The embedded town simulator (prefnav.sim.env.TownEnv) built from TownConfig keyword arguments."""
-    from prefnav.sim.env import TownConfig, TownEnv
+    from prefnav.sim.towns import make_town_env
 
-    return TownEnv(TownConfig.from_dict(dict(town)), render_mode=render_mode)
+    return make_town_env("town", town, render_mode)
 
 
 def make_town10hd(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     """The embedded Town10HD (prefnav.sim.town10hd.Town10HDEnv) built from Town10HDConfig keyword arguments."""
-    from prefnav.sim.town10hd import Town10HDConfig, Town10HDEnv
+    from prefnav.sim.towns import make_town_env
 
-    return Town10HDEnv(Town10HDConfig.from_dict(dict(town)), render_mode=render_mode)
+    return make_town_env("town10hd", town, render_mode)
 
 
 def ego_names(env: gym.Env) -> tuple[str, ...]:
