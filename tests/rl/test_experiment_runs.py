@@ -66,3 +66,27 @@ def test_table4_reports_unbounded_success_when_present(tmp_path):
     row = tables["table4"][0]
     assert row["success_rate"] == 0.75 and row["success_rate_unbounded"] == 0.375
     assert "success_rate_unbounded" in (tmp_path / "table4_evaluation.md").read_text()
+
+
+def test_hand_weight_policies_can_run_on_fewer_seeds(tmp_path):
+    import json
+
+    import pytest
+
+    from prefnav.rl.experiment import POLICIES, policy_seeds, run_dir, write_tables
+
+    by_policy = policy_seeds(POLICIES, [0, 1, 2], hand_seeds=[0])
+    assert by_policy == {"drlndt_aprl": (0, 1, 2), "drlndt_hand": (0,), "sac_aprl": (0, 1, 2), "sac_hand": (0,)}
+    with pytest.raises(ValueError, match="subset"):
+        policy_seeds(POLICIES, [0, 1], hand_seeds=[3])
+    for policy in POLICIES:
+        for seed in by_policy[policy.key]:  # a hand-weight run on seed 1 or 2 does not exist, and is not read
+            folder = run_dir(tmp_path, policy, seed)
+            folder.mkdir(parents=True)
+            final = {"mean_length": 10.0, "mean_reward": 1.0, "success_rate": seed / 2}
+            (folder / "final.json").write_text(json.dumps({"final": final}))
+            (folder / "eval_final.json").write_text(json.dumps({**final, "response_time": 1e-3}))
+    rows = {r["policy"]: r for r in write_tables(tmp_path, by_policy)["table4"]}
+    assert rows["SAC + APRL"]["seeds"] == 3 and rows["SAC + APRL"]["success_rate"] == 0.5
+    assert rows["SAC (hand weights)"]["seeds"] == 1 and rows["SAC (hand weights)"]["success_rate"] == 0.0
+    assert "SAC (hand weights): 1" in (tmp_path / "table4_evaluation.md").read_text()

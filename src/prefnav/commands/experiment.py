@@ -25,9 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--success-radius-m", type=float,
                         help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
+    parser.add_argument("--hand-seeds", type=int, default=None, metavar="K",
+                        help="run the hand-weight policies on seeds 0 .. K-1 only (default: every seed)")
     parser.add_argument("--backend", choices=("sb3", "sbx"), default=None,
                         help="training backend of the four policies (see `prefnav train --help`; default: the "
-                             "preset's, sb3)")
+                             "preset's: sbx for cpu-town, else sb3)")
     parser.add_argument("--out", required=True, help="experiment folder (rerun the same command to resume)")
     parser.add_argument("--policies", help="comma-separated policy keys to run (default: all four: "
                                            "drlndt_aprl, drlndt_hand, sac_aprl, sac_hand)")
@@ -78,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise CliError("--seeds must be >= 1")
     seeds = list(range(args.seeds))
+    if args.hand_seeds is not None and not 1 <= args.hand_seeds <= args.seeds:
+        raise CliError(f"--hand-seeds must be in 1 .. --seeds ({args.seeds})")
+    hand_seeds = None if args.hand_seeds is None else seeds[:args.hand_seeds]
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
     executor = make_executor(args)
@@ -103,11 +108,11 @@ def run(args: argparse.Namespace) -> int:
             learned, source = weights.array, weights.source
         else:  # the preference studies run here, on the driver, before the runs
             learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
-        return _experiment(args, preset, learned, source, seeds, policies, executor)
+        return _experiment(args, preset, learned, source, seeds, policies, executor, hand_seeds)
 
 
 def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: list[int], policies,
-                executor) -> int:
+                executor, hand_seeds: list[int] | None = None) -> int:
     """run_experiment under a progress bar (training steps in process, finished runs on Ray); prints the tables,
     or the failed runs (exit 1)."""
     from rich.console import Console
@@ -116,7 +121,10 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     from prefnav.cli import CliError
     from prefnav.rl.experiment import RunsFailedError, StaleRunError, run_experiment
 
-    console, failed, n_runs = Console(), None, len(seeds) * len(policies)
+    from prefnav.rl.experiment import policy_seeds
+
+    console, failed = Console(), None
+    n_runs = sum(len(v) for v in policy_seeds(policies, seeds, hand_seeds).values())
     with Progress(console=console) as bar:
         if executor.in_process:
             task = bar.add_task("steps", total=preset.train.agent.steps)
@@ -127,7 +135,7 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
             kwargs = {"log": console.log, "finished": lambda n, total: bar.update(task, completed=n)}
         try:
             tables = run_experiment(preset, learned, source, seeds, Path(args.out), executor=executor,
-                                    policies=policies, **kwargs)
+                                    policies=policies, hand_seeds=hand_seeds, **kwargs)
         except StaleRunError as exc:
             raise CliError(str(exc)) from exc
         except RunsFailedError as exc:

@@ -122,12 +122,13 @@ PRESETS: dict[str, Preset] = {
         # and reward scale as cpu. Training goes through a curriculum (rl.curriculum: routes <= 70 m at 2 m, then
         # longer routes and tighter radii, a stage left at 60% success over its last 50 episodes) and relabels
         # half of each replay batch with a goal the car reached later (rl.relabel); evaluation always measures
-        # the final task.
+        # the final task. 120,000 steps on the sbx backend: a pilot (SAC, sb3) reached 0.95 periodic evaluation
+        # success at 70,000 steps and its best model by 110,000; sbx halves the wall time of a run.
         train=TrainConfig(
-            agent=AgentConfig(steps=200_000, learning_starts=1_000, batch_size=128, buffer_size=200_000,
+            agent=AgentConfig(steps=120_000, learning_starts=1_000, batch_size=128, buffer_size=120_000,
                               learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
                               transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
-                              reward_scale=10.0, relabel=0.5),
+                              reward_scale=10.0, relabel=0.5, backend="sbx"),
             env=EnvConfig(pixels=12, min_throttle=-0.5, curriculum=CurriculumConfig(stages=(
                 Stage(70.0, 2.0), Stage(120.0, 1.5), Stage(200.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))),
             eval=EvalConfig(eval_freq=10_000, eval_episodes=20, checkpoint_freq=10_000)),
@@ -218,7 +219,7 @@ def run_job(job: RunJob, progress: Callable[[int, int], None] | None = None) -> 
 def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Sequence[float]], learned_source: str,
                    seeds: Sequence[int], out: Path, *, log: Callable[[str], None] = lambda s: None,
                    progress: Callable[[int, int], None] | None = None, executor: Executor | None = None,
-                   policies: Sequence[Policy] = POLICIES,
+                   policies: Sequence[Policy] = POLICIES, hand_seeds: Sequence[int] | None = None,
                    finished: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Train and evaluate the policies on every seed; write tables and figures; returns the table rows.
 
@@ -227,6 +228,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     folder is checked before any run starts. The runs go to `executor` (default: this process, one after another;
     `progress` sees the training steps there); `finished(n, total)` after each run. Runs that fail are written to
     runs.json and raised together (RunsFailedError) once the others are done; the tables need every run.
+    `hand_seeds` (a prefix of `seeds`; default all of them): the seeds the hand-weight policies run on.
     """
     import torch
 
@@ -235,12 +237,14 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     out = Path(out)
     per_seed = isinstance(learned, Mapping)
     learned_by_seed = {int(s): [float(x) for x in (learned[s] if per_seed else learned)] for s in seeds}
+    by_policy = policy_seeds(policies, seeds, hand_seeds)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
                                             "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
                                                 int(seeds[0])], "learned_per_seed": per_seed,
                                             "learned_source": learned_source,
-                                            "policies": [p.key for p in policies]})
+                                            "policies": [p.key for p in policies],
+                                            "seeds_by_policy": {k: list(v) for k, v in by_policy.items()}})
     vae_path = None
     if preset.vae is not None:
         vae_path = str(out / "vae" / "vae.pt")
@@ -254,6 +258,8 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
         weights = {"learned": (learned_by_seed[int(seed)], learned_source),
                    "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
         for policy in policies:
+            if int(seed) not in by_policy[policy.key]:
+                continue
             w, source = weights[policy.weights]
             jobs.append(RunJob(policy, int(seed), str(run_dir(out, policy, seed)),
                                preset.train_config(policy, int(seed), vae_path), tuple(w), source, preset))
@@ -277,9 +283,23 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     if failures:
         raise RunsFailedError(failures, len(jobs))
     torch.set_num_threads(1)
-    tables = write_tables(out, seeds, policies)
-    plot_fig8(out, seeds, policies)
+    tables = write_tables(out, by_policy, policies)
+    plot_fig8(out, by_policy, policies)
     return tables
+
+
+def policy_seeds(policies: Sequence[Policy], seeds: Sequence[int], hand_seeds: Sequence[int] | None = None
+                 ) -> dict[str, tuple[int, ...]]:
+    """The seeds each policy runs on: all of `seeds`, the hand-weight policies only `hand_seeds` when given."""
+    seeds = tuple(int(s) for s in seeds)
+    hand = seeds if hand_seeds is None else tuple(int(s) for s in hand_seeds)
+    if not hand or not set(hand) <= set(seeds):
+        raise ValueError(f"hand_seeds {list(hand)} must be a non-empty subset of the seeds {list(seeds)}")
+    return {p.key: hand if p.weights == "hand" else seeds for p in policies}
+
+
+def _seeds_of(seeds: Sequence[int] | Mapping[str, Sequence[int]], policy: Policy) -> Sequence[int]:
+    return seeds[policy.key] if isinstance(seeds, Mapping) else seeds
 
 
 def _started(job: RunJob) -> str:
@@ -333,17 +353,19 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(v)), float(np.std(v))
 
 
-def write_tables(out: Path, seeds: Sequence[int], policies: Sequence[Policy] = POLICIES
-                 ) -> dict[str, list[dict[str, Any]]]:
-    """Table 3 (training: the last-100-episode window at the end) and Table 4 (best model, evaluation)."""
+def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
+                 policies: Sequence[Policy] = POLICIES) -> dict[str, list[dict[str, Any]]]:
+    """Table 3 (training: the last-100-episode window at the end) and Table 4 (best model, evaluation); `seeds`
+    for every policy, or per policy key."""
     t3, t4 = [], []
     for policy in policies:
-        finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds]
-        evals = [json.loads((run_dir(out, policy, s) / "eval_final.json").read_text()) for s in seeds]
-        row3: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
+        seeds_p = _seeds_of(seeds, policy)
+        finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds_p]
+        evals = [json.loads((run_dir(out, policy, s) / "eval_final.json").read_text()) for s in seeds_p]
+        row3: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds_p)}
         for key in ("mean_length", "mean_reward", "success_rate"):
             row3[key], row3[f"{key}_std"] = _mean_std([f[key] for f in finals])
-        row4: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds)}
+        row4: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds_p)}
         for key in ("mean_length", "mean_reward", "success_rate", "response_time"):
             row4[key], row4[f"{key}_std"] = _mean_std([e[key] for e in evals])
         if all("unbounded" in e for e in evals):
@@ -367,7 +389,10 @@ def _write_table(stem: Path, rows: list[dict[str, Any]], title: str) -> None:
     for r in rows:
         cells = [f"{r[m]:.4g} ± {r[m + '_std']:.2g}" for m in metrics]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
-    lines.append(f"\nMean ± std over {rows[0]['seeds']} seeds. mean_reward is in each policy's own reward units.\n")
+    counts = sorted({r["seeds"] for r in rows})
+    over = f"{counts[0]} seeds" if len(counts) == 1 else "each policy's seeds (" + ", ".join(
+        f"{r['policy']}: {r['seeds']}" for r in rows) + ")"
+    lines.append(f"\nMean ± std over {over}. mean_reward is in each policy's own reward units.\n")
     atomic_write_bytes(stem.with_suffix(".md"), "\n".join(lines).encode())
 
 
@@ -397,7 +422,8 @@ def _curves(out: Path, policy: Policy, seeds: Sequence[int], stem: str, key: str
         return grid, np.nanmean(np.stack(ys), axis=0)
 
 
-def plot_fig8(out: Path, seeds: Sequence[int], policies: Sequence[Policy] = POLICIES) -> Path:
+def plot_fig8(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
+              policies: Sequence[Policy] = POLICIES) -> Path:
     """Fig. 8: training (top) and evaluation (bottom) mean_reward, mean_length, success_rate over timesteps."""
     import matplotlib
 
@@ -410,7 +436,7 @@ def plot_fig8(out: Path, seeds: Sequence[int], policies: Sequence[Policy] = POLI
         for col, key in enumerate(keys):
             ax = axes[row, col]
             for policy in policies:
-                x, y = _curves(out, policy, seeds, stem, key)
+                x, y = _curves(out, policy, _seeds_of(seeds, policy), stem, key)
                 if x is not None:
                     ax.plot(x, y, label=policy.label)
             ax.set_xlabel("timestep")
