@@ -51,3 +51,23 @@ def test_corrupt_files(tmp_path):
 def test_synthetic_set_names():
     ts = synthetic_set(10, 3, np.random.default_rng(1))
     assert ts.feature_names == ("f0", "f1", "f2") and ts.phi.shape == (10, 3)
+
+
+def test_concat_appends_drives_of_the_same_world_and_refuses_another():
+    import numpy as np
+    import pytest
+
+    from prefnav.generation import GenerationConfig, generate_set
+
+    cfg = GenerationConfig(n=4, protocol="paper", town={"max_steps": 40, "blocks": (2, 2)})
+    a, b = generate_set(cfg, seed=0), generate_set(cfg, seed=1)
+    both = a.concat(b)
+    assert both.n == 8 and both.kinds == a.kinds + b.kinds and both.outcomes == a.outcomes + b.outcomes
+    np.testing.assert_array_equal(both.states[both.steps(5)], b.states[b.steps(1)])  # per-step records follow
+    assert both.meta["start"] == a.meta["start"] + b.meta["start"] and both.meta["seed"] == a.meta["seed"]
+    other = generate_set(GenerationConfig(n=2, protocol="paper", town={"max_steps": 40, "blocks": (3, 2)}), seed=0)
+    with pytest.raises(ValueError, match="town_config"):
+        a.concat(other)
+    bare = type(b)(phi=b.phi, feature_names=b.feature_names, meta=b.meta)
+    with pytest.raises(ValueError, match="per-step"):
+        a.concat(bare)

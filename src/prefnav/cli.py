@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("prefnav.commands.train", "train SAC or DRLNDT on a weights.json reward"),
     "evaluate": ("prefnav.commands.evaluate", "evaluate a trained policy"),
     "experiment": ("prefnav.commands.experiment", "the Tables 3-4 experiment: four policies, same seeds"),
+    "loop": ("prefnav.commands.loop", "the closed loop: the policy's own drives become queries, round after round"),
     "check": ("prefnav.commands.check", "verify a study folder; --repair fixes only what is safe"),
     "bench": ("prefnav.commands.bench", "benchmarks: preference (Fig. 6), sim"),
 }

@@ -8,8 +8,9 @@ that pairs differ in one or two sub-rewards, plus the paper's kinds for the rest
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -79,6 +80,62 @@ def plan_episodes(config: GenerationConfig) -> list[tuple[str, int]]:
     return plan + [(kind, -1) for kind in rest]
 
 
+class Drive(NamedTuple):
+    """One drive as a trajectory set stores it: the env's actions and step infos, how it ended, where."""
+
+    actions: np.ndarray  # (T, 2) float32: the actions the env itself received
+    infos: list[dict]  # the env's info per step (pos_m, yaw_rad, speed_kmh, dist_to_goal_m, phi)
+    accel_mps2: np.ndarray  # (T,) the car's acceleration over each step
+    outcome: str
+    start: int  # spawn indices of an embedded town (or CARLA's)
+    goal: int
+    start_xy: list[float]
+    goal_xy: list[float]
+    episode_seed: int
+
+
+def drives_set(drives: Sequence[Drive], kinds: Sequence[str], meta: dict, groups: Sequence[int] | None = None
+               ) -> TrajectorySet:
+    """The drives as a TrajectorySet with per-step records; `meta` gives the simulator's and provenance keys, the
+    per-drive keys are filled in here."""
+    states, actions, step_phi, offsets = [], [], [], [0]
+    for d in drives:
+        for info, accel in zip(d.infos, d.accel_mps2, strict=True):
+            x, y = info["pos_m"]
+            states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(accel), info["dist_to_goal_m"]))
+            step_phi.append(info["phi"])
+        actions.extend(d.actions)
+        offsets.append(len(actions))
+    step_phi_arr = np.array(step_phi, dtype=np.float64).reshape(-1, len(FEATURE_NAMES))
+    off = np.array(offsets, dtype=np.int64)
+    phi = np.stack([trajectory_features(step_phi_arr[off[i]:off[i + 1]]) for i in range(len(drives))])
+    meta = {
+        "meta_version": set_meta.META_VERSION,
+        **meta,
+        "group": list(groups) if groups is not None else [-1] * len(drives),
+        "state_names": list(STATE_NAMES),
+        "action_names": list(DRIVE_ACTION_NAMES),
+        "start": [d.start for d in drives],
+        "goal": [d.goal for d in drives],
+        "start_xy": [d.start_xy for d in drives],
+        "goal_xy": [d.goal_xy for d in drives],
+        "episode_seed": [d.episode_seed for d in drives],
+        "length": [int(off[i + 1] - off[i]) for i in range(len(drives))],
+    }
+    return TrajectorySet(phi=phi, feature_names=FEATURE_NAMES, kinds=tuple(kinds),
+                         outcomes=tuple(d.outcome for d in drives), offsets=off,
+                         states=np.array(states, dtype=np.float32).reshape(-1, len(STATE_NAMES)),
+                         actions=np.array(actions, dtype=np.float32).reshape(-1, 2), step_phi=step_phi_arr, meta=meta)
+
+
+def resimulate_meta(source: str) -> str | None:
+    """How a set's drives replay: from the actions in an embedded town, else (CARLA) not bit-exactly at all."""
+    if source in set_meta.TOWN_SOURCES:
+        return ("prefnav.sim.replay.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
+                "actions[offsets[i]:offsets[i+1]], source=meta['source'])")
+    return None  # replaying needs the server (and CARLA physics is not bit-exact): draw from the recorded states
+
+
 def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
@@ -93,8 +150,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     groups = [g for _, g in plan]
     group_pair: dict[int, dict[str, int]] = {}
     children = np.random.SeedSequence(seed).spawn(config.n)
-    states, actions, step_phi, offsets = [], [], [], [0]
-    outcomes, starts, goals, ep_seeds, lengths, start_xy, goal_xy = [], [], [], [], [], [], []
+    drives = []
     try:
         for i, (kind, group, ss) in enumerate(zip(kinds, groups, children, strict=True)):
             rng = np.random.default_rng(ss)
@@ -103,53 +159,24 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
             if group >= 0 and group not in group_pair:
                 group_pair[group] = route_pair(env, ep_seed, config.designed_route_m)
             ep = run_episode(env, policy, seed=ep_seed, options=group_pair.get(group))
-            start_xy.append([float(v) for v in ep.reset_info["pos_m"]])
-            for info, ego in zip(ep.infos, ep.ego, strict=True):
-                x, y = info["pos_m"]
-                states.append((x, y, info["yaw_rad"], info["speed_kmh"], float(ego[accel_i]), info["dist_to_goal_m"]))
-                step_phi.append(info["phi"])
-            actions.extend(ep.actions)
-            offsets.append(len(actions))
-            outcomes.append(ep.outcome)
-            starts.append(ep.start)
-            goals.append(ep.goal)
-            goal_xy.append([float(v) for v in env.goal_xy])
-            ep_seeds.append(ep_seed)
-            lengths.append(offsets[-1] - offsets[-2])
+            drives.append(Drive(ep.actions, ep.infos, ep.ego[:, accel_i], ep.outcome, ep.start, ep.goal,
+                                [float(v) for v in ep.reset_info["pos_m"]], [float(v) for v in env.goal_xy],
+                                ep_seed))
             if progress is not None:
                 progress(i + 1, config.n)
         if config.sim == "carla":
             sim_meta["carla_map"] = str(env.carla_map.name)
     finally:
         env.close()  # on CARLA: destroys the actors and restores the server's settings
-    step_phi_arr = np.array(step_phi, dtype=np.float64).reshape(-1, len(FEATURE_NAMES))
-    off = np.array(offsets, dtype=np.int64)
-    phi = np.stack([trajectory_features(step_phi_arr[off[i]:off[i + 1]]) for i in range(config.n)])
     meta = {
-        "meta_version": set_meta.META_VERSION,
         **sim_meta,
         "dt_s": float(env.dt_s),
         "seed": int(seed),
         "generation": {"n": config.n, "modular_frac": config.modular_frac, "special_frac": config.special_frac,
                        "sim": config.sim, "protocol": config.protocol, "designed_frac": config.designed_frac},
-        "group": groups,
-        "state_names": list(STATE_NAMES),
-        "action_names": list(DRIVE_ACTION_NAMES),
-        "start": starts,
-        "goal": goals,
-        "start_xy": start_xy,
-        "goal_xy": goal_xy,
-        "episode_seed": ep_seeds,
-        "length": lengths,
+        "resimulate": resimulate_meta(config.sim),
     }
-    if config.sim in set_meta.TOWN_SOURCES:
-        meta["resimulate"] = ("prefnav.sim.replay.render_trajectory_frames(meta['town_config'], start[i], goal[i], "
-                              "actions[offsets[i]:offsets[i+1]], source=meta['source'])")
-    else:  # replaying needs the server (and CARLA physics is not bit-exact): draw from the recorded states
-        meta["resimulate"] = None
-    return TrajectorySet(phi=phi, feature_names=FEATURE_NAMES, kinds=tuple(kinds), outcomes=tuple(outcomes),
-                         offsets=off, states=np.array(states, dtype=np.float32).reshape(-1, len(STATE_NAMES)),
-                         actions=np.array(actions, dtype=np.float32).reshape(-1, 2), step_phi=step_phi_arr, meta=meta)
+    return drives_set(drives, kinds, meta, groups)
 
 
 ROUTE_TRIES = 100

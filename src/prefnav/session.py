@@ -40,6 +40,7 @@ from prefnav.querying import acquisition, batch
 from prefnav.querying.human_time import TimeModel, pair_seconds
 from prefnav.store import (
     ANSWERS,
+    POOL,
     QUERIES,
     TRAJECTORIES,
     MemoryFolder,
@@ -161,24 +162,23 @@ class PreferenceSession:
     """Use `create` or `open`; the constructor is internal."""
 
     def __init__(self, folder: RunFolder, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling,
-                 lock: tuple[int, int] | None = None):
+                 lock: tuple[int, int] | None = None, pool: tuple[dict[str, Any], ...] = ()):
         self.folder = folder
-        self.trajset = trajset
         self.config = config
         self.scaling = scaling
         self._bcfg = config.belief_config()
-        self._phi_scaled = scaling.apply(trajset.phi)
-        self.gauge = find_gauge(self._phi_scaled, tuple(trajset.feature_names))
+        # scaling and gauge belong to the study's first pool: drives added later (grow) are measured in its units
+        n0 = trajset.n - sum(int(r["n_added"]) for r in pool)
+        self.gauge = find_gauge(scaling.apply(trajset.phi[:n0]), tuple(trajset.feature_names))
         # the belief lives on the unit sphere over the learned features (all of them without `identify`)
         self._learned = self.gauge.keep if config.identify else np.ones(trajset.d, dtype=bool)
-        self._phi_learn = self._phi_scaled[:, self._learned]
         names = [n for n, k in zip(trajset.feature_names, self._learned, strict=True) if k]
         self._implied = set_meta.implied_signs(trajset.meta, trajset.feature_names)  # per feature: sign it must have
         self._sign = np.array([self._implied[n] for n in names], np.float32)  # the sign prior's s
-        self._pairs = acquisition.all_pairs(trajset.n)
-        self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
         self.time_model = config.time_model()
-        self._pair_s = pair_seconds(trajset, self._pairs, self.time_model)  # modelled human seconds per pair
+        self._pool = list(pool)  # pool.jsonl: one record per growth of the pool
+        self._grown_at = int(pool[-1].get("seq", 0)) if pool else 0  # answers.jsonl seq of the newest growth
+        self._set_pool(trajset)
         self._key = jax.random.key(config.seed)
         self._asked: dict[int, Query] = {}
         self._answers: list[_Answer] = []
@@ -192,6 +192,15 @@ class PreferenceSession:
         self.last_update_cpu_s = float("nan")
         # last: a constructor that raised must not leave a finalizer to give back a lock its caller still holds
         self._finalizer = weakref.finalize(self, unlock_folder, lock) if lock is not None else (lambda: None)
+
+    def _set_pool(self, trajset: TrajectorySet) -> None:
+        """The drives queries are drawn from, and everything computed per drive or pair."""
+        self.trajset = trajset
+        self._phi_scaled = self.scaling.apply(trajset.phi)
+        self._phi_learn = self._phi_scaled[:, self._learned]
+        self._pairs = acquisition.all_pairs(trajset.n)
+        self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
+        self._pair_s = pair_seconds(trajset, self._pairs, self.time_model)  # modelled human seconds per pair
 
     # ------------------------------------------------------------------ lifecycle
     @classmethod
@@ -311,7 +320,29 @@ class PreferenceSession:
             raise RunFolderError(f"{folder.path}: trajectories.npz does not match config.json (changed on disk?)")
         if scale.shape != (trajset.d,) or not np.all(scale > 0):
             raise RunFolderError(f"{folder.path}: feature scale in config.json does not fit {trajset.d} features")
-        return cls(folder, trajset, config, FeatureScaling(scale), lock)
+        trajset, pool = cls._grown_pool(folder, trajset)
+        return cls(folder, trajset, config, FeatureScaling(scale), lock, pool)
+
+    @staticmethod
+    def _grown_pool(folder: RunFolder, trajset: TrajectorySet) -> tuple[TrajectorySet, tuple[dict[str, Any], ...]]:
+        """The first pool followed by every growth pool.jsonl records, each checked against its file."""
+        records, _ = folder.events(POOL)  # a torn last record: a growth never completed, which did not happen
+        for k, rec in enumerate(records, start=1):
+            try:
+                ok = (rec["round"] == k and rec["n_before"] == trajset.n and _is_int(rec["n_added"])
+                      and _is_int(rec["budget"]) and _is_int(rec["min_answers"]) and _is_int(rec["seq"])
+                      and rec["file"] == f"round-{k:03d}.npz")
+                added = folder.read_pool_set(rec["file"]) if ok else None
+            except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
+                raise RunFolderError(f"{POOL}: growth {k} ({rec}) cannot be read: {exc}") from exc
+            if added is None or added.n != rec["n_added"] or added.fingerprint() != rec["fingerprint"]:
+                raise RunFolderError(f"{POOL}: growth {k} ({rec}) does not fit the pool or its file (changed on "
+                                     "disk?)")
+            try:
+                trajset = trajset.concat(added)
+            except ValueError as exc:
+                raise RunFolderError(f"{POOL}: growth {k}: {exc}") from exc
+        return trajset, tuple(records)
 
     def close(self) -> None:
         """Give back the folder's writer lock (also done when the session is garbage-collected)."""
@@ -322,6 +353,7 @@ class PreferenceSession:
         # a torn last line was never acknowledged: cut it so the next append starts cleanly
         for name in (QUERIES, ANSWERS):
             self.folder.drop_torn_tail(name, self._good_bytes[name])
+        self.folder.drop_torn_tail(POOL, self.folder.events(POOL)[1])
         self._belief = self._belief_for(len(self._answers))
 
     def _read_logs(self) -> dict[str, int]:
@@ -378,11 +410,11 @@ class PreferenceSession:
         elif kind == "continue":  # written only at the target (the belief is not replayed yet to check it)
             if self.config.stop_at is None or rec.get("n_answered") != len(self._answers):
                 raise RunFolderError(f"{ANSWERS}: record {rec} does not fit the answers before it")
-            self._continued = True
+            self._continued = seq >= self._grown_at  # a growth after it reopened the study
         elif kind == "finish":
-            if not self._continued or rec.get("n_answered") != len(self._answers):
+            if seq >= self._grown_at and (not self._continued or rec.get("n_answered") != len(self._answers)):
                 raise RunFolderError(f"{ANSWERS}: record {rec} finishes a study that did not go on past its target")
-            self._finished = True
+            self._finished = seq >= self._grown_at
         else:
             raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
         self._seq = seq + 1
@@ -472,7 +504,36 @@ class PreferenceSession:
 
     @property
     def n_queries(self) -> int:
-        return self.config.n_queries
+        """The answer budget: the config's, or the newest growth's (which raised it for its new drives)."""
+        return int(self._pool[-1]["budget"]) if self._pool else self.config.n_queries
+
+    @property
+    def pool_rounds(self) -> tuple[dict[str, Any], ...]:
+        """One record per growth of the pool (round, n_before, n_added, budget, min_answers, n_answered, ...)."""
+        return tuple(dict(r) for r in self._pool)
+
+    def grow(self, drives: TrajectorySet, *, budget: int, min_answers: int = 1,
+             note: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Add drives to the pool (their indices follow the pool's): queries may pair any drives from now on. The
+        study reopens; it ends at `budget` answers in all, or at its target once `min_answers` answers followed
+        this growth. Scaling and gauge stay the first pool's. The drives' file is written before its pool.jsonl
+        record, so a kill leaves the growth whole or absent. ValueError for drives of another world."""
+        if budget < self.n_answered + min_answers or min_answers < 0:
+            raise ValueError(f"budget {budget} leaves fewer than min_answers {min_answers} answers after the "
+                             f"{self.n_answered} given")
+        grown = self.trajset.concat(drives)  # the world check, before anything is written
+        k = len(self._pool) + 1
+        name = f"round-{k:03d}.npz"
+        self.folder.write_pool_set(name, drives)
+        rec = {"round": k, "file": name, "n_before": self.trajset.n, "n_added": drives.n,
+               "fingerprint": drives.fingerprint(), "budget": int(budget), "min_answers": int(min_answers),
+               "n_answered": self.n_answered, "seq": self._seq, "note": note or {}, "time": time.time()}
+        self.folder.append(POOL, rec)
+        self._pool.append(rec)
+        self._set_pool(grown)
+        self._continued = self._finished = False
+        self._grown_at = self._seq
+        return dict(rec)
 
     @property
     def done(self) -> bool:
@@ -486,7 +547,7 @@ class PreferenceSession:
             return "person"
         if self.target_met and not self._continued:
             return "target"
-        if self.n_answered >= self.config.n_queries:
+        if self.n_answered >= self.n_queries:
             return "fixed_count" if stop is None else "budget"
         if len(self._skipped_pairs()) >= len(self._pairs):
             return "exhausted"
@@ -496,7 +557,9 @@ class PreferenceSession:
     def target_met(self) -> bool:
         """Whether the stopping rule holds now: the expected cosine is at stop_at or above (False without one)."""
         stop = self.config.stop_at
-        return stop is not None and self.n_answered > 0 and self.expected_cosine >= stop
+        since = self.n_answered - int(self._pool[-1]["n_answered"]) if self._pool else self.n_answered
+        need = int(self._pool[-1]["min_answers"]) if self._pool else 1
+        return stop is not None and self.n_answered > 0 and since >= need and self.expected_cosine >= stop
 
     @property
     def expected_cosine(self) -> float:
@@ -570,7 +633,7 @@ class PreferenceSession:
         return pending[0]
 
     def _new_round(self) -> list[Query]:
-        b = min(self.config.batch_size, self.config.n_queries - self.n_answered)
+        b = min(self.config.batch_size, self.n_queries - self.n_answered)
         # pairs as (low, high) index: a query may show them in either order
         asked = self._asked.values() if not self.config.allow_repeats else self.pending()
         skipped = self._skipped_pairs()  # never asked again, repeats or not
@@ -685,7 +748,7 @@ class PreferenceSession:
         target."""
         if self.stopped_because != "target":
             raise AnswerError("going on is only possible when the study stopped at its target")
-        if self.n_answered >= self.config.n_queries:
+        if self.n_answered >= self.n_queries:
             raise AnswerError("the budget of answers is spent")
         self.folder.append(ANSWERS, {"type": "continue", "seq": self._seq, "n_answered": self.n_answered,
                                      "time": time.time()})
@@ -731,6 +794,8 @@ class PreferenceSession:
             "scaling": self.config.scaling if self.config.scale_features else "none",
             "n_answers": est.n_answers,
             "n_skipped": self.n_skipped,
+            "n_trajectories": self.trajset.n,
+            "pool_rounds": len(self._pool),
             "complete": self.done,
             "continued_past_target": self._continued,
             "stopped_because": self.stopped_because,

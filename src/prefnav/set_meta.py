@@ -42,6 +42,9 @@ DRIVE_ACTION_NAMES: tuple[str, ...] = ("steer", "throttle_brake")
 DEFAULT_DT_S = 0.1
 LEGACY_DT_S = 0.1
 PER_TRAJECTORY: tuple[str, ...] = ("start_xy", "goal_xy", "start", "goal", "group", "episode_seed", "length")
+# what makes two sets' drives comparable in one study (TrajectorySet.concat): the same simulator, world and records
+WORLD_KEYS: tuple[str, ...] = ("source", "dt_s", "state_names", "action_names", "town_config", "carla_config", "env",
+                               "env_kwargs", "implied_signs", "wrong_sign_means")
 
 
 def upgrade(meta: Mapping[str, Any]) -> dict[str, Any]:

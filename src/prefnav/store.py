@@ -19,6 +19,7 @@ import numpy as np
 
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, drop_torn_tail, read_jsonl
 from prefnav.learning.belief import BeliefState, Diagnostics
+from prefnav.trajectory import TrajectorySet
 
 CONFIG = "config.json"
 TRAJECTORIES = "trajectories.npz"
@@ -28,9 +29,11 @@ CHECKPOINTS = "checkpoints"
 WEIGHTS = "weights.json"
 METRICS = "metrics.csv"
 STUDY = "study.json"
+POOL = "pool.jsonl"  # the drives added to a study's pool after it began, one record per growth
+POOL_DIR = "pool"  # their trajectory sets, pool/round-NNN.npz
 LOCK = ".lock"
 # Any of these in a folder means it holds (part of) a study: a fresh study is never written into it.
-STUDY_FILES = (CONFIG, TRAJECTORIES, QUERIES, ANSWERS, CHECKPOINTS, WEIGHTS, STUDY)
+STUDY_FILES = (CONFIG, TRAJECTORIES, QUERIES, ANSWERS, CHECKPOINTS, WEIGHTS, STUDY, POOL, POOL_DIR)
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +134,13 @@ class RunFolder:
     def append(self, name: str, record: dict[str, Any]) -> None:
         append_jsonl(self.path / name, record)
 
+    def write_pool_set(self, name: str, trajset: TrajectorySet) -> None:
+        """A grown pool's added drives (atomic; a file that no pool record names yet is never read)."""
+        trajset.save(self.path / POOL_DIR / name)
+
+    def read_pool_set(self, name: str) -> TrajectorySet:
+        return TrajectorySet.load(self.path / POOL_DIR / name)
+
     # ------------------------------------------------------------ checkpoints
     def _ckpt(self, n: int) -> Path:
         return self.path / CHECKPOINTS / f"belief-{n:05d}.npz"
@@ -180,6 +190,7 @@ class MemoryFolder:
         self._config: dict[str, Any] | None = None
         self._logs: dict[str, list[dict[str, Any]]] = {}
         self._beliefs: dict[int, tuple[str, BeliefState]] = {}
+        self._pool: dict[str, TrajectorySet] = {}
 
     def exists(self) -> bool:
         return self._config is not None
@@ -204,6 +215,12 @@ class MemoryFolder:
 
     def append(self, name: str, record: dict[str, Any]) -> None:
         self._logs.setdefault(name, []).append(json.loads(json.dumps(record)))
+
+    def write_pool_set(self, name: str, trajset: TrajectorySet) -> None:
+        self._pool[name] = trajset
+
+    def read_pool_set(self, name: str) -> TrajectorySet:
+        return self._pool[name]
 
     def save_belief(self, state: BeliefState, tag: str) -> bool:
         self._beliefs[int(state.n_data)] = (tag, state)

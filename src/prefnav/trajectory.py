@@ -90,6 +90,38 @@ class TrajectorySet:
         h.update("|".join(self.feature_names).encode())
         return h.hexdigest()[:16]
 
+    def concat(self, other: TrajectorySet) -> TrajectorySet:
+        """This set followed by `other`'s drives (indices 0..n-1 keep their meaning): the same features, the same
+        world (`set_meta.WORLD_KEYS` equal) and both with or both without per-step records; ValueError otherwise.
+        Per-trajectory meta lists are joined; provenance stays this set's."""
+        if tuple(other.feature_names) != tuple(self.feature_names):
+            raise ValueError(f"the drives have features {list(other.feature_names)}, the set {list(self.feature_names)}")
+        a, b = set_meta.upgrade(self.meta), set_meta.upgrade(other.meta)
+        differ = [k for k in set_meta.WORLD_KEYS if a.get(k) != b.get(k)]
+        if differ:
+            raise ValueError(f"the drives come from another world than the set: {', '.join(differ)} differ")
+        steps = ("offsets", "states", "actions", "step_phi")
+        have = {name: (getattr(self, name) is not None, getattr(other, name) is not None) for name in steps}
+        if any(x != y for x, y in have.values()):
+            raise ValueError("both sets need the same per-step records (states, actions, step_phi)")
+        meta = dict(a)
+        for key in set_meta.PER_TRAJECTORY:
+            if key in a or key in b:
+                meta[key] = list(a.get(key) or [None] * self.n) + list(b.get(key) or [None] * other.n)
+        arrays: dict[str, Any] = {}
+        if self.offsets is not None:
+            arrays["offsets"] = np.concatenate([self.offsets, self.offsets[-1] + other.offsets[1:]])
+            for name in ("states", "actions", "step_phi"):
+                x, y = getattr(self, name), getattr(other, name)
+                arrays[name] = None if x is None else np.concatenate([x, y])
+
+        def labels(ts: TrajectorySet, name: str) -> tuple[str, ...]:
+            return tuple(getattr(ts, name)) or ("",) * ts.n
+
+        return TrajectorySet(phi=np.concatenate([self.phi, other.phi]), feature_names=self.feature_names,
+                             kinds=labels(self, "kinds") + labels(other, "kinds"),
+                             outcomes=labels(self, "outcomes") + labels(other, "outcomes"), meta=meta, **arrays)
+
     # ------------------------------------------------------------------ I/O
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically (temp file, fsync, rename) as an uncompressed-metadata npz, meta in its declared form."""

@@ -20,6 +20,7 @@ BENCHES: dict[str, str] = {
     "rl": "prefnav.bench.rl",
     "page": "prefnav.bench.page",
     "route": "prefnav.bench.route",
+    "loop": "prefnav.bench.loop",
 }
 
 

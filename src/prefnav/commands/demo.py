@@ -119,18 +119,16 @@ def _train(args: argparse.Namespace, preset: DemoPreset, steps: int | None, pref
     from prefnav.cli import CliError
     from prefnav.commands.simargs import rl_env_overrides
     from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.experiment import get_preset
+    from prefnav.rl.experiment import town_run_config
     from prefnav.rl.run_folder import read_run
     from prefnav.rl.train import train
-    from prefnav.rl.train_config import with_overrides
     from prefnav.rl.weights_io import load_weights
 
     resume = (sac / "checkpoints" / "latest.json").is_file()
     backend = args.backend or (read_run(sac).config.agent.backend if resume else DEFAULT_BACKEND)
-    task = get_preset(preset.train_preset)
-    config = with_overrides(task.train, agent={"algo": "sac", "seed": args.seed, "steps": steps, "backend": backend,
-                                               "relabel": preset.relabel}, env={"town": dict(task.town)})
-    over = rl_env_overrides(args, dict(task.town))  # the same simulator as the drives
+    config = town_run_config(preset.train_preset, algo="sac", seed=args.seed, steps=steps, backend=backend,
+                             relabel=preset.relabel)
+    over = rl_env_overrides(args, dict(config.env.town))  # the same simulator as the drives
     config = replace(config, env=replace(config.env, **over)) if over else config
     weights = load_weights(pref / "weights.json", feature_names=FEATURE_NAMES)
     try:

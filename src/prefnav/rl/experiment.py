@@ -155,6 +155,15 @@ def get_preset(name: str) -> Preset:
     return PRESETS[name]
 
 
+def town_run_config(preset: str, **agent: Any) -> TrainConfig:
+    """One run of a preset's task in its town (the demo's and the loop's policies): the preset's TrainConfig with
+    its town, agent fields changed by name (None: the preset's)."""
+    from prefnav.rl.train_config import with_overrides
+
+    task = get_preset(preset)
+    return with_overrides(task.train, agent=agent, env={"town": dict(task.town)})
+
+
 def run_dir(out: Path, policy: Policy, seed: int) -> Path:
     return Path(out) / "runs" / policy.key / f"seed_{seed}"
 

@@ -56,12 +56,14 @@ class LinearReward(gym.Wrapper):
 
 
 class PoseInfo(gym.Wrapper):
-    """info["pose_before"] = (x_m, y_m, yaw_rad) of the car before the step (the env's `car_state`)."""
+    """info["pose_before"] = (x_m, y_m, yaw_rad) of the car before the step (the env's `car_state`), and
+    info["env_action"]: the action the env itself received (after every action wrapper above this one)."""
 
     def step(self, action):
         x, y, yaw, _ = self.env.unwrapped.car_state
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["pose_before"] = (float(x), float(y), float(yaw))
+        info["env_action"] = np.asarray(action, dtype=np.float32).copy()
         return obs, reward, terminated, truncated, info
 
 

@@ -1,0 +1,142 @@
+"""`prefnav bench loop`: the one-shot study against the closed loop, same person, pool and total answers per seed.
+
+Per seed s: a designed pool in the training world (pool seed s), a simulated person (the personas in turn by s, raw
+units, softmax β = 1), then two arms in their own folders: `one_shot` (one study of all the answers, then the final
+policy) and `loop` (round 0 with the first answers, R rounds of the policies' drives and more answers, then the
+final policy with the same budget). Printed and written: the final policy's evaluation success per seed and arm,
+mean and minimum over seeds, the fraction of final rewards that pay for a crash, and the wall time of one round.
+Every arm resumes where it stopped (closed_loop.run_loop); `--jobs` runs arms in worker processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from prefnav.bench.preference import _single_thread_env
+from prefnav.errors import UsageError
+
+HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
+PERSONAS = ("navigator", "cautious", "hurried")
+ARMS = ("one_shot", "loop")
+PRESETS = {
+    "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
+            "sample_drives": 4, "train_preset": "cpu", "round_steps": 8_000, "final_steps": 20_000,
+            "eval_episodes": 30},
+    "smoke": {"rounds": 1, "first_answers": 3, "answers_per_round": 2, "drives": 2, "sample_policies": 1,
+              "sample_drives": 2, "train_preset": "smoke", "round_steps": 200, "final_steps": 200,
+              "eval_episodes": 2, "pool_size": 8, "n_samples": 200, "backend": "sb3"},
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="benchmark folder (rerun to resume)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="sizes of both arms")
+    p.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    p.add_argument("--only-seeds", default=None, metavar="S,S,...",
+                   help="run only these seeds (e.g. to split the seeds over machines); the table covers the rest "
+                        "when their arms are done")
+    p.add_argument("--jobs", type=int, default=1, help="arms run at once, each in its own process")
+
+
+def arm_config(preset: str, seed: int, arm: str):
+    """The LoopConfig of one arm: the loop's rounds, or one study of the same total answers."""
+    from prefnav.closed_loop import LoopConfig
+
+    loop = LoopConfig(**PRESETS[preset], seed=seed)
+    return loop if arm == "loop" else replace(loop, rounds=0, first_answers=loop.total_answers)
+
+
+def _run_arm(job: tuple[str, str, int, str]) -> dict[str, Any]:
+    """One arm in a fresh worker (or this process): the seed's pool, then run_loop."""
+    _single_thread_env()
+    out, preset, seed, arm = job
+    from prefnav.closed_loop import run_loop, world_pool
+    from prefnav.xla_threads import use_one_thread
+
+    use_one_thread()
+    base = Path(out) / f"seed_{seed}"
+    config = arm_config(preset, seed, arm)
+    pool = world_pool(config, base / "pool")  # one pool per seed, both arms
+    result = run_loop(base / arm, config, PERSONAS[seed % len(PERSONAS)], pool)
+    return {"seed": seed, "arm": arm, "person": PERSONAS[seed % len(PERSONAS)], **result}
+
+
+def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
+    """Per arm: success per seed, mean, minimum, the share paying for a crash; the loop's median round wall time."""
+    import numpy as np
+
+    out: dict[str, Any] = {}
+    for arm in ARMS:
+        got = {r["seed"]: r for r in rows if r["arm"] == arm}
+        if not all(s in got for s in seeds):
+            continue
+        sr = [got[s]["success_rate"] for s in seeds]
+        out[arm] = {"success": sr, "mean": float(np.mean(sr)), "min": float(np.min(sr)),
+                    "pays_for_crash": float(np.mean([got[s]["pays_for_crash"] for s in seeds])),
+                    "answers": [got[s]["answers"] for s in seeds]}
+    walls = [w for r in rows if r["arm"] == "loop" for w in r["round_wall_s"]]
+    if walls:
+        out["round_wall_s_median"] = float(np.median(walls))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from rich.console import Console
+
+    from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
+
+    if args.seeds < 1 or args.jobs < 1:
+        raise UsageError("--seeds and --jobs must be >= 1")
+    seeds = list(range(args.seeds))
+    todo = seeds
+    if args.only_seeds is not None:
+        try:
+            todo = sorted({int(s) for s in args.only_seeds.split(",")})
+        except ValueError as exc:
+            raise UsageError(f"--only-seeds must be comma-separated integers, got {args.only_seeds!r}") from exc
+        if not set(todo) <= set(seeds):
+            raise UsageError(f"--only-seeds {todo} must be among the seeds 0 .. {args.seeds - 1}")
+    console = Console(stderr=True)
+    jobs = [(str(args.out), args.preset, s, arm) for s in todo for arm in ARMS]
+    if args.jobs == 1:
+        new = [_run_arm(j) for j in jobs]
+    else:
+        with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+            new = pool.map(_run_arm, jobs, chunksize=1)
+    for r in new:
+        console.print(f"seed {r['seed']} {r['arm']}: success {r['success_rate']:.2f}, {r['answers']} answers"
+                      + (", pays for a crash" if r["pays_for_crash"] else ""), highlight=False)
+    rows = []  # every arm done so far, this run's and earlier ones'
+    for s in seeds:
+        for arm in ARMS:
+            path = Path(args.out) / f"seed_{s}" / arm / "result.json"
+            if path.is_file():
+                rows.append({"seed": s, "arm": arm, "person": PERSONAS[s % len(PERSONAS)],
+                             **json.loads(path.read_text())})
+    table = [{k: r[k] for k in ("seed", "arm", "person", "answers", "pool", "success_rate", "collision_rate",
+                                "pays_for_crash")} for r in rows]
+    atomic_write_csv(Path(args.out) / "loop_bench.csv", table)
+    summary = summarize(rows, seeds)
+    atomic_write_json(Path(args.out) / "summary.json", summary)
+    lines = ["| arm | success per seed | mean | min | final reward pays for a crash |", "|---|---|---|---|---|"]
+    for arm in ARMS:
+        if arm in summary:
+            a = summary[arm]
+            lines.append(f"| {arm} | {', '.join(f'{v:.2f}' for v in a['success'])} | {a['mean']:.2f} | "
+                         f"{a['min']:.2f} | {a['pays_for_crash']:.2f} |")
+    if "round_wall_s_median" in summary:
+        lines.append(f"\nOne round of the loop: median {summary['round_wall_s_median']:.0f} s wall.")
+    atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
+    for line in lines:
+        console.print(line, highlight=False, markup=False)
+    if all(arm in summary for arm in ARMS):
+        d = summary["loop"]["mean"] - summary["one_shot"]["mean"]
+        console.print(f"loop - one-shot mean success: {d:+.2f}; loop minimum {summary['loop']['min']:.2f}",
+                      highlight=False)
+    return 0

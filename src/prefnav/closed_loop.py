@@ -1,0 +1,364 @@
+"""The closed loop: a policy trained on the reward learned so far drives, its drives join the study's pool, the person
+compares them, and the reward is learned again, round after round, before the final policy is trained on it.
+
+A policy finds what a reward gets wrong (a crash it pays for, a timeout it does not mind); showing that behaviour
+to the person is what corrects it. Round 0 is an ordinary study on the pool. Round k = 1..R: train a policy on the
+posterior mean (raw units) and, for `sample_policies` posterior samples, a policy each (what other plausible rewards
+would make the car do); roll out their drives in the pool's world; grow the study's pool by them
+(PreferenceSession.grow: the scaling and gauge stay round 0's); answer `answers_per_round` more queries. Then
+the final policy trains on the last reward and is evaluated. With rounds = 0 the same driver is the one-shot study.
+
+Everything lives in the run folder and is resumed where it stopped:
+
+    loop.json                 the config and the person (a rerun with another config is refused)
+    trajectories/             the first pool (generated in the training world when none was given)
+    study/                    the study (its pool grows: pool.jsonl, pool/round-NNN.npz)
+    rounds/round-K/           weights.json (the reward the round trained on: `prefnav train --weights` takes it),
+                              policy/ (a train run folder), sample-J/ (weights.json, policy/), summary.json
+    rounds.jsonl              one record per finished round (what its drives revealed), appended
+    final/                    weights.json, policy/, evaluate/evaluation.json
+    result.json, report.md    the outcome and the verdict per round
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefnav import set_meta
+from prefnav.config import strict_from_dict
+from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.trajectory import TrajectorySet
+
+EVAL_SEED = 50_000  # evaluation episode k starts from reset(seed=EVAL_SEED + k), as `prefnav evaluate`
+ROLLOUT_SEED = 70_000  # the policies' query drives: seeds away from training and evaluation
+SIGN_CONFIDENCE = 0.95
+OUTCOME_WORDS = {"collision": "crashed", "timeout": "stood still until the timeout",
+                 "long_time": "ran out of steps", "success": "reached the goal"}
+
+
+class LoopFolderError(ValueError):
+    """The run folder holds a loop with another configuration, or files that do not fit one."""
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """A closed loop's sizes. rounds = 0: the one-shot study (first_answers answers) and its policy."""
+
+    rounds: int = 3
+    first_answers: int = 25  # round 0's answers (its budget; with stop_at it may stop earlier)
+    answers_per_round: int = 5  # each later round's answers after its drives joined the pool
+    stop_at: float | None = None  # the stopping rule: a round may end at this expected cosine after its answers
+    drives: int = 8  # the round's policy's drives added to the pool
+    sample_policies: int = 1  # policies on posterior samples per round
+    sample_drives: int = 4  # drives of each
+    train_preset: str = "cpu"  # the task (rl.experiment presets): its town is the pool's world
+    round_steps: int = 10_000  # training budget of a round's policies
+    final_steps: int = 30_000  # training budget of the final policy
+    backend: str = "sbx"
+    relabel: float = 0.5
+    eval_episodes: int = 30
+    pool_size: int = 50  # the first pool, when the loop generates it
+    optimizer: str = "information_rate"
+    n_samples: int = 1000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        from prefnav.querying.acquisition import OPTIMIZERS
+        from prefnav.rl.train_config import BACKENDS
+
+        for name in ("rounds", "sample_policies"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0")
+        for name in ("first_answers", "answers_per_round", "round_steps", "final_steps", "eval_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if self.drives < 2 or (self.sample_policies and self.sample_drives < 2) or self.pool_size < 2:
+            raise ValueError("drives, sample_drives and pool_size must be >= 2 (a set holds two drives or more)")
+        if self.stop_at is not None and not 0 < self.stop_at < 1:
+            raise ValueError(f"stop_at must be in (0, 1), got {self.stop_at}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if not 0 <= self.relabel <= 1:
+            raise ValueError("relabel must be in [0, 1]")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"unknown optimizer {self.optimizer!r}; choose from {sorted(OPTIMIZERS)}")
+        from prefnav.rl.experiment import get_preset
+
+        get_preset(self.train_preset)
+
+    @property
+    def total_answers(self) -> int:
+        return self.first_answers + self.rounds * self.answers_per_round
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> LoopConfig:
+        return strict_from_dict(cls, dict(d), "loop config")
+
+
+def train_config(config: LoopConfig, steps: int):
+    """The TrainConfig of the loop's policies: SAC on the train preset's task, seeded by the loop."""
+    from prefnav.rl.experiment import town_run_config
+
+    return town_run_config(config.train_preset, algo="sac", seed=config.seed, steps=steps, backend=config.backend,
+                           relabel=config.relabel)
+
+
+def world_pool(config: LoopConfig, out: Path, progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
+    """The first pool: `out`'s when it holds one, else a designed pool generated in the training world there."""
+    from prefnav.generation import GenerationConfig
+    from prefnav.rl.experiment import get_preset
+    from prefnav.set_folder import write_set_folder
+
+    path = Path(out) / "trajectories.npz"
+    if path.is_file():
+        return TrajectorySet.load(path)
+    town = {k: v for k, v in get_preset(config.train_preset).town.items() if not k.startswith("camera")}
+    ts, _ = write_set_folder(Path(out), GenerationConfig(n=config.pool_size, town=town), config.seed,
+                             {"command": "loop", "world": config.train_preset}, progress=progress)
+    return ts
+
+
+def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None, *,
+             log: Callable[[str], None] = lambda s: None,
+             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """The whole loop in `out` with a simulated person of w* `true_weights` (resumed where it stopped); returns
+    result.json's content. `trajset`: the first pool (default: generated in the training world)."""
+    from prefnav.rl.rollout import check_world
+    from prefnav.simulate import answer_study, create_study, open_study
+
+    out = Path(out)
+    _check_or_write_config(out, config, true_weights)
+    tick = progress or (lambda stage, n, total: None)
+    pool = trajset if trajset is not None else world_pool(
+        config, out / "trajectories", lambda n, total: tick("generating the pool", n, total))
+    spec = _spec(config, config.round_steps, (1.0,) * pool.d)
+    check_world(pool.meta, spec)
+    study_dir = out / "study"
+    if (study_dir / "config.json").is_file():
+        session, study = open_study(study_dir)
+    else:
+        session, study = create_study(study_dir, pool, SessionConfig(
+            n_queries=config.first_answers, stop_at=config.stop_at, optimizer=config.optimizer,
+            n_samples=config.n_samples, seed=config.seed), true_weights)
+    try:
+        on_answer = (lambda row: tick("answers", row["n_answers"], session.n_queries))
+        if not session.pool_rounds:
+            answer_study(session, study_dir, study, on_answer)
+            log(f"round 0: {session.n_answered} answers on {session.trajset.n} drives")
+        done = {int(r["round"]) for r in read_jsonl(out / "rounds.jsonl")[0]} if (out / "rounds.jsonl").is_file() \
+            else set()
+        for k in range(1, config.rounds + 1):
+            if k in done:
+                continue
+            t0, cpu0 = time.perf_counter(), time.process_time()
+            rdir = out / "rounds" / f"round-{k}"
+            before = _snapshot(session, rdir / "weights.json")
+            if len(session.pool_rounds) < k:
+                drives = _round_drives(config, session, rdir, k, tick, log)
+                session.grow(drives, budget=session.n_answered + config.answers_per_round,
+                             min_answers=config.answers_per_round, note={"loop_round": k})
+            answer_study(session, study_dir, study, on_answer)
+            summary = round_summary(session, k, before, wall_s=time.perf_counter() - t0,
+                                    cpu_s=time.process_time() - cpu0)
+            atomic_write_json(rdir / "summary.json", summary)
+            append_jsonl(out / "rounds.jsonl", summary)
+            log(summary["line"])
+        return _final(out, config, session, tick, log)
+    finally:
+        session.close()
+
+
+def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str) -> None:
+    record = {"kind": "closed_loop", "config": config.to_dict(), "true_weights": true_weights}
+    path = out / "loop.json"
+    if path.is_file():
+        try:
+            held = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise LoopFolderError(f"{path} is unreadable ({exc})") from exc
+        if held != record:
+            raise LoopFolderError(f"{out} holds a loop with another configuration ({path}); resume it with the same "
+                                  "settings or choose a new folder")
+        return
+    if out.is_dir() and any(out.iterdir()):
+        raise LoopFolderError(f"{out} is not empty and holds no loop: choose a new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, record)
+
+
+def _spec(config: LoopConfig, steps: int, w_raw):
+    """The EnvSpec of the loop's policies (any reward: for the world check)."""
+    return train_config(config, steps).env_spec(tuple(w_raw))
+
+
+def _snapshot(session: PreferenceSession, path: Path) -> dict[str, Any]:
+    """The reward a round trains on (the study's weights.json before the round's drives), kept in the round."""
+    if path.is_file():
+        return json.loads(path.read_text())
+    w = session.weights_json()
+    atomic_write_json(path, w)
+    return w
+
+
+def _train(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick) -> Any:
+    """Train (or resume, or reuse a finished) SAC run in `folder`; returns its best (else final) model."""
+    from prefnav.rl.run_folder import read_run
+    from prefnav.rl.train import train
+
+    if not (folder / "final.json").is_file():
+        resume = (folder / "checkpoints" / "latest.json").is_file()
+        train(train_config(config, steps), weights, folder, resume=resume, weights_source=source,
+              progress=lambda n, total: tick(label, n, total))
+    best = folder / "best_model.zip"
+    return read_run(folder), best if best.is_file() else folder / "final_model.zip"
+
+
+def _round_drives(config: LoopConfig, session: PreferenceSession, rdir: Path, k: int, tick, log) -> TrajectorySet:
+    """Round k's new drives: its policy's on the posterior mean, then each posterior sample's policy's."""
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.rollout import policy_drives
+    from prefnav.rl.weights_io import RewardWeights, load_weights
+
+    base = ROLLOUT_SEED + 1000 * k
+    mean = load_weights(rdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
+    run, model_path = _train(config, config.round_steps, mean, rdir / "policy", f"round {k} posterior mean",
+                             f"round {k}: policy", tick)
+    drives = policy_drives(run.load_model(model_path), run.spec, range(base, base + config.drives),
+                           f"loop_policy_r{k}", session.trajset.meta)
+    samples = session.reference_samples()
+    rng = np.random.default_rng([config.seed, 13, k])
+    for j in range(1, config.sample_policies + 1):
+        w_scaled = samples[int(rng.integers(len(samples)))]
+        w = RewardWeights(tuple(session.scaling.to_raw(w_scaled)), f"round {k} posterior sample {j}",
+                          tuple(session.trajset.feature_names)).aligned(FEATURE_NAMES)
+        sdir = rdir / f"sample-{j}"
+        if not (sdir / "weights.json").is_file():
+            atomic_write_json(sdir / "weights.json", {**w.to_json(), "w_scaled": w_scaled.tolist(), "complete": True})
+        w = load_weights(sdir / "weights.json", feature_names=FEATURE_NAMES)  # as written, after a resume too
+        run_j, path_j = _train(config, config.round_steps, w, sdir / "policy", w.source, f"round {k}: sample {j}",
+                               tick)
+        seeds = range(base + 100 * j, base + 100 * j + config.sample_drives)
+        drives = drives.concat(policy_drives(run_j.load_model(path_j), run_j.spec, seeds, f"loop_sample_r{k}",
+                                             session.trajset.meta))
+    log(f"round {k}: {drives.n} new drives ({dict(Counter(drives.outcomes))})")
+    return drives
+
+
+def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any], wall_s: float,
+                  cpu_s: float) -> dict[str, Any]:
+    """What round k's drives revealed and what its answers settled, as numbers and one line."""
+    rec = session.pool_rounds[k - 1]
+    lo, n_added = int(rec["n_before"]), int(rec["n_added"])
+    kinds = session.trajset.kinds[lo:lo + n_added]
+    outcomes = session.trajset.outcomes[lo:lo + n_added]
+    by_kind: dict[str, dict[str, int]] = {}
+    for kind, outcome in zip(kinds, outcomes, strict=True):
+        by_kind.setdefault(kind, Counter())[outcome or "none"] += 1
+    new_answers = session.answers[int(rec["n_answered"]):]
+    asked_new = sum(1 for q, _ in new_answers if q.a >= lo or q.b >= lo)
+    est = session.estimate()
+    names = list(est.names)
+    p_before = [np.nan if v is None else float(v) for v in before.get("implied_sign_probability", [None] * len(names))]
+    p_after = [float(v) for v in est.implied_sign_probability]
+    wrong = set_meta.wrong_sign_means(session.trajset.meta, names)
+    settled = [n for n, a, b in zip(names, p_before, p_after, strict=True)
+               if np.isfinite(b) and b >= SIGN_CONFIDENCE and not (np.isfinite(a) and a >= SIGN_CONFIDENCE)]
+    still_wrong = [n for n, b in zip(names, p_after, strict=True) if np.isfinite(b) and b < 0.5]
+    policy_kind = f"loop_policy_r{k}"
+    own = by_kind.get(policy_kind, Counter())
+    n_own = sum(own.values())
+    failure = max((o for o in own if o != "success"), key=lambda o: own[o], default=None)
+    parts = [f"round {k}:"]
+    if failure is not None:
+        parts.append(f"the policy {OUTCOME_WORDS.get(failure, failure)} in {own[failure]} of {n_own} drives")
+    else:
+        parts.append(f"the policy reached the goal in all {n_own} drives")
+    samples = Counter()
+    for kind, c in by_kind.items():
+        if kind != policy_kind:
+            samples.update(c)
+    if samples:
+        n_s = sum(samples.values())
+        parts[-1] += (f" (the posterior samples' policies: {samples.get('collision', 0)} crashes, "
+                      f"{samples.get('success', 0)} arrivals in {n_s})")
+    parts[-1] += ";"
+    parts.append(f"{len(new_answers)} answers, {asked_new} of them about the new drives;")
+    if settled:
+        parts.append("after them the sign of " + ", ".join(
+            f"{n} (P {p_after[names.index(n)]:.2f}, was {p_before[names.index(n)]:.2f})" for n in settled)
+                     + " is determined")
+    else:
+        parts.append("no weight's sign became determined")
+    if still_wrong:
+        parts.append("; the reward still " + ", ".join(f"{wrong.get(n, f'has a wrong-signed {n} weight')}"
+                                                       for n in still_wrong))
+    line = " ".join(parts).replace(" ;", ";") + "."
+    return {"round": k, "line": line, "new_drives": n_added, "outcomes": {k2: dict(v) for k2, v in by_kind.items()},
+            "answers": len(new_answers), "answers_about_new_drives": asked_new,
+            "implied_sign_probability_before": p_before, "implied_sign_probability": p_after,
+            "settled": settled, "wrong_signed": still_wrong, "w_raw": est.w_raw.tolist(),
+            "feature_names": names, "wall_s": wall_s, "cpu_s": cpu_s}
+
+
+def pays_for_crash(names, w_raw, meta: Mapping[str, Any]) -> bool:
+    """Whether a reward w_raw pays for a crash: the collision weight has the other sign than the set implies."""
+    names = list(names)
+    if "collision" not in names:
+        return False
+    sign = set_meta.implied_signs(meta, names).get("collision", 0)
+    return bool(sign and np.sign(w_raw[names.index("collision")]) == -sign)
+
+
+def _final(out: Path, config: LoopConfig, session: PreferenceSession, tick, log) -> dict[str, Any]:
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.evaluate import evaluate_run
+    from prefnav.rl.weights_io import load_weights
+
+    fdir = out / "final"
+    if not (fdir / "weights.json").is_file():
+        atomic_write_json(fdir / "weights.json", session.weights_json())
+    weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
+    _, model_path = _train(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
+                           tick)
+    ev_path = fdir / "evaluate" / "evaluation.json"
+    ev = json.loads(ev_path.read_text()) if ev_path.is_file() else evaluate_run(
+        model_path, config.eval_episodes, EVAL_SEED, fdir / "evaluate", videos=0)
+    w = json.loads((fdir / "weights.json").read_text())
+    rounds = read_jsonl(out / "rounds.jsonl")[0] if (out / "rounds.jsonl").is_file() else []
+    result = {"rounds": config.rounds, "answers": int(w["n_answers"]), "pool": int(w.get("n_trajectories", 0)),
+              "success_rate": float(ev["success_rate"]), "collision_rate": float(ev.get("collision_rate", np.nan)),
+              "mean_length": float(ev["mean_length"]), "w_raw": w["w_raw"], "feature_names": w["feature_names"],
+              "pays_for_crash": pays_for_crash(w["feature_names"], w["w_raw"], session.trajset.meta),
+              "verdict": w["verdict"]["lines"], "warnings": w["verdict"]["warnings"],
+              "round_wall_s": [r["wall_s"] for r in rounds], "round_lines": [r["line"] for r in rounds]}
+    atomic_write_json(out / "result.json", result)
+    atomic_write_bytes(out / "report.md", report(result).encode())
+    log(f"final policy: success {result['success_rate']:.2f} on {config.eval_episodes} episodes")
+    return result
+
+
+def report(result: Mapping[str, Any]) -> str:
+    """report.md: the rounds, what each revealed, the final reward's verdict and its policy's evaluation."""
+    lines = [f"# Closed loop: {result['rounds']} rounds, {result['answers']} answers, {result['pool']} drives", ""]
+    lines += [f"- {line}" for line in result["round_lines"]] or ["- one-shot: no rounds"]
+    lines += ["", "## The final reward", ""]
+    lines += [f"- {n}: {w:+.4g}" for n, w in zip(result["feature_names"], result["w_raw"], strict=True)]
+    lines += [""] + [f"{v}" for v in result["verdict"]]
+    if result["pays_for_crash"]:
+        lines.append("\n**The final reward pays for a crash.**")
+    lines += ["", "## The final policy", "",
+              f"success {result['success_rate']:.2f}, collisions {result['collision_rate']:.2f}, mean length "
+              f"{result['mean_length']:.0f} steps", ""]
+    return "\n".join(lines)

@@ -1,0 +1,70 @@
+"""A trained policy's own drives as a trajectory set of a study's world: what the policy does, for a person to judge."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from prefnav import set_meta
+from prefnav.generation import Drive, drives_set, resimulate_meta
+from prefnav.rl.envs import EnvSpec, make_env
+from prefnav.sim.episode import MPS_TO_KMH
+
+
+def world_of(town: Mapping[str, Any]) -> dict[str, Any]:
+    """A town config without its camera fields: what makes two drives' worlds the same."""
+    return {k: v for k, v in town.items() if not k.startswith("camera")}
+
+
+def check_world(meta: Mapping[str, Any], spec: EnvSpec) -> None:
+    """ValueError unless the env `spec` drives in is the world of a set with `meta` (an embedded town, same config
+    up to the camera)."""
+    from prefnav.sim.towns import town_config
+
+    source = meta.get("source")
+    if source not in set_meta.TOWN_SOURCES:
+        raise ValueError(f"the pool's drives are from {source!r}; a policy's drives join a pool of an embedded town "
+                         f"({', '.join(set_meta.TOWN_SOURCES)})")
+    mine = world_of(town_config(source, {**spec.env.town, "camera": False}).to_dict())
+    theirs = world_of(town_config(source, {**meta["town_config"], "camera": False}).to_dict())
+    differ = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
+    if differ:
+        raise ValueError(f"the policy drives in another world than the pool: {', '.join(differ)} differ "
+                         f"(policy {[mine.get(k) for k in differ]}, pool {[theirs.get(k) for k in differ]})")
+
+
+def policy_drives(model, spec: EnvSpec, seeds: Sequence[int], kind: str, meta: Mapping[str, Any],
+                  deterministic: bool = True) -> Any:
+    """`model` driving one episode per seed in its evaluation env (reset(seed=s)), as a TrajectorySet whose world
+    keys are those of `meta` (the pool it joins; check_world first). Kind `kind` for every drive."""
+    env = make_env(spec, monitor=False)
+    base = env.unwrapped
+    dt_s = float(base.dt_s)
+    drives = []
+    try:
+        for s in seeds:
+            obs, reset_info = env.reset(seed=int(s))
+            actions, infos, accel = [], [], []
+            v_prev = float(reset_info["speed_kmh"]) / MPS_TO_KMH
+            while True:
+                a, _ = model.predict(obs, deterministic=deterministic)
+                obs, _, terminated, truncated, info = env.step(a)
+                v = float(info["speed_kmh"]) / MPS_TO_KMH
+                actions.append(info["env_action"])
+                accel.append((v - v_prev) / dt_s)
+                infos.append(info)
+                v_prev = v
+                if terminated or truncated:
+                    break
+            drives.append(Drive(np.array(actions, np.float32).reshape(-1, 2), infos, np.array(accel, np.float32),
+                                info["outcome"], int(base.start_index), int(base.goal_index),
+                                [float(v) for v in reset_info["pos_m"]], [float(v) for v in base.goal_xy], int(s)))
+    finally:
+        env.close()
+    world = {k: meta[k] for k in set_meta.WORLD_KEYS if k in meta}
+    return drives_set(drives, [kind] * len(drives),
+                      {**world, "dt_s": dt_s, "seed": int(seeds[0]) if len(seeds) else 0,
+                       "generation": {"policy": kind, "seeds": [int(s) for s in seeds]},
+                       "resimulate": resimulate_meta(str(meta.get("source")))})

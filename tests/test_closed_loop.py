@@ -1,0 +1,76 @@
+"""The closed loop on the smoke task: the pool grows by the policies' drives, every round is kept, and a loop cut off
+anywhere resumes without redoing finished work."""
+
+import json
+
+import pytest
+
+from prefnav.closed_loop import LoopConfig, LoopFolderError, pays_for_crash, run_loop
+
+TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, drives=2, sample_policies=1, sample_drives=2,
+                  train_preset="smoke", round_steps=150, final_steps=150, eval_episodes=2, pool_size=8,
+                  n_samples=200, backend="sb3")
+
+
+def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_path, monkeypatch):
+    import prefnav.rl.rollout as rollout
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.weights_io import load_weights
+    from prefnav.session import PreferenceSession
+
+    real = rollout.policy_drives
+    calls = []
+
+    def crash_once(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:  # after the round's policy drove, while the sample's policy is about to
+            raise KeyboardInterrupt("killed")
+        return real(*a, **k)
+
+    monkeypatch.setattr(rollout, "policy_drives", crash_once)
+    out = tmp_path / "loop"
+    with pytest.raises(KeyboardInterrupt):
+        run_loop(out, TINY, "navigator")
+    trained = (out / "rounds" / "round-1" / "policy" / "final.json").stat().st_mtime_ns
+    assert not (out / "study" / "pool.jsonl").exists() or (out / "study" / "pool.jsonl").read_text() == ""
+    result = run_loop(out, TINY, "navigator")  # resumes: the round's policy is not trained again
+    assert (out / "rounds" / "round-1" / "policy" / "final.json").stat().st_mtime_ns == trained
+    assert result["answers"] == TINY.total_answers == 5
+    assert result["pool"] == 8 + TINY.drives + TINY.sample_drives
+    session = PreferenceSession.open(out / "study")
+    assert session.trajset.n == 12 and len(session.pool_rounds) == 1
+    assert session.trajset.kinds[8:] == ("loop_policy_r1",) * 2 + ("loop_sample_r1",) * 2
+    session.close()
+    rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rounds] == [1] and rounds[0]["line"].startswith("round 1: the policy ")
+    assert rounds[0]["answers"] == 2 and rounds[0]["new_drives"] == 4
+    # any round's reward trains again: `prefnav train --weights rounds/round-1/weights.json`
+    assert len(load_weights(out / "rounds" / "round-1" / "weights.json", feature_names=FEATURE_NAMES).w_raw) == 6
+    assert (out / "rounds" / "round-1" / "sample-1" / "policy" / "best_model.zip").is_file()
+    report = (out / "report.md").read_text()
+    assert "round 1:" in report and "The final policy" in report
+    before = (out / "result.json").read_bytes()
+    assert run_loop(out, TINY, "navigator") == result and (out / "result.json").read_bytes() == before
+    from dataclasses import replace
+
+    with pytest.raises(LoopFolderError, match="another configuration"):
+        run_loop(out, replace(TINY, rounds=2), "navigator")
+
+
+def test_loop_config_is_validated_and_strict():
+    with pytest.raises(ValueError, match="drives"):
+        LoopConfig(drives=1)
+    with pytest.raises(ValueError, match="stop_at"):
+        LoopConfig(stop_at=1.5)
+    with pytest.raises(ValueError, match="unknown preset"):
+        LoopConfig(train_preset="huge")
+    with pytest.raises(ValueError):
+        LoopConfig.from_dict({**TINY.to_dict(), "colour": 1})
+    assert LoopConfig.from_dict(TINY.to_dict()) == TINY and TINY.total_answers == 5
+
+
+def test_pays_for_crash_reads_the_sets_signs():
+    names = ["success", "collision", "potential"]
+    assert pays_for_crash(names, [1.0, -0.1, 0.01], {})
+    assert not pays_for_crash(names, [1.0, 0.2, 0.01], {})
+    assert not pays_for_crash(names, [1.0, -0.1, 0.01], {"implied_signs": {"collision": 0}})
