@@ -30,3 +30,14 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     same = json.loads((cli / "config.json").read_text())
     same["train"]["agent"]["steps"] = record["train"]["agent"]["steps"]
     assert same == record
+
+
+def test_demo_with_rounds_runs_the_closed_loop(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--preset", "smoke", "--rounds", "1", "--backend", "sb3", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "round 1: the policy" in err and "success_rate" in err
+    result = json.loads((out / "loop" / "result.json").read_text())
+    assert result["rounds"] == 1 and len(result["round_lines"]) == 1
+    assert "round 1:" in (out / "report.md").read_text()
+    assert main(["demo", "--preset", "smoke", "--rounds", "-1", "--out", str(tmp_path / "x")]) == 2

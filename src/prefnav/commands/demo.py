@@ -54,6 +54,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop-at", type=float, default=None, metavar="COS",
                    help="stop the study once the expected cosine reaches COS (default: the preset's 0.95)")
     p.add_argument("--max-queries", type=int, default=None, help="the study's budget (default: the preset's)")
+    p.add_argument("--rounds", type=int, default=0,
+                   help="closed-loop rounds after the study (see `prefnav loop`): each trains a policy on the reward "
+                        "so far and adds its drives to the pool for more answers; the pool is then generated in the "
+                        "training task's town, and SAC trains on the last round's reward (default: 0, none)")
     p.add_argument("--backend", choices=("sb3", "sbx"), default=None,
                    help="SAC's training backend (default sbx: JAX, about twice the env steps per CPU-second of sb3, "
                         "see `prefnav bench rl`; a resumed training stage keeps its own)")
@@ -165,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
     max_queries = args.max_queries if args.max_queries is not None else preset.max_queries
     if not 0 < stop_at < 1 or max_queries < 1:
         raise CliError("--stop-at must be in (0, 1) and --max-queries >= 1")
+    if args.rounds < 0:
+        raise CliError("--rounds must be >= 0")
+    if args.rounds:
+        return _loop(args, preset, out, stop_at, max_queries, console, t0)
     if _stage(console, "1/4 generate query trajectories in the town", (gen / "trajectories.npz").is_file()):
         _generate(args, preset, gen, console)
     if _stage(console, "2/4 learn reward weights (information rate + NUTS, simulated person)",
@@ -186,3 +194,57 @@ def run(args: argparse.Namespace) -> int:
     report = write_demo_report(out, wall_s=time.perf_counter() - t0)
     console.print(f"[bold green]report:[/] {report}")
     return 0
+
+
+def _loop(args: argparse.Namespace, preset: DemoPreset, out: Path, stop_at: float, max_queries: int, console,
+          t0: float) -> int:
+    """The demo as a closed loop (closed_loop.run_loop in OUT/loop): the study, --rounds rounds of the policy's
+    drives as new queries, then SAC on the last reward and its evaluation; OUT/report.md is the loop's."""
+    import shutil
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from prefnav.cli import CliError
+    from prefnav.closed_loop import LoopConfig, LoopFolderError, run_loop
+    from prefnav.session import RunFolderError
+
+    if args.sim != "town" or args.protocol != "designed":
+        raise CliError("--rounds runs on the embedded town with a designed pool (--sim town, --protocol designed)")
+    steps = args.train_steps if args.train_steps is not None else preset.train_steps
+    sizes = LOOP_PRESETS[args.preset]
+    try:
+        config = LoopConfig(rounds=args.rounds, first_answers=max_queries, stop_at=stop_at,
+                            train_preset=preset.train_preset, final_steps=steps or sizes["round_steps"],
+                            backend=args.backend or DEFAULT_BACKEND, relabel=preset.relabel,
+                            eval_episodes=preset.eval_episodes, pool_size=preset.n_trajectories,
+                            n_samples=preset.samples, seed=args.seed, **sizes)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    console.rule(f"[bold]closed loop: the study, {args.rounds} rounds of the policy's drives, the final SAC")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
+                  transient=True) as bar:
+        tasks: dict[str, int] = {}
+
+        def tick(stage: str, n: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=n, total=total)
+
+        try:
+            result = run_loop(out / "loop", config, args.true_weights, log=lambda s: console.print(
+                s, highlight=False, markup=False), progress=tick)
+        except (LoopFolderError, RunFolderError, ValueError) as exc:
+            raise CliError(str(exc)) from exc
+    shutil.copyfile(out / "loop" / "report.md", out / "report.md")
+    console.print(f"{preset.eval_episodes} episodes: success_rate {result['success_rate']:.3f} "
+                  f"({time.perf_counter() - t0:.0f} s)", highlight=False)
+    console.print(f"[bold green]report:[/] {out / 'report.md'}")
+    return 0
+
+
+# the loop's round sizes per demo preset (the study's budget, stopping rule and SAC budget are the demo's own)
+LOOP_PRESETS = {
+    "default": {"answers_per_round": 5, "drives": 8, "sample_policies": 1, "sample_drives": 4, "round_steps": 8_000},
+    "smoke": {"answers_per_round": 2, "drives": 2, "sample_policies": 1, "sample_drives": 2, "round_steps": 150},
+}
