@@ -135,3 +135,18 @@ def test_a_continue_before_a_growth_does_not_carry_over(tmp_path):
     s.close()
     again = PreferenceSession.open(tmp_path / "r")
     assert again.stopped_because == "target" and not again.continued
+
+
+def test_a_growth_without_drives_raises_the_budget_only(tmp_path):
+    base, more, _ = _sets()
+    s = PreferenceSession.create(tmp_path / "r", base, SessionConfig(n_queries=2, **FAST))
+    _answer(s)
+    s.grow(None, budget=3, min_answers=1)
+    assert s.trajset.n == 10 and not s.done
+    _answer(s)
+    s.grow(more, budget=5, min_answers=2)
+    _answer(s)
+    s.close()
+    again = PreferenceSession.open(tmp_path / "r")
+    assert again.n_answered == 5 and again.trajset.n == 14 and [r["n_added"] for r in again.pool_rounds] == [0, 4]
+    assert not (tmp_path / "r" / "pool" / "round-001.npz").exists()

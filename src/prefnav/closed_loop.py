@@ -22,6 +22,7 @@ Everything lives in the run folder and is resumed where it stopped:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections import Counter
@@ -130,58 +131,133 @@ def world_pool(config: LoopConfig, out: Path, progress: Callable[[int, int], Non
     return ts
 
 
-def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None, *,
-             log: Callable[[str], None] = lambda s: None,
-             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """The whole loop in `out` with a simulated person of w* `true_weights` (resumed where it stopped); returns
-    result.json's content. `trajset`: the first pool (default: generated in the training world)."""
+class SimulatedPerson:
+    """The study's simulated person (study.json's w*) answers each round's queries at once."""
+
+    user = "sim"
+
+    def answer(self, session: PreferenceSession, study_dir: Path, study: dict[str, Any],
+               on_answer: Callable[[dict[str, Any]], None]) -> None:
+        from prefnav.simulate import answer_study
+
+        answer_study(session, study_dir, study, on_answer)
+
+    def grow(self, session: PreferenceSession, drives: TrajectorySet | None, more: int, min_answers: int,
+             note: dict[str, Any]) -> dict[str, Any]:
+        """Grow the pool (None: the budget only) so that `more` answers follow."""
+        return session.grow(drives, budget=session.n_answered + more, min_answers=min_answers, note=note)
+
+    def locked(self) -> contextlib.AbstractContextManager:
+        """Hold while reading the session (a page's person answers on another thread)."""
+        return contextlib.nullcontext()
+
+    def tell(self, text: str, busy: bool, over: bool = False) -> None:
+        """What the loop is doing now (a page shows it; nobody reads it here); `over`: the loop's last word."""
+
+    def answers_while_training(self) -> bool:
+        return False  # the same answers in every arm: none beside the rounds'
+
+
+def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None,
+                    user: str = "sim", progress: Callable[[str, int, int], None] | None = None
+                    ) -> tuple[PreferenceSession, dict[str, Any]]:
+    """The loop's study in out/study (created on the first pool, or reopened) after the folder's config check."""
     from prefnav.rl.rollout import check_world
-    from prefnav.simulate import answer_study, create_study, open_study
+    from prefnav.simulate import create_study, open_study
 
     out = Path(out)
-    _check_or_write_config(out, config, true_weights)
+    _check_or_write_config(out, config, true_weights, user)
     tick = progress or (lambda stage, n, total: None)
     pool = trajset if trajset is not None else world_pool(
         config, out / "trajectories", lambda n, total: tick("generating the pool", n, total))
-    spec = _spec(config, config.round_steps, (1.0,) * pool.d)
-    check_world(pool.meta, spec)
+    check_world(pool.meta, _spec(config, config.round_steps, (1.0,) * pool.d))
     study_dir = out / "study"
     if (study_dir / "config.json").is_file():
-        session, study = open_study(study_dir)
+        return open_study(study_dir)
+    return create_study(study_dir, pool, SessionConfig(
+        n_queries=config.first_answers, stop_at=config.stop_at, optimizer=config.optimizer,
+        n_samples=config.n_samples, seed=config.seed), true_weights, user=user)
+
+
+def loop_growth(session: PreferenceSession, k: int) -> dict[str, Any] | None:
+    """The pool record that added round k's drives (None: not yet)."""
+    for rec in session.pool_rounds:
+        if rec.get("note", {}).get("loop_round") == k and rec["n_added"] > 0:
+            return rec
+    return None
+
+
+def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None, *,
+             log: Callable[[str], None] = lambda s: None,
+             progress: Callable[[str, int, int], None] | None = None, person: Any = None,
+             session: PreferenceSession | None = None) -> dict[str, Any]:
+    """The whole loop in `out` (resumed where it stopped); returns result.json's content. `trajset`: the first pool
+    (default: generated in the training world). `person` answers (default: the simulated person of w*
+    `true_weights`); a page's person (ui.loop_person.PagePerson) comes with the `session` it serves, opened by
+    open_loop_study."""
+    out = Path(out)
+    person = person if person is not None else SimulatedPerson()
+    if session is None:
+        session, study = open_loop_study(out, config, true_weights, trajset, person.user, progress)
     else:
-        session, study = create_study(study_dir, pool, SessionConfig(
-            n_queries=config.first_answers, stop_at=config.stop_at, optimizer=config.optimizer,
-            n_samples=config.n_samples, seed=config.seed), true_weights)
+        study = json.loads((out / "study" / "study.json").read_text())
     try:
-        on_answer = (lambda row: tick("answers", row["n_answers"], session.n_queries))
-        if not session.pool_rounds:
-            answer_study(session, study_dir, study, on_answer)
+        return _rounds(out, config, session, study, person, log, progress)
+    finally:
+        if person.user == "sim":
+            session.close()
+
+
+def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: dict[str, Any], person: Any,
+            log: Callable[[str], None], progress: Callable[[str, int, int], None] | None) -> dict[str, Any]:
+    tick = progress or (lambda stage, n, total: None)
+    study_dir = out / "study"
+    on_answer = (lambda row: tick("answers", row["n_answers"], session.n_queries))
+    with person.locked():
+        first = not session.pool_rounds
+    if first:
+        person.tell("Round 0: compare the drives of the first pool.", busy=False)
+        person.answer(session, study_dir, study, on_answer)
+        with person.locked():
             log(f"round 0: {session.n_answered} answers on {session.trajset.n} drives")
-        done = {int(r["round"]) for r in read_jsonl(out / "rounds.jsonl")[0]} if (out / "rounds.jsonl").is_file() \
-            else set()
-        for k in range(1, config.rounds + 1):
-            if k in done:
-                continue
-            t0, cpu0 = time.perf_counter(), time.process_time()
-            rdir = out / "rounds" / f"round-{k}"
+    done = {int(r["round"]) for r in read_jsonl(out / "rounds.jsonl")[0]} if (out / "rounds.jsonl").is_file() \
+        else set()
+    for k in range(1, config.rounds + 1):
+        if k in done:
+            continue
+        t0, cpu0 = time.perf_counter(), time.process_time()
+        rdir = out / "rounds" / f"round-{k}"
+        with person.locked():
             before = _snapshot(session, rdir / "weights.json")
-            if len(session.pool_rounds) < k:
-                drives = _round_drives(config, session, rdir, k, tick, log)
-                session.grow(drives, budget=session.n_answered + config.answers_per_round,
-                             min_answers=config.answers_per_round, note={"loop_round": k})
-            answer_study(session, study_dir, study, on_answer)
+            grown = loop_growth(session, k) is not None
+            extend = person.answers_while_training() and not grown and not any(
+                r.get("note", {}).get("while_training") == k for r in session.pool_rounds)
+            samples, scaling, meta = session.reference_samples(), session.scaling, session.trajset.meta
+        if not grown:
+            if extend:
+                person.grow(session, None, config.answers_per_round, config.answers_per_round, {"while_training": k})
+            person.tell(f"Round {k}: a policy is training on the reward learned from the answers so far, then "
+                        "it drives; its drives join the pool when it is done. You can keep answering.", busy=True)
+            drives = _round_drives(config, samples, scaling, meta, rdir, k, tick, log)
+            person.grow(session, drives, config.answers_per_round, config.answers_per_round, {"loop_round": k})
+            person.tell(f"Round {k}: {drives.n} drives of the policies trained on your reward so far joined "
+                        "the pool.", busy=False)
+        person.answer(session, study_dir, study, on_answer)
+        with person.locked():
             summary = round_summary(session, k, before, wall_s=time.perf_counter() - t0,
                                     cpu_s=time.process_time() - cpu0)
-            atomic_write_json(rdir / "summary.json", summary)
-            append_jsonl(out / "rounds.jsonl", summary)
-            log(summary["line"])
-        return _final(out, config, session, tick, log)
-    finally:
-        session.close()
+        atomic_write_json(rdir / "summary.json", summary)
+        append_jsonl(out / "rounds.jsonl", summary)
+        log(summary["line"])
+    person.tell("The final policy is training on the reward learned from every answer.", busy=True)
+    result = _final(out, config, session, person, tick, log)
+    person.tell(f"Done: the final policy reached the goal in {result['success_rate']:.0%} of its evaluation "
+                f"drives. The report is {out / 'report.md'}.", busy=False, over=True)
+    return result
 
 
-def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str) -> None:
-    record = {"kind": "closed_loop", "config": config.to_dict(), "true_weights": true_weights}
+def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, user: str = "sim") -> None:
+    record = {"kind": "closed_loop", "config": config.to_dict(), "true_weights": true_weights, "user": user}
     path = out / "loop.json"
     if path.is_file():
         try:
@@ -225,7 +301,8 @@ def _train(config: LoopConfig, steps: int, weights, folder: Path, source: str, l
     return read_run(folder), best if best.is_file() else folder / "final_model.zip"
 
 
-def _round_drives(config: LoopConfig, session: PreferenceSession, rdir: Path, k: int, tick, log) -> TrajectorySet:
+def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mapping[str, Any], rdir: Path, k: int,
+                  tick, log) -> TrajectorySet:
     """Round k's new drives: its policy's on the posterior mean, then each posterior sample's policy's."""
     from prefnav.features import FEATURE_NAMES
     from prefnav.rl.rollout import policy_drives
@@ -236,13 +313,12 @@ def _round_drives(config: LoopConfig, session: PreferenceSession, rdir: Path, k:
     run, model_path = _train(config, config.round_steps, mean, rdir / "policy", f"round {k} posterior mean",
                              f"round {k}: policy", tick)
     drives = policy_drives(run.load_model(model_path), run.spec, range(base, base + config.drives),
-                           f"loop_policy_r{k}", session.trajset.meta)
-    samples = session.reference_samples()
+                           f"loop_policy_r{k}", meta)
     rng = np.random.default_rng([config.seed, 13, k])
     for j in range(1, config.sample_policies + 1):
         w_scaled = samples[int(rng.integers(len(samples)))]
-        w = RewardWeights(tuple(session.scaling.to_raw(w_scaled)), f"round {k} posterior sample {j}",
-                          tuple(session.trajset.feature_names)).aligned(FEATURE_NAMES)
+        w = RewardWeights(tuple(scaling.to_raw(w_scaled)), f"round {k} posterior sample {j}",
+                          FEATURE_NAMES)
         sdir = rdir / f"sample-{j}"
         if not (sdir / "weights.json").is_file():
             atomic_write_json(sdir / "weights.json", {**w.to_json(), "w_scaled": w_scaled.tolist(), "complete": True})
@@ -251,7 +327,7 @@ def _round_drives(config: LoopConfig, session: PreferenceSession, rdir: Path, k:
                                tick)
         seeds = range(base + 100 * j, base + 100 * j + config.sample_drives)
         drives = drives.concat(policy_drives(run_j.load_model(path_j), run_j.spec, seeds, f"loop_sample_r{k}",
-                                             session.trajset.meta))
+                                             meta))
     log(f"round {k}: {drives.n} new drives ({dict(Counter(drives.outcomes))})")
     return drives
 
@@ -259,7 +335,7 @@ def _round_drives(config: LoopConfig, session: PreferenceSession, rdir: Path, k:
 def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any], wall_s: float,
                   cpu_s: float) -> dict[str, Any]:
     """What round k's drives revealed and what its answers settled, as numbers and one line."""
-    rec = session.pool_rounds[k - 1]
+    rec = loop_growth(session, k)
     lo, n_added = int(rec["n_before"]), int(rec["n_added"])
     kinds = session.trajset.kinds[lo:lo + n_added]
     outcomes = session.trajset.outcomes[lo:lo + n_added]
@@ -321,14 +397,15 @@ def pays_for_crash(names, w_raw, meta: Mapping[str, Any]) -> bool:
     return bool(sign and np.sign(w_raw[names.index("collision")]) == -sign)
 
 
-def _final(out: Path, config: LoopConfig, session: PreferenceSession, tick, log) -> dict[str, Any]:
+def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, tick, log) -> dict[str, Any]:
     from prefnav.features import FEATURE_NAMES
     from prefnav.rl.evaluate import evaluate_run
     from prefnav.rl.weights_io import load_weights
 
     fdir = out / "final"
     if not (fdir / "weights.json").is_file():
-        atomic_write_json(fdir / "weights.json", session.weights_json())
+        with person.locked():
+            atomic_write_json(fdir / "weights.json", session.weights_json())
     weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
     _, model_path = _train(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
                            tick)
@@ -336,11 +413,13 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, tick, log)
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else evaluate_run(
         model_path, config.eval_episodes, EVAL_SEED, fdir / "evaluate", videos=0)
     w = json.loads((fdir / "weights.json").read_text())
+    with person.locked():
+        meta = session.trajset.meta
     rounds = read_jsonl(out / "rounds.jsonl")[0] if (out / "rounds.jsonl").is_file() else []
     result = {"rounds": config.rounds, "answers": int(w["n_answers"]), "pool": int(w.get("n_trajectories", 0)),
               "success_rate": float(ev["success_rate"]), "collision_rate": float(ev.get("collision_rate", np.nan)),
               "mean_length": float(ev["mean_length"]), "w_raw": w["w_raw"], "feature_names": w["feature_names"],
-              "pays_for_crash": pays_for_crash(w["feature_names"], w["w_raw"], session.trajset.meta),
+              "pays_for_crash": pays_for_crash(w["feature_names"], w["w_raw"], meta),
               "verdict": w["verdict"]["lines"], "warnings": w["verdict"]["warnings"],
               "round_wall_s": [r["wall_s"] for r in rounds], "round_lines": [r["line"] for r in rounds]}
     atomic_write_json(out / "result.json", result)

@@ -331,7 +331,9 @@ class PreferenceSession:
             try:
                 ok = (rec["round"] == k and rec["n_before"] == trajset.n and _is_int(rec["n_added"])
                       and _is_int(rec["budget"]) and _is_int(rec["min_answers"]) and _is_int(rec["seq"])
-                      and rec["file"] == f"round-{k:03d}.npz")
+                      and rec["file"] == (f"round-{k:03d}.npz" if rec["n_added"] else None))
+                if ok and not rec["n_added"]:  # the budget alone
+                    continue
                 added = folder.read_pool_set(rec["file"]) if ok else None
             except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
                 raise RunFolderError(f"{POOL}: growth {k} ({rec}) cannot be read: {exc}") from exc
@@ -512,21 +514,23 @@ class PreferenceSession:
         """One record per growth of the pool (round, n_before, n_added, budget, min_answers, n_answered, ...)."""
         return tuple(dict(r) for r in self._pool)
 
-    def grow(self, drives: TrajectorySet, *, budget: int, min_answers: int = 1,
+    def grow(self, drives: TrajectorySet | None, *, budget: int, min_answers: int = 1,
              note: dict[str, Any] | None = None) -> dict[str, Any]:
         """Add drives to the pool (their indices follow the pool's): queries may pair any drives from now on. The
         study reopens; it ends at `budget` answers in all, or at its target once `min_answers` answers followed
         this growth. Scaling and gauge stay the first pool's. The drives' file is written before its pool.jsonl
-        record, so a kill leaves the growth whole or absent. ValueError for drives of another world."""
+        record, so a kill leaves the growth whole or absent. ValueError for drives of another world.
+        `drives=None` only sets the budget (more answers on the pool as it is)."""
         if budget < self.n_answered + min_answers or min_answers < 0:
             raise ValueError(f"budget {budget} leaves fewer than min_answers {min_answers} answers after the "
                              f"{self.n_answered} given")
-        grown = self.trajset.concat(drives)  # the world check, before anything is written
+        grown = self.trajset.concat(drives) if drives is not None else self.trajset  # the world check first
         k = len(self._pool) + 1
-        name = f"round-{k:03d}.npz"
-        self.folder.write_pool_set(name, drives)
-        rec = {"round": k, "file": name, "n_before": self.trajset.n, "n_added": drives.n,
-               "fingerprint": drives.fingerprint(), "budget": int(budget), "min_answers": int(min_answers),
+        name = f"round-{k:03d}.npz" if drives is not None else None
+        if drives is not None:
+            self.folder.write_pool_set(name, drives)
+        rec = {"round": k, "file": name, "n_before": self.trajset.n, "n_added": 0 if drives is None else drives.n,
+               "fingerprint": None if drives is None else drives.fingerprint(), "budget": int(budget), "min_answers": int(min_answers),
                "n_answered": self.n_answered, "seq": self._seq, "note": note or {}, "time": time.time()}
         self.folder.append(POOL, rec)
         self._pool.append(rec)

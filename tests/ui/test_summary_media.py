@@ -180,7 +180,17 @@ def test_media_of_another_set_is_not_reused(tmp_path):
     calls = []
     MediaCache(b, tmp_path, lambda ts, i: calls.append(i) or media.path_frames(ts, i)).manifest(0)
     assert calls == [0]
-    assert json.loads((tmp_path / "0000" / "manifest.json").read_text())["fingerprint"] == b.fingerprint()
+    assert json.loads((tmp_path / "0000" / "manifest.json").read_text())["fingerprint"] == media.drive_fingerprint(b, 0)
+
+
+def test_a_grown_pool_keeps_the_media_of_its_earlier_drives(tmp_path):
+    a, b = path_set(3, seed=0), path_set(2, seed=1)
+    MediaCache(a, tmp_path).manifest(1)
+    calls = []
+    grown = MediaCache(a.concat(b), tmp_path, lambda ts, i: calls.append(i) or media.path_frames(ts, i))
+    grown.manifest(1)
+    grown.manifest(3)  # a new drive is rendered, the earlier one is read back
+    assert calls == [3]
 
 
 def test_resimulated_frames_when_only_actions_are_stored(generated):

@@ -10,32 +10,44 @@ HELP = ("the closed loop: train on the reward learned so far, add the policy's d
         "again; then train and evaluate the final policy (resumable)")
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    from prefnav.closed_loop import LoopConfig
+# flag -> LoopConfig field; an unset flag (None) keeps the LoopConfig default (named in the help)
+FIELDS = {"rounds": "rounds", "first_answers": "first_answers", "answers_per_round": "answers_per_round",
+          "stop_at": "stop_at", "drives": "drives", "sample_policies": "sample_policies",
+          "sample_drives": "sample_drives", "preset": "train_preset", "round_steps": "round_steps",
+          "final_steps": "final_steps", "backend": "backend", "eval_episodes": "eval_episodes",
+          "pool_size": "pool_size", "seed": "seed"}
 
-    d = LoopConfig()
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="run folder (rerun the same command to resume)")
     p.add_argument("--trajectories", type=Path, default=None,
                    help="the first pool (a `prefnav generate` folder in the training world); default: a designed "
                         "pool generated in the train preset's town into OUT/trajectories")
-    p.add_argument("--rounds", type=int, default=d.rounds, help="rounds after the first study (0: one-shot)")
-    p.add_argument("--first-answers", type=int, default=d.first_answers, help="answers of round 0")
-    p.add_argument("--answers-per-round", type=int, default=d.answers_per_round,
-                   help="answers of each later round, after its drives joined the pool")
-    p.add_argument("--stop-at", type=float, default=None, metavar="COS",
+    p.add_argument("--rounds", type=int, help="rounds after the first study (0: one-shot; default 3)")
+    p.add_argument("--first-answers", type=int, help="answers of round 0 (default 25)")
+    p.add_argument("--answers-per-round", type=int,
+                   help="answers of each later round, after its drives joined the pool (default 5)")
+    p.add_argument("--stop-at", type=float, metavar="COS",
                    help="a round may stop early once the expected cosine reaches COS (after its answers)")
-    p.add_argument("--drives", type=int, default=d.drives, help="the round policy's drives added to the pool")
-    p.add_argument("--sample-policies", type=int, default=d.sample_policies,
-                   help="policies trained on posterior samples per round, showing what other plausible rewards do")
-    p.add_argument("--sample-drives", type=int, default=d.sample_drives, help="drives of each sample's policy")
-    p.add_argument("--preset", default=d.train_preset, choices=("smoke", "cpu", "cpu-town"),
-                   help="the training task (its town is the pool's world)")
-    p.add_argument("--round-steps", type=int, default=d.round_steps, help="training steps of a round's policies")
-    p.add_argument("--final-steps", type=int, default=d.final_steps, help="training steps of the final policy")
-    p.add_argument("--backend", choices=("sb3", "sbx"), default=d.backend, help="SAC's backend")
-    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="evaluation episodes of the final policy")
+    p.add_argument("--drives", type=int, help="the round policy's drives added to the pool (default 8)")
+    p.add_argument("--sample-policies", type=int,
+                   help="policies trained on posterior samples per round, showing what other plausible rewards do "
+                        "(default 1)")
+    p.add_argument("--sample-drives", type=int, help="drives of each sample's policy (default 4)")
+    p.add_argument("--preset", choices=("smoke", "cpu", "cpu-town"),
+                   help="the training task; its town is the pool's world (default cpu)")
+    p.add_argument("--round-steps", type=int, help="training steps of a round's policies (default 10,000)")
+    p.add_argument("--final-steps", type=int, help="training steps of the final policy (default 30,000)")
+    p.add_argument("--backend", choices=("sb3", "sbx"), help="SAC's backend (default sbx)")
+    p.add_argument("--eval-episodes", type=int, help="evaluation episodes of the final policy (default 30)")
+    p.add_argument("--pool-size", type=int, help="drives of the generated first pool (default 50)")
     p.add_argument("--true-weights", default="navigator", help="the simulated person's w* (see `prefnav learn --help`)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every stage")
+    p.add_argument("--person", choices=("sim", "web"), default="sim",
+                   help="who answers: the simulated person, or a person in the page (the loop serves the study; the "
+                        "page says what the loop is doing, and asks on while a round's policy trains)")
+    p.add_argument("--host", default="127.0.0.1", help="with --person web: the address to serve the page on")
+    p.add_argument("--port", type=int, default=None, help="with --person web: its port (default: the study's last)")
+    p.add_argument("--seed", type=int, help="seed of every stage (default 0)")
 
 
 def config_from_args(args: argparse.Namespace):
@@ -43,11 +55,8 @@ def config_from_args(args: argparse.Namespace):
     from prefnav.closed_loop import LoopConfig
 
     try:
-        return LoopConfig(rounds=args.rounds, first_answers=args.first_answers,
-                          answers_per_round=args.answers_per_round, stop_at=args.stop_at, drives=args.drives,
-                          sample_policies=args.sample_policies, sample_drives=args.sample_drives,
-                          train_preset=args.preset, round_steps=args.round_steps, final_steps=args.final_steps,
-                          backend=args.backend, eval_episodes=args.eval_episodes, seed=args.seed)
+        return LoopConfig(**{field: getattr(args, flag) for flag, field in FIELDS.items()
+                             if getattr(args, flag) is not None})
     except ValueError as exc:
         raise CliError(str(exc)) from exc
 
@@ -72,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from exc
     use_one_thread()
     console = Console(stderr=True)
+    if args.person == "web":
+        return _web(args, config, trajset, console)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
                   transient=True) as bar:
         tasks: dict[str, int] = {}
@@ -92,4 +103,38 @@ def run(args: argparse.Namespace) -> int:
     for wall in result["round_wall_s"]:
         console.print(f"round wall time {wall:.0f} s", highlight=False)
     console.print(f"wrote {args.out}/report.md, result.json", highlight=False)
+    return 0
+
+
+def _web(args: argparse.Namespace, config, trajset, console) -> int:
+    """The loop with a person in the page: serve the loop's study, run the rounds as the answers come."""
+    from prefnav.cli import CliError
+    from prefnav.closed_loop import LoopFolderError, open_loop_study, run_loop
+    from prefnav.session import RunFolderError
+    from prefnav.ui.address import start_study_server
+    from prefnav.ui.loop_person import PagePerson
+
+    if args.port is not None and not 0 <= args.port <= 65535:
+        raise CliError(f"--port must be in 0..65535, got {args.port}")
+    try:
+        session, _ = open_loop_study(args.out, config, args.true_weights, trajset, user="web")
+    except (LoopFolderError, RunFolderError, ValueError) as exc:
+        raise CliError(str(exc)) from exc
+    try:
+        try:
+            server, note = start_study_server(session, args.host, args.port, args.out / "study")
+        except OSError as exc:
+            raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
+        if note:
+            console.print(note, highlight=False, markup=False)
+        print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
+        try:
+            result = run_loop(args.out, config, args.true_weights, person=PagePerson(server), session=session,
+                              log=lambda s: console.print(s, highlight=False, markup=False))
+        finally:
+            server.stop()
+    finally:
+        session.close()
+    console.print(f"{result['answers']} answers on {result['pool']} drives; final policy success "
+                  f"{result['success_rate']:.2f}; wrote {args.out}/report.md", highlight=False)
     return 0

@@ -144,7 +144,9 @@ class Study:
         media_dir = Path(self.run_dir) / "media" if self.run_dir is not None else None
         self.time_model = getattr(session, "time_model", None) or TimeModel()
         self.media = MediaCache(session.trajset, media_dir, time_model=self.time_model)
+        self._media_dir = media_dir
         self._summaries: dict[int, dict[str, Any]] = {}
+        self.notice: dict[str, Any] | None = None  # what a closed loop is doing, for the page (None: no loop)
         self.finished = threading.Event()  # the study is complete (weights.json written)
         self.closed = threading.Event()  # the person pressed Finish: the server may stop
         with self.lock:
@@ -156,6 +158,28 @@ class Study:
             t = threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True)
             _WARMING.add(t)
             t.start()
+
+    def set_notice(self, text: str, busy: bool, over: bool = False) -> None:
+        """What the loop driving this study does now (`busy`: working, e.g. training); until `over`, a done page
+        looks again by itself, since the loop may reopen the study with new drives."""
+        with self.lock:
+            self.notice = {"text": str(text), "busy": bool(busy), "over": bool(over)}
+
+    def grow(self, drives: Any, more: int, min_answers: int, note: dict[str, Any]) -> dict[str, Any]:
+        """Add a loop round's drives to the pool (None: only the budget) so that `more` answers follow; the media of
+        the earlier drives stay (keyed by each drive's own fingerprint)."""
+        with self.lock:
+            s = self.session
+            rec = s.grow(drives, budget=s.n_answered + more, min_answers=min_answers, note=note)
+            old = None
+            if drives is not None:
+                old, self.media = self.media, MediaCache(s.trajset, self._media_dir, time_model=self.time_model)
+            self.finished.clear()
+            q = s.ask()
+        if old is not None:
+            old.stop()
+        self.media.warm([q.a, q.b] if q is not None else [])
+        return rec
 
     def _warm_belief(self) -> None:
         """Compile the belief update before the first answer (session.warm_up is pure; it runs outside the lock)."""
@@ -282,6 +306,7 @@ class Study:
                 "trust": trust,
                 "town": self.media.town_info(),
                 "query": None,
+                "notice": dict(self.notice) if self.notice is not None else None,
             }
             if q is not None:
                 out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b),

@@ -33,7 +33,8 @@ from prefnav.ui import summary
 
 log = logging.getLogger(__name__)
 
-MEDIA_VERSION = 5  # 4: crawl_s (and the crawl speed it was cut at); 5: track, start/goal, bounds, ending
+MEDIA_VERSION = 6  # 4: crawl_s (and the crawl speed it was cut at); 5: track, start/goal, bounds, ending;
+# 6: the fingerprint is the drive's own (a pool that grows keeps the media of its earlier drives)
 MAX_FRAMES = 120  # camera frames per drive: a 1000-step drive plays at 1.2 frames per simulated second
 TOPDOWN_MAX_FRAMES = 60  # the top-down view changes slowly and its sheet is the big one to decode
 SPRITE_COLS = 10
@@ -394,6 +395,21 @@ def bounds_m(points: np.ndarray) -> list[float]:
     return [round(float(lo[0]), 2), round(float(lo[1]), 2), round(float(hi[0]), 2), round(float(hi[1]), 2)]
 
 
+def drive_fingerprint(ts: TrajectorySet, i: int) -> str:
+    """A content hash of drive i (its features, per-step records, ending and world): what its media depend on."""
+    h = hashlib.sha256(np.ascontiguousarray(ts.phi[i]).tobytes())
+    if ts.offsets is not None:
+        for arr in (ts.states, ts.actions):
+            if arr is not None:
+                h.update(np.ascontiguousarray(arr[ts.steps(i)]).tobytes())
+    h.update((ts.kinds[i] if ts.kinds else "").encode() + b"|" + (ts.outcomes[i] if ts.outcomes else "").encode())
+    meta = set_meta.upgrade(ts.meta)  # as a file would hold it: a set read back or grown has the same fingerprint
+    world = {k: meta.get(k) for k in ("source", "town_config", "carla_config", "dt_s")}
+    drive = {k: (meta.get(k) or [None] * ts.n)[i] for k in ("start", "goal", "start_xy", "goal_xy")}
+    h.update(json.dumps([world, drive], sort_keys=True, default=str).encode())
+    return h.hexdigest()[:16]
+
+
 class MediaCache:
     """Renders trajectory media on first use (or in a background warmer) into folder/NNNN/, then serves it."""
 
@@ -523,7 +539,7 @@ class MediaCache:
             m = json.loads(path.read_text())
         except (OSError, ValueError):
             return None
-        if m.get("version") != MEDIA_VERSION or m.get("fingerprint") != self.ts.fingerprint():
+        if m.get("version") != MEDIA_VERSION or m.get("fingerprint") != drive_fingerprint(self.ts, i):
             return None
         if m.get("crawl_speed_kmh") != self.time_model.crawl_speed_kmh:
             return None
@@ -561,7 +577,7 @@ class MediaCache:
         n_steps = self.ts.length(i) if self.ts.offsets is not None else 0
         m: dict[str, Any] = {
             "version": MEDIA_VERSION,
-            "fingerprint": self.ts.fingerprint(),
+            "fingerprint": drive_fingerprint(self.ts, i),
             "index": i,
             "views": {},
             "n_frames": 0,

@@ -279,6 +279,9 @@ async function render(st) {
   $("#study").hidden = st.done || instructions;
   $("#done").hidden = !st.done;
   (st.done ? $("#done") : $("#answer-bar")).prepend($("#message"));  // messages sit where the person looks
+  // a closed loop says what it is doing (a policy training on the answers so far, new drives joining the pool)
+  $("#loop-notice").hidden = !st.notice;
+  $("#loop-notice").textContent = st.notice ? st.notice.text : "";
   document.body.dataset.queryId = st.query ? String(st.query.id) : "";
   document.body.classList.toggle("closed", Boolean(st.closed));
   if (st.done) {
@@ -291,7 +294,7 @@ async function render(st) {
       : "Study complete — thank you!";
     $("#done-text").textContent = doneText(st);
     $("#continue").hidden = !st.can_continue;
-    $("#finish").hidden = Boolean(st.closed);
+    $("#finish").hidden = Boolean(st.closed) || Boolean(st.notice);  // a loop ends the study itself
     $("#closed-text").hidden = !st.closed;
     $("#closed-text").textContent = st.closed ? `Finished: the server has stopped and weights.json is saved in ` +
       `${st.run_dir || "the run folder"}. You can close this tab; \`prefnav serve --session ` +
@@ -312,6 +315,9 @@ async function render(st) {
   prefnav.shownQuery = st.query ? st.query.id : null;
   prefnav.ready = true;
   document.body.dataset.answered = String(st.n_answered);
+  // a done page of a loop looks again until the loop is over: a round's drives may reopen the study
+  clearTimeout(prefnav.loopTimer);
+  if (st.done && st.notice && !st.notice.over) prefnav.loopTimer = setTimeout(refresh, 3000);
 }
 
 async function refresh() {
