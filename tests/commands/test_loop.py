@@ -1,6 +1,6 @@
 from prefnav.cli import main
 
-TINY = ["--rounds", "1", "--first-answers", "3", "--answers-per-round", "2", "--drives", "2", "--sample-drives", "2",
+TINY = ["--rounds", "1", "--first-answers", "3", "--answers-per-round", "2", "--drives", "2", "--sample-policies", "0",
         "--preset", "smoke", "--round-steps", "150", "--final-steps", "150", "--eval-episodes", "2", "--backend", "sb3"]
 
 

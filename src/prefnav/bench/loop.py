@@ -26,7 +26,7 @@ PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
             "sample_drives": 4, "train_preset": "cpu", "round_steps": 8_000, "final_steps": 20_000,
             "eval_episodes": 30},
-    "smoke": {"rounds": 1, "first_answers": 3, "answers_per_round": 2, "drives": 2, "sample_policies": 1,
+    "smoke": {"rounds": 1, "first_answers": 3, "answers_per_round": 2, "drives": 2, "sample_policies": 0,
               "sample_drives": 2, "train_preset": "smoke", "round_steps": 200, "final_steps": 200,
               "eval_episodes": 2, "pool_size": 8, "n_samples": 200, "backend": "sb3"},
 }

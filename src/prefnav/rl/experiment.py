@@ -91,7 +91,7 @@ PRESETS: dict[str, Preset] = {
                               transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16)),
             eval=EvalConfig(eval_freq=150, eval_episodes=1, checkpoint_freq=150)),
         vae=VaeConfig(image_size=32, latent_dim=8, n_frames=64, batch_size=16, epochs=1),
-        final_eval_episodes=2, videos=1, town={"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 60},
+        final_eval_episodes=2, videos=0, town={"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 60},
     ),
     "cpu": Preset(
         name="cpu",
