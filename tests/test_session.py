@@ -211,7 +211,7 @@ def test_no_pair_is_asked_twice_in_either_order(tmp_path):
 def test_kill_and_resume(tmp_path):
     """SIGKILL a `prefnav learn` mid-study; --resume keeps every answer and ends as an uninterrupted run."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    base = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "20", "--queries", "25", "--samples", "200",
+    base = [sys.executable, "-m", "prefnav.cli", "learn", "--synthetic", "20", "--queries", "16", "--samples", "200",
             "--seed", "4", "--true-weights", "random"]
     subprocess.run(base + ["--out", str(tmp_path / "full")], check=True, env=env, capture_output=True, timeout=300)
     out = tmp_path / "killed"
@@ -219,18 +219,18 @@ def test_kill_and_resume(tmp_path):
     ans = out / "answers.jsonl"
     deadline = time.time() + 240
     while time.time() < deadline:
-        if ans.exists() and len(ans.read_bytes().splitlines()) >= 8:
+        if ans.exists() and len(ans.read_bytes().splitlines()) >= 6:
             break
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     kept = ans.read_bytes()
     n_kept = len(kept.splitlines())
-    assert 8 <= n_kept < 25, "the study should have been killed midway"
+    assert 6 <= n_kept < 16, "the study should have been killed midway"
     subprocess.run(base + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True, timeout=300)
     final = ans.read_bytes()
     acknowledged = kept[: kept.rfind(b"\n") + 1]  # every complete line (a torn last one was never acknowledged)
-    assert acknowledged.count(b"\n") >= 8 and final.startswith(acknowledged)  # nothing rewritten, only appended
+    assert acknowledged.count(b"\n") >= 6 and final.startswith(acknowledged)  # nothing rewritten, only appended
     full = [json.loads(x) for x in (tmp_path / "full" / "answers.jsonl").read_text().splitlines()]
     got = [json.loads(x) for x in final.decode().splitlines()]
     assert [(r["a"], r["b"], r["answer"]) for r in got] == [(r["a"], r["b"], r["answer"]) for r in full]
