@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from prefnav.cli import main
 
 
@@ -32,6 +34,7 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     assert same == record
 
 
+@pytest.mark.slow  # ≈ 8 s; the loop itself is covered by tests/test_closed_loop.py and tests/commands/test_loop.py
 def test_demo_with_rounds_runs_the_closed_loop(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--preset", "smoke", "--rounds", "1", "--backend", "sb3", "--out", str(out)]) == 0
