@@ -74,3 +74,10 @@ def test_pays_for_crash_reads_the_sets_signs():
     assert pays_for_crash(names, [1.0, -0.1, 0.01], {})
     assert not pays_for_crash(names, [1.0, 0.2, 0.01], {})
     assert not pays_for_crash(names, [1.0, -0.1, 0.01], {"implied_signs": {"collision": 0}})
+
+
+def test_wrong_signed_names_every_weight_against_its_implied_sign():
+    from prefnav.closed_loop import wrong_signed
+
+    names = ["success", "collision", "timeout", "long_time"]
+    assert wrong_signed(names, [1.0, -0.1, -0.2, 0.0], {}) == ["collision", "timeout"]  # 0: a reference weight

@@ -388,13 +388,17 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
             "feature_names": names, "wall_s": wall_s, "cpu_s": cpu_s}
 
 
+def wrong_signed(names, w_raw, meta: Mapping[str, Any]) -> list[str]:
+    """The features whose weight in w_raw has the other sign than the set implies (e.g. a reward paying for a
+    crash has a negative collision weight); a weight of 0 (a reference feature) has no sign."""
+    names = list(names)
+    implied = set_meta.implied_signs(meta, names)
+    return [n for n, w in zip(names, w_raw, strict=True) if implied.get(n, 0) and np.sign(w) == -implied[n]]
+
+
 def pays_for_crash(names, w_raw, meta: Mapping[str, Any]) -> bool:
     """Whether a reward w_raw pays for a crash: the collision weight has the other sign than the set implies."""
-    names = list(names)
-    if "collision" not in names:
-        return False
-    sign = set_meta.implied_signs(meta, names).get("collision", 0)
-    return bool(sign and np.sign(w_raw[names.index("collision")]) == -sign)
+    return "collision" in wrong_signed(names, w_raw, meta)
 
 
 def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, tick, log) -> dict[str, Any]:
@@ -420,6 +424,7 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
               "success_rate": float(ev["success_rate"]), "collision_rate": float(ev.get("collision_rate", np.nan)),
               "mean_length": float(ev["mean_length"]), "w_raw": w["w_raw"], "feature_names": w["feature_names"],
               "pays_for_crash": pays_for_crash(w["feature_names"], w["w_raw"], meta),
+              "wrong_signed": wrong_signed(w["feature_names"], w["w_raw"], meta),
               "verdict": w["verdict"]["lines"], "warnings": w["verdict"]["warnings"],
               "round_wall_s": [r["wall_s"] for r in rounds], "round_lines": [r["line"] for r in rounds]}
     atomic_write_json(out / "result.json", result)

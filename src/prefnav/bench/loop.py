@@ -69,6 +69,8 @@ def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
     """Per arm: success per seed, mean, minimum, the share paying for a crash; the loop's median round wall time."""
     import numpy as np
 
+    from prefnav.closed_loop import wrong_signed
+
     out: dict[str, Any] = {}
     for arm in ARMS:
         got = {r["seed"]: r for r in rows if r["arm"] == arm}
@@ -77,6 +79,7 @@ def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
         sr = [got[s]["success_rate"] for s in seeds]
         out[arm] = {"success": sr, "mean": float(np.mean(sr)), "min": float(np.min(sr)),
                     "pays_for_crash": float(np.mean([got[s]["pays_for_crash"] for s in seeds])),
+                    "wrong_signed": [wrong_signed(got[s]["feature_names"], got[s]["w_raw"], {}) for s in seeds],
                     "answers": [got[s]["answers"] for s in seeds]}
     walls = [w for r in rows if r["arm"] == "loop" for w in r["round_wall_s"]]
     if walls:
@@ -124,12 +127,14 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_csv(Path(args.out) / "loop_bench.csv", table)
     summary = summarize(rows, seeds)
     atomic_write_json(Path(args.out) / "summary.json", summary)
-    lines = ["| arm | success per seed | mean | min | final reward pays for a crash |", "|---|---|---|---|---|"]
+    lines = ["| arm | success per seed | mean | min | final reward pays for a crash | wrong-signed weights per seed |",
+             "|---|---|---|---|---|---|"]
     for arm in ARMS:
         if arm in summary:
             a = summary[arm]
+            wrong = "; ".join(",".join(w) or "none" for w in a["wrong_signed"])
             lines.append(f"| {arm} | {', '.join(f'{v:.2f}' for v in a['success'])} | {a['mean']:.2f} | "
-                         f"{a['min']:.2f} | {a['pays_for_crash']:.2f} |")
+                         f"{a['min']:.2f} | {a['pays_for_crash']:.2f} | {wrong} |")
     if "round_wall_s_median" in summary:
         lines.append(f"\nOne round of the loop: median {summary['round_wall_s_median']:.0f} s wall.")
     atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
