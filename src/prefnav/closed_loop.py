@@ -212,7 +212,10 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
             log: Callable[[str], None], progress: Callable[[str, int, int], None] | None) -> dict[str, Any]:
     tick = progress or (lambda stage, n, total: None)
     study_dir = out / "study"
-    on_answer = (lambda row: tick("answers", row["n_answers"], session.n_queries))
+
+    def on_answer(row: dict[str, Any]) -> None:
+        tick("answers", row["n_answers"], session.n_queries)
+
     with person.locked():
         first = not session.pool_rounds
     if first:

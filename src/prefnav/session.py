@@ -530,8 +530,9 @@ class PreferenceSession:
         if drives is not None:
             self.folder.write_pool_set(name, drives)
         rec = {"round": k, "file": name, "n_before": self.trajset.n, "n_added": 0 if drives is None else drives.n,
-               "fingerprint": None if drives is None else drives.fingerprint(), "budget": int(budget), "min_answers": int(min_answers),
-               "n_answered": self.n_answered, "seq": self._seq, "note": note or {}, "time": time.time()}
+               "fingerprint": None if drives is None else drives.fingerprint(), "budget": int(budget),
+               "min_answers": int(min_answers), "n_answered": self.n_answered, "seq": self._seq, "note": note or {},
+               "time": time.time()}
         self.folder.append(POOL, rec)
         self._pool.append(rec)
         self._set_pool(grown)

@@ -95,7 +95,8 @@ class TrajectorySet:
         world (`set_meta.WORLD_KEYS` equal) and both with or both without per-step records; ValueError otherwise.
         Per-trajectory meta lists are joined; provenance stays this set's."""
         if tuple(other.feature_names) != tuple(self.feature_names):
-            raise ValueError(f"the drives have features {list(other.feature_names)}, the set {list(self.feature_names)}")
+            raise ValueError(f"the drives have features {list(other.feature_names)}, the set "
+                             f"{list(self.feature_names)}")
         a, b = set_meta.upgrade(self.meta), set_meta.upgrade(other.meta)
         differ = [k for k in set_meta.WORLD_KEYS if a.get(k) != b.get(k)]
         if differ:

@@ -7,7 +7,6 @@ import json
 import threading
 import time
 
-import pytest
 from browsing import open_page
 
 from prefnav.closed_loop import LoopConfig, open_loop_study, run_loop

@@ -119,9 +119,7 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     from rich.progress import Progress
 
     from prefnav.cli import CliError
-    from prefnav.rl.experiment import RunsFailedError, StaleRunError, run_experiment
-
-    from prefnav.rl.experiment import policy_seeds
+    from prefnav.rl.experiment import RunsFailedError, StaleRunError, policy_seeds, run_experiment
 
     console, failed = Console(), None
     n_runs = sum(len(v) for v in policy_seeds(policies, seeds, hand_seeds).values())
