@@ -157,7 +157,7 @@ def test_a_restart_keeps_the_address_and_new_token_rotates_it(tmp_path):
         assert s1.state()["n_answered"] == 0
     finally:
         s1.proc.send_signal(signal.SIGINT)
-        assert s1.proc.wait(20) == 130
+        assert s1.proc.wait(90) == 130  # exit joins a belief warm-up still compiling (ui.app._join_warm_ups: 60 s)
     assert f"prefnav serve --session {run_dir}" in "".join(s1.err)  # how to resume
     token_file = run_dir / ".token"
     assert token_file.stat().st_mode & 0o777 == 0o600
@@ -206,7 +206,7 @@ def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp
         assert httpx.get(url.split("?")[0] + "api/state", timeout=30).json()["n_answered"] == 0
     finally:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=90)  # exit joins a belief warm-up still compiling (up to 60 s)
     assert proc.returncode == 130
     assert f"prefnav serve --session {run_dir}" in err
     assert json.loads((run_dir / "serve.json").read_text())["port"] == int(url.split(":")[2].split("/")[0])

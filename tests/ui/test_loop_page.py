@@ -23,18 +23,25 @@ def test_a_person_answers_a_closed_loop_in_the_page(browser, tmp_path):
     session, _ = open_loop_study(out, TINY, "navigator", user="web")
     server, _ = start_study_server(session, "127.0.0.1", None, out / "study")
     outcome: dict = {}
+    person, told = PagePerson(server, poll_s=0.1), []
+    tell = person.tell
+
+    def telling(text: str, busy: bool, over: bool = False) -> None:  # everything the loop told the page
+        told.append(text)
+        tell(text, busy, over)
+
+    person.tell = telling
 
     def loop() -> None:
         try:
-            outcome["result"] = run_loop(out, TINY, "navigator", person=PagePerson(server, poll_s=0.1),
-                                         session=session)
+            outcome["result"] = run_loop(out, TINY, "navigator", person=person, session=session)
         except BaseException as exc:  # reported by the test below
             outcome["error"] = exc
 
     worker = threading.Thread(target=loop, daemon=True)
     worker.start()
     errors: list[str] = []
-    notices, asked = set(), []
+    notices, asked, pool_sizes, new_media = set(), [], set(), []
     try:
         page = open_page(browser, server.url, errors)
         deadline = time.monotonic() + 240
@@ -47,6 +54,9 @@ def test_a_person_answers_a_closed_loop_in_the_page(browser, tmp_path):
             if st["notice"]:
                 notices.add(st["notice"]["text"])
                 assert banner == st["notice"]["text"]
+            pool_sizes.add(st["n_trajectories"])
+            if st["n_trajectories"] > 8 and not new_media:  # the page gets a new drive's media like any other's
+                new_media.append(page.evaluate("fetch('api/media/8').then(r => r.status)"))
             if st["query"] is not None and page.evaluate("window.prefnav.shownQuery") == st["query"]["id"]:
                 asked.append((st["query"]["a"], st["query"]["b"]))
                 page.click("#answer-a")
@@ -62,8 +72,13 @@ def test_a_person_answers_a_closed_loop_in_the_page(browser, tmp_path):
     if "error" in outcome:
         raise outcome["error"]
     result = outcome["result"]
-    assert any("is training" in t for t in notices) and any("joined the pool" in t for t in notices)
-    assert any(a >= 8 or b >= 8 for a, b in asked)  # the policy's drives were asked about
+    assert any("is training" in t for t in told) and any("joined the pool" in t for t in told)
+    assert notices and notices <= set(told)  # and the page showed what it was told, in its banner
+    # the round's drives joined the pool the page asks from (which pairs it asks is the optimizer's: whether they
+    # are new depends on how many answers the person gave while the policy trained; tests/test_session_pool.py
+    # checks that grown pools are asked about)
+    assert pool_sizes == {8, 10} and new_media == [200]
+    assert len(asked) == result["answers"]
     assert result["answers"] >= TINY.total_answers and result["pool"] == 8 + TINY.drives
     assert json.loads((out / "study" / "study.json").read_text())["user"] == "web"
     rounds = (out / "rounds.jsonl").read_text().splitlines()
