@@ -48,6 +48,15 @@ def test_user_errors(tmp_path, capsys, argv, message):
     assert message in capsys.readouterr().err
 
 
+def _exit_code(proc: subprocess.Popen, timeout_s: float, err: list[str]) -> int:
+    """The process's exit code, or an AssertionError with what it printed when it does not exit in time."""
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError(f"the process did not exit in {timeout_s} s; stderr: {''.join(err)}") from None
+
+
 class Server:
     """`prefnav serve` in a subprocess; reads the printed address."""
 
@@ -157,7 +166,7 @@ def test_a_restart_keeps_the_address_and_new_token_rotates_it(tmp_path):
         assert s1.state()["n_answered"] == 0
     finally:
         s1.proc.send_signal(signal.SIGINT)
-        assert s1.proc.wait(90) == 130  # exit joins a belief warm-up still compiling (ui.app._join_warm_ups: 60 s)
+        assert _exit_code(s1.proc, 90, s1.err) == 130  # exit joins a warm-up still compiling (at most 60 s)
     assert f"prefnav serve --session {run_dir}" in "".join(s1.err)  # how to resume
     token_file = run_dir / ".token"
     assert token_file.stat().st_mode & 0o777 == 0o600
@@ -206,7 +215,11 @@ def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp
         assert httpx.get(url.split("?")[0] + "api/state", timeout=30).json()["n_answered"] == 0
     finally:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=90)  # exit joins a belief warm-up still compiling (up to 60 s)
+        try:
+            _, err = proc.communicate(timeout=90)  # exit joins a belief warm-up still compiling (up to 60 s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError(f"learn --user web did not exit on SIGINT; stderr: {proc.communicate()[1]}") from None
     assert proc.returncode == 130
     assert f"prefnav serve --session {run_dir}" in err
     assert json.loads((run_dir / "serve.json").read_text())["port"] == int(url.split(":")[2].split("/")[0])
