@@ -57,6 +57,12 @@ def _exit_code(proc: subprocess.Popen, timeout_s: float, err: list[str]) -> int:
         raise AssertionError(f"the process did not exit in {timeout_s} s; stderr: {''.join(err)}") from None
 
 
+def _ctrl_c_works() -> None:
+    """In the child: SIGINT as on a terminal, even when this test process was started with it ignored (a
+    background job of a non-interactive shell inherits SIGINT ignored, and so would `prefnav serve`)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Server:
     """`prefnav serve` in a subprocess; reads the printed address."""
 
@@ -68,6 +74,7 @@ class Server:
             stderr=subprocess.PIPE,
             text=True,
             env=env,
+            preexec_fn=_ctrl_c_works,
         )
         self.out: list[str] = []
         self.err: list[str] = []
@@ -203,7 +210,7 @@ def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp
     argv = [sys.executable, "-m", "prefnav.cli", "learn", "--user", "web", "--trajectories", str(tmp_path / "set.npz"),
             "--out", str(run_dir), "--queries", "3", "--samples", "200"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_ctrl_c_works)
     try:
         url = None
         deadline = time.monotonic() + 120
