@@ -203,11 +203,9 @@ def _loop(args: argparse.Namespace, preset: DemoPreset, out: Path, stop_at: floa
     import shutil
     import time
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from prefnav.cli import CliError
-    from prefnav.closed_loop import LoopConfig, LoopFolderError, run_loop
-    from prefnav.session import RunFolderError
+    from prefnav.closed_loop import LoopConfig
+    from prefnav.commands.loop import run_with_bars
 
     if args.sim != "town" or args.protocol != "designed":
         raise CliError("--rounds runs on the embedded town with a designed pool (--sim town, --protocol designed)")
@@ -222,20 +220,7 @@ def _loop(args: argparse.Namespace, preset: DemoPreset, out: Path, stop_at: floa
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     console.rule(f"[bold]closed loop: the study, {args.rounds} rounds of the policy's drives, the final SAC")
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
-                  transient=True) as bar:
-        tasks: dict[str, int] = {}
-
-        def tick(stage: str, n: int, total: int) -> None:
-            if stage not in tasks:
-                tasks[stage] = bar.add_task(stage, total=total)
-            bar.update(tasks[stage], completed=n, total=total)
-
-        try:
-            result = run_loop(out / "loop", config, args.true_weights, log=lambda s: console.print(
-                s, highlight=False, markup=False), progress=tick)
-        except (LoopFolderError, RunFolderError, ValueError) as exc:
-            raise CliError(str(exc)) from exc
+    result = run_with_bars(out / "loop", config, args.true_weights, None, console)
     shutil.copyfile(out / "loop" / "report.md", out / "report.md")
     console.print(f"{preset.eval_episodes} episodes: success_rate {result['success_rate']:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", highlight=False)

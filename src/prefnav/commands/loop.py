@@ -61,13 +61,34 @@ def config_from_args(args: argparse.Namespace):
         raise CliError(str(exc)) from exc
 
 
-def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
+def run_with_bars(out: Path, config, true_weights: str, trajset, console) -> dict:
+    """closed_loop.run_loop with a simulated person under a progress bar per stage; its errors as CliError."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from prefnav.cli import CliError
     from prefnav.closed_loop import LoopFolderError, run_loop
     from prefnav.session import RunFolderError
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
+                  transient=True) as bar:
+        tasks: dict[str, int] = {}
+
+        def tick(stage: str, n: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=n, total=total)
+
+        try:
+            return run_loop(out, config, true_weights, trajset,
+                            log=lambda s: console.print(s, highlight=False, markup=False), progress=tick)
+        except (LoopFolderError, RunFolderError, ValueError) as exc:
+            raise CliError(str(exc)) from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from prefnav.cli import CliError
     from prefnav.trajectory import TrajectoryFileError, TrajectorySet
     from prefnav.xla_threads import use_one_thread
 
@@ -83,20 +104,7 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     if args.person == "web":
         return _web(args, config, trajset, console)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
-                  transient=True) as bar:
-        tasks: dict[str, int] = {}
-
-        def tick(stage: str, n: int, total: int) -> None:
-            if stage not in tasks:
-                tasks[stage] = bar.add_task(stage, total=total)
-            bar.update(tasks[stage], completed=n, total=total)
-
-        try:
-            result = run_loop(args.out, config, args.true_weights, trajset,
-                              log=lambda s: console.print(s, highlight=False, markup=False), progress=tick)
-        except (LoopFolderError, RunFolderError, ValueError) as exc:
-            raise CliError(str(exc)) from exc
+    result = run_with_bars(args.out, config, args.true_weights, trajset, console)
     console.print(f"{result['answers']} answers on {result['pool']} drives; final policy success "
                   f"{result['success_rate']:.2f} ({config.eval_episodes} episodes)"
                   + ("; the final reward pays for a crash" if result["pays_for_crash"] else ""), highlight=False)
