@@ -7,9 +7,9 @@ import pytest
 
 from prefnav.closed_loop import LoopConfig, LoopFolderError, pays_for_crash, run_loop
 
-TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, drives=2, sample_policies=1, sample_drives=2,
-                  train_preset="smoke", round_steps=150, final_steps=150, eval_episodes=2, pool_size=8,
-                  n_samples=200, backend="sb3")
+TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, max_answers_per_round=None, drives=2,
+                  sample_policies=1, sample_drives=2, train_preset="smoke", round_steps=150, final_steps=150,
+                  eval_episodes=2, pool_size=8, n_samples=200, backend="sb3")
 
 
 def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_path, monkeypatch):
@@ -60,6 +60,8 @@ def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_
 def test_loop_config_is_validated_and_strict():
     with pytest.raises(ValueError, match="drives"):
         LoopConfig(drives=1)
+    with pytest.raises(ValueError, match="max_answers_per_round"):
+        LoopConfig(answers_per_round=5, max_answers_per_round=4)
     with pytest.raises(ValueError, match="stop_at"):
         LoopConfig(stop_at=1.5)
     with pytest.raises(ValueError, match="unknown preset"):
@@ -81,3 +83,47 @@ def test_wrong_signed_names_every_weight_against_its_implied_sign():
 
     names = ["success", "collision", "timeout", "long_time"]
     assert wrong_signed(names, [1.0, -0.1, -0.2, 0.0], {}) == ["collision", "timeout"]  # 0: a reference weight
+
+
+def test_a_round_is_unsettled_while_a_sign_is_less_sure_than_at_its_start():
+    from prefnav.closed_loop import round_unsettled
+
+    nan = float("nan")
+    names = ["success", "collision", "long_time", "timeout"]
+    assert round_unsettled(names, [0.71, 0.99, nan, 0.47], [0.45, 0.97, nan, 0.90]) == ["success"]
+    assert round_unsettled(names, [0.71, 0.99, nan, 0.60], [0.68, 0.93, nan, 0.56]) == []  # within the slack
+    assert round_unsettled(names, [0.71, 0.99, nan, 0.60], [0.70, 0.88, nan, 0.58]) == ["collision"]
+    assert round_unsettled(names, [0.71, 0.99, nan, 0.52], [0.75, 0.99, nan, 0.49]) == ["timeout"]  # turned wrong
+    assert round_unsettled(names, [nan] * 4, [0.45, 0.6, nan, 0.5]) == []  # nothing known at the start
+
+
+def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
+    """_ask_on, with the simulated person, on a study without RL: a start that was surer of every sign than the
+    answers leave it keeps the round asking until max_answers_per_round; a resumed round asks no more."""
+    import numpy as np
+
+    from prefnav.closed_loop import SimulatedPerson, _ask_on, loop_growth
+    from prefnav.session import SessionConfig
+    from prefnav.simulate import answer_study, create_study
+    from prefnav.trajectory import synthetic_set
+
+    rng = np.random.default_rng(0)
+    base, more = synthetic_set(10, 6, rng), synthetic_set(4, 6, rng)
+    config = LoopConfig(answers_per_round=2, max_answers_per_round=4)
+    session, study = create_study(tmp_path / "study", base, SessionConfig(n_queries=3, n_samples=200), "navigator")
+    answer_study(session, tmp_path / "study", study)
+    person = SimulatedPerson()
+    before = {"implied_sign_probability": [1.0] * 6}  # no posterior is this sure after a few answers
+    person.grow(session, more, 2, 2, {"loop_round": 1})
+    answer_study(session, tmp_path / "study", study)
+    _ask_on(config, session, 1, before, person, tmp_path / "study", study, lambda row: None)
+    assert session.n_answered - loop_growth(session, 1)["n_answered"] == 4
+    more_recs = [r for r in session.pool_rounds if r["note"].get("loop_round_more") == 1]
+    assert len(more_recs) == 2 and all(r["n_added"] == 0 and r["note"]["unsettled"] for r in more_recs)
+    _ask_on(config, session, 1, before, person, tmp_path / "study", study, lambda row: None)
+    assert session.n_answered == 3 + 4
+    settled = {"implied_sign_probability": [0.0] * 6}  # nothing to fall below: the round asks no more
+    _ask_on(LoopConfig(answers_per_round=2, max_answers_per_round=9), session, 1, settled, person,
+            tmp_path / "study", study, lambda row: None)
+    assert session.n_answered == 7
+    session.close()

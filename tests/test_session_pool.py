@@ -150,3 +150,26 @@ def test_a_growth_without_drives_raises_the_budget_only(tmp_path):
     again = PreferenceSession.open(tmp_path / "r")
     assert again.n_answered == 5 and again.trajset.n == 14 and [r["n_added"] for r in again.pool_rounds] == [0, 4]
     assert not (tmp_path / "r" / "pool" / "round-001.npz").exists()
+
+
+def test_a_growth_can_change_the_query_optimizer_and_a_reopened_study_keeps_it(tmp_path):
+    base, more, _ = _sets()
+    s = PreferenceSession.create(tmp_path / "r", base, SessionConfig(n_queries=2, optimizer="random", **FAST))
+    _answer(s)
+    with pytest.raises(ValueError, match="unknown optimizer"):
+        s.grow(more, budget=4, optimizer="oracle")
+    assert s.pool_rounds == () and s.optimizer == "random"
+    s.grow(more, budget=4, min_answers=2, optimizer="sign_information")
+    s.grow(None, budget=5, min_answers=1)  # None keeps the one in use
+    assert s.optimizer == "sign_information" and s.weights_json()["optimizer"] == "sign_information"
+    _answer(s)
+    asked = [(q.a, q.b) for q, _ in s.answers]
+    s.close()
+    again = PreferenceSession.open(tmp_path / "r")
+    assert again.optimizer == "sign_information" and [(q.a, q.b) for q, _ in again.answers] == asked
+    again.close()
+    log = tmp_path / "r" / "pool.jsonl"
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    log.write_text("".join(json.dumps({**r, "optimizer": "oracle"}) + "\n" for r in recs))
+    with pytest.raises(RunFolderError, match="growth 1"):
+        PreferenceSession.open(tmp_path / "r")

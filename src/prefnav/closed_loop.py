@@ -5,8 +5,10 @@ A policy finds what a reward gets wrong (a crash it pays for, a timeout it does 
 to the person is what corrects it. Round 0 is an ordinary study on the pool. Round k = 1..R: train a policy on the
 posterior mean (raw units) and, for `sample_policies` posterior samples, a policy each (what other plausible rewards
 would make the car do); roll out their drives in the pool's world; grow the study's pool by them
-(PreferenceSession.grow: the scaling and gauge stay round 0's); answer `answers_per_round` more queries. Then
-the final policy trains on the last reward and is evaluated. With rounds = 0 the same driver is the one-shot study.
+(PreferenceSession.grow: the scaling and gauge stay round 0's); answer `answers_per_round` more queries, and then
+ask on, one query at a time up to `max_answers_per_round`, while the round's answers left a weight less sure of its
+implied sign than at the round's start (round_unsettled: the verdict's sign probabilities). Then the final policy
+trains on the last reward and is evaluated. With rounds = 0 the same driver is the one-shot study.
 
 Everything lives in the run folder and is resumed where it stopped:
 
@@ -42,6 +44,7 @@ from prefnav.trajectory import TrajectorySet
 EVAL_SEED = 50_000  # evaluation episode k starts from reset(seed=EVAL_SEED + k), as `prefnav evaluate`
 ROLLOUT_SEED = 70_000  # the policies' query drives: seeds away from training and evaluation
 SIGN_CONFIDENCE = 0.95
+SIGN_SLACK = 0.05  # a fall in a sign probability a round tolerates (the belief's own sampling noise is ≈ 0.02)
 OUTCOME_WORDS = {"collision": "crashed", "timeout": "stood still until the timeout",
                  "long_time": "ran out of steps", "success": "reached the goal"}
 
@@ -56,7 +59,8 @@ class LoopConfig:
 
     rounds: int = 3
     first_answers: int = 25  # round 0's answers (its budget; with stop_at it may stop earlier)
-    answers_per_round: int = 5  # each later round's answers after its drives joined the pool
+    answers_per_round: int = 5  # each later round's answers after its drives joined the pool (its minimum)
+    max_answers_per_round: int | None = 15  # ask on up to this many while a sign is less sure (None: no more)
     stop_at: float | None = None  # the stopping rule: a round may end at this expected cosine after its answers
     drives: int = 8  # the round's policy's drives added to the pool
     sample_policies: int = 1  # policies on posterior samples per round
@@ -82,6 +86,8 @@ class LoopConfig:
         for name in ("first_answers", "answers_per_round", "round_steps", "final_steps", "eval_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1")
+        if self.max_answers_per_round is not None and self.max_answers_per_round < self.answers_per_round:
+            raise ValueError("max_answers_per_round must be >= answers_per_round (or None)")
         if self.drives < 2 or (self.sample_policies and self.sample_drives < 2) or self.pool_size < 2:
             raise ValueError("drives, sample_drives and pool_size must be >= 2 (a set holds two drives or more)")
         if self.stop_at is not None and not 0 < self.stop_at < 1:
@@ -98,6 +104,7 @@ class LoopConfig:
 
     @property
     def total_answers(self) -> int:
+        """The fewest answers of the whole loop (the rounds may ask on up to max_answers_per_round)."""
         return self.first_answers + self.rounds * self.answers_per_round
 
     def to_dict(self) -> dict[str, Any]:
@@ -182,9 +189,22 @@ def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: T
 def loop_growth(session: PreferenceSession, k: int) -> dict[str, Any] | None:
     """The pool record that added round k's drives (None: not yet)."""
     for rec in session.pool_rounds:
-        if rec.get("note", {}).get("loop_round") == k and rec["n_added"] > 0:
+        if rec.get("note", {}).get("loop_round") == k:
             return rec
     return None
+
+
+def round_unsettled(names, p_before, p_after, slack: float = SIGN_SLACK) -> list[str]:
+    """The weights a round's answers left less sure of their implied sign than at the round's start: a probability
+    below min(its start, SIGN_CONFIDENCE) − slack, or one that fell below 1/2 (the reward now has it wrong). A
+    round asks on while any remain. NaN: a reference weight (no sign) or none known at the start."""
+    out = []
+    for n, a, b in zip(names, p_before, p_after, strict=True):
+        if not (np.isfinite(a) and np.isfinite(b)):
+            continue
+        if b < min(a, SIGN_CONFIDENCE) - slack or (b < 0.5 <= a):
+            out.append(n)
+    return out
 
 
 def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None, *,
@@ -246,6 +266,7 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
             person.tell(f"Round {k}: {drives.n} drives of the policies trained on your reward so far joined "
                         "the pool.", busy=False)
         person.answer(session, study_dir, study, on_answer)
+        _ask_on(config, session, k, before, person, study_dir, study, on_answer)
         with person.locked():
             summary = round_summary(session, k, before, wall_s=time.perf_counter() - t0,
                                     cpu_s=time.process_time() - cpu0)
@@ -257,6 +278,27 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
     person.tell(f"Done: the final policy reached the goal in {result['success_rate']:.0%} of its evaluation "
                 f"drives. The report is {out / 'report.md'}.", busy=False, over=True)
     return result
+
+
+def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapping[str, Any], person,
+            study_dir: Path, study: dict[str, Any], on_answer) -> None:
+    """Round k's answers past its minimum: one more query at a time while round_unsettled names a weight, up to
+    max_answers_per_round (all read from the session, so a resumed round asks exactly as many)."""
+    if config.max_answers_per_round is None:
+        return
+    names = None
+    while True:
+        with person.locked():
+            est = session.estimate()
+            names = list(est.names)
+            p_before = [np.nan if v is None else float(v)
+                        for v in before.get("implied_sign_probability", [None] * len(names))]
+            unsettled = round_unsettled(names, p_before, [float(v) for v in est.implied_sign_probability])
+            n_round = session.n_answered - int(loop_growth(session, k)["n_answered"])
+        if not unsettled or n_round >= config.max_answers_per_round:
+            return
+        person.grow(session, None, 1, 1, {"loop_round_more": k, "unsettled": unsettled})
+        person.answer(session, study_dir, study, on_answer)
 
 
 def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, user: str = "sim") -> None:
@@ -345,7 +387,7 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
     by_kind: dict[str, dict[str, int]] = {}
     for kind, outcome in zip(kinds, outcomes, strict=True):
         by_kind.setdefault(kind, Counter())[outcome or "none"] += 1
-    new_answers = session.answers[int(rec["n_answered"]):]
+    new_answers = session.answers[int(rec["n_answered"]):]  # the round's own, and those it asked on
     asked_new = sum(1 for q, _ in new_answers if q.a >= lo or q.b >= lo)
     est = session.estimate()
     names = list(est.names)
@@ -373,7 +415,11 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
         parts[-1] += (f" (the posterior samples' policies: {samples.get('collision', 0)} crashes, "
                       f"{samples.get('success', 0)} arrivals in {n_s})")
     parts[-1] += ";"
-    parts.append(f"{len(new_answers)} answers, {asked_new} of them about the new drives;")
+    more = [r for r in session.pool_rounds if r.get("note", {}).get("loop_round_more") == k]
+    asked_on = sorted({n for r in more for n in r["note"].get("unsettled", [])})
+    parts.append(f"{len(new_answers)} answers, {asked_new} of them about the new drives"
+                 + (f" ({len(more)} asked on while the sign of {', '.join(asked_on)} was less sure than at the "
+                    "round's start)" if more else "") + ";")
     if settled:
         parts.append("after them the sign of " + ", ".join(
             f"{n} (P {p_after[names.index(n)]:.2f}, was {p_before[names.index(n)]:.2f})" for n in settled)
@@ -385,7 +431,8 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
                                                        for n in still_wrong))
     line = " ".join(parts).replace(" ;", ";") + "."
     return {"round": k, "line": line, "new_drives": n_added, "outcomes": {k2: dict(v) for k2, v in by_kind.items()},
-            "answers": len(new_answers), "answers_about_new_drives": asked_new,
+            "answers": len(new_answers), "answers_about_new_drives": asked_new, "asked_on": len(more),
+            "asked_on_for": asked_on,
             "implied_sign_probability_before": p_before, "implied_sign_probability": p_after,
             "settled": settled, "wrong_signed": still_wrong, "w_raw": est.w_raw.tolist(),
             "feature_names": names, "wall_s": wall_s, "cpu_s": cpu_s}

@@ -331,7 +331,8 @@ class PreferenceSession:
             try:
                 ok = (rec["round"] == k and rec["n_before"] == trajset.n and _is_int(rec["n_added"])
                       and _is_int(rec["budget"]) and _is_int(rec["min_answers"]) and _is_int(rec["seq"])
-                      and rec["file"] == (f"round-{k:03d}.npz" if rec["n_added"] else None))
+                      and rec["file"] == (f"round-{k:03d}.npz" if rec["n_added"] else None)
+                      and rec.get("optimizer") in (None, *acquisition.OPTIMIZERS))
                 if ok and not rec["n_added"]:  # the budget alone
                     continue
                 added = folder.read_pool_set(rec["file"]) if ok else None
@@ -514,13 +515,23 @@ class PreferenceSession:
         """One record per growth of the pool (round, n_before, n_added, budget, min_answers, n_answered, ...)."""
         return tuple(dict(r) for r in self._pool)
 
+    @property
+    def optimizer(self) -> str:
+        """The query optimizer that chooses the next pairs: the newest growth's, where one named it, else the
+        config's."""
+        named = [r["optimizer"] for r in self._pool if r.get("optimizer")]
+        return named[-1] if named else self.config.optimizer
+
     def grow(self, drives: TrajectorySet | None, *, budget: int, min_answers: int = 1,
-             note: dict[str, Any] | None = None) -> dict[str, Any]:
+             note: dict[str, Any] | None = None, optimizer: str | None = None) -> dict[str, Any]:
         """Add drives to the pool (their indices follow the pool's): queries may pair any drives from now on. The
         study reopens; it ends at `budget` answers in all, or at its target once `min_answers` answers followed
         this growth. Scaling and gauge stay the first pool's. The drives' file is written before its pool.jsonl
         record, so a kill leaves the growth whole or absent. ValueError for drives of another world.
-        `drives=None` only sets the budget (more answers on the pool as it is)."""
+        `drives=None` only sets the budget (more answers on the pool as it is). `optimizer`: the query optimizer
+        from now on (None: the one in use)."""
+        if optimizer is not None and optimizer not in acquisition.OPTIMIZERS:
+            raise ValueError(f"unknown optimizer {optimizer!r}; choose from {acquisition.OPTIMIZERS}")
         if budget < self.n_answered + min_answers or min_answers < 0:
             raise ValueError(f"budget {budget} leaves fewer than min_answers {min_answers} answers after the "
                              f"{self.n_answered} given")
@@ -532,7 +543,7 @@ class PreferenceSession:
         rec = {"round": k, "file": name, "n_before": self.trajset.n, "n_added": 0 if drives is None else drives.n,
                "fingerprint": None if drives is None else drives.fingerprint(), "budget": int(budget),
                "min_answers": int(min_answers), "n_answered": self.n_answered, "seq": self._seq, "note": note or {},
-               "time": time.time()}
+               "optimizer": optimizer, "time": time.time()}
         self.folder.append(POOL, rec)
         self._pool.append(rec)
         self._set_pool(grown)
@@ -664,7 +675,7 @@ class PreferenceSession:
                 available = fresh_pairs
         candidates = acquisition.Candidates(self._belief.samples, self._phi_learn, self._pairs, self._pair_x,
                                             self.config.beta, self._bcfg.delta, self._pair_s)
-        chosen = acquisition.OPTIMIZERS[self.config.optimizer].choose(candidates, b, available,
+        chosen = acquisition.OPTIMIZERS[self.optimizer].choose(candidates, b, available,
                                                                      self.config.batch_method, rng)
         pairs = [tuple(int(v) for v in self._pairs[i]) for i in chosen]
         self.last_select_cpu_s = time.process_time() - t
@@ -814,7 +825,7 @@ class PreferenceSession:
             "verdict": verdict(est, self.stopped_because, self.config.stop_at,
                                wrong_sign_means=set_meta.wrong_sign_means(self.trajset.meta, est.names))._asdict(),
             "belief": self.config.belief,
-            "optimizer": self.config.optimizer,
+            "optimizer": self.optimizer,
             "beta": self.config.beta,
             "diagnostics": self._belief.diagnostics._asdict(),
             "note": "w_scaled is a unit vector over features divided by 'scale'; reward r_t = w_raw · phi_t",

@@ -46,6 +46,39 @@ def test_mi_prefers_easy_informative_pairs():
     assert np.argmax(mi) == 0 and mi[1] < 1e-6 and mi[2] < mi[0]
 
 
+@pytest.mark.parametrize("beta", [0.5, 2.0])
+def test_sign_information_matches_its_definition(problem, beta):
+    _, _, x, w = problem
+    fast = acq.scores("sign_information", w, x, beta, 0.0, np.random.default_rng(0))
+    slow = acq.sign_information_reference(w, x.astype(np.float64), beta)
+    np.testing.assert_allclose(fast, slow, atol=2e-5)
+    mi = acq.scores("mutual_information", w, x, beta, 0.0, np.random.default_rng(0))
+    assert np.all(fast >= -1e-6) and np.all(fast <= mi + 1e-5)  # the signs are a function of w
+
+
+def test_sign_information_ignores_what_the_signs_already_say():
+    # every sample has the same signs: an answer about magnitudes carries MI but nothing about the signs
+    w = np.array([[1.0, 0.2], [0.5, 0.9], [0.8, 0.6], [0.3, 0.95]] * 25)
+    x = np.array([[3.0, -3.0], [3.0, 0.0]])
+    assert acq.scores("mutual_information", w, x, 1.0, 0.0, np.random.default_rng(0))[0] > 0.05
+    np.testing.assert_allclose(acq.scores("sign_information", w, x, 1.0, 0.0, np.random.default_rng(0)), 0.0,
+                               atol=1e-6)
+    # with both signs of e0 in the belief, the pair along e0 tells them apart
+    w2 = np.array([[1.0, 0.1]] * 50 + [[-1.0, 0.1]] * 50)
+    s2 = acq.scores("sign_information", w2, np.array([[3.0, 0.0], [0.0, 3.0]]), 1.0, 0.0, np.random.default_rng(0))
+    assert s2[0] > 0.3 and s2[1] < 1e-6
+
+
+def test_sign_information_weak_answers_and_rate(problem):
+    _, _, x, w = problem
+    weak = acq.scores("sign_information", w, x, 1.0, 0.5, np.random.default_rng(0))
+    mi = acq.scores("mutual_information", w, x, 1.0, 0.5, np.random.default_rng(0))
+    assert np.all(weak >= -1e-6) and np.all(weak <= mi + 1e-5)
+    cost = np.linspace(1.0, 4.0, len(x))
+    rate = acq.scores("sign_information_rate", w, x, 1.0, 0.5, np.random.default_rng(0), cost)
+    np.testing.assert_allclose(rate, weak / cost, rtol=1e-6)
+
+
 def test_volume_removal_sign_prefers_even_splits():
     w = np.array([[1.0, 0.0]] * 50 + [[-1.0, 0.0]] * 50)
     x = np.array([[3.0, 0.0], [0.0, 3.0]])

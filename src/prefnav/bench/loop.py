@@ -3,9 +3,11 @@
 Per seed s: a designed pool in the training world (pool seed s), a simulated person (the personas in turn by s, raw
 units, softmax β = 1), then two arms in their own folders: `one_shot` (one study of all the answers, then the final
 policy) and `loop` (round 0 with the first answers, R rounds of the policies' drives and more answers, then the
-final policy with the same budget). Printed and written: the final policy's evaluation success per seed and arm,
-mean and minimum over seeds, the fraction of final rewards that pay for a crash, and the wall time of one round.
-Every arm resumes where it stopped (closed_loop.run_loop); `--jobs` runs arms in worker processes.
+final policy with the same budget). The loop runs first: its rounds ask on while a sign is less sure, so the
+one-shot study then gets exactly as many answers as the loop asked. Printed and written: the final policy's
+evaluation success per seed and arm, mean and minimum over seeds, the fraction of final rewards that pay for a
+crash, and the wall time of one round.
+Every arm resumes where it stopped (closed_loop.run_loop); `--jobs` runs seeds in worker processes.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
             "sample_drives": 4, "train_preset": "cpu", "round_steps": 8_000, "final_steps": 20_000,
             "eval_episodes": 30},
-    "smoke": {"rounds": 1, "first_answers": 3, "answers_per_round": 2, "drives": 2, "sample_policies": 0,
+    "smoke": {"rounds": 1, "first_answers": 3, "answers_per_round": 2, "max_answers_per_round": 3, "drives": 2,
+              "sample_policies": 0,
               "sample_drives": 2, "train_preset": "smoke", "round_steps": 200, "final_steps": 200,
               "eval_episodes": 2, "pool_size": 8, "n_samples": 200, "backend": "sb3"},
 }
@@ -35,34 +38,38 @@ PRESETS = {
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="benchmark folder (rerun to resume)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="sizes of both arms")
-    p.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    p.add_argument("--seeds", type=int, default=5, help="seeds S .. S+N-1 (S: --first-seed)")
+    p.add_argument("--first-seed", type=int, default=0, help="the first seed (default 0)")
     p.add_argument("--only-seeds", default=None, metavar="S,S,...",
                    help="run only these seeds (e.g. to split the seeds over machines); the table covers the rest "
                         "when their arms are done")
-    p.add_argument("--jobs", type=int, default=1, help="arms run at once, each in its own process")
+    p.add_argument("--jobs", type=int, default=1, help="seeds run at once, each in its own process")
 
 
-def arm_config(preset: str, seed: int, arm: str):
-    """The LoopConfig of one arm: the loop's rounds, or one study of the same total answers."""
+def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
+    """The LoopConfig of one arm: the loop's rounds, or one study of `answers` answers (the loop's)."""
     from prefnav.closed_loop import LoopConfig
 
     loop = LoopConfig(**PRESETS[preset], seed=seed)
-    return loop if arm == "loop" else replace(loop, rounds=0, first_answers=loop.total_answers)
+    return loop if arm == "loop" else replace(loop, rounds=0, first_answers=answers or loop.total_answers)
 
 
-def _run_arm(job: tuple[str, str, int, str]) -> dict[str, Any]:
-    """One arm in a fresh worker (or this process): the seed's pool, then run_loop."""
+def _run_seed(job: tuple[str, str, int]) -> list[dict[str, Any]]:
+    """One seed's arms in a fresh worker (or this process): its pool, the loop, then the one-shot study with the
+    loop's answer count."""
     _single_thread_env()
-    out, preset, seed, arm = job
+    out, preset, seed = job
     from prefnav.closed_loop import run_loop, world_pool
     from prefnav.xla_threads import use_one_thread
 
     use_one_thread()
     base = Path(out) / f"seed_{seed}"
-    config = arm_config(preset, seed, arm)
+    person = PERSONAS[seed % len(PERSONAS)]
+    config = arm_config(preset, seed, "loop")
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
-    result = run_loop(base / arm, config, PERSONAS[seed % len(PERSONAS)], pool)
-    return {"seed": seed, "arm": arm, "person": PERSONAS[seed % len(PERSONAS)], **result}
+    loop = run_loop(base / "loop", config, person, pool)
+    one = run_loop(base / "one_shot", arm_config(preset, seed, "one_shot", loop["answers"]), person, pool)
+    return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in (("loop", loop), ("one_shot", one))]
 
 
 def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
@@ -94,9 +101,9 @@ def run(args: argparse.Namespace) -> int:
 
     from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 
-    if args.seeds < 1 or args.jobs < 1:
-        raise UsageError("--seeds and --jobs must be >= 1")
-    seeds = list(range(args.seeds))
+    if args.seeds < 1 or args.jobs < 1 or args.first_seed < 0:
+        raise UsageError("--seeds and --jobs must be >= 1, --first-seed >= 0")
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     todo = seeds
     if args.only_seeds is not None:
         try:
@@ -104,14 +111,14 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"--only-seeds must be comma-separated integers, got {args.only_seeds!r}") from exc
         if not set(todo) <= set(seeds):
-            raise UsageError(f"--only-seeds {todo} must be among the seeds 0 .. {args.seeds - 1}")
+            raise UsageError(f"--only-seeds {todo} must be among the seeds {seeds[0]} .. {seeds[-1]}")
     console = Console(stderr=True)
-    jobs = [(str(args.out), args.preset, s, arm) for s in todo for arm in ARMS]
+    jobs = [(str(args.out), args.preset, s) for s in todo]
     if args.jobs == 1:
-        new = [_run_arm(j) for j in jobs]
+        new = [r for j in jobs for r in _run_seed(j)]
     else:
         with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
-            new = pool.map(_run_arm, jobs, chunksize=1)
+            new = [r for rows in pool.map(_run_seed, jobs, chunksize=1) for r in rows]
     for r in new:
         console.print(f"seed {r['seed']} {r['arm']}: success {r['success_rate']:.2f}, {r['answers']} answers"
                       + (", pays for a crash" if r["pays_for_crash"] else ""), highlight=False)

@@ -33,6 +33,10 @@ ARMS: dict[str, tuple[str, dict]] = {
                           "stop_at": 0.95}),
     "ours_signs": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
                                 "stop_at": 0.95, "prior_kappa": 4.0}),
+    "designed_rate40": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std",
+                                     "n_queries": 40}),
+    "designed_signrate40": ("designed", {"optimizer": "sign_information_rate", "scaling": "terminal_max_std",
+                                         "n_queries": 40}),
 }
 STD_AT = 40  # report the posterior std per feature after this many answers
 CALIBRATION_BINS = (0.0, 0.5, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 1.0)

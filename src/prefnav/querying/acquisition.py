@@ -9,6 +9,10 @@ volume_removal: −Σ_r (mean_m P_r)², i.e. minimising the expected remaining v
 information_rate (beyond the paper): MI(q) / seconds(q), bits per modelled second of a person's time
   (querying.human_time): a short, clear pair beats a long one that is barely more informative.
 random: uniform scores. thompson (no scores): the pair of argmax trajectories under two posterior draws.
+sign_information (beyond the paper): I(answer; sign pattern of w) in bits, the information an answer carries about
+  which signs the weights have (samples grouped by their sign vector): H(mean P) − Σ_g π_g H(mean_{m∈g} P). A
+  wrong-signed weight is the error RL exploits (a reward paying for a crash); plain MI also spends answers on
+  magnitudes. sign_information_rate: the same per modelled second of the person's time.
 expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expected cosine similarity between the
   posterior-mean estimate and w after the answer, under the current belief — one-step Bayes-optimal for the
   Fig. 6 measure: with unit w, E[cos(ŵ, w)] = ‖E[w]‖ when ŵ is the normalised posterior mean.
@@ -114,6 +118,55 @@ def expected_cosine(w: jax.Array, x: jax.Array, beta: float = 1.0, delta: float 
     return _by_blocks(block, x)
 
 
+@functools.partial(jax.jit, static_argnames=("beta", "delta"))
+def sign_information(w: jax.Array, groups: jax.Array, x: jax.Array, beta: float = 1.0, delta: float = 0.0
+                     ) -> jax.Array:
+    """I(answer; sign group) in bits for every query: w (M, d) samples, groups (K, M) the averaging matrix of the
+    samples' sign groups (row k: 1/n_k on group k's samples, empty rows 0), x (Q, d) → (Q,)."""
+    weight = jnp.sum(groups > 0, axis=1) / w.shape[0]  # π_k
+
+    def entropy(p):  # (..., R) probabilities → (...,) nats
+        return -jnp.sum(jnp.where(p > 0, p * jnp.log(jnp.where(p > 0, p, 1.0)), 0.0), axis=-1)
+
+    def block(xk):
+        r = beta * (w @ xk.T)  # (M, Q)
+        if delta == 0.0:
+            p, _, _ = _binary(r)
+            probs = jnp.stack([p, 1.0 - p], axis=-1)  # (M, Q, 2)
+        else:
+            probs = jnp.exp(answer_logprobs(r, delta))  # (M, Q, 3)
+        h_pred = entropy(jnp.mean(probs, axis=0))
+        by_group = jnp.einsum("km,mqr->kqr", groups, probs)  # (K, Q, R)
+        return h_pred - jnp.einsum("k,kq->q", weight, entropy(by_group))
+
+    return _by_blocks(block, x) / _LOG2
+
+
+def sign_groups(w: np.ndarray) -> np.ndarray:
+    """(2**d, M) float32 averaging matrix of the samples' sign vectors (w > 0 per feature; a weight fixed at 0 puts
+    every sample in one group for it): row k holds 1/n_k on the samples of sign pattern k, 0 elsewhere."""
+    m, d = w.shape
+    ids = (np.asarray(w) > 0).astype(np.int64) @ (1 << np.arange(d, dtype=np.int64))
+    groups = np.zeros((1 << d, m), np.float32)
+    groups[ids, np.arange(m)] = 1.0
+    return groups / np.maximum(groups.sum(axis=1, keepdims=True), 1.0)
+
+
+def sign_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
+    """I(answer; sign pattern) by its definition, a slow loop over queries and groups (for tests)."""
+    keys = [tuple(row) for row in (w > 0)]
+    out = np.zeros(x.shape[0])
+    for q in range(x.shape[0]):
+        pa = 1.0 / (1.0 + np.exp(-beta * (w @ x[q])))
+        h = lambda p: -sum(v * np.log2(v) for v in (p, 1.0 - p) if v > 0)  # noqa: E731
+        cond = 0.0
+        for key in set(keys):
+            idx = [i for i, k in enumerate(keys) if k == key]
+            cond += len(idx) / len(w) * h(pa[idx].mean())
+        out[q] = h(pa.mean()) - cond
+    return out
+
+
 def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
     """Eq. 3 literally, as a slow loop over queries and answers (for tests)."""
     m = w.shape[0]
@@ -217,6 +270,16 @@ def _information_rate(w, x, beta, delta, rng, cost_s):
     return mi / (np.ones_like(mi) if cost_s is None else np.asarray(cost_s, np.float64))
 
 
+def _sign_information(w, x, beta, delta, rng, cost_s):
+    return np.asarray(sign_information(_jnp(w), _jnp(sign_groups(w)), _jnp(x), float(beta), float(delta)),
+                      np.float64)
+
+
+def _sign_information_rate(w, x, beta, delta, rng, cost_s):
+    bits = _sign_information(w, x, beta, delta, rng, cost_s)
+    return bits / (np.ones_like(bits) if cost_s is None else np.asarray(cost_s, np.float64))
+
+
 OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
     "random": Scored(_random),
     "mutual_information": Scored(_mutual_information),
@@ -224,6 +287,8 @@ OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
     "thompson": Thompson(),
     "expected_cosine": Scored(_expected_cosine),
     "information_rate": Scored(_information_rate),
+    "sign_information": Scored(_sign_information),
+    "sign_information_rate": Scored(_sign_information_rate),
 })
 SCORED = tuple(name for name, opt in OPTIMIZERS.items() if isinstance(opt, Scored))  # the names scores() takes
 
