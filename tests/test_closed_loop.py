@@ -85,7 +85,7 @@ def test_wrong_signed_names_every_weight_against_its_implied_sign():
     assert wrong_signed(names, [1.0, -0.1, -0.2, 0.0], {}) == ["collision", "timeout"]  # 0: a reference weight
 
 
-def test_a_round_is_unsettled_while_a_sign_is_less_sure_than_at_its_start():
+def test_a_round_is_unsettled_while_a_sign_is_wrong_or_less_sure_than_at_its_start():
     from prefnav.closed_loop import round_unsettled
 
     nan = float("nan")
@@ -94,12 +94,14 @@ def test_a_round_is_unsettled_while_a_sign_is_less_sure_than_at_its_start():
     assert round_unsettled(names, [0.71, 0.99, nan, 0.60], [0.68, 0.93, nan, 0.56]) == []  # within the slack
     assert round_unsettled(names, [0.71, 0.99, nan, 0.60], [0.70, 0.88, nan, 0.58]) == ["collision"]
     assert round_unsettled(names, [0.71, 0.99, nan, 0.52], [0.75, 0.99, nan, 0.49]) == ["timeout"]  # turned wrong
-    assert round_unsettled(names, [nan] * 4, [0.45, 0.6, nan, 0.5]) == []  # nothing known at the start
+    assert round_unsettled(names, [0.71, 0.30, nan, 0.6], [0.72, 0.35, nan, 0.6]) == ["collision"]  # still wrong
+    assert round_unsettled(names, [nan] * 4, [0.55, 0.2, nan, 0.5]) == ["collision"]  # nothing to fall from
 
 
 def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
     """_ask_on, with the simulated person, on a study without RL: a start that was surer of every sign than the
-    answers leave it keeps the round asking until max_answers_per_round; a resumed round asks no more."""
+    answers leave it keeps the round asking until max_answers_per_round, with the ask-on optimizer; a resumed round
+    asks no more; the next round's drives bring the study's optimizer back."""
     import numpy as np
 
     from prefnav.closed_loop import SimulatedPerson, _ask_on, loop_growth
@@ -120,10 +122,9 @@ def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
     assert session.n_answered - loop_growth(session, 1)["n_answered"] == 4
     more_recs = [r for r in session.pool_rounds if r["note"].get("loop_round_more") == 1]
     assert len(more_recs) == 2 and all(r["n_added"] == 0 and r["note"]["unsettled"] for r in more_recs)
+    assert session.optimizer == config.ask_on_optimizer == "sign_information_rate"
     _ask_on(config, session, 1, before, person, tmp_path / "study", study, lambda row: None)
     assert session.n_answered == 3 + 4
-    settled = {"implied_sign_probability": [0.0] * 6}  # nothing to fall below: the round asks no more
-    _ask_on(LoopConfig(answers_per_round=2, max_answers_per_round=9), session, 1, settled, person,
-            tmp_path / "study", study, lambda row: None)
-    assert session.n_answered == 7
+    person.grow(session, synthetic_set(3, 6, rng), 2, 2, {"loop_round": 2}, config.optimizer)
+    assert session.optimizer == "information_rate"
     session.close()

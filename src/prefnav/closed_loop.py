@@ -6,8 +6,9 @@ to the person is what corrects it. Round 0 is an ordinary study on the pool. Rou
 posterior mean (raw units) and, for `sample_policies` posterior samples, a policy each (what other plausible rewards
 would make the car do); roll out their drives in the pool's world; grow the study's pool by them
 (PreferenceSession.grow: the scaling and gauge stay round 0's); answer `answers_per_round` more queries, and then
-ask on, one query at a time up to `max_answers_per_round`, while the round's answers left a weight less sure of its
-implied sign than at the round's start (round_unsettled: the verdict's sign probabilities). Then the final policy
+ask on, one query at a time up to `max_answers_per_round` and chosen for what they say about the signs
+(`ask_on_optimizer`), while a weight's sign is unsettled: wrong in the reward, or less sure than at the round's
+start (round_unsettled: the verdict's sign probabilities). Then the final policy
 trains on the last reward and is evaluated. With rounds = 0 the same driver is the one-shot study.
 
 Everything lives in the run folder and is resumed where it stopped:
@@ -60,7 +61,8 @@ class LoopConfig:
     rounds: int = 3
     first_answers: int = 25  # round 0's answers (its budget; with stop_at it may stop earlier)
     answers_per_round: int = 5  # each later round's answers after its drives joined the pool (its minimum)
-    max_answers_per_round: int | None = 15  # ask on up to this many while a sign is less sure (None: no more)
+    max_answers_per_round: int | None = 15  # ask on up to this many while a sign is unsettled (None: no more)
+    ask_on_optimizer: str | None = "sign_information_rate"  # chooses the asked-on queries (None: `optimizer`)
     stop_at: float | None = None  # the stopping rule: a round may end at this expected cosine after its answers
     drives: int = 8  # the round's policy's drives added to the pool
     sample_policies: int = 1  # policies on posterior samples per round
@@ -96,8 +98,10 @@ class LoopConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if not 0 <= self.relabel <= 1:
             raise ValueError("relabel must be in [0, 1]")
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"unknown optimizer {self.optimizer!r}; choose from {sorted(OPTIMIZERS)}")
+        for name in ("optimizer", "ask_on_optimizer"):
+            value = getattr(self, name)
+            if value not in OPTIMIZERS and not (name == "ask_on_optimizer" and value is None):
+                raise ValueError(f"unknown {name} {value!r}; choose from {sorted(OPTIMIZERS)}")
         from prefnav.rl.experiment import get_preset
 
         get_preset(self.train_preset)
@@ -150,9 +154,11 @@ class SimulatedPerson:
         answer_study(session, study_dir, study, on_answer)
 
     def grow(self, session: PreferenceSession, drives: TrajectorySet | None, more: int, min_answers: int,
-             note: dict[str, Any]) -> dict[str, Any]:
-        """Grow the pool (None: the budget only) so that `more` answers follow."""
-        return session.grow(drives, budget=session.n_answered + more, min_answers=min_answers, note=note)
+             note: dict[str, Any], optimizer: str | None = None) -> dict[str, Any]:
+        """Grow the pool (None: the budget only) so that `more` answers follow, chosen by `optimizer` (None: the one
+        in use)."""
+        return session.grow(drives, budget=session.n_answered + more, min_answers=min_answers, note=note,
+                            optimizer=optimizer)
 
     def locked(self) -> contextlib.AbstractContextManager:
         """Hold while reading the session (a page's person answers on another thread)."""
@@ -195,14 +201,15 @@ def loop_growth(session: PreferenceSession, k: int) -> dict[str, Any] | None:
 
 
 def round_unsettled(names, p_before, p_after, slack: float = SIGN_SLACK) -> list[str]:
-    """The weights a round's answers left less sure of their implied sign than at the round's start: a probability
-    below min(its start, SIGN_CONFIDENCE) − slack, or one that fell below 1/2 (the reward now has it wrong). A
-    round asks on while any remain. NaN: a reference weight (no sign) or none known at the start."""
+    """The weights whose sign a round has not settled: the reward has it wrong (implied-sign probability below 1/2:
+    it pays for what the feature penalises, the verdict's sign warning), or the round's answers left it less sure
+    than at the round's start (below min(its start, SIGN_CONFIDENCE) − slack). A round asks on while any remain.
+    NaN after: a reference weight (no sign); NaN before: nothing to fall from."""
     out = []
     for n, a, b in zip(names, p_before, p_after, strict=True):
-        if not (np.isfinite(a) and np.isfinite(b)):
+        if not np.isfinite(b):
             continue
-        if b < min(a, SIGN_CONFIDENCE) - slack or (b < 0.5 <= a):
+        if b < 0.5 or (np.isfinite(a) and b < min(a, SIGN_CONFIDENCE) - slack):
             out.append(n)
     return out
 
@@ -258,11 +265,13 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
             samples, scaling, meta = session.reference_samples(), session.scaling, session.trajset.meta
         if not grown:
             if extend:
-                person.grow(session, None, config.answers_per_round, config.answers_per_round, {"while_training": k})
+                person.grow(session, None, config.answers_per_round, config.answers_per_round, {"while_training": k},
+                            config.optimizer)
             person.tell(f"Round {k}: a policy is training on the reward learned from the answers so far, then "
                         "it drives; its drives join the pool when it is done. You can keep answering.", busy=True)
             drives = _round_drives(config, samples, scaling, meta, rdir, k, tick, log)
-            person.grow(session, drives, config.answers_per_round, config.answers_per_round, {"loop_round": k})
+            person.grow(session, drives, config.answers_per_round, config.answers_per_round, {"loop_round": k},
+                        config.optimizer)
             person.tell(f"Round {k}: {drives.n} drives of the policies trained on your reward so far joined "
                         "the pool.", busy=False)
         person.answer(session, study_dir, study, on_answer)
@@ -286,7 +295,6 @@ def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapp
     max_answers_per_round (all read from the session, so a resumed round asks exactly as many)."""
     if config.max_answers_per_round is None:
         return
-    names = None
     while True:
         with person.locked():
             est = session.estimate()
@@ -297,7 +305,9 @@ def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapp
             n_round = session.n_answered - int(loop_growth(session, k)["n_answered"])
         if not unsettled or n_round >= config.max_answers_per_round:
             return
-        person.grow(session, None, 1, 1, {"loop_round_more": k, "unsettled": unsettled})
+        person.grow(session, None, 1, 1, {"loop_round_more": k, "unsettled": unsettled}, config.ask_on_optimizer)
+        person.tell(f"Round {k}: one more question: the reward learned so far is not yet sure whether "
+                    f"{' and '.join(unsettled)} should count for or against a drive.", busy=False)
         person.answer(session, study_dir, study, on_answer)
 
 
@@ -418,8 +428,8 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
     more = [r for r in session.pool_rounds if r.get("note", {}).get("loop_round_more") == k]
     asked_on = sorted({n for r in more for n in r["note"].get("unsettled", [])})
     parts.append(f"{len(new_answers)} answers, {asked_new} of them about the new drives"
-                 + (f" ({len(more)} asked on while the sign of {', '.join(asked_on)} was less sure than at the "
-                    "round's start)" if more else "") + ";")
+                 + (f" ({len(more)} asked on while the sign of {', '.join(asked_on)} was unsettled)" if more else "")
+                 + ";")
     if settled:
         parts.append("after them the sign of " + ", ".join(
             f"{n} (P {p_after[names.index(n)]:.2f}, was {p_before[names.index(n)]:.2f})" for n in settled)

@@ -1,7 +1,8 @@
 from prefnav.cli import main
 
-TINY = ["--rounds", "1", "--first-answers", "3", "--answers-per-round", "2", "--drives", "2", "--sample-policies", "0",
-        "--preset", "smoke", "--round-steps", "150", "--final-steps", "150", "--eval-episodes", "2", "--backend", "sb3"]
+TINY = ["--rounds", "1", "--first-answers", "3", "--answers-per-round", "2", "--max-answers-per-round", "3",
+        "--drives", "2", "--sample-policies", "0", "--preset", "smoke", "--round-steps", "150", "--final-steps", "150",
+        "--eval-episodes", "2", "--backend", "sb3"]
 
 
 def test_loop_command_smoke_and_its_errors(tmp_path, capsys):

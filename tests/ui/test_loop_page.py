@@ -11,8 +11,9 @@ from browsing import open_page
 
 from prefnav.closed_loop import LoopConfig, open_loop_study, run_loop
 
-TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, drives=2, sample_policies=0, train_preset="smoke",
-                  round_steps=150, final_steps=150, eval_episodes=2, pool_size=8, n_samples=200, backend="sb3")
+TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, max_answers_per_round=3, drives=2, sample_policies=0,
+                  train_preset="smoke", round_steps=150, final_steps=150, eval_episodes=2, pool_size=8, n_samples=200,
+                  backend="sb3")
 
 
 def test_a_person_answers_a_closed_loop_in_the_page(browser, tmp_path):

@@ -231,5 +231,6 @@ def _loop(args: argparse.Namespace, preset: DemoPreset, out: Path, stop_at: floa
 # the loop's round sizes per demo preset (the study's budget, stopping rule and SAC budget are the demo's own)
 LOOP_PRESETS = {
     "default": {"answers_per_round": 5, "drives": 8, "sample_policies": 1, "sample_drives": 4, "round_steps": 8_000},
-    "smoke": {"answers_per_round": 2, "drives": 2, "sample_policies": 0, "sample_drives": 2, "round_steps": 150},
+    "smoke": {"answers_per_round": 2, "max_answers_per_round": 3, "drives": 2, "sample_policies": 0, "sample_drives": 2,
+              "round_steps": 150},
 }

@@ -165,12 +165,14 @@ class Study:
         with self.lock:
             self.notice = {"text": str(text), "busy": bool(busy), "over": bool(over)}
 
-    def grow(self, drives: Any, more: int, min_answers: int, note: dict[str, Any]) -> dict[str, Any]:
-        """Add a loop round's drives to the pool (None: only the budget) so that `more` answers follow; the media of
-        the earlier drives stay (keyed by each drive's own fingerprint)."""
+    def grow(self, drives: Any, more: int, min_answers: int, note: dict[str, Any],
+             optimizer: str | None = None) -> dict[str, Any]:
+        """Add a loop round's drives to the pool (None: only the budget) so that `more` answers follow, chosen by
+        `optimizer` (None: the one in use); the media of the earlier drives stay (keyed by each drive's own
+        fingerprint)."""
         with self.lock:
             s = self.session
-            rec = s.grow(drives, budget=s.n_answered + more, min_answers=min_answers, note=note)
+            rec = s.grow(drives, budget=s.n_answered + more, min_answers=min_answers, note=note, optimizer=optimizer)
             old = None
             if drives is not None:
                 old, self.media = self.media, MediaCache(s.trajset, self._media_dir, time_model=self.time_model)

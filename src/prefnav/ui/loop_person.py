@@ -32,8 +32,9 @@ class PagePerson:
                 raise RuntimeError(f"the page's server stopped with {n} of {total} answers; rerun the loop to resume")
             self.study.finished.wait(self.poll_s)
 
-    def grow(self, session: Any, drives: Any, more: int, min_answers: int, note: dict[str, Any]) -> dict[str, Any]:
-        return self.study.grow(drives, more, min_answers, note)
+    def grow(self, session: Any, drives: Any, more: int, min_answers: int, note: dict[str, Any],
+             optimizer: str | None = None) -> dict[str, Any]:
+        return self.study.grow(drives, more, min_answers, note, optimizer)
 
     def locked(self) -> AbstractContextManager:
         return self.study.lock
