@@ -14,6 +14,8 @@ def test_loop_command_smoke_and_its_errors(tmp_path, capsys):
     assert "another world" in capsys.readouterr().err
     assert main(["loop", "--out", str(tmp_path / "b"), *TINY, "--drives", "1"]) == 2
     assert "drives" in capsys.readouterr().err
+    assert main(["loop", "--out", str(tmp_path / "c"), *TINY, "--ask-on-optimizer", "oracle"]) == 2
+    assert "unknown ask_on_optimizer 'oracle'" in capsys.readouterr().err
     out = tmp_path / "loop"
     assert main(["loop", "--out", str(out), *TINY]) == 0
     err = capsys.readouterr().err

@@ -12,7 +12,7 @@ HELP = ("the closed loop: train on the reward learned so far, add the policy's d
 
 # flag -> LoopConfig field; an unset flag (None) keeps the LoopConfig default (named in the help)
 FIELDS = {"rounds": "rounds", "first_answers": "first_answers", "answers_per_round": "answers_per_round",
-          "max_answers_per_round": "max_answers_per_round",
+          "max_answers_per_round": "max_answers_per_round", "ask_on_optimizer": "ask_on_optimizer",
           "stop_at": "stop_at", "drives": "drives", "sample_policies": "sample_policies",
           "sample_drives": "sample_drives", "preset": "train_preset", "round_steps": "round_steps",
           "final_steps": "final_steps", "backend": "backend", "eval_episodes": "eval_episodes",
@@ -29,9 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--answers-per-round", type=int,
                    help="answers of each later round, after its drives joined the pool (default 5)")
     p.add_argument("--max-answers-per-round", type=int, metavar="N",
-                   help="a round asks on, one query at a time up to N answers, while its answers left a weight less "
-                        "sure of its implied sign than at the round's start (default 15; N = --answers-per-round: "
-                        "never)")
+                   help="a round asks on, one query at a time up to N answers, while a weight's sign is wrong in the "
+                        "reward or less sure than at the round's start (default 15; N = --answers-per-round: never)")
+    p.add_argument("--ask-on-optimizer", metavar="NAME",
+                   help="the query optimizer of the asked-on queries (default sign_information_rate: bits about the "
+                        "weights' signs per modelled second)")
     p.add_argument("--stop-at", type=float, metavar="COS",
                    help="a round may stop early once the expected cosine reaches COS (after its answers)")
     p.add_argument("--drives", type=int, help="the round policy's drives added to the pool (default 8)")
