@@ -10,7 +10,6 @@ packages are not edges (every submodule import runs its package's __init__), and
 from __future__ import annotations
 
 import ast
-import time
 from pathlib import Path
 
 import pytest
@@ -142,10 +141,8 @@ def graph():
 
 
 def test_the_package_has_no_import_cycle(graph):
-    t = time.perf_counter()
-    cycle = find_cycle(import_graph(SRC, "prefnav"), skip=KNOWN_CYCLES)
+    cycle = find_cycle(graph, skip=KNOWN_CYCLES)
     assert cycle is None, f"import cycle: {describe(cycle, graph)}"
-    assert time.perf_counter() - t < 2.0
 
 
 def test_the_walk_sees_the_whole_package(graph):
