@@ -49,6 +49,7 @@ def test_mi_prefers_easy_informative_pairs():
 @pytest.mark.parametrize("beta", [0.5, 2.0])
 def test_sign_information_matches_its_definition(problem, beta):
     _, _, x, w = problem
+    x = x[::4]  # the reference loops over queries and sign groups
     fast = acq.scores("sign_information", w, x, beta, 0.0, np.random.default_rng(0))
     slow = acq.sign_information_reference(w, x.astype(np.float64), beta)
     np.testing.assert_allclose(fast, slow, atol=2e-5)

@@ -23,7 +23,8 @@ from prefnav.errors import UsageError
 
 HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
 PERSONAS = ("navigator", "cautious", "hurried")
-ARMS = ("one_shot", "loop")
+ARMS = ("one_shot", "loop", "one_shot_signs")  # the last: an ablation, run with --arms
+DEFAULT_ARMS = ("one_shot", "loop")
 PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
             "sample_drives": 4, "train_preset": "cpu", "round_steps": 8_000, "final_steps": 20_000,
@@ -43,22 +44,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only-seeds", default=None, metavar="S,S,...",
                    help="run only these seeds (e.g. to split the seeds over machines); the table covers the rest "
                         "when their arms are done")
+    p.add_argument("--arms", default=",".join(DEFAULT_ARMS),
+                   help=f"comma-separated arms from {', '.join(ARMS)} (the loop always runs: it sets the answer "
+                        "count)")
     p.add_argument("--jobs", type=int, default=1, help="seeds run at once, each in its own process")
 
 
 def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
-    """The LoopConfig of one arm: the loop's rounds, or one study of `answers` answers (the loop's)."""
+    """The LoopConfig of one arm: the loop's rounds, or one study of `answers` answers (the loop's): with the
+    study's optimizer (`one_shot`), or with the loop's ask-on optimizer for every query (`one_shot_signs`: the
+    loop's sign-directed questions without its policies' drives)."""
     from prefnav.closed_loop import LoopConfig
 
     loop = LoopConfig(**PRESETS[preset], seed=seed)
-    return loop if arm == "loop" else replace(loop, rounds=0, first_answers=answers or loop.total_answers)
+    if arm == "loop":
+        return loop
+    one = replace(loop, rounds=0, first_answers=answers or loop.total_answers)
+    return replace(one, optimizer=loop.ask_on_optimizer) if arm == "one_shot_signs" else one
 
 
-def _run_seed(job: tuple[str, str, int]) -> list[dict[str, Any]]:
-    """One seed's arms in a fresh worker (or this process): its pool, the loop, then the one-shot study with the
-    loop's answer count."""
+def _run_seed(job: tuple) -> list[dict[str, Any]]:
+    """One seed's arms (out, preset, seed[, arms]) in a fresh worker (or this process): its pool, the loop, then the
+    one-shot studies with the loop's answer count."""
     _single_thread_env()
-    out, preset, seed = job
+    out, preset, seed = job[:3]
+    arms = job[3] if len(job) > 3 else DEFAULT_ARMS
     from prefnav.closed_loop import run_loop, world_pool
     from prefnav.xla_threads import use_one_thread
 
@@ -67,9 +77,10 @@ def _run_seed(job: tuple[str, str, int]) -> list[dict[str, Any]]:
     person = PERSONAS[seed % len(PERSONAS)]
     config = arm_config(preset, seed, "loop")
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
-    loop = run_loop(base / "loop", config, person, pool)
-    one = run_loop(base / "one_shot", arm_config(preset, seed, "one_shot", loop["answers"]), person, pool)
-    return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in (("loop", loop), ("one_shot", one))]
+    results = {"loop": run_loop(base / "loop", config, person, pool)}  # always: it sets the answer count
+    for arm in (a for a in ARMS if a in arms and a != "loop"):
+        results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"]), person, pool)
+    return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in results.items() if arm in arms]
 
 
 def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
@@ -113,7 +124,10 @@ def run(args: argparse.Namespace) -> int:
         if not set(todo) <= set(seeds):
             raise UsageError(f"--only-seeds {todo} must be among the seeds {seeds[0]} .. {seeds[-1]}")
     console = Console(stderr=True)
-    jobs = [(str(args.out), args.preset, s) for s in todo]
+    arms = tuple(a for a in ARMS if a in args.arms.split(","))
+    if not arms or set(args.arms.split(",")) - set(ARMS):
+        raise UsageError(f"--arms must name arms from {', '.join(ARMS)}, got {args.arms!r}")
+    jobs = [(str(args.out), args.preset, s, arms) for s in todo]
     if args.jobs == 1:
         new = [r for j in jobs for r in _run_seed(j)]
     else:
@@ -147,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
     for line in lines:
         console.print(line, highlight=False, markup=False)
-    if all(arm in summary for arm in ARMS):
+    if all(arm in summary for arm in DEFAULT_ARMS):
         d = summary["loop"]["mean"] - summary["one_shot"]["mean"]
         console.print(f"loop - one-shot mean success: {d:+.2f}; loop minimum {summary['loop']['min']:.2f}",
                       highlight=False)
