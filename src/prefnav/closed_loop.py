@@ -343,7 +343,7 @@ def _snapshot(session: PreferenceSession, path: Path) -> dict[str, Any]:
     return w
 
 
-def _train(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick) -> Any:
+def train_policy(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick) -> Any:
     """Train (or resume, or reuse a finished) SAC run in `folder`; returns its best (else final) model."""
     from prefnav.rl.run_folder import read_run
     from prefnav.rl.train import train
@@ -365,7 +365,7 @@ def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mappin
 
     base = ROLLOUT_SEED + 1000 * k
     mean = load_weights(rdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
-    run, model_path = _train(config, config.round_steps, mean, rdir / "policy", f"round {k} posterior mean",
+    run, model_path = train_policy(config, config.round_steps, mean, rdir / "policy", f"round {k} posterior mean",
                              f"round {k}: policy", tick)
     drives = policy_drives(run.load_model(model_path), run.spec, range(base, base + config.drives),
                            f"loop_policy_r{k}", meta)
@@ -378,7 +378,7 @@ def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mappin
         if not (sdir / "weights.json").is_file():
             atomic_write_json(sdir / "weights.json", {**w.to_json(), "w_scaled": w_scaled.tolist(), "complete": True})
         w = load_weights(sdir / "weights.json", feature_names=FEATURE_NAMES)  # as written, after a resume too
-        run_j, path_j = _train(config, config.round_steps, w, sdir / "policy", w.source, f"round {k}: sample {j}",
+        run_j, path_j = train_policy(config, config.round_steps, w, sdir / "policy", w.source, f"round {k}: sample {j}",
                                tick)
         seeds = range(base + 100 * j, base + 100 * j + config.sample_drives)
         drives = drives.concat(policy_drives(run_j.load_model(path_j), run_j.spec, seeds, f"loop_sample_r{k}",
@@ -471,7 +471,7 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
         with person.locked():
             atomic_write_json(fdir / "weights.json", session.weights_json())
     weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
-    _, model_path = _train(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
+    _, model_path = train_policy(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
                            tick)
     ev_path = fdir / "evaluate" / "evaluation.json"
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else evaluate_run(

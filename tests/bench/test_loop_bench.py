@@ -1,6 +1,11 @@
 import json
 
+import numpy as np
+
+from prefnav.bench.loop import gauge_weights
 from prefnav.cli import main
+from prefnav.features import PERSONAS_RAW
+from prefnav.trajectory import TrajectorySet
 
 
 def test_loop_bench_smoke(tmp_path, capsys):
@@ -13,11 +18,22 @@ def test_loop_bench_smoke(tmp_path, capsys):
     assert summary["one_shot"]["answers"] == answers and 5 <= answers[0] <= 6  # the loop's count in both arms
     assert (out / "seed_0" / "pool" / "trajectories.npz").is_file()
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--only-seeds", "3", "--out", str(out)]) == 2
-    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,oracle", "--out", str(out)]) == 2
+    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,bogus", "--out", str(out)]) == 2
     # the ablation arm: the loop's answer count, every query chosen by the loop's ask-on optimizer
-    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,one_shot_signs",
+    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,one_shot_signs,oracle",
                  "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["one_shot_signs"]["answers"] == answers
+    assert summary["one_shot_signs"]["answers"] == answers and summary["oracle"]["answers"] == [0]
+    oracle = json.loads((out / "seed_0" / "oracle" / "result.json").read_text())
+    assert oracle["w_raw"] == gauge_weights(PERSONAS_RAW["navigator"]) and not oracle["wrong_signed"]
     study = json.loads((out / "seed_0" / "one_shot_signs" / "study" / "config.json").read_text())
     assert study["session"]["optimizer"] == "sign_information_rate"
+
+
+def test_the_oracles_gauge_keeps_every_preference(tmp_path):
+    assert main(["generate", "--out", str(tmp_path / "pool"), "--n", "12", "--preset", "smoke"]) == 0
+    phi = TrajectorySet.load(tmp_path / "pool" / "trajectories.npz").phi
+    for w in PERSONAS_RAW.values():
+        shift = phi @ w - phi @ np.array(gauge_weights(w))
+        np.testing.assert_allclose(shift, shift[0], atol=1e-9)  # the same for every drive: no preference changes
+        assert gauge_weights(w)[2] == 0.0

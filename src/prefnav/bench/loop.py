@@ -23,7 +23,7 @@ from prefnav.errors import UsageError
 
 HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
 PERSONAS = ("navigator", "cautious", "hurried")
-ARMS = ("one_shot", "loop", "one_shot_signs")  # the last: an ablation, run with --arms
+ARMS = ("one_shot", "loop", "one_shot_signs", "oracle")  # the last two, with --arms: an ablation and a ceiling
 DEFAULT_ARMS = ("one_shot", "loop")
 PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
@@ -78,9 +78,51 @@ def _run_seed(job: tuple) -> list[dict[str, Any]]:
     config = arm_config(preset, seed, "loop")
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
     results = {"loop": run_loop(base / "loop", config, person, pool)}  # always: it sets the answer count
-    for arm in (a for a in ARMS if a in arms and a != "loop"):
+    for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle")):
         results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"]), person, pool)
+    if "oracle" in arms:
+        results["oracle"] = oracle_arm(base / "oracle", arm_config(preset, seed, "one_shot"), person)
     return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in results.items() if arm in arms]
+
+
+def gauge_weights(w_raw) -> list[float]:
+    """A person's raw w* with the same preferences and running out of steps worth 0 (the study's reference gauge):
+    every drive has one ending, so adding λ to every ending's reward (success +λ, collision −λ/3 per −3, long_time
+    and timeout −λ per −1) changes no preference; λ = w_long_time."""
+    from prefnav.features import FEATURE_NAMES
+
+    w = dict(zip(FEATURE_NAMES, (float(v) for v in w_raw), strict=True))
+    lam = w["long_time"]
+    w.update(success=w["success"] + lam, collision=w["collision"] - lam / 3, long_time=0.0,
+             timeout=w["timeout"] - lam)
+    return [w[n] for n in FEATURE_NAMES]
+
+
+def oracle_arm(out: Path, config, person: str) -> dict[str, Any]:
+    """The ceiling: the final policy of `config` trained on the person's own w* (in the study's gauge, what a
+    perfect study would hand RL up to scale) and evaluated the same way; result.json in `out` (resumed)."""
+    import json
+
+    from prefnav.closed_loop import EVAL_SEED, pays_for_crash, train_policy, wrong_signed
+    from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
+    from prefnav.fsio import atomic_write_json
+    from prefnav.rl.evaluate import evaluate_run
+    from prefnav.rl.weights_io import RewardWeights
+
+    path = out / "result.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    w = RewardWeights(tuple(gauge_weights(PERSONAS_RAW[person])), f"w* of {person}, running out of steps = 0",
+                      FEATURE_NAMES)
+    _, model = train_policy(config, config.final_steps, w, out / "policy", w.source, "oracle", lambda *a: None)
+    ev = evaluate_run(model, config.eval_episodes, EVAL_SEED, out / "evaluate", videos=0)
+    result = {"rounds": 0, "answers": 0, "pool": 0, "success_rate": float(ev["success_rate"]),
+              "collision_rate": float(ev.get("collision_rate", float("nan"))), "mean_length": float(ev["mean_length"]),
+              "w_raw": list(w.w_raw), "feature_names": list(FEATURE_NAMES),
+              "pays_for_crash": pays_for_crash(FEATURE_NAMES, w.w_raw, {}),
+              "wrong_signed": wrong_signed(FEATURE_NAMES, w.w_raw, {}), "round_wall_s": []}
+    atomic_write_json(path, result)
+    return result
 
 
 def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
