@@ -208,6 +208,8 @@ def test_no_pair_is_asked_twice_in_either_order(tmp_path):
     assert any(q.a > q.b for q, _ in s.answers)  # some are shown in reverse order
 
 
+@pytest.mark.slow  # ≈ 14 s (three processes); the default run SIGKILLs a serving study in test_serve, and the slow
+# faults suite kills `learn` at 50 moments
 def test_kill_and_resume(tmp_path):
     """SIGKILL a `prefnav learn` mid-study; --resume keeps every answer and ends as an uninterrupted run."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from prefnav.bench.loop import gauge_weights
 from prefnav.cli import main
@@ -19,11 +20,17 @@ def test_loop_bench_smoke(tmp_path, capsys):
     assert (out / "seed_0" / "pool" / "trajectories.npz").is_file()
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--only-seeds", "3", "--out", str(out)]) == 2
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,bogus", "--out", str(out)]) == 2
+
+
+@pytest.mark.slow  # ≈ 12 s; the smoke test above covers the default arms
+def test_loop_bench_ablation_and_oracle_arms(tmp_path):
+    out = tmp_path / "bench"
     # the ablation arm: the loop's answer count, every query chosen by the loop's ask-on optimizer
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,one_shot_signs,oracle",
                  "--out", str(out)]) == 0
+    answers = json.loads((out / "seed_0" / "loop" / "result.json").read_text())["answers"]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["one_shot_signs"]["answers"] == answers and summary["oracle"]["answers"] == [0]
+    assert summary["one_shot_signs"]["answers"] == [answers] and summary["oracle"]["answers"] == [0]
     oracle = json.loads((out / "seed_0" / "oracle" / "result.json").read_text())
     assert oracle["w_raw"] == gauge_weights(PERSONAS_RAW["navigator"]) and not oracle["wrong_signed"]
     study = json.loads((out / "seed_0" / "one_shot_signs" / "study" / "config.json").read_text())

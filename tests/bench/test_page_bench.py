@@ -11,6 +11,7 @@ pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="no Chromium at /usr/bin/chromium")]
 
 
+@pytest.mark.slow  # ≈ 13 s (two studies rendered and answered in Chromium); test_browser covers the page by default
 def test_bench_page_smoke(tmp_path, capsys):
     pytest.importorskip("playwright.sync_api")
     out = tmp_path / "bench"
