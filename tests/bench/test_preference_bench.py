@@ -6,6 +6,8 @@ import pytest
 from prefnav.cli import main
 
 
+@pytest.mark.slow  # ≈ 16 s: eight studies and the timing runs compile NUTS and Metropolis per shape; the samplers,
+# optimizers and session it drives are tested by default (tests/learning, tests/querying, tests/test_session.py)
 def test_bench_preference_smoke(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["bench", "preference", "--preset", "smoke", "--out", str(out)]) == 0
@@ -21,7 +23,7 @@ def test_bench_preference_smoke(tmp_path, capsys):
     assert (out / "fig6.png").stat().st_size > 1000
 
 
-@pytest.mark.slow  # ≈ 8 s; test_bench_preference_smoke covers the command in the default run
+@pytest.mark.slow  # ≈ 8 s; test_bench_preference_smoke covers the command
 def test_bench_preference_chosen_configs_and_seed_range(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["bench", "preference", "--preset", "smoke", "--configs", "mutual_information+nuts",
