@@ -8,8 +8,8 @@ would make the car do); roll out their drives in the pool's world; grow the stud
 (PreferenceSession.grow: the scaling and gauge stay round 0's); answer `answers_per_round` more queries, and then
 ask on, one query at a time up to `max_answers_per_round` and chosen for what they say about the signs
 (`ask_on_optimizer`), while a weight's sign is unsettled: wrong in the reward, or less sure than at the round's
-start (round_unsettled: the verdict's sign probabilities). Then the final policy
-trains on the last reward and is evaluated. With rounds = 0 the same driver is the one-shot study.
+start (round_unsettled: the verdict's sign probabilities). Then the final policy trains on the last reward and is
+evaluated. With rounds = 0 the same driver is the one-shot study.
 
 Everything lives in the run folder and is resumed where it stopped:
 
@@ -289,6 +289,11 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
     return result
 
 
+def _start_probabilities(before: Mapping[str, Any], d: int) -> list[float]:
+    """The implied-sign probabilities at a round's start (its weights.json; NaN for a reference weight)."""
+    return [np.nan if v is None else float(v) for v in before.get("implied_sign_probability", [None] * d)]
+
+
 def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapping[str, Any], person,
             study_dir: Path, study: dict[str, Any], on_answer) -> None:
     """Round k's answers past its minimum: one more query at a time while round_unsettled names a weight, up to
@@ -299,9 +304,8 @@ def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapp
         with person.locked():
             est = session.estimate()
             names = list(est.names)
-            p_before = [np.nan if v is None else float(v)
-                        for v in before.get("implied_sign_probability", [None] * len(names))]
-            unsettled = round_unsettled(names, p_before, [float(v) for v in est.implied_sign_probability])
+            unsettled = round_unsettled(names, _start_probabilities(before, len(names)),
+                                        [float(v) for v in est.implied_sign_probability])
             n_round = session.n_answered - int(loop_growth(session, k)["n_answered"])
         if not unsettled or n_round >= config.max_answers_per_round:
             return
@@ -401,7 +405,7 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
     asked_new = sum(1 for q, _ in new_answers if q.a >= lo or q.b >= lo)
     est = session.estimate()
     names = list(est.names)
-    p_before = [np.nan if v is None else float(v) for v in before.get("implied_sign_probability", [None] * len(names))]
+    p_before = _start_probabilities(before, len(names))
     p_after = [float(v) for v in est.implied_sign_probability]
     wrong = set_meta.wrong_sign_means(session.trajset.meta, names)
     settled = [n for n, a, b in zip(names, p_before, p_after, strict=True)

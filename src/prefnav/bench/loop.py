@@ -3,7 +3,7 @@
 Per seed s: a designed pool in the training world (pool seed s), a simulated person (the personas in turn by s, raw
 units, softmax β = 1), then two arms in their own folders: `one_shot` (one study of all the answers, then the final
 policy) and `loop` (round 0 with the first answers, R rounds of the policies' drives and more answers, then the
-final policy with the same budget). The loop runs first: its rounds ask on while a sign is less sure, so the
+final policy with the same budget). The loop runs first: its rounds ask on while a sign is unsettled, so the
 one-shot study then gets exactly as many answers as the loop asked. Printed and written: the final policy's
 evaluation success per seed and arm, mean and minimum over seeds, the fraction of final rewards that pay for a
 crash, and the wall time of one round.
@@ -63,12 +63,11 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
     return replace(one, optimizer=loop.ask_on_optimizer) if arm == "one_shot_signs" else one
 
 
-def _run_seed(job: tuple) -> list[dict[str, Any]]:
-    """One seed's arms (out, preset, seed[, arms]) in a fresh worker (or this process): its pool, the loop, then the
-    one-shot studies with the loop's answer count."""
+def _run_seed(job: tuple[str, str, int, tuple[str, ...]]) -> list[dict[str, Any]]:
+    """One seed's arms (out, preset, seed, arms) in a fresh worker (or this process): its pool, the loop, then the
+    other arms with the loop's answer count."""
     _single_thread_env()
-    out, preset, seed = job[:3]
-    arms = job[3] if len(job) > 3 else DEFAULT_ARMS
+    out, preset, seed, arms = job
     from prefnav.closed_loop import run_loop, world_pool
     from prefnav.xla_threads import use_one_thread
 
