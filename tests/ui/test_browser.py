@@ -283,7 +283,9 @@ def test_player_fast_forwards_as_the_time_model_says(browser, tmp_path, name):
         page = open_page(browser, server.url)
         st = page.evaluate("window.prefnav.state")
         if fast:
-            page.wait_for_function("!document.querySelector('#fast-forward').hidden", timeout=15_000)
+            # the fast-forwarded stretch lasts ≈ 1 s, so it may be over before this looks: the player records that
+            # it showed the notice (ffShown); its text stays in the element
+            page.wait_for_function("window.prefnav.player.ffShown", timeout=15_000)
             assert "both cars stand still or crawl" in page.locator("#fast-forward").inner_text()
             if name == "both_still":
                 ARTIFACTS.mkdir(exist_ok=True)
