@@ -265,9 +265,13 @@ def _expected_cosine(w, x, beta, delta, rng, cost_s):
     return np.asarray(expected_cosine(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
 
 
+def _per_second(bits: np.ndarray, cost_s: np.ndarray | None) -> np.ndarray:
+    """Bits per modelled second of the person's time (cost_s None: per query)."""
+    return bits if cost_s is None else bits / np.asarray(cost_s, np.float64)
+
+
 def _information_rate(w, x, beta, delta, rng, cost_s):
-    mi = _mutual_information(w, x, beta, delta, rng, cost_s)
-    return mi / (np.ones_like(mi) if cost_s is None else np.asarray(cost_s, np.float64))
+    return _per_second(_mutual_information(w, x, beta, delta, rng, cost_s), cost_s)
 
 
 def _sign_information(w, x, beta, delta, rng, cost_s):
@@ -276,8 +280,7 @@ def _sign_information(w, x, beta, delta, rng, cost_s):
 
 
 def _sign_information_rate(w, x, beta, delta, rng, cost_s):
-    bits = _sign_information(w, x, beta, delta, rng, cost_s)
-    return bits / (np.ones_like(bits) if cost_s is None else np.asarray(cost_s, np.float64))
+    return _per_second(_sign_information(w, x, beta, delta, rng, cost_s), cost_s)
 
 
 OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
