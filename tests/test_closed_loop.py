@@ -47,6 +47,12 @@ def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_
     # any round's reward trains again: `prefnav train --weights rounds/round-1/weights.json`
     assert len(load_weights(out / "rounds" / "round-1" / "weights.json", feature_names=FEATURE_NAMES).w_raw) == 6
     assert (out / "rounds" / "round-1" / "sample-1" / "policy" / "best_model.zip").is_file()
+    # one policy goes on learning: round 1's starts afresh (round 0 trains none), the final one continues it
+    def warm(folder):
+        return json.loads((out / folder / "config.json").read_text()).get("warm_start")
+
+    assert warm("rounds/round-1/policy") is None and warm("rounds/round-1/sample-1/policy") is None
+    assert warm("final/policy") == str(out / "rounds" / "round-1" / "policy")
     report = (out / "report.md").read_text()
     assert "round 1:" in report and "The final policy" in report
     before = (out / "result.json").read_bytes()
@@ -66,6 +72,9 @@ def test_loop_config_is_validated_and_strict():
         LoopConfig(stop_at=1.5)
     with pytest.raises(ValueError, match="unknown preset"):
         LoopConfig(train_preset="huge")
+    with pytest.raises(ValueError, match="carry_policy"):
+        LoopConfig(relabel=0.0)
+    assert not LoopConfig(relabel=0.0, carry_policy=False).carry_policy
     with pytest.raises(ValueError):
         LoopConfig.from_dict({**TINY.to_dict(), "colour": 1})
     assert LoopConfig.from_dict(TINY.to_dict()) == TINY and TINY.total_answers == 5

@@ -11,6 +11,11 @@ ask on, one query at a time up to `max_answers_per_round` and chosen for what th
 start (round_unsettled: the verdict's sign probabilities). Then the final policy trains on the last reward and is
 evaluated. With rounds = 0 the same driver is the one-shot study.
 
+With `carry_policy` (the default) the posterior-mean policy is one policy that goes on learning while the reward
+is learned, as in Christiano et al. 2017: round k's continues round k−1's (rl.train's warm start: its network and
+replay buffer, every stored reward recomputed under the new reward), the samples' policies branch off it, and the
+final policy continues round R's for `final_steps` more.
+
 Everything lives in the run folder and is resumed where it stopped:
 
     loop.json                 the config and the person (a rerun with another config is refused)
@@ -72,6 +77,7 @@ class LoopConfig:
     final_steps: int = 30_000  # training budget of the final policy
     backend: str = "sbx"
     relabel: float = 0.5
+    carry_policy: bool = True  # each round's policies and the final one continue the last round's policy
     eval_episodes: int = 30
     pool_size: int = 50  # the first pool, when the loop generates it
     optimizer: str = "information_rate"
@@ -98,6 +104,9 @@ class LoopConfig:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if not 0 <= self.relabel <= 1:
             raise ValueError("relabel must be in [0, 1]")
+        if self.carry_policy and not self.relabel:
+            raise ValueError("carry_policy recomputes the carried replay's rewards from its φ_t, which only a goal "
+                             "relabelling buffer keeps: set relabel > 0 or carry_policy off")
         for name in ("optimizer", "ask_on_optimizer"):
             value = getattr(self, name)
             if value not in OPTIMIZERS and not (name == "ask_on_optimizer" and value is None):
@@ -323,6 +332,7 @@ def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, use
             held = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise LoopFolderError(f"{path} is unreadable ({exc})") from exc
+        held.get("config", {}).setdefault("carry_policy", False)  # a folder from before: its policies started afresh
         if held != record:
             raise LoopFolderError(f"{out} holds a loop with another configuration ({path}); resume it with the same "
                                   "settings or choose a new folder")
@@ -347,17 +357,26 @@ def _snapshot(session: PreferenceSession, path: Path) -> dict[str, Any]:
     return w
 
 
-def train_policy(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick) -> Any:
-    """Train (or resume, or reuse a finished) SAC run in `folder`; returns its best (else final) model."""
+def train_policy(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick,
+                 warm_start: Path | None = None) -> Any:
+    """Train (or resume, or reuse a finished) SAC run in `folder`, continuing the finished run `warm_start` when
+    given (rl.train: its policy and replay, the rewards recomputed for `weights`); returns the run and its best
+    (else final) model."""
     from prefnav.rl.run_folder import read_run
     from prefnav.rl.train import train
 
     if not (folder / "final.json").is_file():
-        resume = (folder / "checkpoints" / "latest.json").is_file()
-        train(train_config(config, steps), weights, folder, resume=resume, weights_source=source,
-              progress=lambda n, total: tick(label, n, total))
+        train(train_config(config, steps), weights, folder, resume=True, weights_source=source,
+              progress=lambda n, total: tick(label, n, total), warm_start=warm_start)
     best = folder / "best_model.zip"
     return read_run(folder), best if best.is_file() else folder / "final_model.zip"
+
+
+def carried_policy(config: LoopConfig, rounds_dir: Path, k: int) -> Path | None:
+    """The run a policy after round k continues: round k's posterior-mean policy (None: round 0, which trains
+    none, or carry_policy off). The round policies are then one policy trained on, round after round, on the reward
+    as it is learned (Christiano et al. 2017); the samples' policies branch off the same one."""
+    return rounds_dir / f"round-{k}" / "policy" if config.carry_policy and k >= 1 else None
 
 
 def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mapping[str, Any], rdir: Path, k: int,
@@ -368,9 +387,10 @@ def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mappin
     from prefnav.rl.weights_io import RewardWeights, load_weights
 
     base = ROLLOUT_SEED + 1000 * k
+    warm = carried_policy(config, rdir.parent, k - 1)
     mean = load_weights(rdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
     run, model_path = train_policy(config, config.round_steps, mean, rdir / "policy", f"round {k} posterior mean",
-                             f"round {k}: policy", tick)
+                                   f"round {k}: policy", tick, warm)
     drives = policy_drives(run.load_model(model_path), run.spec, range(base, base + config.drives),
                            f"loop_policy_r{k}", meta)
     rng = np.random.default_rng([config.seed, 13, k])
@@ -382,8 +402,8 @@ def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mappin
         if not (sdir / "weights.json").is_file():
             atomic_write_json(sdir / "weights.json", {**w.to_json(), "w_scaled": w_scaled.tolist(), "complete": True})
         w = load_weights(sdir / "weights.json", feature_names=FEATURE_NAMES)  # as written, after a resume too
-        run_j, path_j = train_policy(config, config.round_steps, w, sdir / "policy", w.source, f"round {k}: sample {j}",
-                               tick)
+        run_j, path_j = train_policy(config, config.round_steps, w, sdir / "policy", w.source,
+                                     f"round {k}: sample {j}", tick, warm)
         seeds = range(base + 100 * j, base + 100 * j + config.sample_drives)
         drives = drives.concat(policy_drives(run_j.load_model(path_j), run_j.spec, seeds, f"loop_sample_r{k}",
                                              meta))
@@ -476,7 +496,7 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
             atomic_write_json(fdir / "weights.json", session.weights_json())
     weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
     _, model_path = train_policy(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
-                           tick)
+                                 tick, carried_policy(config, out / "rounds", config.rounds))
     ev_path = fdir / "evaluate" / "evaluation.json"
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else evaluate_run(
         model_path, config.eval_episodes, EVAL_SEED, fdir / "evaluate", videos=0)

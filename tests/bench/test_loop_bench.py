@@ -17,6 +17,10 @@ def test_loop_bench_smoke(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     answers = summary["loop"]["answers"]
     assert summary["one_shot"]["answers"] == answers and 5 <= answers[0] <= 6  # the loop's count in both arms
+    assert summary["one_shot_long"]["answers"] == answers and "loop - one_shot_long mean success" in err
+    steps = [json.loads((out / "seed_0" / arm / "final" / "policy" / "config.json").read_text())["train"]["agent"]
+             ["steps"] for arm in ("one_shot", "loop", "one_shot_long")]
+    assert steps == [200, 200, 400]  # the loop's final policy continues its round's 200 steps: the long arm's 400
     assert (out / "seed_0" / "pool" / "trajectories.npz").is_file()
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--only-seeds", "3", "--out", str(out)]) == 2
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,bogus", "--out", str(out)]) == 2

@@ -1,3 +1,5 @@
+import json
+
 from prefnav.cli import main
 
 TINY = ["--rounds", "1", "--first-answers", "3", "--answers-per-round", "2", "--max-answers-per-round", "3",
@@ -21,3 +23,7 @@ def test_loop_command_smoke_and_its_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "round 1: the policy" in err and "final policy success" in err and "round wall time" in err
     assert (out / "report.md").is_file() and (out / "trajectories" / "trajectories.npz").is_file()
+    assert json.loads((out / "final" / "policy" / "config.json").read_text())["warm_start"].endswith("round-1/policy")
+    fresh = tmp_path / "fresh"
+    assert main(["loop", "--out", str(fresh), *TINY, "--fresh-policies", "--rounds", "0"]) == 0
+    assert json.loads((fresh / "loop.json").read_text())["config"]["carry_policy"] is False

@@ -107,3 +107,30 @@ def test_the_layout_names_what_it_recomputes():
         GoalLayout(offset=0, w_raw=(1.0,), reward_scale=1.0, success_radius_m=0.5)
     with pytest.raises(ValueError, match="potential"):
         GoalLayout(offset=0, w_raw=(1.0,), reward_scale=1.0, success_radius_m=0.5, feature_names=("success",))
+
+
+@pytest.mark.parametrize("history_len", [0, 3])
+def test_reweight_shows_the_whole_buffer_under_another_reward_and_ends_the_open_episode(history_len):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    env, obs, infos, rewards, dones, goal, acts = _episode(11, history_len=history_len)
+    vec = DummyVecEnv([lambda: env])
+    cls = GoalRelabelHistoryBuffer if history_len else GoalRelabelBuffer
+    buf = cls(1000, vec.observation_space, vec.action_space, device="cpu", layout=_layout(env, 0), fraction=0.0,
+              seed=1)
+    n = len(infos) - 3  # the episode is still open in the buffer
+    for t in range(n):
+        buf.add(obs[t][None], obs[t + 1][None], acts[t][None], np.array([rewards[t]]), np.array([False]), [infos[t]])
+    np.testing.assert_allclose(buf.rewards[:n, 0], rewards[:n], rtol=1e-5, atol=1e-6)
+    other = get_preset("cautious").values
+    buf.reweight(other, 2.0)
+    phi = np.array([i["phi"] for i in infos[:n]])
+    np.testing.assert_allclose(buf.rewards[:n, 0], 2.0 * phi @ np.asarray(other), rtol=1e-5, atol=1e-6)
+    assert not buf.rewards[n:].any()  # nothing written past the stored steps
+    assert buf.layout.w_raw == tuple(other) and buf.layout.reward_scale == 2.0  # relabelled goals use it too
+    assert np.all(buf.ep_len[:n, 0] == n) and buf._t[0] == 0  # the open episode ends where it was cut
+    g = np.broadcast_to(goal, (n, 2))
+    before = np.array([i["pose_before"] for i in infos[:n]])
+    after = np.array([(*i["pos_m"], i["yaw_rad"]) for i in infos[:n]])
+    r, _ = relabelled_reward(phi, before, after, g, buf.layout)
+    np.testing.assert_allclose(r, buf.rewards[:n, 0], rtol=1e-5, atol=1e-6)  # its own goal: the new reward

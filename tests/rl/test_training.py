@@ -143,3 +143,34 @@ def test_dqn_on_a_gymnasium_env_with_named_weights_resumes(tmp_path):
     with pytest.raises(ValueError, match="cannot act in the action space Discrete"):
         train(with_overrides(config, agent={"algo": "sac"}), w, tmp_path / "sac")
     assert not (tmp_path / "sac").exists()
+
+
+def test_a_warm_start_continues_another_runs_policy_and_replay_on_its_own_reward(tmp_path, tiny_config):
+    from prefnav.features import HAND_DESIGNED_WEIGHTS
+    from prefnav.rl.models import load_model
+
+    config = with_overrides(tiny_config, agent={"relabel": 0.5, "steps": 120})
+    first = train(config, HAND_DESIGNED_WEIGHTS, tmp_path / "a")
+    w = tuple(float(v) for v in PAPER_LEARNED_WEIGHTS)
+    with pytest.raises(ValueError, match="finished run"):
+        train(config, w, tmp_path / "b", warm_start=tmp_path / "nothing")
+    result = train(config, w, tmp_path / "b", warm_start=tmp_path / "a")
+    assert result.resumed_from == 0 and result.num_timesteps == 120  # its own budget, counted from 0
+    record = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert record["warm_start"] == str(tmp_path / "a") and record["w_raw"] == list(w)
+    model = load_model(config.agent, latest_checkpoint(tmp_path / "b") / "model.zip")
+    model.load_replay_buffer(latest_checkpoint(tmp_path / "b") / "replay.pkl")
+    buf = model.replay_buffer
+    assert buf.pos == first.num_timesteps + 120  # the first run's steps, then this run's
+    np.testing.assert_allclose(buf.rewards[:buf.pos, 0], config.agent.reward_scale * buf.phi[:buf.pos, 0] @ np.array(w),
+                               rtol=1e-5, atol=1e-6)  # every stored step under this run's reward
+    assert buf.layout.w_raw == w
+    again = train(with_overrides(config, agent={"steps": 160}), w, tmp_path / "b", resume=True,
+                  warm_start=tmp_path / "a")  # resumes its own checkpoint
+    assert again.resumed_from == 120 and again.num_timesteps == 160
+    with pytest.raises(ValueError, match="config differs"):
+        train(config, w, tmp_path / "b", resume=True)  # the same folder without its warm start is another run
+    plain = with_overrides(tiny_config, agent={"steps": 120})
+    train(plain, HAND_DESIGNED_WEIGHTS, tmp_path / "c")
+    with pytest.raises(ValueError, match="goal relabelling"):
+        train(config, w, tmp_path / "d", warm_start=tmp_path / "c")

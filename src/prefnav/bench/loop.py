@@ -1,12 +1,13 @@
 """`prefnav bench loop`: the one-shot study against the closed loop, same person, pool and total answers per seed.
 
 Per seed s: a designed pool in the training world (pool seed s), a simulated person (the personas in turn by s, raw
-units, softmax β = 1), then two arms in their own folders: `one_shot` (one study of all the answers, then the final
-policy) and `loop` (round 0 with the first answers, R rounds of the policies' drives and more answers, then the
-final policy with the same budget). The loop runs first: its rounds ask on while a sign is unsettled, so the
-one-shot study then gets exactly as many answers as the loop asked. Printed and written: the final policy's
-evaluation success per seed and arm, mean and minimum over seeds, the fraction of final rewards that pay for a
-crash, and the wall time of one round.
+units, softmax β = 1), then three arms in their own folders: `one_shot` (one study of all the answers, then the
+final policy), `loop` (round 0 with the first answers, R rounds of the policies' drives and more answers, then the
+final policy with the same budget, continuing the rounds' policy) and `one_shot_long` (the one-shot study's reward,
+its policy trained as many steps as the loop's final policy saw in all). The loop runs first: its rounds ask on
+while a sign is unsettled, so the one-shot studies then get exactly as many answers as the loop asked. Printed and
+written: the final policy's evaluation success per seed and arm, mean and minimum over seeds, the fraction of final
+rewards that pay for a crash, and the wall time of one round.
 Every arm resumes where it stopped (closed_loop.run_loop); `--jobs` runs seeds in worker processes.
 """
 
@@ -23,8 +24,8 @@ from prefnav.errors import UsageError
 
 HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
 PERSONAS = ("navigator", "cautious", "hurried")
-ARMS = ("one_shot", "loop", "one_shot_signs", "oracle")  # the last two, with --arms: an ablation and a ceiling
-DEFAULT_ARMS = ("one_shot", "loop")
+ARMS = ("one_shot", "loop", "one_shot_long", "one_shot_signs", "oracle")  # the last two, with --arms
+DEFAULT_ARMS = ("one_shot", "loop", "one_shot_long")
 PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
             "sample_drives": 4, "train_preset": "cpu", "round_steps": 8_000, "final_steps": 20_000,
@@ -52,7 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
     """The LoopConfig of one arm: the loop's rounds, or one study of `answers` answers (the loop's): with the
-    study's optimizer (`one_shot`), or with the loop's ask-on optimizer for every query (`one_shot_signs`: the
+    study's optimizer (`one_shot`); with its final policy trained as many steps as the loop's carried policy was in
+    all (`one_shot_long`: the loop's final policy continues its rounds' policy, so this arm tells the reward's
+    gain from the extra training's); or with the loop's ask-on optimizer for every query (`one_shot_signs`: the
     loop's sign-directed questions without its policies' drives)."""
     from prefnav.closed_loop import LoopConfig
 
@@ -60,6 +63,9 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
     if arm == "loop":
         return loop
     one = replace(loop, rounds=0, first_answers=answers or loop.total_answers)
+    if arm == "one_shot_long":
+        carried = loop.rounds * loop.round_steps if loop.carry_policy else 0
+        return replace(one, final_steps=loop.final_steps + carried)
     return replace(one, optimizer=loop.ask_on_optimizer) if arm == "one_shot_signs" else one
 
 
@@ -202,8 +208,9 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
     for line in lines:
         console.print(line, highlight=False, markup=False)
-    if all(arm in summary for arm in DEFAULT_ARMS):
-        d = summary["loop"]["mean"] - summary["one_shot"]["mean"]
-        console.print(f"loop - one-shot mean success: {d:+.2f}; loop minimum {summary['loop']['min']:.2f}",
-                      highlight=False)
+    for base in ("one_shot", "one_shot_long"):
+        if "loop" in summary and base in summary:
+            d = summary["loop"]["mean"] - summary[base]["mean"]
+            console.print(f"loop - {base} mean success: {d:+.2f}; loop minimum {summary['loop']['min']:.2f}",
+                          highlight=False)
     return 0

@@ -16,7 +16,7 @@ FIELDS = {"rounds": "rounds", "first_answers": "first_answers", "answers_per_rou
           "stop_at": "stop_at", "drives": "drives", "sample_policies": "sample_policies",
           "sample_drives": "sample_drives", "preset": "train_preset", "round_steps": "round_steps",
           "final_steps": "final_steps", "backend": "backend", "eval_episodes": "eval_episodes",
-          "pool_size": "pool_size", "seed": "seed"}
+          "pool_size": "pool_size", "carry_policy": "carry_policy", "seed": "seed"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the training task; its town is the pool's world (default cpu)")
     p.add_argument("--round-steps", type=int, help="training steps of a round's policies (default 10,000)")
     p.add_argument("--final-steps", type=int, help="training steps of the final policy (default 30,000)")
+    p.add_argument("--fresh-policies", dest="carry_policy", action="store_false", default=None,
+                   help="train every round's policies and the final one from scratch (default: each continues the "
+                        "last round's policy and its replay, the rewards recomputed for the new reward)")
     p.add_argument("--backend", choices=("sb3", "sbx"), help="SAC's backend (default sbx)")
     p.add_argument("--eval-episodes", type=int, help="evaluation episodes of the final policy (default 30)")
     p.add_argument("--pool-size", type=int, help="drives of the generated first pool (default 50)")

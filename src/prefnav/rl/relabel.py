@@ -10,13 +10,14 @@ that a step that reaches the new goal ends there (success comes before timeout a
 `rl.wrappers.PoseInfo` (in every drive env stack) puts the pose before each step into its info;
 `GoalRelabelBuffer` (flat states: SAC) and `GoalRelabelHistoryBuffer` (windows of frames: DRLNDT) store the
 poses and φ_t beside each transition and relabel a fraction of every batch with a "future" goal (Andrychowicz et
-al. 2017), under their own seeded generator.
+al. 2017), under their own seeded generator. Because they keep φ_t, `reweight` can show a whole buffer under
+another reward (a run that continues a policy trained on an earlier reward).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -114,6 +115,21 @@ class _Relabel:
         self._begin = np.zeros(self.n_envs, dtype=np.int64)
         if not hasattr(self, "rng"):
             self.rng = np.random.default_rng(seed)
+
+    def reweight(self, w_raw, reward_scale: float) -> None:
+        """Recompute every stored reward for another reward `reward_scale · w_raw·φ` (its φ_t are kept), and end
+        the episodes still open: a run that continues from this buffer (rl.train's warm start) begins with a fresh
+        reset, so no stored step's episode goes on."""
+        layout = replace(self.layout, w_raw=tuple(float(v) for v in w_raw), reward_scale=float(reward_scale))
+        upper = self.buffer_size if self.full else self.pos
+        self.layout = layout
+        w = np.asarray(layout.w_raw, dtype=np.float64)
+        self.rewards[:upper] = (layout.reward_scale * (self.phi[:upper] @ w)).astype(self.rewards.dtype)
+        for k in range(self.n_envs):
+            if self._t[k]:
+                idx = (self._begin[k] + np.arange(self._t[k])) % self.buffer_size
+                self.ep_len[idx, k] = self._t[k]
+                self._t[k] = 0
 
     def _record(self, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         """Store the extras of the transitions about to be written at self.pos (call before the parent's add)."""

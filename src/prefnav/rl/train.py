@@ -1,8 +1,10 @@
 """Train SAC (flat [latent, ego]), DRLNDT (SAC over a transformer on the history) or DQN (a discrete action
 space, e.g. highway-env's meta-actions) on the w_raw·φ reward, or on a Gymnasium env's own reward.
 
-`train` runs four steps: setup (refusals, envs, callbacks), a fresh model or resume (checkpoint model, replay
-buffer and callback states), learn, finish (final evaluation and checkpoint, final model, final.json).
+`train` runs four steps: setup (refusals, envs, callbacks), a fresh model, a warm start or resume (checkpoint model,
+replay buffer and callback states), learn, finish (final evaluation and checkpoint, final model, final.json). A warm
+start continues another finished run's policy on this run's reward: its network and replay buffer, every stored
+reward recomputed from the buffer's φ_t (goal-relabelling buffers keep them), for this run's own step budget.
 
 The run folder holds config.json, metrics.csv/jsonl (one row per finished training episode: mean_length and
 mean_reward over the last 100 episodes, success_rate over all so far), eval.csv/jsonl (periodic evaluation on
@@ -74,20 +76,27 @@ class Run:
 
 def train(config: TrainConfig, w_raw: RewardWeights | Sequence[float] | None, out: Path, *, resume: bool = False,
           weights_source: str = "", extra_callbacks: Sequence[BaseCallback] = (),
-          progress: Callable[[int, int], None] | None = None) -> TrainResult:
+          progress: Callable[[int, int], None] | None = None, warm_start: Path | None = None) -> TrainResult:
     """Train (or resume) one run in `out` on the weights `w_raw` (numbers over FEATURE_NAMES, RewardWeights over
-    any names, None: the env's own reward); raises FileExistsError when `out` holds a run and resume is off."""
+    any names, None: the env's own reward); raises FileExistsError when `out` holds a run and resume is off.
+    `warm_start`: a finished run folder whose policy and replay this run continues (see warm_from)."""
     out = Path(out)
     spec = config.env_spec(w_raw)
     record = run_record(config, spec, weights_source)
+    warm = None
+    if warm_start is not None:
+        warm = warm_checkpoint(Path(warm_start), config)
+        record["warm_start"] = str(warm_start)
     check_folder(out, record, resume)
     checkpoint = latest_checkpoint(out)
     run = setup(config, spec, out)
     try:
-        if checkpoint is None:
-            new_model(run)
-        else:
+        if checkpoint is not None:
             resume_from(run, checkpoint)
+        elif warm is not None:
+            warm_from(run, warm)
+        else:
+            new_model(run)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_json(out / "config.json", record)  # once the run can start: a refused one leaves nothing
         remaining = config.agent.steps - run.resumed_from
@@ -105,7 +114,7 @@ def check_folder(out: Path, record: Mapping[str, Any], resume: bool) -> None:
         raise FileExistsError(f"{out} already holds a run; pass resume to continue it")
     old = json.loads((out / "config.json").read_text())
     same = TrainConfig.from_dict(old["train"]).same_run(TrainConfig.from_dict(record["train"]))
-    if not same or named_weights(old) != named_weights(record):
+    if not same or named_weights(old) != named_weights(record) or old.get("warm_start") != record.get("warm_start"):
         raise ValueError(f"{out}: config differs from the run there (only steps may change on resume)")
 
 
@@ -136,10 +145,50 @@ def new_model(run: Run) -> None:
     """A fresh model; the logs of an earlier, refused or empty attempt are cleared."""
     layout = goal_layout(run.spec, run.env.observation_space) if run.config.agent.relabel else None
     run.model = build_model(run.config.agent, run.env, tensorboard_log=str(run.out / "tb"), goal_layout=layout)
+    _clear_logs(run)
+
+
+def _clear_logs(run: Run) -> None:
+    """The logs of an earlier, refused or empty attempt in the run folder."""
     run.metrics.log.clear()
     run.evaluator.log.clear()
     if run.curriculum is not None:
         (run.out / "curriculum.jsonl").unlink(missing_ok=True)
+
+
+def warm_checkpoint(folder: Path, config: TrainConfig) -> Path:
+    """The last checkpoint of the finished run in `folder`, checked to be one this config can continue (the same
+    algorithm and backend, a buffer that keeps φ_t; loading it into this run's env checks the spaces); ValueError
+    otherwise. The buffer keeps its own size."""
+    from prefnav.rl.run_folder import read_run
+
+    if not (folder / "final.json").is_file():
+        raise ValueError(f"a warm start continues a finished run; {folder} holds none (no final.json)")
+    checkpoint = latest_checkpoint(folder)
+    if checkpoint is None:
+        raise ValueError(f"{folder} kept no checkpoint to continue")
+    old = read_run(folder).config
+    mine, theirs = config.agent, old.agent
+    if (mine.algo, mine.backend) != (theirs.algo, theirs.backend) or not (mine.relabel and theirs.relabel):
+        raise ValueError(f"{folder} trained {theirs.algo} on {theirs.backend} (relabel {theirs.relabel}); a warm start "
+                         f"needs the same algorithm and backend ({mine.algo}, {mine.backend}) and goal relabelling "
+                         "in both (its buffer keeps the φ_t from which the rewards are recomputed)")
+    return checkpoint
+
+
+def warm_from(run: Run, checkpoint: Path) -> None:
+    """Another run's checkpointed model and replay buffer, the buffer's rewards recomputed for this run's reward
+    and its open episodes ended; learning starts at once (no random warm-up: the buffer is full of experience)."""
+    run.model = load_model(run.config.agent, checkpoint / "model.zip", env=run.env,
+                           tensorboard_log=str(run.out / "tb"))
+    run.model.load_replay_buffer(checkpoint / "replay.pkl")
+    kept = tuple(run.model.replay_buffer.layout.feature_names)
+    if kept != tuple(run.spec.feature_names):
+        raise ValueError(f"{checkpoint}: its replay keeps the features {list(kept)}, this run's reward weighs "
+                         f"{list(run.spec.feature_names)}")
+    run.model.replay_buffer.reweight(run.spec.w_raw, run.spec.reward_scale)
+    run.model.learning_starts = 0
+    _clear_logs(run)
 
 
 def resume_from(run: Run, checkpoint: Path) -> None:
