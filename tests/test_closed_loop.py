@@ -137,3 +137,16 @@ def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
     person.grow(session, synthetic_set(3, 6, rng), 2, 2, {"loop_round": 2}, config.optimizer)
     assert session.optimizer == "information_rate"
     session.close()
+
+
+def test_a_loop_folder_from_before_carried_policies_resumes_as_fresh_policies(tmp_path):
+    from dataclasses import replace
+
+    from prefnav.closed_loop import _check_or_write_config
+
+    old = {k: v for k, v in TINY.to_dict().items() if k != "carry_policy"}
+    (tmp_path / "loop.json").write_text(json.dumps({"kind": "closed_loop", "config": old, "true_weights": "navigator",
+                                                    "user": "sim"}))
+    _check_or_write_config(tmp_path, replace(TINY, carry_policy=False), "navigator")  # what that folder did
+    with pytest.raises(LoopFolderError, match="another configuration"):
+        _check_or_write_config(tmp_path, TINY, "navigator")
