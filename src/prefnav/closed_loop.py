@@ -485,6 +485,14 @@ def pays_for_crash(names, w_raw, meta: Mapping[str, Any]) -> bool:
     return "collision" in wrong_signed(names, w_raw, meta)
 
 
+def outcome_record(ev: Mapping[str, Any], names, w_raw, meta: Mapping[str, Any]) -> dict[str, Any]:
+    """result.json's account of a final policy and its reward: the evaluation's success, collisions and length,
+    the weights, and whether they pay for a crash or have any sign other than the set implies."""
+    return {"success_rate": float(ev["success_rate"]), "collision_rate": float(ev.get("collision_rate", np.nan)),
+            "mean_length": float(ev["mean_length"]), "w_raw": list(w_raw), "feature_names": list(names),
+            "pays_for_crash": pays_for_crash(names, w_raw, meta), "wrong_signed": wrong_signed(names, w_raw, meta)}
+
+
 def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, tick, log) -> dict[str, Any]:
     from prefnav.features import FEATURE_NAMES
     from prefnav.rl.evaluate import evaluate_run
@@ -505,10 +513,7 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
         meta = session.trajset.meta
     rounds = read_jsonl(out / "rounds.jsonl")[0] if (out / "rounds.jsonl").is_file() else []
     result = {"rounds": config.rounds, "answers": int(w["n_answers"]), "pool": int(w.get("n_trajectories", 0)),
-              "success_rate": float(ev["success_rate"]), "collision_rate": float(ev.get("collision_rate", np.nan)),
-              "mean_length": float(ev["mean_length"]), "w_raw": w["w_raw"], "feature_names": w["feature_names"],
-              "pays_for_crash": pays_for_crash(w["feature_names"], w["w_raw"], meta),
-              "wrong_signed": wrong_signed(w["feature_names"], w["w_raw"], meta),
+              **outcome_record(ev, w["feature_names"], w["w_raw"], meta),
               "verdict": w["verdict"]["lines"], "warnings": w["verdict"]["warnings"],
               "round_wall_s": [r["wall_s"] for r in rounds], "round_lines": [r["line"] for r in rounds]}
     atomic_write_json(out / "result.json", result)

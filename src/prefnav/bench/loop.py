@@ -108,7 +108,7 @@ def oracle_arm(out: Path, config, person: str) -> dict[str, Any]:
     perfect study would hand RL up to scale) and evaluated the same way; result.json in `out` (resumed)."""
     import json
 
-    from prefnav.closed_loop import EVAL_SEED, pays_for_crash, train_policy, wrong_signed
+    from prefnav.closed_loop import EVAL_SEED, outcome_record, train_policy
     from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
     from prefnav.fsio import atomic_write_json
     from prefnav.rl.evaluate import evaluate_run
@@ -121,11 +121,8 @@ def oracle_arm(out: Path, config, person: str) -> dict[str, Any]:
                       FEATURE_NAMES)
     _, model = train_policy(config, config.final_steps, w, out / "policy", w.source, "oracle", lambda *a: None)
     ev = evaluate_run(model, config.eval_episodes, EVAL_SEED, out / "evaluate", videos=0)
-    result = {"rounds": 0, "answers": 0, "pool": 0, "success_rate": float(ev["success_rate"]),
-              "collision_rate": float(ev.get("collision_rate", float("nan"))), "mean_length": float(ev["mean_length"]),
-              "w_raw": list(w.w_raw), "feature_names": list(FEATURE_NAMES),
-              "pays_for_crash": pays_for_crash(FEATURE_NAMES, w.w_raw, {}),
-              "wrong_signed": wrong_signed(FEATURE_NAMES, w.w_raw, {}), "round_wall_s": []}
+    result = {"rounds": 0, "answers": 0, "pool": 0, **outcome_record(ev, FEATURE_NAMES, w.w_raw, {}),
+              "round_wall_s": []}
     atomic_write_json(path, result)
     return result
 
