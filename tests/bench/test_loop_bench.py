@@ -13,8 +13,9 @@ def test_loop_bench_smoke(tmp_path, capsys):
     out = tmp_path / "bench"
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "| one_shot |" in err and "| loop |" in err and "One round of the loop" in err
+    assert "| one_shot |" in err and "| loop |" in err and "One round of the loop" in err and " s CPU" in err
     summary = json.loads((out / "summary.json").read_text())
+    assert summary["round_cpu_s_median"] > 0
     answers = summary["loop"]["answers"]
     assert summary["one_shot"]["answers"] == answers and 5 <= answers[0] <= 6  # the loop's count in both arms
     assert summary["one_shot_long"]["answers"] == answers and "loop - one_shot_long mean success" in err

@@ -128,7 +128,8 @@ def oracle_arm(out: Path, config, person: str) -> dict[str, Any]:
 
 
 def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
-    """Per arm: success per seed, mean, minimum, the share paying for a crash; the loop's median round wall time."""
+    """Per arm: success per seed, mean, minimum, the share paying for a crash; the loop's median round wall and CPU
+    time."""
     import numpy as np
 
     from prefnav.closed_loop import wrong_signed
@@ -146,6 +147,9 @@ def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
     walls = [w for r in rows if r["arm"] == "loop" for w in r["round_wall_s"]]
     if walls:
         out["round_wall_s_median"] = float(np.median(walls))
+    cpus = [c for r in rows if r["arm"] == "loop" for c in r.get("round_cpu_s", [])]
+    if cpus:
+        out["round_cpu_s_median"] = float(np.median(cpus))
     return out
 
 
@@ -154,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.console import Console
 
-    from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
+    from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
 
     if args.seeds < 1 or args.jobs < 1 or args.first_seed < 0:
         raise UsageError("--seeds and --jobs must be >= 1, --first-seed >= 0")
@@ -187,6 +191,9 @@ def run(args: argparse.Namespace) -> int:
             if path.is_file():
                 rows.append({"seed": s, "arm": arm, "person": PERSONAS[s % len(PERSONAS)],
                              **json.loads(path.read_text())})
+                rounds = path.parent / "rounds.jsonl"  # the loop's own record of its rounds: their CPU times
+                if arm == "loop" and rounds.is_file():
+                    rows[-1]["round_cpu_s"] = [r["cpu_s"] for r in read_jsonl(rounds)[0]]
     table = [{k: r[k] for k in ("seed", "arm", "person", "answers", "pool", "success_rate", "collision_rate",
                                 "pays_for_crash")} for r in rows]
     atomic_write_csv(Path(args.out) / "loop_bench.csv", table)
@@ -201,7 +208,9 @@ def run(args: argparse.Namespace) -> int:
             lines.append(f"| {arm} | {', '.join(f'{v:.2f}' for v in a['success'])} | {a['mean']:.2f} | "
                          f"{a['min']:.2f} | {a['pays_for_crash']:.2f} | {wrong} |")
     if "round_wall_s_median" in summary:
-        lines.append(f"\nOne round of the loop: median {summary['round_wall_s_median']:.0f} s wall.")
+        cpu = (f", {summary['round_cpu_s_median']:.0f} s CPU (its own process)"
+               if "round_cpu_s_median" in summary else "")
+        lines.append(f"\nOne round of the loop: median {summary['round_wall_s_median']:.0f} s wall{cpu}.")
     atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
     for line in lines:
         console.print(line, highlight=False, markup=False)
