@@ -1,9 +1,10 @@
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from prefnav.bench.loop import gauge_weights
+from prefnav.bench.loop import arm_config, gauge_weights
 from prefnav.cli import main
 from prefnav.features import PERSONAS_RAW
 from prefnav.trajectory import TrajectorySet
@@ -31,8 +32,8 @@ def test_loop_bench_smoke(tmp_path, capsys):
 def test_loop_bench_ablation_and_oracle_arms(tmp_path):
     out = tmp_path / "bench"
     # the ablation arm: the loop's answer count, every query chosen by the loop's ask-on optimizer
-    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,one_shot_signs,oracle",
-                 "--out", str(out)]) == 0
+    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms",
+                 "loop,one_shot_signs,oracle,loop_fresh", "--out", str(out)]) == 0
     answers = json.loads((out / "seed_0" / "loop" / "result.json").read_text())["answers"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["one_shot_signs"]["answers"] == [answers] and summary["oracle"]["answers"] == [0]
@@ -40,6 +41,14 @@ def test_loop_bench_ablation_and_oracle_arms(tmp_path):
     assert oracle["w_raw"] == gauge_weights(PERSONAS_RAW["navigator"]) and not oracle["wrong_signed"]
     study = json.loads((out / "seed_0" / "one_shot_signs" / "study" / "config.json").read_text())
     assert study["session"]["optimizer"] == "sign_information_rate"
+    fresh = json.loads((out / "seed_0" / "loop_fresh" / "final" / "policy" / "config.json").read_text())
+    assert fresh["train"]["agent"]["steps"] == 200 and fresh.get("warm_start") is None  # from scratch
+    assert len(summary["loop_fresh"]["answers"]) == 1
+
+
+def test_the_fresh_loop_arm_differs_from_the_loop_only_in_its_policies():
+    loop, fresh = arm_config("cpu", 7, "loop"), arm_config("cpu", 7, "loop_fresh")
+    assert loop.carry_policy and not fresh.carry_policy and replace(fresh, carry_policy=True) == loop
 
 
 def test_the_oracles_gauge_keeps_every_preference(tmp_path):

@@ -24,7 +24,7 @@ from prefnav.errors import UsageError
 
 HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
 PERSONAS = ("navigator", "cautious", "hurried")
-ARMS = ("one_shot", "loop", "one_shot_long", "one_shot_signs", "oracle")  # the last two, with --arms
+ARMS = ("one_shot", "loop", "one_shot_long", "loop_fresh", "one_shot_signs", "oracle")  # the last three: --arms
 DEFAULT_ARMS = ("one_shot", "loop", "one_shot_long")
 PRESETS = {
     "cpu": {"rounds": 3, "first_answers": 25, "answers_per_round": 5, "drives": 8, "sample_policies": 1,
@@ -56,12 +56,16 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
     study's optimizer (`one_shot`); with its final policy trained as many steps as the loop's carried policy was in
     all (`one_shot_long`: the loop's final policy continues its rounds' policy, so this arm tells the reward's
     gain from the extra training's); or with the loop's ask-on optimizer for every query (`one_shot_signs`: the
-    loop's sign-directed questions without its policies' drives)."""
+    loop's sign-directed questions without its policies' drives). `loop_fresh` is the loop with a fresh policy per
+    round and a final policy from scratch (carry_policy off): its rounds ask on by their own verdict, so its answer
+    count is its own, not the loop's."""
     from prefnav.closed_loop import LoopConfig
 
     loop = LoopConfig(**PRESETS[preset], seed=seed)
     if arm == "loop":
         return loop
+    if arm == "loop_fresh":
+        return replace(loop, carry_policy=False)
     one = replace(loop, rounds=0, first_answers=answers or loop.total_answers)
     if arm == "one_shot_long":
         carried = loop.rounds * loop.round_steps if loop.carry_policy else 0
@@ -83,8 +87,10 @@ def _run_seed(job: tuple[str, str, int, tuple[str, ...]]) -> list[dict[str, Any]
     config = arm_config(preset, seed, "loop")
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
     results = {"loop": run_loop(base / "loop", config, person, pool)}  # always: it sets the answer count
-    for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle")):
+    for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle", "loop_fresh")):
         results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"]), person, pool)
+    if "loop_fresh" in arms:
+        results["loop_fresh"] = run_loop(base / "loop_fresh", arm_config(preset, seed, "loop_fresh"), person, pool)
     if "oracle" in arms:
         results["oracle"] = oracle_arm(base / "oracle", arm_config(preset, seed, "one_shot"), person)
     return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in results.items() if arm in arms]
@@ -214,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     atomic_write_bytes(Path(args.out) / "loop_bench.md", ("\n".join(lines) + "\n").encode())
     for line in lines:
         console.print(line, highlight=False, markup=False)
-    for base in ("one_shot", "one_shot_long"):
+    for base in ("one_shot", "one_shot_long", "loop_fresh"):
         if "loop" in summary and base in summary:
             d = summary["loop"]["mean"] - summary[base]["mean"]
             console.print(f"loop - {base} mean success: {d:+.2f}; loop minimum {summary['loop']['min']:.2f}",
