@@ -6,6 +6,6 @@ demo: bootstrap
 	.venv/bin/prefnav demo
 test: bootstrap
 	.venv/bin/ruff check src tests
-	.venv/bin/python -m pytest
+	.venv/bin/python -m pytest -n 2 --dist loadfile
 slow: bootstrap
 	.venv/bin/python -m pytest -m slow
