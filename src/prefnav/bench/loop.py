@@ -87,10 +87,8 @@ def _run_seed(job: tuple[str, str, int, tuple[str, ...]]) -> list[dict[str, Any]
     config = arm_config(preset, seed, "loop")
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
     results = {"loop": run_loop(base / "loop", config, person, pool)}  # always: it sets the answer count
-    for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle", "loop_fresh")):
+    for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle")):  # loop_fresh: its own answers
         results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"]), person, pool)
-    if "loop_fresh" in arms:
-        results["loop_fresh"] = run_loop(base / "loop_fresh", arm_config(preset, seed, "loop_fresh"), person, pool)
     if "oracle" in arms:
         results["oracle"] = oracle_arm(base / "oracle", arm_config(preset, seed, "one_shot"), person)
     return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in results.items() if arm in arms]
