@@ -324,9 +324,11 @@ def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapp
         person.answer(session, study_dir, study, on_answer)
 
 
-def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, user: str = "sim") -> None:
-    record = {"kind": "closed_loop", "config": config.to_dict(), "true_weights": true_weights, "user": user}
-    path = out / "loop.json"
+def check_loop_folder(out: Path, config: LoopConfig, true_weights: str, user: str = "sim") -> bool:
+    """Whether `out` holds this loop (True), or nothing yet (False); LoopFolderError for another loop or files that
+    are not a loop's. Writes nothing."""
+    record = _folder_record(config, true_weights, user)
+    path = Path(out) / "loop.json"
     if path.is_file():
         try:
             held = json.loads(path.read_text())
@@ -336,11 +338,22 @@ def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, use
         if held != record:
             raise LoopFolderError(f"{out} holds a loop with another configuration ({path}); resume it with the same "
                                   "settings or choose a new folder")
-        return
-    if out.is_dir() and any(out.iterdir()):
+        return True
+    if Path(out).is_dir() and any(Path(out).iterdir()):
         raise LoopFolderError(f"{out} is not empty and holds no loop: choose a new folder")
+    return False
+
+
+def _check_or_write_config(out: Path, config: LoopConfig, true_weights: str, user: str = "sim") -> None:
+    if check_loop_folder(out, config, true_weights, user):
+        return
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(path, record)
+    atomic_write_json(out / "loop.json", _folder_record(config, true_weights, user))
+
+
+def _folder_record(config: LoopConfig, true_weights: str, user: str) -> dict[str, Any]:
+    """loop.json: what a loop folder holds (its config and its person)."""
+    return {"kind": "closed_loop", "config": config.to_dict(), "true_weights": true_weights, "user": user}
 
 
 def _spec(config: LoopConfig, steps: int, w_raw):

@@ -26,6 +26,11 @@ def test_loop_bench_smoke(tmp_path, capsys):
     assert (out / "seed_0" / "pool" / "trajectories.npz").is_file()
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--only-seeds", "3", "--out", str(out)]) == 2
     assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--arms", "loop,bogus", "--out", str(out)]) == 2
+    # a cap below a round's minimum answers is refused before anything runs; another cap needs another folder
+    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--max-answers-per-round", "1",
+                 "--out", str(tmp_path / "none")]) == 2 and not (tmp_path / "none").exists()
+    assert main(["bench", "loop", "--preset", "smoke", "--seeds", "1", "--max-answers-per-round", "4",
+                 "--out", str(out)]) == 2
 
 
 @pytest.mark.slow  # ≈ 12 s; the smoke test above covers the default arms
@@ -49,6 +54,13 @@ def test_loop_bench_ablation_and_oracle_arms(tmp_path):
 def test_the_fresh_loop_arm_differs_from_the_loop_only_in_its_policies():
     loop, fresh = arm_config("cpu", 7, "loop"), arm_config("cpu", 7, "loop_fresh")
     assert loop.carry_policy and not fresh.carry_policy and replace(fresh, carry_policy=True) == loop
+
+
+def test_the_cap_changes_only_the_loops_rounds():
+    loop, capped = arm_config("cpu", 7, "loop"), arm_config("cpu", 7, "loop", cap=40)
+    assert capped.max_answers_per_round == 40 and replace(capped, max_answers_per_round=15) == loop
+    one = arm_config("cpu", 7, "one_shot", answers=90, cap=40)
+    assert one.rounds == 0 and one.first_answers == 90  # the one-shot study asks the loop's count, whatever the cap
 
 
 def test_the_oracles_gauge_keeps_every_preference(tmp_path):

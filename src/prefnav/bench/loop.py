@@ -49,19 +49,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated arms from {', '.join(ARMS)} (the loop always runs: it sets the answer "
                         "count)")
     p.add_argument("--jobs", type=int, default=1, help="seeds run at once, each in its own process")
+    p.add_argument("--max-answers-per-round", type=int, default=None, metavar="N",
+                   help="the loop's rounds ask on up to N answers while a sign is unsettled (default: the preset's); "
+                        "the one-shot arms still get the loop's answer count")
 
 
-def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
+def arm_config(preset: str, seed: int, arm: str, answers: int | None = None, cap: int | None = None):
     """The LoopConfig of one arm: the loop's rounds, or one study of `answers` answers (the loop's): with the
     study's optimizer (`one_shot`); with its final policy trained as many steps as the loop's carried policy was in
     all (`one_shot_long`: the loop's final policy continues its rounds' policy, so this arm tells the reward's
     gain from the extra training's); or with the loop's ask-on optimizer for every query (`one_shot_signs`: the
     loop's sign-directed questions without its policies' drives). `loop_fresh` is the loop with a fresh policy per
     round and a final policy from scratch (carry_policy off): its rounds ask on by their own verdict, so its answer
-    count is its own, not the loop's."""
+    count is its own, not the loop's. `cap`: the loop's max_answers_per_round in place of the preset's."""
     from prefnav.closed_loop import LoopConfig
 
-    loop = LoopConfig(**PRESETS[preset], seed=seed)
+    loop = LoopConfig(**{**PRESETS[preset], **({} if cap is None else {"max_answers_per_round": cap})}, seed=seed)
     if arm == "loop":
         return loop
     if arm == "loop_fresh":
@@ -73,24 +76,25 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None):
     return replace(one, optimizer=loop.ask_on_optimizer) if arm == "one_shot_signs" else one
 
 
-def _run_seed(job: tuple[str, str, int, tuple[str, ...]]) -> list[dict[str, Any]]:
-    """One seed's arms (out, preset, seed, arms) in a fresh worker (or this process): its pool, the loop, then the
-    other arms with the loop's answer count."""
+def _run_seed(job: tuple[str, str, int, tuple[str, ...], int | None]) -> list[dict[str, Any]]:
+    """One seed's arms (out, preset, seed, arms, cap) in a fresh worker (or this process): its pool, the loop, then
+    the other arms with the loop's answer count."""
     _single_thread_env()
-    out, preset, seed, arms = job
+    out, preset, seed, arms, cap = job
     from prefnav.closed_loop import run_loop, world_pool
     from prefnav.xla_threads import use_one_thread
 
     use_one_thread()
     base = Path(out) / f"seed_{seed}"
     person = PERSONAS[seed % len(PERSONAS)]
-    config = arm_config(preset, seed, "loop")
+    config = arm_config(preset, seed, "loop", cap=cap)
     pool = world_pool(config, base / "pool")  # one pool per seed, both arms
     results = {"loop": run_loop(base / "loop", config, person, pool)}  # always: it sets the answer count
     for arm in (a for a in ARMS if a in arms and a not in ("loop", "oracle")):  # loop_fresh: its own answers
-        results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"]), person, pool)
+        results[arm] = run_loop(base / arm, arm_config(preset, seed, arm, results["loop"]["answers"], cap), person,
+                                pool)
     if "oracle" in arms:
-        results["oracle"] = oracle_arm(base / "oracle", arm_config(preset, seed, "one_shot"), person)
+        results["oracle"] = oracle_arm(base / "oracle", arm_config(preset, seed, "one_shot", cap=cap), person)
     return [{"seed": seed, "arm": arm, "person": person, **r} for arm, r in results.items() if arm in arms]
 
 
@@ -166,6 +170,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seeds < 1 or args.jobs < 1 or args.first_seed < 0:
         raise UsageError("--seeds and --jobs must be >= 1, --first-seed >= 0")
+    try:
+        arm_config(args.preset, args.first_seed, "loop", cap=args.max_answers_per_round)
+    except ValueError as exc:
+        raise UsageError(f"--max-answers-per-round: {exc}") from exc
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     todo = seeds
     if args.only_seeds is not None:
@@ -179,7 +187,16 @@ def run(args: argparse.Namespace) -> int:
     arms = tuple(a for a in ARMS if a in args.arms.split(","))
     if not arms or set(args.arms.split(",")) - set(ARMS):
         raise UsageError(f"--arms must name arms from {', '.join(ARMS)}, got {args.arms!r}")
-    jobs = [(str(args.out), args.preset, s, arms) for s in todo]
+    from prefnav.closed_loop import LoopFolderError, check_loop_folder
+
+    for s in todo:  # a folder of another benchmark (another preset or cap) is refused before any seed runs
+        try:
+            check_loop_folder(Path(args.out) / f"seed_{s}" / "loop",
+                              arm_config(args.preset, s, "loop", cap=args.max_answers_per_round),
+                              PERSONAS[s % len(PERSONAS)])
+        except LoopFolderError as exc:
+            raise UsageError(f"{exc} (this benchmark's preset and --max-answers-per-round must match)") from exc
+    jobs = [(str(args.out), args.preset, s, arms, args.max_answers_per_round) for s in todo]
     if args.jobs == 1:
         new = [r for j in jobs for r in _run_seed(j)]
     else:
