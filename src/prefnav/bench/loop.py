@@ -64,7 +64,9 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None, cap
     count is its own, not the loop's. `cap`: the loop's max_answers_per_round in place of the preset's."""
     from prefnav.closed_loop import LoopConfig
 
-    loop = LoopConfig(**{**PRESETS[preset], **({} if cap is None else {"max_answers_per_round": cap})}, seed=seed)
+    loop = LoopConfig(**PRESETS[preset], seed=seed)
+    if cap is not None:
+        loop = replace(loop, max_answers_per_round=cap)
     if arm == "loop":
         return loop
     if arm == "loop_fresh":
@@ -170,10 +172,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seeds < 1 or args.jobs < 1 or args.first_seed < 0:
         raise UsageError("--seeds and --jobs must be >= 1, --first-seed >= 0")
-    try:
-        arm_config(args.preset, args.first_seed, "loop", cap=args.max_answers_per_round)
-    except ValueError as exc:
-        raise UsageError(f"--max-answers-per-round: {exc}") from exc
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     todo = seeds
     if args.only_seeds is not None:
@@ -189,11 +187,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--arms must name arms from {', '.join(ARMS)}, got {args.arms!r}")
     from prefnav.closed_loop import LoopFolderError, check_loop_folder
 
-    for s in todo:  # a folder of another benchmark (another preset or cap) is refused before any seed runs
+    for s in todo:  # a bad cap, or a folder of another benchmark (preset or cap), is refused before any seed runs
         try:
-            check_loop_folder(Path(args.out) / f"seed_{s}" / "loop",
-                              arm_config(args.preset, s, "loop", cap=args.max_answers_per_round),
-                              PERSONAS[s % len(PERSONAS)])
+            config = arm_config(args.preset, s, "loop", cap=args.max_answers_per_round)
+        except ValueError as exc:
+            raise UsageError(f"--max-answers-per-round: {exc}") from exc
+        try:
+            check_loop_folder(Path(args.out) / f"seed_{s}" / "loop", config, PERSONAS[s % len(PERSONAS)])
         except LoopFolderError as exc:
             raise UsageError(f"{exc} (this benchmark's preset and --max-answers-per-round must match)") from exc
     jobs = [(str(args.out), args.preset, s, arms, args.max_answers_per_round) for s in todo]
