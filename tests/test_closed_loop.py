@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from prefnav.closed_loop import LoopConfig, LoopFolderError, pays_for_crash, run_loop
+from prefnav.closed_loop import LoopConfig, LoopFolderError, run_loop
 
 TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, max_answers_per_round=None, drives=2,
                   sample_policies=1, sample_drives=2, train_preset="smoke", round_steps=150, final_steps=150,
@@ -13,12 +13,12 @@ TINY = LoopConfig(rounds=1, first_answers=3, answers_per_round=2, max_answers_pe
 
 
 def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_path, monkeypatch):
-    import prefnav.rl.rollout as rollout
+    import prefnav.closed_loop as loop_module
     from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.weights_io import load_weights
     from prefnav.session import PreferenceSession
+    from prefnav.weights_file import load_weights
 
-    real = rollout.policy_drives
+    real = loop_module.policy_drives
     calls = []
 
     def crash_once(*a, **k):
@@ -27,7 +27,7 @@ def test_the_loop_grows_the_pool_keeps_each_round_and_resumes_after_a_crash(tmp_
             raise KeyboardInterrupt("killed")
         return real(*a, **k)
 
-    monkeypatch.setattr(rollout, "policy_drives", crash_once)
+    monkeypatch.setattr(loop_module, "policy_drives", crash_once)
     out = tmp_path / "loop"
     with pytest.raises(KeyboardInterrupt):
         run_loop(out, TINY, "navigator")
@@ -80,20 +80,6 @@ def test_loop_config_is_validated_and_strict():
     assert LoopConfig.from_dict(TINY.to_dict()) == TINY and TINY.total_answers == 5
 
 
-def test_pays_for_crash_reads_the_sets_signs():
-    names = ["success", "collision", "potential"]
-    assert pays_for_crash(names, [1.0, -0.1, 0.01], {})
-    assert not pays_for_crash(names, [1.0, 0.2, 0.01], {})
-    assert not pays_for_crash(names, [1.0, -0.1, 0.01], {"implied_signs": {"collision": 0}})
-
-
-def test_wrong_signed_names_every_weight_against_its_implied_sign():
-    from prefnav.closed_loop import wrong_signed
-
-    names = ["success", "collision", "timeout", "long_time"]
-    assert wrong_signed(names, [1.0, -0.1, -0.2, 0.0], {}) == ["collision", "timeout"]  # 0: a reference weight
-
-
 def test_a_round_is_unsettled_while_a_sign_is_wrong_or_less_sure_than_at_its_start():
     from prefnav.closed_loop import round_unsettled
 
@@ -111,11 +97,13 @@ def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
     """_ask_on, with the simulated person, on a study without RL: a start that was surer of every sign than the
     answers leave it keeps the round asking until max_answers_per_round, with the ask-on optimizer; a resumed round
     asks no more; the next round's drives bring the study's optimizer back."""
+    from dataclasses import replace
+
     import numpy as np
 
-    from prefnav.closed_loop import SimulatedPerson, _ask_on, loop_growth
+    from prefnav.closed_loop import SimulatedPerson, _ask_on, _snapshot, loop_growth
     from prefnav.session import SessionConfig
-    from prefnav.simulate import answer_study, create_study
+    from prefnav.simulated_person import answer_study, create_study
     from prefnav.trajectory import synthetic_set
 
     rng = np.random.default_rng(0)
@@ -124,7 +112,8 @@ def test_a_round_asks_on_one_query_at_a_time_up_to_its_cap(tmp_path):
     session, study = create_study(tmp_path / "study", base, SessionConfig(n_queries=3, n_samples=200), "navigator")
     answer_study(session, tmp_path / "study", study)
     person = SimulatedPerson()
-    before = {"implied_sign_probability": [1.0] * 6}  # no posterior is this sure after a few answers
+    before = replace(_snapshot(session, tmp_path / "before.json"),  # the round's start, kept as the loop keeps it
+                     implied_sign_probability=(1.0,) * 6)  # no posterior is this sure after a few answers
     person.grow(session, more, 2, 2, {"loop_round": 1})
     answer_study(session, tmp_path / "study", study)
     _ask_on(config, session, 1, before, person, tmp_path / "study", study, lambda row: None)

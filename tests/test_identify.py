@@ -56,7 +56,7 @@ def test_full_rank_set_is_trivial_and_a_missing_ending_adds_a_direction():
 def test_session_learns_the_identifiable_weights_and_reports_them_in_the_reference_gauge(tmp_path, seed):
     from prefnav.learning.users import SoftmaxUser
     from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.simulate import run_simulated
+    from prefnav.simulated_person import run_simulated
     from prefnav.trajectory import TrajectorySet
 
     ts = TrajectorySet(phi=_driving_phi(seed=seed))

@@ -195,3 +195,63 @@ def test_an_acyclic_package_passes(tmp_path):
     root = _package(tmp_path, {"__init__.py": "from pkg import a\n", "a.py": "import pkg.b\n", "b.py": "import json\n"})
     g = import_graph(root, "pkg")
     assert {t for t, _, _ in g["pkg"]} == {"pkg.a"} and find_cycle(g) is None
+
+
+# The core works on arrays and files; the adapters (simulators, RL, the web page, plots, commands) import it, never
+# the other way round (docs/architecture.md §3).
+CORE = ("prefnav.learning", "prefnav.querying", "prefnav.session", "prefnav.study_log", "prefnav.stopping",
+        "prefnav.query_planner", "prefnav.store", "prefnav.features", "prefnav.identify", "prefnav.trajectory",
+        "prefnav.weights_file", "prefnav.verdict", "prefnav.fsio", "prefnav.config", "prefnav.errors")
+ADAPTERS = ("prefnav.plotting", "prefnav.ui", "prefnav.rl", "prefnav.sim", "prefnav.commands", "prefnav.bench",
+            "prefnav.policies", "prefnav.gymenv")
+
+
+def _within(module: str, prefixes: tuple[str, ...]) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in prefixes)
+
+
+def folder(module: str) -> str:
+    """The folder group of a module: prefnav.sim.town → prefnav.sim; a top module (prefnav.session) is its own."""
+    return ".".join(module.split(".")[:2])
+
+
+def folder_edges(graph: dict[str, list[Edge]]) -> dict[tuple[str, str], list[str]]:
+    """(folder a, folder b) → 'module:line' of each import from a into b (a != b), deferred ones included."""
+    out: dict[tuple[str, str], list[str]] = {}
+    for m, edges in graph.items():
+        for t, line, _ in edges:
+            where = f"{m}:{line} -> {t}"
+            if folder(m) != folder(t) and where not in out.setdefault((folder(m), folder(t)), []):
+                out[folder(m), folder(t)].append(where)
+    return out
+
+
+def test_the_core_imports_no_adapter(graph):
+    assert any(_within(m, CORE) for m in graph) and any(_within(m, ADAPTERS) for m in graph)
+    bad = [f"{m} (line {line}{', deferred' if deferred else ''}) -> {t}"
+           for m, edges in graph.items() if _within(m, CORE)
+           for t, line, deferred in edges if _within(t, ADAPTERS)]
+    assert not bad, "the core imports an adapter:\n" + "\n".join(bad)
+
+
+def test_folders_form_no_loop(graph):
+    """No two folders (sub-packages, each top module its own) import each other, in any number of hops."""
+    edges = folder_edges(graph)
+    both = [f"{a} <-> {b}: " + "; ".join(edges[a, b] + edges[b, a]) for a, b in edges if a < b and (b, a) in edges]
+    assert not both, "folders that import each other:\n" + "\n".join(both)
+    folders = {folder(m) for m in graph}
+    as_graph = {f: [(b, 0, False) for a, b in edges if a == f] for f in folders}
+    cycle = find_cycle(as_graph)
+    assert cycle is None, f"a loop of folders: {' -> '.join(cycle)}"
+
+
+def test_folder_loops_are_found(tmp_path):
+    root = _package(tmp_path, {
+        "__init__.py": "", "a/__init__.py": "", "b/__init__.py": "", "c.py": "",
+        "a/x.py": "def f():\n    from pkg.b import y\n",  # deferred: still an arrow from a to b
+        "b/y.py": "from pkg.a.x import f\nfrom pkg import c\n",
+    })
+    g = import_graph(root, "pkg")
+    assert folder("pkg.a.x") == "pkg.a" and folder("pkg.c") == "pkg.c"
+    edges = folder_edges(g)
+    assert ("pkg.a", "pkg.b") in edges and ("pkg.b", "pkg.a") in edges and ("pkg.b", "pkg.c") in edges

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from prefnav import maps
+from prefnav.sim import map_files
 
 ROOT = Path(__file__).resolve().parents[1]
 TOWN10HD_SHA256 = "5d883b799f634030af92be1e9d79d107845540ba04338e8c60e095be1aef7be7"  # of the uncompressed file
@@ -40,7 +41,7 @@ def _copy_package(tmp_path: Path, monkeypatch) -> Path:
     folder.mkdir()
     for name in PACKAGED:
         shutil.copyfile(Path(maps.__file__).parent / name, folder / name)
-    monkeypatch.setattr(maps, "_file", lambda name: folder / name)
+    monkeypatch.setattr(map_files, "_file", lambda name: folder / name)  # maps reads its files there
     return folder
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from prefnav.cli import CliError
-from prefnav.commands.learn import parse_weights
+from prefnav.commands.common import parse_weights
 from prefnav.features import FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, PERSONAS_RAW
 from prefnav.named_weights import PRESETS, align, check_names, get_preset, highway_linear_weights, mismatch
 

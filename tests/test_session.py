@@ -11,7 +11,7 @@ import pytest
 from prefnav.features import unit
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import AnswerError, PreferenceSession, RunFolderError, SessionConfig
-from prefnav.simulate import run_simulated
+from prefnav.simulated_person import run_simulated
 from prefnav.trajectory import TrajectorySet, synthetic_set
 
 FAST = dict(n_samples=200, scale_features=False)
@@ -239,3 +239,73 @@ def test_kill_and_resume(tmp_path):
     w_full = json.loads((tmp_path / "full" / "weights.json").read_text())["w_scaled"]
     w_res = json.loads((out / "weights.json").read_text())["w_scaled"]
     np.testing.assert_allclose(w_res, w_full, atol=1e-6)
+
+
+# ------------------------------------------------------------------- the person model: fixed (the paper's) or inferred
+
+
+def test_the_fixed_person_model_is_unchanged(tmp_path):
+    """A fixed-model study gives the answers and estimate it gave before the inferred model existed (the expectation
+    was computed with that code on this kind of machine), and its checkpoints hold no β or lapse arrays."""
+    ts = synthetic_set(30, 4, np.random.default_rng(0))
+    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=8, n_samples=300, seed=0))
+    w = np.random.default_rng(100).standard_normal(ts.d)
+    run_simulated(s, SoftmaxUser(s.person_weights(unit(w))), seed=0)
+    assert [(q.a, q.b, a) for q, a in s.answers] == [(12, 3, -1), (22, 17, 1), (11, 24, 1), (12, 17, 1), (29, 3, 1),
+                                                     (13, 15, -1), (22, 18, 1), (18, 13, -1)]
+    est = s.estimate()
+    np.testing.assert_allclose(est.mean, [-0.368106179106, 0.644033563797, 0.290277053427, 0.604531092551], atol=1e-9)
+    assert est.expected_cosine == pytest.approx(0.761041821394, abs=1e-9) and est.person is None
+    assert s.belief.betas is None and s.belief.lapses is None
+    with np.load(tmp_path / "r" / "checkpoints" / "belief-00008.npz") as z:
+        assert "betas" not in z.files and "lapses" not in z.files
+    rec = s.weights_json()
+    assert rec["person_model"] == "fixed" and rec["beta"] == 1.0
+    assert rec["beta_90"] is None and rec["lapse"] is None and rec["lapse_90"] is None
+    assert not any(ln.startswith("Answers were") for ln in rec["verdict"]["lines"])
+    s.close()
+
+
+def test_an_inferred_person_model_study_checkpoints_and_reports_beta_and_lapses(tmp_path):
+    from prefnav.weights_file import read_weights_json
+
+    ts = synthetic_set(20, 4, np.random.default_rng(1))
+    cfg = SessionConfig(n_queries=6, n_samples=400, seed=3, person_model="inferred")
+    s = PreferenceSession.create(tmp_path / "r", ts, cfg)
+    assert s.belief.betas.shape == (400,) and s.belief.z.shape[1] == s.d_learned + 2  # the prior
+    run_simulated(s, SoftmaxUser(s.person_weights(unit(np.array([1.0, -0.5, 0.3, 0.2]))), beta=3.0), seed=1)
+    st = s.belief
+    assert st.betas.shape == st.lapses.shape == (400,) and np.all(st.betas > 0) and np.all((st.lapses > 0) & (st.lapses < 1))
+    est = s.estimate()
+    assert est.person.beta == pytest.approx(st.betas.mean())
+    assert est.person.beta_90[0] < est.person.beta < est.person.beta_90[1]
+    with np.load(tmp_path / "r" / "checkpoints" / "belief-00006.npz") as z:
+        np.testing.assert_array_equal(z["betas"], st.betas)
+        np.testing.assert_array_equal(z["lapses"], st.lapses)
+    path = s.write_weights()
+    rec = read_weights_json(path)
+    assert rec.person_model == "inferred" and rec.beta == pytest.approx(est.person.beta)
+    assert rec.beta_90 == pytest.approx(est.person.beta_90) and rec.lapse == pytest.approx(est.person.lapse)
+    assert any(ln.startswith("Answers were") and "β ≈" in ln for ln in rec.verdict.lines)
+    s.close()
+    again = PreferenceSession.open(tmp_path / "r")  # restored from the checkpoint
+    np.testing.assert_array_equal(again.belief.betas, st.betas)
+    np.testing.assert_array_equal(again.belief.samples, st.samples)
+    again.close()
+    for p in (tmp_path / "r" / "checkpoints").iterdir():
+        p.unlink()
+    recomputed = PreferenceSession.open(tmp_path / "r")  # recomputed from the logs: the same belief
+    np.testing.assert_array_equal(recomputed.belief.lapses, st.lapses)
+    np.testing.assert_array_equal(recomputed.belief.samples, st.samples)
+    recomputed.close()
+
+
+def test_person_model_config(tmp_path):
+    with pytest.raises(ValueError, match="unknown person model"):
+        SessionConfig(person_model="guess")
+    with pytest.raises(ValueError, match="metropolis"):
+        SessionConfig(belief="metropolis", person_model="inferred")
+    old = SessionConfig().to_dict()
+    del old["person_model"]  # a config.json from before the key
+    assert SessionConfig.from_dict(old).person_model == "fixed"
+    assert SessionConfig(person_model="inferred").belief_config().inferred

@@ -8,7 +8,7 @@ import pytest
 from prefnav.features import unit
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import AnswerError, PreferenceSession, SessionConfig
-from prefnav.simulate import run_simulated
+from prefnav.simulated_person import run_simulated
 from prefnav.trajectory import TrajectorySet, synthetic_set
 
 FAST = dict(n_samples=200, scale_features=False)

@@ -63,7 +63,7 @@ def test_a_set_says_what_its_own_features_signs_mean():
     """A set of another env's features declares its implied signs: the study warns in the set's words."""
     from prefnav.learning.users import SoftmaxUser
     from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.simulate import run_simulated
+    from prefnav.simulated_person import run_simulated
     from prefnav.trajectory import TrajectorySet
 
     rng = np.random.default_rng(4)
@@ -79,3 +79,58 @@ def test_a_set_says_what_its_own_features_signs_mean():
     assert not any("comfort" in w for w in v["warnings"])  # no implied sign: nothing to warn about
     est = session.estimate()
     assert np.isnan(est.implied_sign_probability[2]) and est.implied_sign_probability[0] < 0.05
+
+
+def test_pays_for_crash_reads_the_sets_signs():
+    from prefnav.verdict import pays_for_crash
+
+    names = ["success", "collision", "potential"]
+    assert pays_for_crash(names, [1.0, -0.1, 0.01], {})
+    assert not pays_for_crash(names, [1.0, 0.2, 0.01], {})
+    assert not pays_for_crash(names, [1.0, -0.1, 0.01], {"implied_signs": {"collision": 0}})
+
+
+def test_wrong_signed_names_every_weight_against_its_implied_sign():
+    from prefnav.verdict import wrong_signed
+
+    names = ["success", "collision", "timeout", "long_time"]
+    assert wrong_signed(names, [1.0, -0.1, -0.2, 0.0], {}) == ["collision", "timeout"]  # 0: a reference weight
+
+
+def test_sign_tests_share_the_verdicts_confidence():
+    import prefnav.closed_loop as closed_loop
+    from prefnav.verdict import SIGN_CONFIDENCE, probably_wrong_signed, sign_determined
+
+    assert closed_loop.SIGN_CONFIDENCE is SIGN_CONFIDENCE  # one confidence: the loop's settled signs are the verdict's
+    assert sign_determined(SIGN_CONFIDENCE) and not sign_determined(SIGN_CONFIDENCE - 1e-9)
+    assert not sign_determined(float("nan")) and sign_determined(0.9, confidence=0.9)
+    assert probably_wrong_signed(0.49) and not probably_wrong_signed(0.5) and not probably_wrong_signed(float("nan"))
+
+
+# ------------------------------------------------------------------- how consistent the person was (inferred model)
+
+
+class _PersonEst(NamedTuple):
+    names: tuple
+    n_answers: int
+    expected_cosine: float
+    sign_probability: np.ndarray
+    implied_sign_probability: np.ndarray
+    person: object = None
+
+
+def test_the_verdict_says_how_consistent_the_person_was():
+    from prefnav.learning.person import PersonEstimate
+    from prefnav.verdict import person_line
+
+    p = np.array([0.99] * 6)
+    consistent = PersonEstimate(3.2, (2.1, 4.8), 0.02, (0.0, 0.06))
+    assert person_line(consistent) == "Answers were consistent (β ≈ 3.2, 90% 2.1–4.8; lapses ≈ 2%)."
+    lines = verdict(_PersonEst(NAMES, 30, 0.96, p, p, consistent), "target", 0.95).lines
+    assert person_line(consistent) in lines
+    assert not any(ln.startswith("Answers were") for ln in verdict(_PersonEst(NAMES, 30, 0.96, p, p), "target", 0.95).lines)
+    random_ = person_line(PersonEstimate(0.2, (0.05, 0.42), 0.05, (0.0, 0.15)))
+    assert random_.startswith("Answers were close to random (β ≈ 0.20, 90% 0.05–0.42; lapses ≈ 5%)")
+    assert "however many answers" in random_
+    slips = person_line(PersonEstimate(0.7, (0.3, 1.4), 0.15, (0.05, 0.3)))
+    assert slips.startswith("Answers were not very consistent") and "about 15% of the answers look like slips" in slips

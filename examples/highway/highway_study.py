@@ -83,7 +83,7 @@ def study(out: Path, ts, size: Size, seed: int) -> dict[str, Any]:
     from prefnav.learning.users import SoftmaxUser
     from prefnav.named_weights import PRESETS, align
     from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.simulate import person_w, run_simulated
+    from prefnav.simulated_person import person_w, run_simulated
 
     folder = out / "study"
     if (folder / "weights.json").is_file():
@@ -229,7 +229,7 @@ def report(out: Path, size: Size, weights: dict[str, Any], results: dict[str, li
 def main(argv: list[str] | None = None) -> int:
     import torch
 
-    from prefnav.rl.weights_io import RewardWeights
+    from prefnav.weights_file import RewardWeights
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="run folder (rerun to continue)")

@@ -27,15 +27,15 @@ _EXPORTS: dict[str, str | tuple[str, str]] = {
     "AnswerError": "prefnav.session",
     "RunFolderError": "prefnav.session",
     "SoftmaxUser": "prefnav.learning.users",
-    "run_simulated": "prefnav.simulate",
+    "run_simulated": "prefnav.simulated_person",
     "OPTIMIZERS": "prefnav.querying.acquisition",
     "BELIEFS": "prefnav.learning.belief",
     "BATCH_METHODS": "prefnav.querying.batch",
     "FEATURE_NAMES": "prefnav.features",
     "PERSONAS_RAW": "prefnav.features",
     "verdict": "prefnav.verdict",
-    "RewardWeights": "prefnav.rl.weights_io",
-    "load_weights": "prefnav.rl.weights_io",
+    "RewardWeights": "prefnav.weights_file",
+    "load_weights": "prefnav.weights_file",
 }
 
 __all__ = ["CARLA_ENV_ID", "ENV_ID", "__version__", *_EXPORTS]

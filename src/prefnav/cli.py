@@ -1,8 +1,8 @@
 """The `prefnav` command: a thin dispatcher; each subcommand lives in prefnav.commands.<name>.
 
-A subcommand module defines `HELP` (one line), `add_arguments(parser)` and `run(args) -> int`. Command modules
-import only argparse-level things at the top and their heavy dependencies inside `run`, so that building the
-parser stays fast and `prefnav learn` never imports torch or the web stack.
+A subcommand module defines `HELP` (its one line in `prefnav --help`), `add_arguments(parser)` and
+`run(args) -> int`. Command modules import only argparse-level things at the top and their heavy dependencies
+inside `run`, so that building the parser stays fast and `prefnav learn` never imports torch or the web stack.
 """
 
 from __future__ import annotations
@@ -13,25 +13,23 @@ import importlib.util
 import sys
 from collections.abc import Sequence
 
-from prefnav.errors import UsageError
+from prefnav import __version__
+from prefnav.errors import CliError
 
-# name -> (module, one-line help). The order is the order in `prefnav --help`.
-COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("prefnav.commands.demo", "the main job: generate, learn (MI + NUTS), train SAC, evaluate, report"),
-    "generate": ("prefnav.commands.generate", "generate a query-trajectory set in the town (or CARLA)"),
-    "learn": ("prefnav.commands.learn", "run a preference study (simulated user or web page) and write weights.json"),
-    "serve": ("prefnav.commands.serve", "serve a study's queries to a person in a web page"),
-    "vae": ("prefnav.commands.vae", "train the camera VAE"),
-    "train": ("prefnav.commands.train", "train SAC or DRLNDT on a weights.json reward"),
-    "evaluate": ("prefnav.commands.evaluate", "evaluate a trained policy"),
-    "experiment": ("prefnav.commands.experiment", "the Tables 3-4 experiment: four policies, same seeds"),
-    "loop": ("prefnav.commands.loop", "the closed loop: the policy's own drives become queries, round after round"),
-    "check": ("prefnav.commands.check", "verify a study folder; --repair fixes only what is safe"),
-    "bench": ("prefnav.commands.bench", "benchmarks: preference (Fig. 6), sim"),
+# name -> module; each module's HELP is its one line. The order is the order in `prefnav --help`.
+COMMANDS: dict[str, str] = {
+    "demo": "prefnav.commands.demo",
+    "generate": "prefnav.commands.generate",
+    "learn": "prefnav.commands.learn",
+    "serve": "prefnav.commands.serve",
+    "vae": "prefnav.commands.vae",
+    "train": "prefnav.commands.train",
+    "evaluate": "prefnav.commands.evaluate",
+    "experiment": "prefnav.commands.experiment",
+    "loop": "prefnav.commands.loop",
+    "check": "prefnav.commands.check",
+    "bench": "prefnav.commands.bench",
 }
-
-
-CliError = UsageError  # the commands' name for it; library drivers (bench/) raise prefnav.errors.UsageError
 
 
 class RegistryChoices(Sequence[str]):
@@ -79,6 +77,23 @@ def _available(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
+def _source_help(module: str) -> str:
+    """A module's HELP read from its source, for a command whose import failed ("" when it has none)."""
+    import ast
+
+    try:
+        tree = ast.parse(open(importlib.util.find_spec(module).origin, encoding="utf-8").read())
+    except (AttributeError, TypeError, OSError, SyntaxError):
+        return ""
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and [getattr(t, "id", None) for t in node.targets] == ["HELP"]:
+            try:
+                return str(ast.literal_eval(node.value))
+            except ValueError:
+                return ""
+    return ""
+
+
 class HelpWithDefaults(argparse.HelpFormatter):
     """Each option's help ends with its default, unless it names its default itself (or has none worth saying)."""
 
@@ -91,22 +106,19 @@ class HelpWithDefaults(argparse.HelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from prefnav import __version__
-
     parser = argparse.ArgumentParser(prog="prefnav", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"prefnav {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_) in COMMANDS.items():
+    for name, module in COMMANDS.items():
         if not _available(module):
             continue
         try:
             mod = importlib.import_module(module)
         except ImportError as exc:  # a missing optional extra: say so when the command is run
-            p = sub.add_parser(name, help=f"{help_} (unavailable: {exc})")
+            p = sub.add_parser(name, help=f"{_source_help(module)} (unavailable: {exc})".lstrip())
             p.set_defaults(_module=_Unavailable(name, exc))
             continue
-        p = sub.add_parser(name, help=getattr(mod, "HELP", help_), description=getattr(mod, "HELP", help_),
-                           formatter_class=HelpWithDefaults)
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP, formatter_class=HelpWithDefaults)
         mod.add_arguments(p)
         p.set_defaults(_module=mod)
     return parser

@@ -43,13 +43,25 @@ import numpy as np
 
 from prefnav import set_meta
 from prefnav.config import strict_from_dict
+from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
+from prefnav.generation import GenerationConfig
+from prefnav.querying.acquisition import OPTIMIZERS
+from prefnav.rl.evaluate import evaluate_run
+from prefnav.rl.policy_drives import check_world, policy_drives
+from prefnav.rl.presets import get_preset, town_run_config
+from prefnav.rl.run_folder import read_run
+from prefnav.rl.train import train
+from prefnav.rl.train_config import BACKENDS
 from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.set_folder import write_set_folder
+from prefnav.simulated_person import answer_study, create_study, open_study
 from prefnav.trajectory import TrajectorySet
+from prefnav.verdict import SIGN_CONFIDENCE, pays_for_crash, probably_wrong_signed, sign_determined, wrong_signed
+from prefnav.weights_file import RewardWeights, WeightsRecord, load_weights, read_weights_json, write_weights_json
 
 EVAL_SEED = 50_000  # evaluation episode k starts from reset(seed=EVAL_SEED + k), as `prefnav evaluate`
 ROLLOUT_SEED = 70_000  # the policies' query drives: seeds away from training and evaluation
-SIGN_CONFIDENCE = 0.95
 SIGN_SLACK = 0.05  # a fall in a sign probability a round tolerates (the belief's own sampling noise is ≈ 0.02)
 OUTCOME_WORDS = {"collision": "crashed", "timeout": "stood still until the timeout",
                  "long_time": "ran out of steps", "success": "reached the goal"}
@@ -72,7 +84,7 @@ class LoopConfig:
     drives: int = 8  # the round's policy's drives added to the pool
     sample_policies: int = 1  # policies on posterior samples per round
     sample_drives: int = 4  # drives of each
-    train_preset: str = "cpu"  # the task (rl.experiment presets): its town is the pool's world
+    train_preset: str = "cpu"  # the task (rl.presets): its town is the pool's world
     round_steps: int = 10_000  # training budget of a round's policies
     final_steps: int = 30_000  # training budget of the final policy
     backend: str = "sbx"
@@ -85,9 +97,6 @@ class LoopConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from prefnav.querying.acquisition import OPTIMIZERS
-        from prefnav.rl.train_config import BACKENDS
-
         for name in ("rounds", "sample_policies"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0")
@@ -111,7 +120,6 @@ class LoopConfig:
             value = getattr(self, name)
             if value not in OPTIMIZERS and not (name == "ask_on_optimizer" and value is None):
                 raise ValueError(f"unknown {name} {value!r}; choose from {sorted(OPTIMIZERS)}")
-        from prefnav.rl.experiment import get_preset
 
         get_preset(self.train_preset)
 
@@ -130,7 +138,6 @@ class LoopConfig:
 
 def train_config(config: LoopConfig, steps: int):
     """The TrainConfig of the loop's policies: SAC on the train preset's task, seeded by the loop."""
-    from prefnav.rl.experiment import town_run_config
 
     return town_run_config(config.train_preset, algo="sac", seed=config.seed, steps=steps, backend=config.backend,
                            relabel=config.relabel)
@@ -138,9 +145,6 @@ def train_config(config: LoopConfig, steps: int):
 
 def world_pool(config: LoopConfig, out: Path, progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """The first pool: `out`'s when it holds one, else a designed pool generated in the training world there."""
-    from prefnav.generation import GenerationConfig
-    from prefnav.rl.experiment import get_preset
-    from prefnav.set_folder import write_set_folder
 
     path = Path(out) / "trajectories.npz"
     if path.is_file():
@@ -158,8 +162,6 @@ class SimulatedPerson:
 
     def answer(self, session: PreferenceSession, study_dir: Path, study: dict[str, Any],
                on_answer: Callable[[dict[str, Any]], None]) -> None:
-        from prefnav.simulate import answer_study
-
         answer_study(session, study_dir, study, on_answer)
 
     def grow(self, session: PreferenceSession, drives: TrajectorySet | None, more: int, min_answers: int,
@@ -173,7 +175,7 @@ class SimulatedPerson:
         """Hold while reading the session (a page's person answers on another thread)."""
         return contextlib.nullcontext()
 
-    def tell(self, text: str, busy: bool, over: bool = False) -> None:
+    def notify(self, text: str, busy: bool, over: bool = False) -> None:
         """What the loop is doing now (a page shows it; nobody reads it here); `over`: the loop's last word."""
 
     def answers_while_training(self) -> bool:
@@ -184,8 +186,6 @@ def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: T
                     user: str = "sim", progress: Callable[[str, int, int], None] | None = None
                     ) -> tuple[PreferenceSession, dict[str, Any]]:
     """The loop's study in out/study (created on the first pool, or reopened) after the folder's config check."""
-    from prefnav.rl.rollout import check_world
-    from prefnav.simulate import create_study, open_study
 
     out = Path(out)
     _check_or_write_config(out, config, true_weights, user)
@@ -218,7 +218,7 @@ def round_unsettled(names, p_before, p_after, slack: float = SIGN_SLACK) -> list
     for n, a, b in zip(names, p_before, p_after, strict=True):
         if not np.isfinite(b):
             continue
-        if b < 0.5 or (np.isfinite(a) and b < min(a, SIGN_CONFIDENCE) - slack):
+        if probably_wrong_signed(b) or (np.isfinite(a) and b < min(a, SIGN_CONFIDENCE) - slack):
             out.append(n)
     return out
 
@@ -255,7 +255,7 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
     with person.locked():
         first = not session.pool_rounds
     if first:
-        person.tell("Round 0: compare the drives of the first pool.", busy=False)
+        person.notify("Round 0: compare the drives of the first pool.", busy=False)
         person.answer(session, study_dir, study, on_answer)
         with person.locked():
             log(f"round 0: {session.n_answered} answers on {session.trajset.n} drives")
@@ -276,12 +276,12 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
             if extend:
                 person.grow(session, None, config.answers_per_round, config.answers_per_round, {"while_training": k},
                             config.optimizer)
-            person.tell(f"Round {k}: a policy is training on the reward learned from the answers so far, then "
+            person.notify(f"Round {k}: a policy is training on the reward learned from the answers so far, then "
                         "it drives; its drives join the pool when it is done. You can keep answering.", busy=True)
             drives = _round_drives(config, samples, scaling, meta, rdir, k, tick, log)
             person.grow(session, drives, config.answers_per_round, config.answers_per_round, {"loop_round": k},
                         config.optimizer)
-            person.tell(f"Round {k}: {drives.n} drives of the policies trained on your reward so far joined "
+            person.notify(f"Round {k}: {drives.n} drives of the policies trained on your reward so far joined "
                         "the pool.", busy=False)
         person.answer(session, study_dir, study, on_answer)
         _ask_on(config, session, k, before, person, study_dir, study, on_answer)
@@ -291,19 +291,20 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
         atomic_write_json(rdir / "summary.json", summary)
         append_jsonl(out / "rounds.jsonl", summary)
         log(summary["line"])
-    person.tell("The final policy is training on the reward learned from every answer.", busy=True)
+    person.notify("The final policy is training on the reward learned from every answer.", busy=True)
     result = _final(out, config, session, person, tick, log)
-    person.tell(f"Done: the final policy reached the goal in {result['success_rate']:.0%} of its evaluation "
+    person.notify(f"Done: the final policy reached the goal in {result['success_rate']:.0%} of its evaluation "
                 f"drives. The report is {out / 'report.md'}.", busy=False, over=True)
     return result
 
 
-def _start_probabilities(before: Mapping[str, Any], d: int) -> list[float]:
+def _start_probabilities(before: WeightsRecord, d: int) -> list[float]:
     """The implied-sign probabilities at a round's start (its weights.json; NaN for a reference weight)."""
-    return [np.nan if v is None else float(v) for v in before.get("implied_sign_probability", [None] * d)]
+    start = before.implied_sign_probability if before.implied_sign_probability is not None else [None] * d
+    return [np.nan if v is None else float(v) for v in start]
 
 
-def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapping[str, Any], person,
+def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: WeightsRecord, person,
             study_dir: Path, study: dict[str, Any], on_answer) -> None:
     """Round k's answers past its minimum: one more query at a time while round_unsettled names a weight, up to
     max_answers_per_round (all read from the session, so a resumed round asks exactly as many)."""
@@ -319,7 +320,7 @@ def _ask_on(config: LoopConfig, session: PreferenceSession, k: int, before: Mapp
         if not unsettled or n_round >= config.max_answers_per_round:
             return
         person.grow(session, None, 1, 1, {"loop_round_more": k, "unsettled": unsettled}, config.ask_on_optimizer)
-        person.tell(f"Round {k}: one more question: the reward learned so far is not yet sure whether "
+        person.notify(f"Round {k}: one more question: the reward learned so far is not yet sure whether "
                     f"{' and '.join(unsettled)} should count for or against a drive.", busy=False)
         person.answer(session, study_dir, study, on_answer)
 
@@ -361,13 +362,11 @@ def _spec(config: LoopConfig, steps: int, w_raw):
     return train_config(config, steps).env_spec(tuple(w_raw))
 
 
-def _snapshot(session: PreferenceSession, path: Path) -> dict[str, Any]:
+def _snapshot(session: PreferenceSession, path: Path) -> WeightsRecord:
     """The reward a round trains on (the study's weights.json before the round's drives), kept in the round."""
-    if path.is_file():
-        return json.loads(path.read_text())
-    w = session.weights_json()
-    atomic_write_json(path, w)
-    return w
+    if not path.is_file():
+        write_weights_json(path, session.weights_json())
+    return read_weights_json(path)
 
 
 def train_policy(config: LoopConfig, steps: int, weights, folder: Path, source: str, label: str, tick,
@@ -375,8 +374,6 @@ def train_policy(config: LoopConfig, steps: int, weights, folder: Path, source: 
     """Train (or resume, or reuse a finished) SAC run in `folder`, continuing the finished run `warm_start` when
     given (rl.train: its policy and replay, the rewards recomputed for `weights`); returns the run and its best
     (else final) model."""
-    from prefnav.rl.run_folder import read_run
-    from prefnav.rl.train import train
 
     if not (folder / "final.json").is_file():
         train(train_config(config, steps), weights, folder, resume=True, weights_source=source,
@@ -395,9 +392,6 @@ def carried_policy(config: LoopConfig, rounds_dir: Path, k: int) -> Path | None:
 def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mapping[str, Any], rdir: Path, k: int,
                   tick, log) -> TrajectorySet:
     """Round k's new drives: its policy's on the posterior mean, then each posterior sample's policy's."""
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.rollout import policy_drives
-    from prefnav.rl.weights_io import RewardWeights, load_weights
 
     base = ROLLOUT_SEED + 1000 * k
     warm = carried_policy(config, rdir.parent, k - 1)
@@ -424,7 +418,7 @@ def _round_drives(config: LoopConfig, samples: np.ndarray, scaling, meta: Mappin
     return drives
 
 
-def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any], wall_s: float,
+def round_summary(session: PreferenceSession, k: int, before: WeightsRecord, wall_s: float,
                   cpu_s: float) -> dict[str, Any]:
     """What round k's drives revealed and what its answers settled, as numbers and one line."""
     rec = loop_growth(session, k)
@@ -442,8 +436,8 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
     p_after = [float(v) for v in est.implied_sign_probability]
     wrong = set_meta.wrong_sign_means(session.trajset.meta, names)
     settled = [n for n, a, b in zip(names, p_before, p_after, strict=True)
-               if np.isfinite(b) and b >= SIGN_CONFIDENCE and not (np.isfinite(a) and a >= SIGN_CONFIDENCE)]
-    still_wrong = [n for n, b in zip(names, p_after, strict=True) if np.isfinite(b) and b < 0.5]
+               if sign_determined(b) and not sign_determined(a)]
+    still_wrong = [n for n, b in zip(names, p_after, strict=True) if probably_wrong_signed(b)]
     policy_kind = f"loop_policy_r{k}"
     own = by_kind.get(policy_kind, Counter())
     n_own = sum(own.values())
@@ -485,19 +479,6 @@ def round_summary(session: PreferenceSession, k: int, before: Mapping[str, Any],
             "feature_names": names, "wall_s": wall_s, "cpu_s": cpu_s}
 
 
-def wrong_signed(names, w_raw, meta: Mapping[str, Any]) -> list[str]:
-    """The features whose weight in w_raw has the other sign than the set implies (e.g. a reward paying for a
-    crash has a negative collision weight); a weight of 0 (a reference feature) has no sign."""
-    names = list(names)
-    implied = set_meta.implied_signs(meta, names)
-    return [n for n, w in zip(names, w_raw, strict=True) if implied.get(n, 0) and np.sign(w) == -implied[n]]
-
-
-def pays_for_crash(names, w_raw, meta: Mapping[str, Any]) -> bool:
-    """Whether a reward w_raw pays for a crash: the collision weight has the other sign than the set implies."""
-    return "collision" in wrong_signed(names, w_raw, meta)
-
-
 def outcome_record(ev: Mapping[str, Any], names, w_raw, meta: Mapping[str, Any]) -> dict[str, Any]:
     """result.json's account of a final policy and its reward: the evaluation's success, collisions and length,
     the weights, and whether they pay for a crash or have any sign other than the set implies."""
@@ -507,27 +488,25 @@ def outcome_record(ev: Mapping[str, Any], names, w_raw, meta: Mapping[str, Any])
 
 
 def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, tick, log) -> dict[str, Any]:
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.evaluate import evaluate_run
-    from prefnav.rl.weights_io import load_weights
-
     fdir = out / "final"
     if not (fdir / "weights.json").is_file():
         with person.locked():
-            atomic_write_json(fdir / "weights.json", session.weights_json())
+            write_weights_json(fdir / "weights.json", session.weights_json())
     weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
     _, model_path = train_policy(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
                                  tick, carried_policy(config, out / "rounds", config.rounds))
     ev_path = fdir / "evaluate" / "evaluation.json"
     ev = json.loads(ev_path.read_text()) if ev_path.is_file() else evaluate_run(
         model_path, config.eval_episodes, EVAL_SEED, fdir / "evaluate", videos=0)
-    w = json.loads((fdir / "weights.json").read_text())
+    w = read_weights_json(fdir / "weights.json")
     with person.locked():
         meta = session.trajset.meta
     rounds = read_jsonl(out / "rounds.jsonl")[0] if (out / "rounds.jsonl").is_file() else []
-    result = {"rounds": config.rounds, "answers": int(w["n_answers"]), "pool": int(w.get("n_trajectories", 0)),
-              **outcome_record(ev, w["feature_names"], w["w_raw"], meta),
-              "verdict": w["verdict"]["lines"], "warnings": w["verdict"]["warnings"],
+    if w.verdict is None:
+        raise LoopFolderError(f"{fdir / 'weights.json'}: no verdict (a study from before verdicts)")
+    result = {"rounds": config.rounds, "answers": int(w.n_answers), "pool": int(w.n_trajectories or 0),
+              **outcome_record(ev, w.feature_names, w.w_raw, meta),
+              "verdict": w.verdict.lines, "warnings": w.verdict.warnings,
               "round_wall_s": [r["wall_s"] for r in rounds], "round_lines": [r["line"] for r in rounds]}
     atomic_write_json(out / "result.json", result)
     atomic_write_bytes(out / "report.md", report(result).encode())

@@ -16,7 +16,14 @@ import numpy as np
 
 from prefnav import set_meta
 from prefnav.features import FEATURE_NAMES, trajectory_features
+from prefnav.policies import RANDOM_KINDS, SPECIAL_KINDS, make_policy, run_episode
+from prefnav.policies.designed import DESIGNED_KINDS
+from prefnav.policies.modular import ModularDriver
 from prefnav.set_meta import DRIVE_ACTION_NAMES, DRIVE_STATE_NAMES
+from prefnav.sim.carla_env import CarlaConfig, CarlaEnv
+from prefnav.sim.env import EGO_NAMES
+from prefnav.sim.episode import OUTCOMES
+from prefnav.sim.towns import make_town_env, town_config
 from prefnav.trajectory import TrajectorySet
 
 STATE_NAMES: tuple[str, ...] = DRIVE_STATE_NAMES
@@ -57,7 +64,6 @@ class GenerationConfig:
 
 def plan_kinds(n: int, modular_frac: float, special_frac: float) -> list[str]:
     """The kind of each trajectory: round(n·modular) modular, round(n·special) special, the rest random kinds."""
-    from prefnav.policies import RANDOM_KINDS, SPECIAL_KINDS
 
     n_mod = int(round(n * modular_frac))
     n_spec = min(int(round(n * special_frac)), n - n_mod)
@@ -72,7 +78,6 @@ def plan_episodes(config: GenerationConfig) -> list[tuple[str, int]]:
     """(kind, group) per trajectory: members of one group >= 0 share the first member's start and goal; -1 alone.
 
     designed: floor(n · designed_frac / 6) groups of the six route variants first, then the paper's kinds."""
-    from prefnav.policies.designed import DESIGNED_KINDS
 
     n_groups = int(config.n * config.designed_frac) // len(DESIGNED_KINDS) if config.protocol == "designed" else 0
     plan = [(kind, g) for g in range(n_groups) for kind in DESIGNED_KINDS]
@@ -139,8 +144,6 @@ def resimulate_meta(source: str) -> str | None:
 def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
-    from prefnav.policies import make_policy, run_episode
-    from prefnav.sim.env import EGO_NAMES
 
     config = config or GenerationConfig()
     env, sim_meta = _make_env(config)
@@ -185,8 +188,6 @@ ROUTE_TRIES = 100
 def route_pair(env, seed: int, route_m: tuple[float, float]) -> dict[str, int]:
     """A start/goal pair whose modular route is route_m long and which the modular driver drives to the goal
     (the first of ROUTE_TRIES draws that fits; else the one whose length comes closest, or any driven one)."""
-    from prefnav.policies import run_episode
-    from prefnav.policies.modular import ModularDriver
 
     planner = ModularDriver(np.random.default_rng(seed))
     best, best_gap = None, (True, np.inf)
@@ -211,11 +212,8 @@ def route_pair(env, seed: int, route_m: tuple[float, float]) -> dict[str, int]:
 def _make_env(config: GenerationConfig):
     """(env with the camera off, meta describing the simulator) for config.sim."""
     if config.sim == "carla":
-        from prefnav.sim.carla_env import CarlaConfig, CarlaEnv
-
         carla_cfg = CarlaConfig.from_dict({**(config.carla or {}), "camera": False})
         return CarlaEnv(carla_cfg), {"source": "carla", "carla_config": carla_cfg.to_dict()}
-    from prefnav.sim.towns import make_town_env, town_config
 
     town_cfg = town_config(config.sim, {**(config.town or {}), "camera": False})
     return make_town_env(config.sim, town_cfg), {"source": config.sim, "town_config": town_cfg.to_dict()}
@@ -224,7 +222,6 @@ def _make_env(config: GenerationConfig):
 def summary_rows(ts: TrajectorySet) -> list[dict]:
     """One row per kind: count, outcome counts (the town's four endings; for another env, those in the set), mean
     length and mean Φ (for summary.csv)."""
-    from prefnav.sim.episode import OUTCOMES
 
     if ts.meta.get("source") == "gym":
         order = ("success", "collision", "terminated", "truncated")

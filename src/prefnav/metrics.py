@@ -1,5 +1,4 @@
-"""Learning metrics: cosine similarity to the true w* (posterior mean and mean of per-sample cosines), regret,
-held-out answer accuracy."""
+"""Learning metrics: cosine similarity to the true w* (posterior mean and mean of per-sample cosines), and regret."""
 
 from __future__ import annotations
 
@@ -26,7 +25,3 @@ def regret(w_hat: np.ndarray, w_true: np.ndarray, phi_scaled: np.ndarray) -> flo
     true_r = phi_scaled @ (w_true / np.linalg.norm(w_true))
     return float(true_r.max() - true_r[int(np.argmax(phi_scaled @ w_hat))])
 
-
-def heldout_accuracy(w_hat: np.ndarray, w_true: np.ndarray, x: np.ndarray) -> float:
-    """Fraction of held-out pairs (differences x) ordered the same way by w_hat and w*."""
-    return float(np.mean(np.sign(x @ w_hat) == np.sign(x @ w_true)))

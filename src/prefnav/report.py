@@ -14,6 +14,7 @@ import numpy as np
 from prefnav.features import FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, PAPER_LEARNED_WEIGHTS, unit
 from prefnav.fsio import atomic_write_bytes
 from prefnav.metrics import cosine
+from prefnav.weights_file import read_weights_json
 
 
 def _csv(path: Path) -> list[dict[str, str]]:
@@ -58,7 +59,16 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
     lines = ["# prefnav demo report", ""]
     if wall_s is not None:
         lines += [f"Wall time of this invocation: {wall_s / 60:.1f} min (stages already done were skipped).", ""]
+    for section in (_trajectories_section, _weights_section, _sac_section, _evaluation_section):
+        lines += section(out)
+    path = out / "report.md"
+    atomic_write_bytes(path, "\n".join(lines).encode())
+    return path
 
+
+def _trajectories_section(out: Path) -> list[str]:
+    """1. the trajectory set: outcomes per policy kind and the plot of the drives."""
+    lines: list[str] = []
     gen = out / "trajectories"
     summary = _csv(gen / "summary.csv")
     lines += ["## 1. Query trajectories (embedded town)", ""]
@@ -71,22 +81,27 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
         if (gen / "trajectories.png").is_file():
             lines += ["", f"![trajectories]({_rel(gen / 'trajectories.png', out)})"]
     lines.append("")
+    return lines
 
+
+def _weights_section(out: Path) -> list[str]:
+    """2. the learned weights against the simulated person's, the paper's and the hand-designed ones."""
+    lines: list[str] = []
     pref = out / "preference"
-    weights, study = _json(pref / "weights.json"), _json(pref / "study.json")
+    weights = read_weights_json(pref / "weights.json") if (pref / "weights.json").is_file() else None
+    study = _json(pref / "study.json")
     cfg = _json(pref / "config.json").get("session", {})
     lines += [f"## 2. Learned reward weights ({cfg.get('optimizer', '?')} queries, {cfg.get('belief', '?')} belief, "
               "simulated person)", ""]
-    if weights:
-        names = weights["feature_names"]
+    if weights is not None:
+        names = weights.feature_names
         w_true = np.asarray(study.get("w_true_scaled", [np.nan] * len(names)))
-        verdict = weights.get("verdict", {})
-        if verdict:
-            lines += ["**Verdict.** " + " ".join(verdict["lines"]), ""]
-            if "human_seconds" in weights:
-                lines += [f"A person's time for these answers (time model): {weights['human_seconds'] / 60:.1f} "
+        if weights.verdict is not None:
+            lines += ["**Verdict.** " + " ".join(weights.verdict.lines), ""]
+            if weights.human_seconds is not None:
+                lines += [f"A person's time for these answers (time model): {weights.human_seconds / 60:.1f} "
                           "min.", ""]
-        lines += [f"{weights['n_answers']} answers from a simulated user whose w* is "
+        lines += [f"{weights.n_answers} answers from a simulated user whose w* is "
                   f"`{study.get('true_weights_spec', '?')}` (given in {study.get('true_units', '?')} units). "
                   "Weights on the unit sphere in scaled-feature units "
                   "(each feature divided by its spread over the set); the RL reward uses `w_raw`.", "",
@@ -94,16 +109,17 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
                   "|---|---|---|---|---|---|---|"]
         paper = dict(zip(FEATURE_NAMES, unit(PAPER_LEARNED_WEIGHTS), strict=True))
         hand = dict(zip(FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, strict=True))
+        sign_ps = weights.sign_probability if weights.sign_probability is not None else [None] * len(names)
+        reference = weights.reference_features or ()
         for j, name in enumerate(names):
-            sign_p = weights.get("sign_probability", [None] * len(names))[j]
-            sign = "reference" if name in weights.get("reference_features", []) else \
-                ("-" if sign_p is None else f"{sign_p:.2f}")
-            lines.append(f"| {name} | {weights['w_scaled'][j]:+.4f} ± {weights['w_scaled_std'][j]:.4f} | "
-                         f"{sign} | {w_true[j]:+.4f} | {weights['w_raw'][j]:+.4g} | "
+            sign_p = sign_ps[j]
+            sign = "reference" if name in reference else ("-" if sign_p is None else f"{sign_p:.2f}")
+            lines.append(f"| {name} | {weights.w_scaled[j]:+.4f} ± {weights.w_scaled_std[j]:.4f} | "
+                         f"{sign} | {w_true[j]:+.4f} | {weights.w_raw[j]:+.4g} | "
                          f"{paper.get(name, float('nan')):+.4f} | "
                          f"{hand.get(name, float('nan')):.2f} |")
-        cos = cosine(weights["w_scaled"], w_true)
-        d = weights["diagnostics"]
+        cos = cosine(weights.w_scaled, w_true)
+        d = weights.diagnostics
         lines += ["", f"Cosine similarity of the learned weights with w*: **{cos:.4f}**. Last NUTS update: ESS "
                   f"{d['ess']:.0f}, R-hat {d['rhat']:.3f}, {d['divergences']} divergences."]
         metrics = _csv(pref / "metrics.csv")
@@ -114,7 +130,12 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
         if (pref / "cosine.png").is_file():
             lines += ["", f"![cosine similarity per query]({_rel(pref / 'cosine.png', out)})"]
     lines.append("")
+    return lines
 
+
+def _sac_section(out: Path) -> list[str]:
+    """3. SAC's training: its final window and the training curves (training.png)."""
+    lines: list[str] = []
     sac = out / "sac"
     rows = _csv(sac / "metrics.csv")
     final = _json(sac / "final.json")
@@ -131,7 +152,12 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
     if png:
         lines += ["", f"![training curves]({_rel(png, out)})"]
     lines.append("")
+    return lines
 
+
+def _evaluation_section(out: Path) -> list[str]:
+    """4. the evaluation episodes: means, endings and videos."""
+    lines: list[str] = []
     ev = _json(out / "evaluate" / "evaluation.json")
     lines += ["## 4. Evaluation on fixed seeded start/goal pairs", ""]
     if ev:
@@ -145,6 +171,4 @@ def write_demo_report(out: Path, wall_s: float | None = None) -> Path:
         for v in ev.get("videos", []):  # stored relative to the cwd of the run: find them beside evaluation.json
             lines.append(f"![episode]({_rel(out / 'evaluate' / Path(v).name, out)})")
     lines.append("")
-    path = out / "report.md"
-    atomic_write_bytes(path, "\n".join(lines).encode())
-    return path
+    return lines

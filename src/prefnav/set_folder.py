@@ -13,6 +13,8 @@ import numpy as np
 from prefnav import set_meta
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.generation import GenerationConfig, generate_set, summary_rows
+from prefnav.sim.render import GOAL_COLOR, START_COLOR, TRAJ_COLORS, trajectories_image
+from prefnav.sim.towns import load_town, town_config
 from prefnav.trajectory import TrajectorySet
 
 TRAJECTORIES, CONFIG, SUMMARY, PNG = "trajectories.npz", "config.json", "summary.csv", "trajectories.png"
@@ -45,15 +47,12 @@ def write_set_folder(out: Path, config: GenerationConfig, seed: int, extra: Mapp
 
 def trajectories_png(ts: TrajectorySet, picks: list[int]) -> np.ndarray:
     """RGB image of the picked paths: over the town map, or (CARLA) on a plain canvas fitted to the paths."""
-    from prefnav.sim.render import trajectories_image
 
     paths = [ts.states[ts.steps(i), :2] for i in picks]
     starts = [np.asarray(set_meta.point(ts.meta, "start_xy", i)) for i in picks]
     goals = [np.asarray(set_meta.point(ts.meta, "goal_xy", i)) for i in picks]
     source = ts.meta["source"]
     if source in set_meta.TOWN_SOURCES:
-        from prefnav.sim.towns import load_town, town_config
-
         town_obj = load_town(source, town_config(source, ts.meta["town_config"]))
         return trajectories_image(town_obj, paths, starts, goals)
     return paths_canvas(paths, starts, goals)
@@ -62,8 +61,6 @@ def trajectories_png(ts: TrajectorySet, picks: list[int]) -> np.ndarray:
 def paths_canvas(paths, starts, goals, width_px: int = 768, margin_m: float = 10.0):
     """Paths (metres, right-handed) drawn on a dark canvas, y up, with start and goal markers."""
     import cv2
-
-    from prefnav.sim.render import GOAL_COLOR, START_COLOR, TRAJ_COLORS
 
     pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in [*paths, *starts, *goals]]
     allp = np.vstack(pts) if pts else np.zeros((1, 2))

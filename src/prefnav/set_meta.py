@@ -29,6 +29,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from prefnav.features import FEATURE_NOTES, IMPLIED_SIGNS, WRONG_SIGN_MEANS
+
 META_VERSION = 2
 TOWN_SOURCES: tuple[str, ...] = ("town", "town10hd")  # embedded towns: spawn indices, replayable from the actions
 DRIVE_SOURCES: tuple[str, ...] = (*TOWN_SOURCES, "carla")
@@ -122,7 +124,6 @@ def point(meta: Mapping[str, Any], key: str, i: int) -> tuple[float, float] | No
 
 def implied_signs(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, int]:
     """The sign each of `names` must have (0: none): the set's implied_signs, else the town's by name."""
-    from prefnav.features import IMPLIED_SIGNS
 
     declared = meta.get("implied_signs")
     table = declared if isinstance(declared, dict) else IMPLIED_SIGNS
@@ -131,14 +132,12 @@ def implied_signs(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, in
 
 def wrong_sign_means(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, str]:
     """What a reward with the wrong sign on each of `names` does: the set's wrong_sign_means, else the town's."""
-    from prefnav.features import WRONG_SIGN_MEANS
 
     return _sentences(meta, "wrong_sign_means", WRONG_SIGN_MEANS, names)
 
 
 def feature_notes(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, str]:
     """The page's plain line per feature of `names`: the set's feature_notes, else the town's."""
-    from prefnav.features import FEATURE_NOTES
 
     return _sentences(meta, "feature_notes", FEATURE_NOTES, names)
 

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from prefnav.errors import RunFolderError  # raised here; store's name for it too
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, drop_torn_tail, read_jsonl
-from prefnav.learning.belief import BeliefState, Diagnostics
+from prefnav.learning.types import BeliefState, Diagnostics
 from prefnav.trajectory import TrajectorySet
 
 CONFIG = "config.json"
@@ -36,10 +37,6 @@ LOCK = ".lock"
 STUDY_FILES = (CONFIG, TRAJECTORIES, QUERIES, ANSWERS, CHECKPOINTS, WEIGHTS, STUDY, POOL, POOL_DIR)
 
 log = logging.getLogger(__name__)
-
-
-class RunFolderError(ValueError):
-    """A run folder is missing, corrupt, or does not match what was asked."""
 
 
 def history_tag(answers: list[tuple[int, int]]) -> str:
@@ -95,7 +92,7 @@ def unlock_folder(key: tuple[int, int]) -> None:
             os.close(entry[0])
 
 
-class RunFolder:
+class StudyFolder:
     def __init__(self, path: str | Path):
         self.path = Path(path)
 
@@ -149,10 +146,12 @@ class RunFolder:
         """Write a checkpoint, best-effort: it only saves recomputation, so a failed write (disk full, checkpoints/
         not a folder) is logged and leaves no temporary file. True when written."""
         buf = io.BytesIO()
+        # the inferred person model's per-sample β and ε, after the fixed model's arrays (whose files stay as they were)
+        person = {k: v for k, v in (("betas", state.betas), ("lapses", state.lapses)) if v is not None}
         np.savez(buf, samples=state.samples, z=state.z, positions=state.positions,
                  step_size=np.float64(state.step_size), inv_mass=state.inv_mass, n_data=np.int64(state.n_data),
                  diagnostics=np.frombuffer(json.dumps(state.diagnostics._asdict()).encode(), np.uint8),
-                 tag=np.frombuffer(tag.encode(), np.uint8))
+                 tag=np.frombuffer(tag.encode(), np.uint8), **person)
         try:
             atomic_write_bytes(self._ckpt(state.n_data), buf.getvalue())
         except OSError as exc:
@@ -173,7 +172,9 @@ class RunFolder:
                 diag = Diagnostics(**json.loads(z["diagnostics"].tobytes().decode()))
                 return BeliefState(samples=z["samples"], z=z["z"], positions=z["positions"],
                                    step_size=float(z["step_size"]), inv_mass=z["inv_mass"],
-                                   diagnostics=diag, n_data=int(z["n_data"]))
+                                   diagnostics=diag, n_data=int(z["n_data"]),
+                                   betas=z["betas"] if "betas" in z.files else None,
+                                   lapses=z["lapses"] if "lapses" in z.files else None)
         except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
             log.warning("%s: checkpoint %s is unreadable (%s); recomputing it from the logs", self.path, p.name,
                         exc)
@@ -182,7 +183,7 @@ class RunFolder:
 
 class MemoryFolder:
     """The store of a study kept in memory (notebooks, tests, studies inside a larger program): the same records
-    and checkpoints as a RunFolder, no files, no fsync, nothing left when the process ends. `path` is None."""
+    and checkpoints as a StudyFolder, no files, no fsync, nothing left when the process ends. `path` is None."""
 
     path = None
 

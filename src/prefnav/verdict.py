@@ -3,14 +3,18 @@ the reward as learned may pay for what its feature definitions penalise."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from prefnav import set_meta
 from prefnav.features import WRONG_SIGN_MEANS
 
 SIGN_CONFIDENCE = 0.95  # a weight's sign is "determined" when the posterior puts at least this on it
+RANDOM_BETA = 0.5  # the person's answers are "close to random" when β's 90% interval lies below this
+CONSISTENT_BETA = 1.0  # ... "consistent" when β's posterior mean is at least this (else "not very consistent")
+SLIPS = 0.1  # a lapse rate at or above this is named as slips
 
 
 class Verdict(NamedTuple):
@@ -66,8 +70,54 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
         lines.append(f"Reference (weight 0): {', '.join(reference)}. Every drive has exactly one ending, so "
                      "preferences fix the endings' rewards only relative to each other; the others are measured "
                      "against this one.")
+    person = getattr(est, "person", None)
+    if person is not None:  # the inferred person model only
+        lines.append(person_line(person))
     lines += [f"Warning: {w}." for w in warnings]
     target_met = (stopped_because in ("target", "fixed_count") or stop_at is None
                   or (stopped_because == "person" and ec >= stop_at))
     return Verdict(bool(target_met and not warnings and stopped_because is not None), determined, undetermined,
                    warnings, lines)
+
+
+def _num(x: float) -> str:
+    return f"{x:.2f}" if x < 1 else f"{x:.1f}" if x < 10 else f"{x:.0f}"
+
+
+def person_line(person: Any) -> str:
+    """How consistent the person was, in plain words, from a learning.person.PersonEstimate (β, ε and intervals)."""
+    lo, hi = person.beta_90
+    numbers = f"β ≈ {_num(person.beta)}, 90% {_num(lo)}–{_num(hi)}; lapses ≈ {person.lapse:.0%}"
+    slips = (f"; about {person.lapse:.0%} of the answers look like slips (against a clear preference)"
+             if person.lapse >= SLIPS else "")
+    if hi < RANDOM_BETA:
+        return (f"Answers were close to random ({numbers}){slips}: each says little about the weights, which stay "
+                "uncertain however many answers are given.")
+    if person.beta < CONSISTENT_BETA:
+        return (f"Answers were not very consistent ({numbers}){slips}: each says little, so the weights need many "
+                "answers.")
+    return f"Answers were consistent ({numbers}){slips}."
+
+
+def sign_determined(p: float, confidence: float = SIGN_CONFIDENCE) -> bool:
+    """Whether a sign probability fixes the sign: at least `confidence` (NaN, a reference weight's: no)."""
+    return bool(np.isfinite(p) and p >= confidence)
+
+
+def probably_wrong_signed(implied_p: float) -> bool:
+    """Whether an implied-sign probability says the reward more likely has the sign its feature definition forbids
+    (below 1/2; NaN, no implied sign: no)."""
+    return bool(np.isfinite(implied_p) and implied_p < 0.5)
+
+
+def wrong_signed(names: Sequence[str], w_raw: Sequence[float], meta: Mapping[str, Any]) -> list[str]:
+    """The features whose weight in w_raw has the other sign than the set implies (e.g. a reward paying for a
+    crash has a negative collision weight); a weight of 0 (a reference feature) has no sign."""
+    names = list(names)
+    implied = set_meta.implied_signs(meta, names)
+    return [n for n, w in zip(names, w_raw, strict=True) if implied.get(n, 0) and np.sign(w) == -implied[n]]
+
+
+def pays_for_crash(names: Sequence[str], w_raw: Sequence[float], meta: Mapping[str, Any]) -> bool:
+    """Whether a reward w_raw pays for a crash: the collision weight has the other sign than the set implies."""
+    return "collision" in wrong_signed(names, w_raw, meta)

@@ -8,7 +8,7 @@ from prefnav.cli import main
 from prefnav.features import unit
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession, SessionConfig
-from prefnav.simulate import run_simulated
+from prefnav.simulated_person import run_simulated
 from prefnav.trajectory import synthetic_set
 
 

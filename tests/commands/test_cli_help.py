@@ -38,3 +38,13 @@ def test_building_the_parser_imports_no_jax():
     code = "import sys; from prefnav import cli; cli.build_parser(); assert 'jax' not in sys.modules, 'jax'"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
+
+
+def test_each_command_has_one_help_its_modules_in_the_order_of_commands():
+    import importlib
+
+    assert list(_subparsers()) == list(cli.COMMANDS) == ["demo", "generate", "learn", "serve", "vae", "train",
+                                                          "evaluate", "experiment", "loop", "check", "bench"]
+    for name, module in cli.COMMANDS.items():
+        # a command whose import fails (a missing extra) is still listed with its HELP, read from its source
+        assert cli._source_help(module) == importlib.import_module(module).HELP, name

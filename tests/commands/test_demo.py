@@ -3,6 +3,7 @@ import json
 import pytest
 
 from prefnav.cli import main
+from prefnav.demo import DemoConfig, DemoHooks, run_demo
 
 
 def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
@@ -23,6 +24,12 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     # a second run resumes: every stage is done, nothing is redone or rewritten
     assert main(["demo", "--preset", "smoke", "--out", str(out)]) == 0
     assert (out / "preference" / "answers.jsonl").read_bytes() == before
+    # the library function the command calls: every stage is done, so each is skipped and the report rewritten
+    stages: list[tuple[str, bool]] = []
+    hooks = DemoHooks(stage=lambda title, done: stages.append((title, done)))
+    result = run_demo(out, DemoConfig(preset="smoke"), hooks)
+    assert [done for _, done in stages] == [True] * 4 and stages[0][0].startswith("1/4 generate")
+    assert result.report == out / "report.md" and result.report.is_file()
     # the training stage is `prefnav train` with the demo's settings: the same run record
     record = json.loads((out / "sac" / "config.json").read_text())
     assert record["train"]["agent"]["backend"] == "sbx" and record["train"]["agent"]["relabel"] == 0.5
@@ -44,3 +51,12 @@ def test_demo_with_rounds_runs_the_closed_loop(tmp_path, capsys):
     assert result["rounds"] == 1 and len(result["round_lines"]) == 1
     assert "round 1:" in (out / "report.md").read_text()
     assert main(["demo", "--preset", "smoke", "--rounds", "-1", "--out", str(tmp_path / "x")]) == 2
+
+
+@pytest.mark.parametrize("fields, message", [({"rounds": -1}, "--rounds must be >= 0"),
+                                             ({"stop_at": 1.0}, "--stop-at must be in (0, 1)"),
+                                             ({"rounds": 1, "sim": "town10hd"}, "--rounds runs on the embedded town"),
+                                             ({"preset": "huge"}, "unknown demo preset")])
+def test_a_demo_config_is_checked_when_made(fields, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        DemoConfig(**fields)

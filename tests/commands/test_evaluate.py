@@ -9,9 +9,12 @@ def test_evaluate_command_smoke(tmp_path, capsys):
                  "--preset", "smoke"]) == 0
     capsys.readouterr()
     assert main(["evaluate", "--model", str(run / "best_model.zip"), "--episodes", "2", "--videos", "1"]) == 0
-    assert "response_time" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "response_time" in out and "where episodes ended" in out
     result = json.loads((run / "evaluate" / "evaluation.json").read_text())
     assert result["n_episodes"] == 2 and result["response_time"] > 0 and len(result["videos"]) == 1
+    assert sum(row["n"] for row in result["endings"].values()) == 2
+    assert all("road_kind" in ep["ending"] and "route_progress" in ep["ending"] for ep in result["episodes"])
     assert main(["evaluate", "--model", str(tmp_path / "missing.zip")]) == 2
 
 

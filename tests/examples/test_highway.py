@@ -27,7 +27,7 @@ def _example():
 def test_the_example_trains_and_reports_quickly(tmp_path):
     """The fast part of the example (no study: the weights are the person's own): drives, both agents, the report."""
     from prefnav.named_weights import PRESETS
-    from prefnav.rl.weights_io import RewardWeights
+    from prefnav.weights_file import RewardWeights
 
     example = _example()
     size = example.Size(drives=3, queries=1, samples=10, steps=30, eval_episodes=1, seeds=(0,),

@@ -39,3 +39,18 @@ def test_bad_weights():
         SoftmaxUser(np.zeros(3))
     with pytest.raises(ValueError):
         SoftmaxUser(np.array([np.nan, 1.0]))
+
+
+def test_a_lapsing_user_flips_a_coin_that_often():
+    x = np.array([5.0, 0.0])  # a clear pair: P(+1) = σ(20) without lapses
+    user = SoftmaxUser(np.array([1.0, 0.0]), beta=4.0, lapse=0.2)
+    np.testing.assert_allclose(user.probabilities(x), [0.9, 0.1, 0.0], atol=1e-8)
+    weak = SoftmaxUser(np.array([1.0, 0.0]), beta=4.0, delta=0.5, lapse=0.3)
+    assert weak.probabilities(x)[1] == pytest.approx(0.1, abs=1e-6) and weak.probabilities(x).sum() == pytest.approx(1)
+    rng = np.random.default_rng(0)
+    assert np.mean([user.answer(x, rng) == -1 for _ in range(4000)]) == pytest.approx(0.1, abs=0.015)
+    with pytest.raises(ValueError, match="lapse"):
+        SoftmaxUser(np.ones(2), lapse=1.5)
+    plain = SoftmaxUser(np.array([1.0, 0.0]), beta=4.0)  # lapse 0: the answers as before
+    assert [plain.answer(x * 0.1, np.random.default_rng(s)) for s in range(20)] == [
+        SoftmaxUser(np.array([1.0, 0.0]), beta=4.0, lapse=0.0).answer(x * 0.1, np.random.default_rng(s)) for s in range(20)]

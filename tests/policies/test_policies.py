@@ -87,3 +87,33 @@ def test_designed_variants_change_what_they_should():
     assert res["designed_slow"][1].max() < 25.0 < res["designed_arrive"][1].max() < 50.0
     assert res["designed_fast"][1].max() > res["designed_arrive"][1].max() + 1.0  # above the band where it can
     np.testing.assert_array_equal(res["designed_arrive"][2][:10], res["designed_crash"][2][:10])
+
+
+def test_run_episode_hooks_cap_and_action_dtype(env):
+    """on_step sees the reset and every step and can end the episode; max_steps caps it; dtype None passes the
+    policy's actions to env.step as they are."""
+    seen = []
+
+    class Recorder:
+        kind = "recorder"
+
+        def reset(self, env):
+            pass
+
+        def act(self, obs, env):
+            return np.array([0.0, 0.5], dtype=np.float64)
+
+    stepped = []
+    step = env.step
+    env.step = lambda a: (stepped.append(a.dtype), step(a))[1]
+    try:
+        ep = run_episode(env, Recorder(), seed=1, dtype=None,
+                         on_step=lambda e, obs, info: seen.append(info["step"]) or info["step"] >= 5)
+        assert seen == [0, 1, 2, 3, 4, 5] and len(ep.actions) == 5 and ep.outcome == ""
+        assert stepped == [np.float64] * 5 and ep.actions.dtype == np.float32
+        stepped.clear()
+        ep = run_episode(env, Recorder(), seed=1, max_steps=3)
+        assert len(ep.infos) == 3 and stepped == [np.float32] * 3
+        assert len(run_episode(env, Recorder(), seed=1, max_steps=0).actions) == 0
+    finally:
+        del env.step

@@ -223,3 +223,58 @@ def test_learn_offers_exactly_the_registries():
     assert list(choices["optimizer"]) == list(acq.OPTIMIZERS) and list(choices["belief"]) == list(BELIEFS)
     assert list(choices["batch_method"]) == list(batch.BATCH_METHODS)
     assert all(name in choices["optimizer"] for name in acq.OPTIMIZERS) and "nope" not in choices["belief"]
+
+
+# ------------------------------------------------------------------- the inferred person model: β and ε per sample
+
+
+def _person(m, seed=1):
+    rng = np.random.default_rng(seed)
+    return np.exp(rng.normal(0, 1, m)), rng.beta(1, 19, m)
+
+
+@pytest.mark.parametrize("name, reference", [("mutual_information", acq.mutual_information_reference),
+                                             ("sign_information", acq.sign_information_reference)])
+def test_per_sample_beta_and_lapses_match_the_definition(problem, name, reference):
+    _, _, x, w = problem
+    beta, lapse = _person(len(w))
+    fast = acq.scores(name, w, x, beta, 0.0, np.random.default_rng(0), lapse=lapse)
+    np.testing.assert_allclose(fast, reference(w, x.astype(np.float64), beta, lapse), atol=3e-5)
+    assert not np.allclose(fast, acq.scores(name, w, x, 1.0, 0.0, np.random.default_rng(0)), atol=1e-3)
+
+
+@pytest.mark.parametrize("name", ["mutual_information", "volume_removal", "expected_cosine", "sign_information"])
+@pytest.mark.parametrize("delta", [0.0, 0.5])
+def test_per_sample_scores_without_lapses_equal_the_scalar_path(problem, name, delta):
+    _, _, x, w = problem
+    rng = np.random.default_rng(0)
+    scalar = acq.scores(name, w, x, 2.0, delta, rng)
+    per_sample = acq.scores(name, w, x, np.full(len(w), 2.0), delta, rng, lapse=np.zeros(len(w)))
+    np.testing.assert_allclose(per_sample, scalar, atol=3e-5)
+
+
+def test_expected_cosine_with_lapses_matches_the_bayes_update_loop(problem):
+    _, _, x, w = problem
+    beta, lapse = _person(len(w))
+    got = acq.scores("expected_cosine", w, x[:20], beta, 0.0, np.random.default_rng(0), lapse=lapse)
+    p = lapse[:, None] / 2 + (1 - lapse[:, None]) / (1 + np.exp(-beta[:, None] * (w @ x[:20].T)))
+    want = [sum(np.linalg.norm((r[:, q] / len(w)) @ w) for r in (p, 1 - p)) for q in range(20)]
+    np.testing.assert_allclose(got, want, atol=2e-5)
+
+
+def test_candidates_thin_per_sample_arrays_with_the_samples():
+    rng = np.random.default_rng(0)
+    phi = rng.standard_normal((200, 3))
+    pairs = acq.all_pairs(200)
+    w = rng.standard_normal((1000, 3))
+    beta, lapse = np.arange(1000.0), np.arange(1000.0) / 1000
+    c = acq.Candidates(w, phi, pairs, acq.pair_differences(phi, pairs), beta, 0.0, None, lapse)
+    ws, bs, es = c.selected()
+    idx = acq.selection_index(1000, len(pairs))
+    assert idx is not None and len(ws) == len(idx) < 1000
+    np.testing.assert_array_equal(ws, w[idx])
+    np.testing.assert_array_equal(bs, idx.astype(float))
+    np.testing.assert_array_equal(es, idx / 1000)
+    np.testing.assert_array_equal(acq.selection_samples(w, len(pairs)), ws)
+    small = c._replace(beta=1.5, lapse=None, w=w[:100])
+    assert small.selected()[0] is small.w and small.selected()[1:] == (1.5, None)

@@ -14,10 +14,10 @@ from prefnav.rl.executors import RayExecutor, RaySettings  # noqa: E402
 from prefnav.rl.experiment import (  # noqa: E402
     RunsFailedError,
     get_policies,
-    get_preset,
     run_dir,
     run_experiment,
 )
+from prefnav.rl.presets import get_preset  # noqa: E402
 
 # ray.init starts its processes by fork + exec; JAX (imported by other tests) warns at any fork
 pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")

@@ -4,7 +4,8 @@ from dataclasses import replace
 import pytest
 
 from prefnav.features import PAPER_LEARNED_WEIGHTS
-from prefnav.rl.experiment import POLICIES, PRESETS, Preset, get_preset, run_dir, run_experiment
+from prefnav.rl.experiment import POLICIES, run_dir, run_experiment
+from prefnav.rl.presets import PRESETS, Preset, get_preset
 
 
 def test_presets_are_valid_and_frozen():

@@ -73,7 +73,7 @@ def test_throttle_range_maps_the_action_centre_to_mild_throttle(small_town):
 
 
 def test_cpu_preset_bounds_training_and_reports_unbounded_eval():
-    from prefnav.rl.experiment import get_preset
+    from prefnav.rl.presets import get_preset
 
     preset = get_preset("cpu")
     cfg = preset.train_config(__import__("prefnav.rl.experiment", fromlist=["POLICIES"]).POLICIES[0], 1, None)

@@ -122,7 +122,7 @@ def test_a_run_from_before_named_features_resumes(tmp_path, tiny_config):
 
 def test_dqn_on_a_gymnasium_env_with_named_weights_resumes(tmp_path):
     """DQN on the 4-feature corridor (tests/corridor_env.py): weights by name, crash and resume, refusals."""
-    from prefnav.rl.weights_io import RewardWeights
+    from prefnav.weights_file import RewardWeights
 
     config = TrainConfig(AgentConfig(algo="dqn", steps=160, learning_starts=40, batch_size=16, buffer_size=500,
                                      net_arch=(16, 16)),

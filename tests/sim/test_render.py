@@ -5,7 +5,7 @@ import numpy as np
 
 from prefnav.sim.env import TownConfig, TownEnv
 from prefnav.sim.render import side_by_side, topdown_image, write_gif
-from prefnav.sim.replay import render_trajectory_frames
+from prefnav.sim.replay import render_trajectory_frames, replay_poses
 from prefnav.sim.town import TownSpec, build_town
 
 
@@ -42,6 +42,8 @@ def test_resimulation_reproduces_positions_and_writes_gif(tmp_path):
     for a, p in zip(actions, pos, strict=True):
         _, _, _, _, info = re_env.step(a)
         assert np.array_equal(info["pos_m"], p)
+    poses = replay_poses(TownEnv(cfg), env.start_index, env.goal_index, np.array(actions))
+    assert poses.shape == (len(actions) + 1, 4) and np.array_equal(poses[1:, :2], np.array(pos))
     gif = write_gif(side_by_side(top[:5], cam[:5]), tmp_path / "ep.gif")
     frames = imageio.mimread(gif)
     assert len(frames) == 5 and frames[0].shape[1] > 200

@@ -25,13 +25,13 @@ def test_a_person_answers_a_closed_loop_in_the_page(browser, tmp_path):
     server, _ = start_study_server(session, "127.0.0.1", None, out / "study")
     outcome: dict = {}
     person, told = PagePerson(server, poll_s=0.1), []
-    tell = person.tell
+    tell = person.notify
 
     def telling(text: str, busy: bool, over: bool = False) -> None:  # everything the loop told the page
         told.append(text)
         tell(text, busy, over)
 
-    person.tell = telling
+    person.notify = telling
 
     def loop() -> None:
         try:

@@ -20,7 +20,23 @@ from pathlib import Path
 from typing import Any
 
 from prefnav.bench.preference import _single_thread_env
+from prefnav.closed_loop import (
+    EVAL_SEED,
+    LoopConfig,
+    LoopFolderError,
+    check_loop_folder,
+    outcome_record,
+    run_loop,
+    train_policy,
+    world_pool,
+)
 from prefnav.errors import UsageError
+from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
+from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
+from prefnav.rl.evaluate import evaluate_run
+from prefnav.verdict import wrong_signed
+from prefnav.weights_file import RewardWeights
+from prefnav.xla_threads import use_one_thread
 
 HELP = "the one-shot study vs the closed loop (the policy's drives as queries): final success at equal answers"
 PERSONAS = ("navigator", "cautious", "hurried")
@@ -62,7 +78,6 @@ def arm_config(preset: str, seed: int, arm: str, answers: int | None = None, cap
     loop's sign-directed questions without its policies' drives). `loop_fresh` is the loop with a fresh policy per
     round and a final policy from scratch (carry_policy off): its rounds ask on by their own verdict, so its answer
     count is its own, not the loop's. `cap`: the loop's max_answers_per_round in place of the preset's."""
-    from prefnav.closed_loop import LoopConfig
 
     loop = LoopConfig(**PRESETS[preset], seed=seed)
     if cap is not None:
@@ -83,8 +98,6 @@ def _run_seed(job: tuple[str, str, int, tuple[str, ...], int | None]) -> list[di
     the other arms with the loop's answer count."""
     _single_thread_env()
     out, preset, seed, arms, cap = job
-    from prefnav.closed_loop import run_loop, world_pool
-    from prefnav.xla_threads import use_one_thread
 
     use_one_thread()
     base = Path(out) / f"seed_{seed}"
@@ -104,7 +117,6 @@ def gauge_weights(w_raw) -> list[float]:
     """A person's raw w* with the same preferences and running out of steps worth 0 (the study's reference gauge):
     every drive has one ending, so adding λ to every ending's reward (success +λ, collision −λ/3 per −3, long_time
     and timeout −λ per −1) changes no preference; λ = w_long_time."""
-    from prefnav.features import FEATURE_NAMES
 
     w = dict(zip(FEATURE_NAMES, (float(v) for v in w_raw), strict=True))
     lam = w["long_time"]
@@ -117,12 +129,6 @@ def oracle_arm(out: Path, config, person: str) -> dict[str, Any]:
     """The ceiling: the final policy of `config` trained on the person's own w* (in the study's gauge, what a
     perfect study would hand RL up to scale) and evaluated the same way; result.json in `out` (resumed)."""
     import json
-
-    from prefnav.closed_loop import EVAL_SEED, outcome_record, train_policy
-    from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
-    from prefnav.fsio import atomic_write_json
-    from prefnav.rl.evaluate import evaluate_run
-    from prefnav.rl.weights_io import RewardWeights
 
     path = out / "result.json"
     if path.is_file():
@@ -141,8 +147,6 @@ def summarize(rows: list[dict[str, Any]], seeds: list[int]) -> dict[str, Any]:
     """Per arm: success per seed, mean, minimum, the share paying for a crash; the loop's median round wall and CPU
     time."""
     import numpy as np
-
-    from prefnav.closed_loop import wrong_signed
 
     out: dict[str, Any] = {}
     for arm in ARMS:
@@ -168,8 +172,6 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.console import Console
 
-    from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
-
     if args.seeds < 1 or args.jobs < 1 or args.first_seed < 0:
         raise UsageError("--seeds and --jobs must be >= 1, --first-seed >= 0")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
@@ -185,7 +187,6 @@ def run(args: argparse.Namespace) -> int:
     arms = tuple(a for a in ARMS if a in args.arms.split(","))
     if not arms or set(args.arms.split(",")) - set(ARMS):
         raise UsageError(f"--arms must name arms from {', '.join(ARMS)}, got {args.arms!r}")
-    from prefnav.closed_loop import LoopFolderError, check_loop_folder
 
     for s in todo:  # a bad cap, or a folder of another benchmark (preset or cap), is refused before any seed runs
         try:

@@ -10,7 +10,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from prefnav import generation
 from prefnav.errors import UsageError
+from prefnav.fsio import atomic_write_csv, atomic_write_json
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.ui.app import start_server
 
 HELP = ("the answering page: answer → next pair drawn (ms, headless Chromium), strict and --weak studies on one "
         "query set, median over the answers")
@@ -37,9 +41,6 @@ def _answers(n: int, weak: bool) -> list[str]:
 
 def run_arm(browser: Any, run_dir: Path, trajset: Any, *, weak: bool, answers: int, seed: int) -> dict[str, Any]:
     """One study served in-process and answered by keys in a fresh page; the page's own round-trip timings."""
-    from prefnav.fsio import atomic_write_json
-    from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.ui.app import start_server
 
     cfg = SessionConfig(n_queries=answers + 1, weak=weak, seed=seed)
     session = PreferenceSession.create(run_dir, trajset, cfg)
@@ -82,8 +83,6 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from prefnav.fsio import atomic_write_csv, atomic_write_json
-
     preset = dict(PRESETS[args.preset])
     answers = args.answers if args.answers is not None else preset["answers"]
     if answers < 1:
@@ -94,7 +93,6 @@ def run(args: argparse.Namespace) -> int:
         from playwright.sync_api import sync_playwright
     except ImportError as exc:
         raise UsageError(f"`prefnav bench page` needs playwright (pip install playwright): {exc}") from exc
-    from prefnav import generation
 
     out = args.out or Path("runs") / time.strftime("bench-page-%Y%m%d-%H%M%S")
     if out.exists() and any(out.iterdir()):

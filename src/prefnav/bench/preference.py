@@ -17,6 +17,17 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from prefnav.errors import UsageError
+from prefnav.features import unit
+from prefnav.fsio import atomic_write_csv, atomic_write_json
+from prefnav.learning import belief as belief_mod
+from prefnav.learning.belief import METHODS
+from prefnav.learning.users import SoftmaxUser
+from prefnav.plotting import cosine_curves
+from prefnav.querying import acquisition
+from prefnav.querying.acquisition import OPTIMIZERS
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.simulated_person import run_simulated
+from prefnav.trajectory import synthetic_set
 
 HELP = "Fig. 6 (cosine similarity vs queries, 4 configurations, paired seeds) and per-iteration CPU timings"
 
@@ -60,9 +71,6 @@ class PreferenceBenchConfig:
             self._check_only()
 
     def _check_only(self) -> None:
-        from prefnav.learning.belief import METHODS
-        from prefnav.querying.acquisition import OPTIMIZERS
-
         for c in self.only:
             parts = c.split("+")
             if len(parts) != 2 or parts[0] not in OPTIMIZERS or parts[1] not in METHODS:
@@ -108,12 +116,6 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     cfg = PreferenceBenchConfig(**cfgd)
     import numpy as np
 
-    from prefnav.features import unit
-    from prefnav.learning.users import SoftmaxUser
-    from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.simulate import run_simulated
-    from prefnav.trajectory import synthetic_set
-
     rng = np.random.default_rng([seed, 2024])
     trajset = synthetic_set(cfg.n_trajectories, cfg.dim, rng)
     w_true = unit(rng.standard_normal(cfg.dim))
@@ -138,13 +140,9 @@ def _timing(cfgd: dict) -> list[dict]:
     import jax
     import numpy as np
 
-    from prefnav.features import unit
-    from prefnav.learning import belief
-    from prefnav.querying import acquisition
-
     rng = np.random.default_rng(99)
     w_true = unit(rng.standard_normal(cfg.dim))
-    bcfg = belief.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta)
+    bcfg = belief_mod.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta)
     out = []
     first = True
     for n_traj in cfg.timing_pools:
@@ -155,14 +153,14 @@ def _timing(cfgd: dict) -> list[dict]:
             idx = rng.integers(len(pairs), size=n)
             x = x_pairs[idx].astype(np.float64)
             y = np.where(rng.random(n) < 1 / (1 + np.exp(-cfg.beta * x @ w_true)), 1.0, -1.0)
-            data = belief.make_data(x, y)
-            state = belief.init(cfg.dim, jax.random.key(0), bcfg)
+            data = belief_mod.make_data(x, y)
+            state = belief_mod.init(cfg.dim, jax.random.key(0), bcfg)
             for rep in range(cfg.timing_repeats + 1):
                 t0 = time.process_time()
                 w_sel = acquisition.selection_samples(state.samples, len(x_pairs))
                 s = acquisition.scores("mutual_information", w_sel, x_pairs, cfg.beta, 0.0, rng)
                 t1 = time.process_time()
-                state = belief.update(state, data, jax.random.key(rep + 1), bcfg)
+                state = belief_mod.update(state, data, jax.random.key(rep + 1), bcfg)
                 t2 = time.process_time()
                 assert np.isfinite(s).all()
                 out.append({"n_trajectories": n_traj, "n_answers": n, "rep": rep, "first_in_process": int(first),
@@ -178,8 +176,6 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table
-
-    from prefnav.fsio import atomic_write_csv, atomic_write_json
 
     if args.pool:
         return _pool(args)
@@ -250,8 +246,6 @@ def _report(rows: list[dict], configs: tuple[tuple[str, str], ...], queries: int
     import numpy as np
     from rich.table import Table
 
-    from prefnav.plotting import cosine_curves
-
     seeds = sorted({r["seed"] for r in rows})
     index = {s: k for k, s in enumerate(seeds)}
     curves, mean_cos, table_rows = {}, {}, []
@@ -317,8 +311,6 @@ def _pool(args: argparse.Namespace) -> int:
     import csv
 
     from rich.console import Console
-
-    from prefnav.fsio import atomic_write_csv, atomic_write_json
 
     ints, texts = {"seed", "first", "n_answers", "divergences", "fallback"}, {"optimizer", "belief"}
     by_key: dict[tuple, dict] = {}

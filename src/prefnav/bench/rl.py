@@ -6,6 +6,20 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from prefnav.features import PAPER_LEARNED_WEIGHTS
+from prefnav.fsio import atomic_write_json
+from prefnav.rl import drlndt
+from prefnav.rl.drlndt import TransformerConfig
+from prefnav.rl.envs import make_vec_env
+from prefnav.rl.evaluate import response_time
+from prefnav.rl.experiment import POLICIES
+from prefnav.rl.models import build_model
+from prefnav.rl.presets import get_preset
+from prefnav.rl.train_config import BACKENDS
+from prefnav.rl.vae import ConvVAE, FrozenEncoder, save_vae
+from prefnav.sim.env import EGO_NAMES
+from prefnav.xla_threads import use_one_thread
+
 HELP = ("RL: response_time of SAC and DRLNDT (paper: n=50, 6 heads x 64, MLP 512) and training throughput on the sb3 "
         "and sbx backends")
 
@@ -50,11 +64,6 @@ def response_times(size: str, decisions: int) -> dict[str, float]:
     import numpy as np
     from stable_baselines3 import SAC
 
-    from prefnav.rl import drlndt
-    from prefnav.rl.drlndt import TransformerConfig
-    from prefnav.rl.evaluate import response_time
-    from prefnav.sim.env import EGO_NAMES
-
     latent, n, heads, head_dim, mlp, arch = SIZES[size]
     d_state = latent + len(EGO_NAMES)
     rng = np.random.default_rng(0)
@@ -77,8 +86,6 @@ def encode_time(image_size: int, latent_dim: int, n: int = 50) -> float:
     import time
 
     import numpy as np
-
-    from prefnav.rl.vae import ConvVAE, FrozenEncoder
 
     enc = FrozenEncoder(ConvVAE(image_size, latent_dim))
     frame = np.zeros((image_size, image_size, 3), dtype=np.uint8)
@@ -103,13 +110,6 @@ def throughput(preset_name: str, steps: int, repeats: int, folder) -> dict[str, 
     from pathlib import Path
 
     import numpy as np
-
-    from prefnav.features import PAPER_LEARNED_WEIGHTS
-    from prefnav.rl.envs import make_vec_env
-    from prefnav.rl.experiment import POLICIES, get_preset
-    from prefnav.rl.models import build_model
-    from prefnav.rl.train_config import BACKENDS
-    from prefnav.rl.vae import ConvVAE, save_vae
 
     preset = get_preset(preset_name)
     vae_path = None
@@ -150,12 +150,8 @@ def run(args: argparse.Namespace) -> int:
     import platform
     import tempfile
 
-    from prefnav.xla_threads import use_one_thread
-
     use_one_thread()  # before JAX starts its CPU backend
     import torch
-
-    from prefnav.fsio import atomic_write_json
 
     torch.set_num_threads(1)
     smoke = args.preset == "smoke"

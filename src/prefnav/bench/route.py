@@ -8,7 +8,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from prefnav import maps
 from prefnav.errors import UsageError
+from prefnav.fsio import atomic_write_csv, atomic_write_json
+from prefnav.maps import MAPS
+from prefnav.sim.carla_route import LANE_CHANGE_M, LANE_CHANGE_PENALTY_M, MIN_LANE_CHANGE_M, RoadGraph
 
 HELP = ("CARLA routing on the packaged Town10HD map (offline carla client): routable fraction, route / straight-line "
         "ratio and planning time, with and without lane changes")
@@ -24,9 +28,6 @@ ARM_TITLES = {"lane_changes": "lane changes", "no_lane_changes": "no lane change
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from prefnav.maps import MAPS
-    from prefnav.sim.carla_route import LANE_CHANGE_M, LANE_CHANGE_PENALTY_M, MIN_LANE_CHANGE_M
-
     parser.add_argument("--map", choices=MAPS, default="Town10HD", help="packaged OpenDRIVE map")
     parser.add_argument("--pairs", type=int, default=200, help="random (start, goal) pairs of driving waypoints")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pair draw")
@@ -85,10 +86,6 @@ def summarize(rows: list[dict], straight_m: list[float], build_s: float) -> dict
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
-
-    from prefnav import maps
-    from prefnav.fsio import atomic_write_csv, atomic_write_json
-    from prefnav.sim.carla_route import RoadGraph
 
     if args.pairs < 1 or not args.spacing_m > 0 or args.min_dist_m < 0:
         raise UsageError("--pairs must be >= 1, --spacing-m > 0 and --min-dist-m >= 0")

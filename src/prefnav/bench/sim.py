@@ -7,6 +7,10 @@ import argparse
 
 from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
 from prefnav.errors import UsageError
+from prefnav.policies import make_policy, run_episode
+from prefnav.sim.carla_env import CarlaEnv
+from prefnav.sim.carla_session import CarlaError
+from prefnav.sim.towns import make_town_env, town_config
 
 HELP = "simulator speed: env steps per CPU-second (town) or per second (CARLA), with and without the camera"
 
@@ -59,7 +63,6 @@ def measure_rates(env, actions, seed: int = 0) -> tuple[float, float]:
 def measure_steps_per_cpu_s(config, steps: int, seed: int = 0, town: str = "town") -> float:
     """Steps per CPU-second of an embedded town's env under smoothed random actions (drawn beforehand), resets
     included."""
-    from prefnav.sim.towns import make_town_env
 
     env = make_town_env(town, config)
     try:
@@ -70,7 +73,6 @@ def measure_steps_per_cpu_s(config, steps: int, seed: int = 0, town: str = "town
 
 def measure_carla(config, steps: int, seed: int = 0) -> tuple[float, float]:
     """(steps per wall-second, client steps per CPU-second) of CarlaEnv against its server, resets included."""
-    from prefnav.sim.carla_env import CarlaEnv
 
     env = CarlaEnv(config)
     try:
@@ -85,8 +87,6 @@ def modular_success_on(env, episodes: int, seed: int = 0) -> tuple[float, dict]:
 
     import numpy as np
 
-    from prefnav.policies import make_policy, run_episode
-
     policy = make_policy("modular", np.random.default_rng(seed))
     c = Counter(run_episode(env, policy, seed=seed + ep)[2] for ep in range(episodes))
     return c["success"] / max(episodes, 1), dict(c)
@@ -94,7 +94,6 @@ def modular_success_on(env, episodes: int, seed: int = 0) -> tuple[float, dict]:
 
 def modular_success(config, episodes: int, seed: int = 0, town: str = "town") -> tuple[float, dict]:
     """The modular driver's success rate and outcome counts in an embedded town (camera off)."""
-    from prefnav.sim.towns import make_town_env
 
     return modular_success_on(make_town_env(town, config.replace(camera=False)), episodes, seed)
 
@@ -123,9 +122,6 @@ def run_carla(args: argparse.Namespace) -> int:
 
     from rich.console import Console
     from rich.table import Table
-
-    from prefnav.sim.carla_env import CarlaEnv
-    from prefnav.sim.carla_session import CarlaError
 
     steps, repeats, episodes = _counts(args, CARLA_PRESETS)
     cam_cfg = carla_config(args, camera=True, camera_hw=tuple(args.camera_hw))
@@ -161,8 +157,6 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     from rich.console import Console
     from rich.table import Table
-
-    from prefnav.sim.towns import town_config
 
     if uses_carla(args):
         return run_carla(args)

@@ -19,6 +19,12 @@ from pathlib import Path
 
 from prefnav.bench.preference import _single_thread_env
 from prefnav.errors import UsageError
+from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
+from prefnav.fsio import atomic_write_csv, atomic_write_json
+from prefnav.generation import GenerationConfig, generate_set
+from prefnav.learning.users import SoftmaxUser
+from prefnav.session import PreferenceSession, SessionConfig
+from prefnav.simulated_person import person_w, run_simulated
 
 HELP = "simulated studies on fresh towns: the paper protocol vs designed pools, information rate and a stopping rule"
 
@@ -56,8 +62,6 @@ class StudyBenchConfig:
     overrides: dict = field(default_factory=dict)  # SessionConfig fields applied to the `ours` arm
 
     def __post_init__(self) -> None:
-        from prefnav.features import PERSONAS_RAW
-
         if self.seeds < 1 or self.first_seed < 0 or self.n_trajectories < 2 or self.workers < 1:
             raise ValueError("seeds >= 1, first_seed >= 0, n_trajectories >= 2, workers >= 1")
         if self.max_steps < 1 or self.n_samples < 10:
@@ -95,12 +99,6 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     cfg = StudyBenchConfig(**cfgd)
     import numpy as np
 
-    from prefnav.features import PERSONAS_RAW
-    from prefnav.generation import GenerationConfig, generate_set
-    from prefnav.learning.users import SoftmaxUser
-    from prefnav.session import PreferenceSession, SessionConfig
-    from prefnav.simulate import person_w
-
     persona = cfg.personas[seed % len(cfg.personas)]
     pools = {}
     rows = []
@@ -132,8 +130,6 @@ def _study_rows(session, user, seed: int, tags: dict) -> list[dict]:
     """Answer the study with the simulated person (simulate.run_simulated); one row per answer: the realised and
     expected cosine, the modelled human seconds so far, wrong signs and per-feature std, w_raw, P(sign)."""
     import numpy as np
-
-    from prefnav.simulate import run_simulated
 
     names = session.trajset.feature_names
     ref_ok = session.gauge.keep  # a reference feature's weight is 0 by convention in both
@@ -240,14 +236,8 @@ def calibration_plot(bins_by_arm: dict[str, list[dict]], stops: dict[str, list[t
     return path
 
 
-def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.progress import Progress
-    from rich.table import Table
-
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.fsio import atomic_write_csv, atomic_write_json
-
+def _config(args: argparse.Namespace) -> StudyBenchConfig:
+    """The preset's StudyBenchConfig with the flags given (UsageError for bad values)."""
     base = PRESETS[args.preset]
     over: dict = {k: v for k, v in (("seeds", args.seeds), ("first_seed", args.first_seed),
                                     ("workers", args.workers)) if v is not None}
@@ -259,13 +249,14 @@ def run(args: argparse.Namespace) -> int:
         cfg = StudyBenchConfig(**{**asdict(base), **over})
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from exc
-    out = args.out or Path("runs") / time.strftime("bench-study-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", {"bench": "study", "preset": args.preset, **asdict(cfg),
-                                            "arm_definitions": {a: ARMS[a] for a in cfg.arms}})
-    console = Console(width=max(150, Console().width))
+    return cfg
+
+
+def _study_seeds(cfg: StudyBenchConfig, console) -> list[dict]:
+    """Every seed's answer rows (_one_seed), in this process (workers 1) or in a pool, with a progress bar."""
+    from rich.progress import Progress
+
     rows: list[dict] = []
-    wall0 = time.perf_counter()
     seeds = [(s, asdict(cfg)) for s in range(cfg.first_seed, cfg.first_seed + cfg.seeds)]
     with Progress(console=console) as bar:
         task = bar.add_task("seeds", total=cfg.seeds)
@@ -278,6 +269,20 @@ def run(args: argparse.Namespace) -> int:
                 for res in pool.imap_unordered(_one_seed, seeds):
                     rows.extend(res)
                     bar.advance(task)
+    return rows
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    cfg = _config(args)
+    out = args.out or Path("runs") / time.strftime("bench-study-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", {"bench": "study", "preset": args.preset, **asdict(cfg),
+                                            "arm_definitions": {a: ARMS[a] for a in cfg.arms}})
+    console = Console(width=max(150, Console().width))
+    wall0 = time.perf_counter()
+    rows = _study_seeds(cfg, console)
     wall = time.perf_counter() - wall0
     rows.sort(key=lambda r: (r["arm"], r["seed"], r["n_answers"]))
     atomic_write_csv(out / "answers.csv", rows)
@@ -287,6 +292,16 @@ def run(args: argparse.Namespace) -> int:
     bins = {arm: calibration_bins([r for r in rows if r["arm"] == arm]) for arm in cfg.arms}
     calibration_plot(bins, {arm: [(r["expected_cosine"], r["cosine"]) for r in stops if r["arm"] == arm]
                             for arm in cfg.arms}, out / "calibration.png")
+    _print_tables(console, cfg, summary)
+    atomic_write_json(out / "summary.json", {"arms": summary, "calibration_bins": bins, "wall_s": wall,
+                                             "n_seeds": cfg.seeds})
+    console.print(f"wrote {out}/answers.csv, studies.csv, summary.json, calibration.png  (wall {wall:.0f} s)")
+    return 0
+
+
+def _print_tables(console, cfg: StudyBenchConfig, summary: list[dict]) -> None:
+    """The summary per arm, the posterior std per feature after STD_AT answers and the raw std at the stop."""
+    from rich.table import Table
 
     t = Table(title=f"{cfg.seeds} simulated studies per arm (people: {', '.join(cfg.personas)}; β = {cfg.beta}; "
                     "fresh town per seed)")
@@ -318,7 +333,3 @@ def run(args: argparse.Namespace) -> int:
     for s in summary:
         tr.add_row(s["arm"], *(f"{s['raw_std_at_stop'][n]:.3g}" for n in FEATURE_NAMES))
     console.print(tr)
-    atomic_write_json(out / "summary.json", {"arms": summary, "calibration_bins": bins, "wall_s": wall,
-                                             "n_seeds": cfg.seeds})
-    console.print(f"wrote {out}/answers.csv, studies.csv, summary.json, calibration.png  (wall {wall:.0f} s)")
-    return 0

@@ -12,6 +12,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from prefnav.fsio import drop_torn_tail, read_jsonl
+from prefnav.store import ANSWERS, CHECKPOINTS, QUERIES, WEIGHTS, RunFolderError, StudyFolder
+from prefnav.weights_file import WeightsFileError, read_weights_json, weights_from_record
+
 HELP = "verify a study or training folder; --repair fixes only what is safe"
 
 
@@ -24,14 +28,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def problems(run: Path) -> tuple[list[str], list[str], object]:
     """(problems, facts, session) of a study folder, read-only; RunFolderError when it cannot be read at all."""
-    import json
-
-    from prefnav.session import PreferenceSession
-    from prefnav.store import ANSWERS, CHECKPOINTS, QUERIES, WEIGHTS
+    from prefnav.session import PreferenceSession  # JAX: off prefnav --help
 
     session, torn = PreferenceSession.inspect(run)
     found, facts = [], []
-    facts.append(f"{session.trajset.n} trajectories, {len(session._asked)} queries asked, "
+    facts.append(f"{session.trajset.n} trajectories, {len(session.queries)} queries asked, "
                  f"{session.n_answered} answers (of {session.n_queries}), stopped: {session.stopped_because}")
     for name in (QUERIES, ANSWERS):
         if torn[name]:
@@ -53,14 +54,15 @@ def problems(run: Path) -> tuple[list[str], list[str], object]:
     wpath = run / WEIGHTS
     if wpath.is_file():
         try:
-            w = json.loads(wpath.read_text())
-            if w.get("n_answers") != session.n_answered:
-                found.append(f"{WEIGHTS} describes {w.get('n_answers')} answers, the logs hold {session.n_answered}")
-            elif bool(w.get("complete")) != session.done:
-                found.append(f"{WEIGHTS} says complete={w.get('complete')}, the study is "
-                             f"{'complete' if session.done else 'not complete'}")
-        except (OSError, ValueError, AttributeError) as exc:
+            w = read_weights_json(wpath)
+        except WeightsFileError as exc:
             found.append(f"{WEIGHTS} is unreadable: {exc}")
+        else:
+            if w.n_answers != session.n_answered:
+                found.append(f"{WEIGHTS} describes {w.n_answers} answers, the logs hold {session.n_answered}")
+            elif w.complete != session.done:
+                found.append(f"{WEIGHTS} says complete={w.complete}, the study is "
+                             f"{'complete' if session.done else 'not complete'}")
     return found, facts, session
 
 
@@ -68,9 +70,6 @@ def training_problems(run: Path, cfg: dict) -> tuple[list[str], list[str]]:
     """(problems, facts) of a `prefnav train` folder, read-only."""
     import json
     import zipfile
-
-    from prefnav.fsio import read_jsonl
-    from prefnav.rl.weights_io import weights_from_record
 
     found, facts = [], []
     try:
@@ -138,8 +137,7 @@ def repair(run: Path) -> list[str]:
     before anything is touched); opening the study drops a torn tail and recomputes its belief."""
     import shutil
 
-    from prefnav.session import PreferenceSession
-    from prefnav.store import CHECKPOINTS, WEIGHTS
+    from prefnav.session import PreferenceSession  # JAX: off prefnav --help
 
     session = PreferenceSession.open(run)
     done = _remove_temporaries(run)
@@ -164,7 +162,6 @@ def repair(run: Path) -> list[str]:
 
 def repair_training(run: Path) -> list[str]:
     """The safe repairs of a training folder: stale temporaries, a torn final line of its logs."""
-    from prefnav.fsio import drop_torn_tail, read_jsonl
 
     done = _remove_temporaries(run)
     for name in ("metrics.jsonl", "eval.jsonl"):
@@ -179,14 +176,12 @@ def repair_training(run: Path) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prefnav.store import RunFolder, RunFolderError
-
     console = Console(highlight=False, soft_wrap=True)
     if not args.run.is_dir():
         console.print(f"prefnav check: {args.run} is not a folder")
         return 2
     try:
-        cfg = RunFolder(args.run).read_config()
+        cfg = StudyFolder(args.run).read_config()
     except RunFolderError as exc:
         console.print(f"[bold red]unreadable[/]: {exc}")
         return 2

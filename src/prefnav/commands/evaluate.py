@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import argparse
 
-from prefnav.commands.simargs import add_sim_arguments
+from prefnav.commands.simargs import add_sim_arguments, rl_env_overrides
+from prefnav.errors import CliError
 
 HELP = "evaluate a trained policy: mean_length, mean_reward, success_rate, response_time, episode GIFs"
 
@@ -26,8 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from prefnav.cli import CliError
-
     model_path = Path(args.model)
     record_path = model_path.parent / "config.json"
     if not model_path.is_file():
@@ -39,9 +38,8 @@ def run(args: argparse.Namespace) -> int:
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
 
-    from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.rl.evaluate import evaluate_run
-    from prefnav.rl.run_folder import read_run
+    from prefnav.rl.evaluate import endings_table, evaluate_run  # torch, SB3, cv2: off prefnav --help
+    from prefnav.rl.run_folder import read_run  # torch, SB3: off prefnav --help
 
     try:
         run = read_run(model_path.parent)
@@ -66,5 +64,9 @@ def run(args: argparse.Namespace) -> int:
           f"{result['response_time'] * 1e3:.3f} ms (median per decision, 1 thread)")
     if spec.w_raw is not None and "mean_env_return" in result:
         print(f"the env's own reward: mean return {result['mean_env_return']:.3f} per episode")
+    if result.get("endings"):
+        print("where episodes ended (medians at the end: distance to the goal, share of the straight-line way and of "
+              "the modular route covered, distance off that route; counts: road kinds, facing against the lane):")
+        print("\n".join(endings_table(result["endings"])))
     print(f"wrote {out / 'evaluation.json'}" + "".join(f", {p}" for p in result["videos"]))
     return 0

@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from prefnav.commands.simargs import add_sim_arguments
+from prefnav.commands.common import load_trajectories, parse_weights
+from prefnav.commands.simargs import add_sim_arguments, rl_env_overrides, uses_carla
+from prefnav.errors import CliError
+from prefnav.features import FEATURE_NAMES
+from prefnav.fsio import atomic_write_csv
+from prefnav.metrics import cosine
+from prefnav.rl.executors import InProcessExecutor, RayExecutor, RaySettings
+from prefnav.weights_file import load_weights, read_weights_json
 
 HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (resumable)"
 
@@ -49,9 +56,6 @@ EXECUTORS = ("in-process", "ray")
 
 def make_executor(args: argparse.Namespace):
     """The executor the flags name (Ray is not started, nor imported, until it is entered)."""
-    from prefnav.cli import CliError
-    from prefnav.commands.simargs import uses_carla
-    from prefnav.rl.executors import InProcessExecutor, RayExecutor, RaySettings
 
     if args.executor != "ray":
         for flag, value in (("--ray-address", args.ray_address), ("--gpus", args.gpus)):
@@ -71,11 +75,8 @@ def make_executor(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from prefnav.cli import CliError
-    from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.experiment import get_policies, get_preset
-    from prefnav.rl.weights_io import load_weights
+    from prefnav.rl.experiment import get_policies  # torch, SB3, ray: off prefnav --help
+    from prefnav.rl.presets import get_preset  # torch, SB3: off prefnav --help
 
     if args.seeds < 1:
         raise CliError("--seeds must be >= 1")
@@ -118,8 +119,7 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     from rich.console import Console
     from rich.progress import Progress
 
-    from prefnav.cli import CliError
-    from prefnav.rl.experiment import RunsFailedError, StaleRunError, policy_seeds, run_experiment
+    from prefnav.rl.experiment import RunsFailedError, StaleRunError, policy_seeds, run_experiment  # torch: off --help
 
     console, failed = Console(), None
     n_runs = sum(len(v) for v in policy_seeds(policies, seeds, hand_seeds).values())
@@ -160,14 +160,8 @@ def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, lis
 
     from rich.progress import Progress
 
-    from prefnav.cli import CliError
-    from prefnav.commands.learn import load_trajectories, parse_weights
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.fsio import atomic_write_csv
-    from prefnav.metrics import cosine
-    from prefnav.rl.weights_io import load_weights
-    from prefnav.session import RunFolderError, SessionConfig
-    from prefnav.simulate import simulated_study
+    from prefnav.session import RunFolderError, SessionConfig  # JAX: off prefnav --help
+    from prefnav.simulated_person import simulated_study  # JAX: off prefnav --help
 
     trajset = load_trajectories(argparse.Namespace(trajectories=args.learn_from, synthetic=0, dim=0, seed=0))
     parse_weights(args.true_weights, trajset.feature_names, 0)  # a bad w* before any folder
@@ -181,10 +175,10 @@ def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, lis
                                 on_answer=lambda row, task=task: bar.update(task, completed=row["n_answers"]))
             except (RunFolderError, ValueError) as exc:
                 raise CliError(f"the preference study of seed {seed}: {exc}") from exc
-            w = json.loads((folder / "weights.json").read_text())
+            w = read_weights_json(folder / "weights.json")
             out[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()  # as train
             w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
-            rows.append({"seed": seed, "cosine_with_w_true": cosine(w["w_scaled"], w_true),
-                         **{f"w_raw_{n}": v for n, v in zip(w["feature_names"], w["w_raw"], strict=True)}})
+            rows.append({"seed": seed, "cosine_with_w_true": cosine(w.w_scaled, w_true),
+                         **{f"w_raw_{n}": v for n, v in zip(w.feature_names, w.w_raw, strict=True)}})
     atomic_write_csv(Path(args.out) / "learned_weights.csv", rows)
     return out

@@ -7,7 +7,18 @@ from __future__ import annotations
 
 import argparse
 
-from prefnav.commands.simargs import add_env_arguments, add_sim_arguments, carla_config, uses_carla
+from prefnav.commands.simargs import (
+    add_env_arguments,
+    add_sim_arguments,
+    carla_config,
+    env_kwargs,
+    refuse_town_flags,
+    uses_carla,
+)
+from prefnav.errors import CliError
+from prefnav.fsio import atomic_write_bytes, atomic_write_csv
+from prefnav.gymenv.rollout import GymGenerationConfig, generate_gym_set
+from prefnav.sim.carla_session import CarlaError
 
 HELP = ("generate a query-trajectory set in the town or on CARLA (designed route variants, or the paper's modular, "
         "special and random policies), or in any Gymnasium env (--env)")
@@ -44,8 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _resolve(args: argparse.Namespace) -> tuple[int, int]:
-    from prefnav.cli import CliError
-
     preset = PRESETS.get(args.preset or "", {})
     n = args.n if args.n is not None else preset.get("n", 50)
     max_steps = args.max_steps if args.max_steps is not None else preset.get("max_steps", 1000)
@@ -67,10 +76,8 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress
 
-    from prefnav.cli import CliError
-    from prefnav.generation import GenerationConfig, modular_success_rate
-    from prefnav.set_folder import write_set_folder
-    from prefnav.sim.carla_session import CarlaError
+    from prefnav.generation import GenerationConfig, modular_success_rate  # cv2 (the simulator): off prefnav --help
+    from prefnav.set_folder import write_set_folder  # cv2, imageio (renders): off prefnav --help
 
     n, max_steps = _resolve(args)
     out = Path(args.out)
@@ -120,11 +127,7 @@ def _run_gym(args: argparse.Namespace, out, n: int, max_steps: int) -> int:
     from rich.console import Console
     from rich.progress import Progress
 
-    from prefnav.cli import CliError
-    from prefnav.commands.simargs import env_kwargs, refuse_town_flags
-    from prefnav.fsio import atomic_write_bytes, atomic_write_csv
-    from prefnav.generation import summary_rows
-    from prefnav.gymenv.rollout import GymGenerationConfig, generate_gym_set
+    from prefnav.generation import summary_rows  # cv2 (the simulator): off prefnav --help
 
     refuse_town_flags(args, TOWN_ONLY, tuple(TOWN_ONLY))
     names = None if args.feature_names is None else tuple(v.strip() for v in args.feature_names.split(","))

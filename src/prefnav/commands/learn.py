@@ -8,6 +8,9 @@ import time
 from pathlib import Path
 
 from prefnav.cli import RegistryChoices
+from prefnav.commands.common import add_web_arguments, load_trajectories, parse_weights, print_next, print_verdict
+from prefnav.errors import CliError, RunFolderError
+from prefnav.ui.serving import check_port, serve_study
 
 OPTIMIZERS = RegistryChoices("prefnav.querying.acquisition", "OPTIMIZERS")
 BELIEFS = RegistryChoices("prefnav.learning.belief", "BELIEFS")
@@ -62,20 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_web_arguments(p, prefix="web user: ")
 
 
-def add_web_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
-    """Where a study's page is served: shared by learn --user web and serve."""
-    p.add_argument("--host", default="127.0.0.1",
-                   help=f"{prefix}address to bind (default 127.0.0.1: this machine only; 0.0.0.0 for a participant "
-                        "on another machine, who then needs the printed link with its token)")
-    p.add_argument("--port", type=int, default=None,
-                   help=f"{prefix}port (default: the port this study was served on before, else any free one)")
-    p.add_argument("--new-token", action="store_true",
-                   help=f"{prefix}make a new token for the page's address (the old link stops working; default: "
-                        "keep the study's token, so an open tab keeps working after a restart)")
-
-
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
-    """How long a study runs and what a person's time costs: shared by learn, serve and demo."""
+    """How long a study runs and what a person's time costs (study_limits reads them)."""
     g = p.add_argument_group("stopping and the person's time")
     g.add_argument("--queries", type=int, default=None,
                    help="a fixed count of answers (the paper's 40; the default without --stop-at)")
@@ -91,8 +82,6 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
 
 def study_limits(args: argparse.Namespace) -> dict:
     """SessionConfig fields from add_study_arguments' flags (CliError on a contradiction)."""
-    from prefnav.cli import CliError
-
     if args.stop_at is not None and args.queries is not None:
         raise CliError("--queries is a fixed count; with --stop-at give the budget as --max-queries")
     if args.stop_at is None and args.max_queries is not None:
@@ -117,8 +106,6 @@ RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "bat
 
 def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
     """--resume with a flag that contradicts the study's own setting is an error, not silently ignored."""
-    from prefnav.cli import CliError
-
     defaults = argparse.ArgumentParser()
     add_arguments(defaults)
     given = {dest: v for dest, v in vars(args).items() if dest in vars(defaults.parse_args([]))
@@ -132,138 +119,111 @@ def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
         raise CliError("a resumed study keeps the settings it was made with; drop " + "; ".join(changed))
 
 
-def parse_weights(spec: str, features, seed: int):
-    """named_weights.person_weights for --true-weights (CliError naming the flag)."""
-    from prefnav.cli import CliError
-    from prefnav.named_weights import person_weights
-
-    try:
-        return person_weights(spec, features, seed)
-    except ValueError as exc:
-        raise CliError(f"--true-weights {spec!r}: {exc}") from exc
-
-
-def load_trajectories(args):
-    import numpy as np
-
-    from prefnav.cli import CliError
-    from prefnav.trajectory import TrajectoryFileError, TrajectorySet, synthetic_set
-
-    if args.trajectories is None:
-        if args.synthetic < 2 or args.dim < 1:
-            raise CliError("--synthetic needs N >= 2 and --dim >= 1")
-        return synthetic_set(args.synthetic, args.dim, np.random.default_rng([args.seed, 5]))
-    path = args.trajectories
-    if path.is_dir():
-        path = path / "trajectories.npz"
-    try:
-        return TrajectorySet.load(path)
-    except TrajectoryFileError as exc:
-        raise CliError(str(exc)) from exc
-
-
 def run(args: argparse.Namespace) -> int:
-
-    import numpy as np
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from prefnav.cli import CliError
-    from prefnav.session import RunFolderError, SessionConfig
-    from prefnav.simulate import answer_study, create_study, open_study
 
     console = Console(stderr=True)
     out = args.out or Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S")
-    try:
-        if args.resume:
-            session, study = open_study(out)
-            _refuse_changed_settings(args, session.config)
-        else:
-            trajset = load_trajectories(args)
-            if args.user == "web" and args.port is not None and not 0 <= args.port <= 65535:
-                raise CliError(f"--port must be in 0..65535, got {args.port}")
-            if args.user == "web" and args.trajectories is None:
-                raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
-                               "folder); synthetic features have no drives to show")
-            try:
-                config = SessionConfig(optimizer=args.optimizer, belief=args.belief,
-                                       batch_size=args.batch_size, batch_method=args.batch_method, beta=args.beta,
-                                       weak=args.weak, delta=args.delta, n_samples=args.samples, seed=args.seed,
-                                       scale_features=not args.no_scaling, scaling=args.scaling,
-                                       prior_kappa=args.sign_prior, identify=not args.no_identify,
-                                       **study_limits(args))
-            except ValueError as exc:
-                raise CliError(str(exc)) from exc
-            parse_weights(args.true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
-            try:
-                session, study = create_study(out, trajset, config, args.true_weights, args.true_units, args.user)
-            except RunFolderError as exc:
-                if "already holds a study" not in str(exc):
-                    raise
-                raise CliError(f"{out} already holds a study: answer the rest in the page with `prefnav serve "
-                               f"--session {out}`, resume a simulated person with `prefnav learn --resume --out "
-                               f"{out}`, or choose a new --out") from exc
-    except (RunFolderError, ValueError) as exc:
-        raise CliError(str(exc)) from exc
-
+    session, study = _open_or_create(args, out)
     user_kind = study.get("user", args.user)
     console.print(f"[bold]prefnav learn[/] run folder {out}  ({session.n_answered}/{session.n_queries} answered)")
     if user_kind == "web":
-        from prefnav.ui import LOOPBACK_NAMES
-        from prefnav.ui.address import start_study_server
-
-        if args.host not in LOOPBACK_NAMES:
-            console.print(f"[yellow]warning:[/] binding to {args.host}: anyone who can reach it and has the link can "
-                          "answer")
-        try:
-            server, note = start_study_server(session, args.host, args.port, out, new_token=args.new_token)
-        except OSError as exc:
-            raise CliError(f"cannot listen on {args.host}:{args.port}: {exc}; the study is saved in {out}, "
-                           f"serve it with `prefnav serve --session {out}`") from exc
-        if note:
-            console.print(note)
-        print(f"answer the queries at {server.url}", flush=True)
-        console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
-        try:
-            server.wait(until_closed=True)
-        except KeyboardInterrupt:  # plain print: the command must not be wrapped, so it can be copied
-            print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
-                  f"  prefnav serve --session {out}", file=sys.stderr)
-            raise
+        _serve(args, session, out, console)
     else:
-        with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TextColumn("cos {task.fields[cos]:.3f}"), TimeElapsedColumn(), console=console) as bar:
-            task = bar.add_task("queries", total=session.n_queries, completed=session.n_answered, cos=float("nan"))
-            answer_study(session, out, study,
-                         lambda row: bar.update(task, completed=row["n_answers"], cos=row["cos_mean"]))
+        _answer_simulated(session, out, study, console)
+    est = _print_weights(console, session)
+    print_verdict(console, session)
+    if user_kind != "web":
+        import numpy as np
+
+        console.print(f"cosine similarity to w*: {float(np.dot(est.mean, study['w_true_scaled'])):.4f}")
+    print_next(console, out, session)
+    return 0
+
+
+def _open_or_create(args: argparse.Namespace, out: Path):
+    """(session, study.json) of the study in --out: resumed (--resume), else created from the flags."""
+    from prefnav.simulated_person import open_study  # JAX: off prefnav --help
+
+    try:
+        if not args.resume:
+            return _create(args, out)
+        session, study = open_study(out)
+        _refuse_changed_settings(args, session.config)
+        return session, study
+    except (RunFolderError, ValueError) as exc:
+        raise CliError(str(exc)) from exc
+
+
+def _create(args: argparse.Namespace, out: Path):
+    """A new study in --out from the flags; every bad flag fails before the folder is made."""
+    from prefnav.session import RunFolderError, SessionConfig  # JAX: off prefnav --help
+    from prefnav.simulated_person import create_study  # JAX: off prefnav --help
+
+    trajset = load_trajectories(args)
+    if args.user == "web":
+        check_port(args.port)
+        if args.trajectories is None:
+            raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
+                           "folder); synthetic features have no drives to show")
+    try:
+        config = SessionConfig(optimizer=args.optimizer, belief=args.belief, batch_size=args.batch_size,
+                               batch_method=args.batch_method, beta=args.beta, weak=args.weak, delta=args.delta,
+                               n_samples=args.samples, seed=args.seed, scale_features=not args.no_scaling,
+                               scaling=args.scaling, prior_kappa=args.sign_prior, identify=not args.no_identify,
+                               **study_limits(args))
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    parse_weights(args.true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
+    try:
+        return create_study(out, trajset, config, args.true_weights, args.true_units, args.user)
+    except RunFolderError as exc:
+        if "already holds a study" not in str(exc):
+            raise
+        raise CliError(f"{out} already holds a study: answer the rest in the page with `prefnav serve "
+                       f"--session {out}`, resume a simulated person with `prefnav learn --resume --out "
+                       f"{out}`, or choose a new --out") from exc
+
+
+def _serve(args: argparse.Namespace, session, out: Path, console) -> None:
+    """A person answers in the page until they press Finish (Ctrl-C: how to resume)."""
+
+    try:
+        server = serve_study(session, args.host, args.port, out, new_token=args.new_token,
+                             say=lambda line: console.print(line, highlight=False, markup=False))
+    except CliError as exc:
+        raise CliError(f"{exc}; the study is saved in {out}, serve it with `prefnav serve --session {out}`") from exc
+    print(f"answer the queries at {server.url}", flush=True)
+    console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
+    try:
+        server.wait(until_closed=True)
+    except KeyboardInterrupt:  # plain print: the command must not be wrapped, so it can be copied
+        print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
+              f"  prefnav serve --session {out}", file=sys.stderr)
+        raise
+
+
+def _answer_simulated(session, out: Path, study: dict, console) -> None:
+    """The simulated person answers the rest, under a progress bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from prefnav.simulated_person import answer_study  # JAX: off prefnav --help
+
+    with Progress(TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("cos {task.fields[cos]:.3f}"), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("queries", total=session.n_queries, completed=session.n_answered, cos=float("nan"))
+        answer_study(session, out, study, lambda row: bar.update(task, completed=row["n_answers"], cos=row["cos_mean"]))
+
+
+def _print_weights(console, session):
+    """Write weights.json and list the weights: mean ± std, raw units, the implied sign's probability; returns the
+    estimate."""
+    import numpy as np
+
     path = session.write_weights()
     est = session.estimate()
     console.print(f"weights.json written: {path}")
     for name, m, s, r, p in zip(est.names, est.mean, est.std, est.w_raw, est.sign_probability, strict=True):
         sign = "reference" if np.isnan(p) else f"P(sign) {p:.2f}"
         console.print(f"  {name:>10s}  w = {m:+.4f} ± {s:.4f}   (raw units {r:+.4g})   {sign}")
-    print_verdict(console, session)
-    if user_kind != "web":
-        console.print(f"cosine similarity to w*: {float(np.dot(est.mean, study['w_true_scaled'])):.4f}")
-    print_next(console, out, session)
-    return 0
-
-
-def print_next(console, out: Path, session) -> None:
-    """The command to run next: train on a complete study's weights, or resume an incomplete one."""
-    if session.done:
-        console.print(f"next: prefnav train --weights {out / 'weights.json'} --out runs/train-{out.name}",
-                      highlight=False)
-    else:
-        console.print(f"next: answer the rest with `prefnav serve --session {out}`", highlight=False)
-
-
-def print_verdict(console, session) -> None:
-    """The study's verdict in plain words, warnings highlighted, and the person's time."""
-    w = session.weights_json()
-    for line in w["verdict"]["lines"]:
-        style = "bold red" if line.startswith("Warning") else ""
-        console.print(f"[{style}]{line}[/]" if style else line, highlight=False)
-    hs = w["human_seconds_detail"]
-    how = "measured" if hs["n_modelled"] == 0 else ("modelled" if hs["n_measured"] == 0 else "measured and modelled")
-    console.print(f"A person's time: {hs['total_s'] / 60:.1f} min ({how}).", highlight=False)
+    return est

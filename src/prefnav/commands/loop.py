@@ -6,6 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from prefnav.commands.common import Bars, log_to
+from prefnav.errors import CliError, RunFolderError
+from prefnav.trajectory import TrajectoryFileError, TrajectorySet
+from prefnav.ui.loop_person import PagePerson
+from prefnav.ui.serving import check_port, serve_study
+from prefnav.xla_threads import use_one_thread
+
 HELP = ("the closed loop: train on the reward learned so far, add the policy's drives to the study's pool, ask "
         "again; then train and evaluate the final policy (resumable)")
 
@@ -61,8 +68,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
-    from prefnav.cli import CliError
-    from prefnav.closed_loop import LoopConfig
+    """The LoopConfig of the flags given (CliError for a bad one)."""
+    from prefnav.closed_loop import LoopConfig  # JAX, torch, cv2: off prefnav --help
 
     try:
         return LoopConfig(**{field: getattr(args, flag) for flag, field in FIELDS.items()
@@ -73,24 +80,11 @@ def config_from_args(args: argparse.Namespace):
 
 def run_with_bars(out: Path, config, true_weights: str, trajset, console) -> dict:
     """closed_loop.run_loop with a simulated person under a progress bar per stage; its errors as CliError."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from prefnav.closed_loop import LoopFolderError, run_loop  # JAX, torch, cv2: off prefnav --help
 
-    from prefnav.cli import CliError
-    from prefnav.closed_loop import LoopFolderError, run_loop
-    from prefnav.session import RunFolderError
-
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
-                  transient=True) as bar:
-        tasks: dict[str, int] = {}
-
-        def tick(stage: str, n: int, total: int) -> None:
-            if stage not in tasks:
-                tasks[stage] = bar.add_task(stage, total=total)
-            bar.update(tasks[stage], completed=n, total=total)
-
+    with Bars(console) as bars:
         try:
-            return run_loop(out, config, true_weights, trajset,
-                            log=lambda s: console.print(s, highlight=False, markup=False), progress=tick)
+            return run_loop(out, config, true_weights, trajset, log=log_to(console), progress=bars)
         except (LoopFolderError, RunFolderError, ValueError) as exc:
             raise CliError(str(exc)) from exc
 
@@ -98,11 +92,9 @@ def run_with_bars(out: Path, config, true_weights: str, trajset, console) -> dic
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prefnav.cli import CliError
-    from prefnav.trajectory import TrajectoryFileError, TrajectorySet
-    from prefnav.xla_threads import use_one_thread
-
     config = config_from_args(args)
+    if args.person == "web":
+        check_port(args.port)
     trajset = None
     if args.trajectories is not None:
         path = args.trajectories / "trajectories.npz" if args.trajectories.is_dir() else args.trajectories
@@ -126,29 +118,18 @@ def run(args: argparse.Namespace) -> int:
 
 def _web(args: argparse.Namespace, config, trajset, console) -> int:
     """The loop with a person in the page: serve the loop's study, run the rounds as the answers come."""
-    from prefnav.cli import CliError
-    from prefnav.closed_loop import LoopFolderError, open_loop_study, run_loop
-    from prefnav.session import RunFolderError
-    from prefnav.ui.address import start_study_server
-    from prefnav.ui.loop_person import PagePerson
+    from prefnav.closed_loop import LoopFolderError, open_loop_study, run_loop  # JAX, torch, cv2: off prefnav --help
 
-    if args.port is not None and not 0 <= args.port <= 65535:
-        raise CliError(f"--port must be in 0..65535, got {args.port}")
     try:
         session, _ = open_loop_study(args.out, config, args.true_weights, trajset, user="web")
     except (LoopFolderError, RunFolderError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     try:
-        try:
-            server, note = start_study_server(session, args.host, args.port, args.out / "study")
-        except OSError as exc:
-            raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
-        if note:
-            console.print(note, highlight=False, markup=False)
+        server = serve_study(session, args.host, args.port, args.out / "study", say=log_to(console))
         print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
         try:
             result = run_loop(args.out, config, args.true_weights, person=PagePerson(server), session=session,
-                              log=lambda s: console.print(s, highlight=False, markup=False))
+                              log=log_to(console))
         finally:
             server.stop()
     finally:

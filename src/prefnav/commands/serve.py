@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from prefnav.ui import LOOPBACK_NAMES
+from prefnav.commands.common import add_web_arguments, print_next, print_verdict
+from prefnav.errors import CliError
+from prefnav.ui.serving import check_port, serve_study
 
 HELP = (
     "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given; "
@@ -13,9 +16,8 @@ HELP = (
     "presses Finish on the page, or Ctrl-C)"
 )
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from prefnav.commands.learn import add_web_arguments
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--session",
         required=True,
@@ -26,42 +28,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from rich.console import Console
 
-    from prefnav.cli import CliError
+    from prefnav.session import PreferenceSession, RunFolderError  # JAX: off prefnav --help
 
-    if args.port is not None and not 0 <= args.port <= 65535:
-        raise CliError(f"--port must be in 0..65535, got {args.port}")
+    check_port(args.port)
     run_dir = Path(args.session)
     if not run_dir.is_dir():
         raise CliError(f"no run folder at {run_dir}; create one with `prefnav learn --user web` first")
-
-    from rich.console import Console
-
-    from prefnav.commands.learn import print_next, print_verdict
-    from prefnav.session import PreferenceSession, RunFolderError
-    from prefnav.ui.address import start_study_server
-
     try:
         session = PreferenceSession.open(run_dir)
     except RunFolderError as exc:
         raise CliError(str(exc)) from exc
-    if args.host not in LOOPBACK_NAMES:
-        print(
-            f"warning: binding {args.host}: anyone who can reach this address and has the link can answer; "
-            "the token in the link is the only protection",
-            file=sys.stderr,
-        )
-    try:
-        server, note = start_study_server(session, args.host, args.port, run_dir, new_token=args.new_token)
-    except OSError as exc:
-        raise CliError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
-    if note:
-        print(note, file=sys.stderr)
-    limit = (f"up to {session.n_queries}, stopping at expected cosine {session.config.stop_at}"
-             if session.config.stop_at is not None else str(session.n_queries))
-    state = "complete" if session.done else f"{session.n_answered} of {limit} answered"
-    print(f"prefnav serve: {run_dir} ({state})")
+    server = serve_study(session, args.host, args.port, run_dir, new_token=args.new_token,
+                         say=lambda line: print(line, file=sys.stderr))
+    print(f"prefnav serve: {run_dir} ({_state(session)})")
     print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
     print("The page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving.", flush=True)
     try:
@@ -76,3 +57,10 @@ def run(args: argparse.Namespace) -> int:
         print_verdict(console, session)
     print_next(console, run_dir, session)
     return 0
+
+
+def _state(session) -> str:
+    """How far the study is, e.g. "2 of 40 answered" or "complete"."""
+    limit = (f"up to {session.n_queries}, stopping at expected cosine {session.config.stop_at}"
+             if session.config.stop_at is not None else str(session.n_queries))
+    return "complete" if session.done else f"{session.n_answered} of {limit} answered"

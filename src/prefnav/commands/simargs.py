@@ -11,6 +11,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from prefnav.errors import CliError
+from prefnav.sim.carla_env import CarlaConfig
+
 SIMS: tuple[str, ...] = ("town", "town10hd", "carla")
 
 
@@ -27,19 +30,21 @@ def add_sim_arguments(parser: argparse.ArgumentParser) -> None:
                    help="seconds before an RPC counts as failed (env CARLA_TIMEOUT_S, default 10)")
 
 
+def carla_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The --carla-* flags that were given, as CarlaConfig fields."""
+    flags = {"host": getattr(args, "carla_host", None), "port": getattr(args, "carla_port", None),
+             "town": getattr(args, "carla_town", None), "timeout_s": getattr(args, "carla_timeout_s", None)}
+    return {k: v for k, v in flags.items() if v is not None}
+
+
 def carla_config(args: argparse.Namespace, environ: Any = None, **overrides: Any):
     """The CarlaConfig for parsed args: defaults < env vars < `overrides` (command settings) < the flags.
 
     Bad values (flags or env vars) become a CliError naming them.
     """
-    from prefnav.cli import CliError
-    from prefnav.sim.carla_env import CarlaConfig
 
-    flags = {"host": getattr(args, "carla_host", None), "port": getattr(args, "carla_port", None),
-             "town": getattr(args, "carla_town", None), "timeout_s": getattr(args, "carla_timeout_s", None)}
-    merged = {**overrides, **{k: v for k, v in flags.items() if v is not None}}
     try:
-        return CarlaConfig.from_env(environ, **merged)
+        return CarlaConfig.from_env(environ, **{**overrides, **carla_flags(args)})
     except (TypeError, ValueError) as exc:
         raise CliError(f"bad CARLA settings: {exc}") from exc
 
@@ -48,49 +53,15 @@ def uses_carla(args: argparse.Namespace) -> bool:
     return getattr(args, "sim", "town") == "carla"
 
 
-def embedded_town(args: argparse.Namespace) -> str | None:
-    """The embedded town --sim names ("town", "town10hd"), or None for a CARLA server."""
-    sim = getattr(args, "sim", "town")
-    return None if sim == "carla" else sim
-
-
-CARLA_FACTORY = "prefnav.sim.carla_env:make_carla"
-TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
-# episode settings of an RL preset's town that mean the same on a CARLA server
-CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_steps", "timeout_speed_kmh")
-
-
 def rl_env_overrides(args: argparse.Namespace, town: dict[str, Any]) -> dict[str, Any]:
-    """EnvConfig fields that move an RL preset onto Town10HD or a CARLA server (empty for the procedural town).
+    """EnvConfig fields that move an RL preset onto --sim (rl.presets.simulator_env_fields; CliError for bad CARLA
+    settings)."""
+    from prefnav.rl.presets import simulator_env_fields  # torch, SB3: off prefnav --help
 
-    The preset's episode settings (goal radius, step limit, camera size) carry over; the procedural town's own
-    settings (blocks, town seed) do not. On Town10HD the route-length bound stays (its road graph bounds it as the
-    town's does); on a CARLA server it goes (it needs a road graph the server does not give).
-    """
-    if getattr(args, "sim", "town") == "town10hd":
-        from prefnav.sim.towns import config_keys
-
-        keys = config_keys("town10hd")
-        return {"town": {k: v for k, v in town.items() if k in keys}, "factory": TOWN10HD_FACTORY}
-    if not uses_carla(args):
-        return {}
-    shared = {k: v for k, v in town.items() if k in CARLA_SHARED_KEYS}
-    return {"town": carla_config(args, **shared).to_dict(), "factory": CARLA_FACTORY, "max_route_m": None,
-            "min_route_m": 0.0}
-
-
-def sim_argv(args: argparse.Namespace) -> list[str]:
-    """The simulator flags of parsed args as a command line (for a driver that calls other commands)."""
-    if getattr(args, "sim", "town") == "town10hd":
-        return ["--sim", "town10hd"]
-    if not uses_carla(args):
-        return []
-    argv = ["--sim", "carla"]
-    for flag, name in (("--carla-host", "carla_host"), ("--carla-port", "carla_port"), ("--carla-town", "carla_town"),
-                       ("--carla-timeout-s", "carla_timeout_s")):
-        if getattr(args, name, None) is not None:
-            argv += [flag, str(getattr(args, name))]
-    return argv
+    try:
+        return simulator_env_fields(getattr(args, "sim", "town"), town, carla_flags(args))
+    except (TypeError, ValueError) as exc:
+        raise CliError(f"bad CARLA settings: {exc}") from exc
 
 
 def add_env_arguments(parser: argparse.ArgumentParser) -> None:
@@ -108,8 +79,6 @@ def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     """--env-kwargs as a dict (CliError for bad JSON, something not an object, or kwargs without --env)."""
     import json
 
-    from prefnav.cli import CliError
-
     text = getattr(args, "env_kwargs", None)
     if text is None:
         return {}
@@ -126,8 +95,6 @@ def env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 def refuse_town_flags(args: argparse.Namespace, parser_defaults: dict[str, Any], town_only: tuple[str, ...]) -> None:
     """With --env, a town / CARLA flag that was given is an error (CliError naming it)."""
-    from prefnav.cli import CliError
-
     given = [f"--{name.replace('_', '-')}" for name in town_only
              if getattr(args, name, None) != parser_defaults.get(name)]
     if given:

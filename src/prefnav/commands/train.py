@@ -5,7 +5,19 @@ from __future__ import annotations
 
 import argparse
 
-from prefnav.commands.simargs import add_env_arguments, add_sim_arguments
+from prefnav.commands.simargs import (
+    add_env_arguments,
+    add_sim_arguments,
+    env_kwargs,
+    refuse_town_flags,
+    rl_env_overrides,
+)
+from prefnav.errors import CliError
+from prefnav.features import FEATURE_NAMES
+from prefnav.gymenv.factory import make_gym_env
+from prefnav.gymenv.features import probe_feature_names
+from prefnav.weights_file import DEFAULT, load_weights
+from prefnav.xla_threads import use_one_thread
 
 HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
 
@@ -70,8 +82,7 @@ def task_overrides(args: argparse.Namespace, config):
     """The TrainConfig with --success-radius-m, --unbounded, --curriculum and --relabel applied (CliError)."""
     from dataclasses import replace
 
-    from prefnav.cli import CliError
-    from prefnav.rl.curriculum import CurriculumConfig, parse_stages
+    from prefnav.rl.curriculum import CurriculumConfig, parse_stages  # cv2 (wrappers: the modular driver): off --help
 
     env, agent = config.env, config.agent
     if args.success_radius_m is not None:
@@ -99,26 +110,17 @@ def backend(args: argparse.Namespace) -> str | None:
     preset's)."""
     from pathlib import Path
 
-    from prefnav.rl.run_folder import read_run
+    from prefnav.rl.presets import run_backend  # torch, SB3: off prefnav --help
 
-    if args.backend is not None or not args.resume or not (Path(args.out) / "config.json").is_file():
-        return args.backend
-    try:
-        return read_run(Path(args.out)).config.agent.backend
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{args.out}/config.json: not a readable training config ({exc})") from exc
+    return run_backend(args.backend, Path(args.out), resume=args.resume)
 
 
 def town_config(args: argparse.Namespace):
     """(TrainConfig, RewardWeights) for the town or CARLA."""
     from dataclasses import replace
 
-    from prefnav.cli import CliError
-    from prefnav.commands.simargs import rl_env_overrides
-    from prefnav.features import FEATURE_NAMES
-    from prefnav.rl.experiment import get_preset
-    from prefnav.rl.train_config import with_overrides
-    from prefnav.rl.weights_io import DEFAULT, load_weights
+    from prefnav.rl.presets import get_preset  # torch, SB3: off prefnav --help
+    from prefnav.rl.train_config import with_overrides  # torch, SB3: off prefnav --help
 
     if args.env_kwargs is not None:
         raise CliError("--env-kwargs are the keyword arguments of --env's factory: give --env")
@@ -143,14 +145,9 @@ def town_config(args: argparse.Namespace):
 
 def gym_config(args: argparse.Namespace):
     """(TrainConfig, RewardWeights or None: the env's own reward) for --env, after one look at the env."""
-    from prefnav.cli import CliError
-    from prefnav.commands.simargs import env_kwargs, refuse_town_flags
-    from prefnav.gymenv.factory import make_gym_env
-    from prefnav.gymenv.features import probe_feature_names
-    from prefnav.rl.gym_presets import get_gym_preset
-    from prefnav.rl.models import auto_algo
-    from prefnav.rl.train_config import with_overrides
-    from prefnav.rl.weights_io import DEFAULT, load_weights
+    from prefnav.rl.gym_presets import get_gym_preset  # torch, SB3: off prefnav --help
+    from prefnav.rl.models import auto_algo  # torch, SB3, sbx: off prefnav --help
+    from prefnav.rl.train_config import with_overrides  # torch, SB3: off prefnav --help
 
     refuse_town_flags(args, TOWN_ONLY, tuple(TOWN_ONLY))
     kwargs = env_kwargs(args)
@@ -181,11 +178,8 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from prefnav.cli import CliError
-    from prefnav.xla_threads import use_one_thread
-
     use_one_thread()  # the sbx backend's JAX on one thread, as torch is in training
-    from prefnav.rl.train import train
+    from prefnav.rl.train import train  # torch, SB3, sbx: off prefnav --help
 
     try:
         config, weights = gym_config(args) if args.env is not None else town_config(args)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from prefnav.errors import CliError
+
 HELP = "train the camera VAE (frames from random and goal-seeking drives); writes vae.pt, recon.png, metrics"
 
 
@@ -26,9 +28,8 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.progress import Progress
 
-    from prefnav.cli import CliError
-    from prefnav.rl.experiment import get_preset
-    from prefnav.rl.vae_run import vae_run
+    from prefnav.rl.presets import get_preset  # torch, SB3: off prefnav --help
+    from prefnav.rl.vae_run import vae_run  # torch: off prefnav --help
 
     preset = get_preset(args.preset)
     overrides = {"n_frames": args.frames, "latent_dim": args.latent_dim, "image_size": args.image_size,

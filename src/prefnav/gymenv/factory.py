@@ -2,26 +2,12 @@
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
+from prefnav.callables import resolve
 
-def resolve(factory: str) -> Callable[..., Any]:
-    """'module:function' → the function (so that subprocesses can rebuild an env by name); ValueError otherwise."""
-    if not isinstance(factory, str):
-        raise ValueError(f"env factory must be a 'module:function' string, got {factory!r}")
-    module, _, attr = factory.partition(":")
-    if not module or not attr:
-        raise ValueError(f"env factory must look like 'module:function', got {factory!r}")
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as exc:
-        raise ValueError(f"env factory {factory!r}: cannot import {module!r} ({exc})") from exc
-    fn = getattr(mod, attr, None)
-    if not callable(fn):
-        raise ValueError(f"env factory {factory!r}: {module} has no function {attr!r}")
-    return fn
+__all__ = ["make_gym_env", "resolve"]
 
 
 def make_gym_env(factory: str, env_kwargs: Mapping[str, Any] | None = None, render_mode: str | None = None):

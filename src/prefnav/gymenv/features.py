@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from prefnav.named_weights import align, check_names, mismatch
+from prefnav.policies.generic import sample_action
 
 # info keys that are not state: reward bookkeeping, Gymnasium / SB3 wrappers' keys, the action taken
 INFO_NOT_STATE = frozenset({"rewards", "phi", "features", "env_reward", "reward", "weighted_rewards", "outcome",
@@ -39,7 +40,6 @@ def env_feature_names(env) -> tuple[str, ...] | None:
 def probe_feature_names(env, seed: int = 0) -> tuple[str, ...]:
     """The names of an env's reward terms: its `feature_names`, else info["rewards"] after reset or one seeded
     random step. Steps the env: use one made for the purpose. ValueError when the env names none."""
-    from prefnav.policies.generic import sample_action
 
     names = env_feature_names(env)
     if names is not None:

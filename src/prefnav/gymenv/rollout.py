@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from prefnav import set_meta
+from prefnav.gymenv.factory import make_gym_env
 from prefnav.gymenv.features import (
     FeatureReader,
     env_attr,
@@ -24,6 +25,8 @@ from prefnav.gymenv.features import (
     info_scalars,
 )
 from prefnav.named_weights import check_names
+from prefnav.policies.generic import check_spec, policy_factory
+from prefnav.rollout import roll_steps
 from prefnav.trajectory import TrajectorySet
 
 MAX_OBS_COLUMNS = 256  # a larger observation (an image) is not kept per step
@@ -42,8 +45,6 @@ class GymGenerationConfig:
     record_obs: bool = True
 
     def __post_init__(self) -> None:
-        from prefnav.policies.generic import check_spec
-
         if not isinstance(self.env, str) or ":" not in self.env:
             raise ValueError(f"env must be a 'module:function' factory, got {self.env!r}")
         if self.n < 2:
@@ -68,8 +69,6 @@ class GymGenerationConfig:
 def generate_gym_set(config: GymGenerationConfig, seed: int = 0,
                      progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
     """config.n drives (deterministic under seed), policies taken in turn, as a TrajectorySet."""
-    from prefnav.gymenv.factory import make_gym_env
-    from prefnav.policies.generic import policy_factory
 
     factories = [policy_factory(spec) for spec in config.policies]
     kinds = [config.policies[i % len(factories)] for i in range(config.n)]
@@ -91,58 +90,84 @@ def roll_set(env, policies: Sequence[Callable[[np.random.Generator], Any]], seed
     """One drive per policy factory (rng → policy), drive i seeded from SeedSequence(seed).spawn(n)[i]."""
     n = len(policies)
     children = np.random.SeedSequence(seed).spawn(n)
-    names = feature_names or env_feature_names(env)
-    reader = FeatureReader(names, names) if names is not None else None
     obs_size = int(np.prod(env.observation_space.shape or (0,))) if record_obs else 0
-    keep_obs = record_obs and 0 < obs_size <= MAX_OBS_COLUMNS
-    rows: list[dict[str, float]] = []
-    obs_rows, actions, step_phi, offsets = [], [], [], [0]
-    outcomes, ep_seeds, lengths, labels = [], [], [], []
+    rec = _StepRecorder(feature_names or env_feature_names(env), record_obs and 0 < obs_size <= MAX_OBS_COLUMNS)
+    drives: dict[str, list] = {"outcome": [], "episode_seed": [], "length": [], "kind": []}
     for i, (make_policy, ss) in enumerate(zip(policies, children, strict=True)):
         rng = np.random.default_rng(ss)
         ep_seed = int(rng.integers(2**31))
         policy = make_policy(rng)
-        obs, info = env.reset(seed=ep_seed)
-        if reader is None:
-            names = info_feature_names(info)
-        policy.reset(env)
-        outcome, t = "truncated", 0
-        while t < max_steps:
-            action = policy.act(obs, env)
-            next_obs, _, terminated, truncated, info = env.step(action)
-            if reader is None:  # the names come from the first step that has them
-                names = names or info_feature_names(info)
-                if names is None:
-                    raise ValueError(f"{type(env.unwrapped).__name__} names no reward terms in its step info "
-                                     "('rewards', or 'phi' with feature_names)")
-                reader = FeatureReader(names, names)
-            step_phi.append(reader(info))
-            actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
-            rows.append(info_scalars(info))
-            if keep_obs:
-                obs_rows.append(np.asarray(next_obs, dtype=np.float32).reshape(-1))
-            obs, t = next_obs, t + 1
-            if terminated or truncated:
-                outcome = episode_outcome(info, terminated, truncated)
-                break
-        offsets.append(len(actions))
-        outcomes.append(outcome)
-        ep_seeds.append(ep_seed)
-        lengths.append(t)
-        labels.append(kinds[i] if kinds is not None else str(getattr(policy, "kind", "policy")))
+        outcome, t = _roll_drive(env, policy, ep_seed, rec, max_steps)
+        rec.offsets.append(len(rec.actions))
+        drives["outcome"].append(outcome)
+        drives["episode_seed"].append(ep_seed)
+        drives["length"].append(t)
+        drives["kind"].append(kinds[i] if kinds is not None else str(getattr(policy, "kind", "policy")))
         if progress is not None:
             progress(i + 1, n)
+    return _as_set(env, rec, drives, obs_size, seed, meta)
+
+
+class _StepRecorder:
+    """What roll_set keeps of each step over all drives: φ_t (its terms read by name), the action, the info's
+    scalars and, when kept, the observation after the step."""
+
+    def __init__(self, names: Sequence[str] | None, keep_obs: bool):
+        self.names = names
+        self.reader = FeatureReader(names, names) if names is not None else None
+        self.keep_obs = keep_obs
+        self.rows: list[dict[str, float]] = []
+        self.obs_rows: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.step_phi: list[np.ndarray] = []
+        self.offsets = [0]
+
+    def reset(self, info: Mapping[str, Any]) -> None:
+        if self.reader is None:
+            self.names = info_feature_names(info)
+
+    def step(self, env, action: Any, obs: Any, info: Mapping[str, Any]) -> None:
+        if self.reader is None:  # the names come from the first step that has them
+            self.names = self.names or info_feature_names(info)
+            if self.names is None:
+                raise ValueError(f"{type(env.unwrapped).__name__} names no reward terms in its step info "
+                                 "('rewards', or 'phi' with feature_names)")
+            self.reader = FeatureReader(self.names, self.names)
+        self.step_phi.append(self.reader(info))
+        self.actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
+        self.rows.append(info_scalars(info))
+        if self.keep_obs:
+            self.obs_rows.append(np.asarray(obs, dtype=np.float32).reshape(-1))
+
+
+def _roll_drive(env, policy, ep_seed: int, rec: _StepRecorder, max_steps: int) -> tuple[str, int]:
+    """One drive from env.reset(seed=ep_seed), at most max_steps steps (then "truncated"); (outcome, steps)."""
+    obs, info = env.reset(seed=ep_seed)
+    rec.reset(info)
+    policy.reset(env)
+    end = roll_steps(env, obs, lambda o: policy.act(o, env), max_steps=max_steps,
+                     after_step=lambda action, o, info: rec.step(env, action, o, info))
+    if end.terminated or end.truncated:
+        return episode_outcome(end.info, end.terminated, end.truncated), end.steps
+    return "truncated", end.steps
+
+
+def _as_set(env, rec: _StepRecorder, drives: Mapping[str, list], obs_size: int, seed: int,
+            meta: Mapping[str, Any] | None) -> TrajectorySet:
+    """The recorded steps and drives as a TrajectorySet: states are the info's scalars (then the observation)."""
+    rows = rec.rows
     info_names = sorted({k for r in rows for k in r})
     states = np.array([[r.get(k, np.nan) for k in info_names] for r in rows], dtype=np.float32
                       ).reshape(len(rows), len(info_names))
     state_names = list(info_names)
-    if keep_obs:
-        states = np.concatenate([states, np.stack(obs_rows)], axis=1)
+    if rec.keep_obs:
+        states = np.concatenate([states, np.stack(rec.obs_rows)], axis=1)
         state_names += [f"obs_{j}" for j in range(obs_size)]
-    act = np.stack(actions).astype(np.float32)
-    phi_steps = np.stack(step_phi)
-    off = np.array(offsets, dtype=np.int64)
-    phi = np.stack([phi_steps[off[i]:off[i + 1]].sum(axis=0) for i in range(n)])
+    act = np.stack(rec.actions).astype(np.float32)
+    phi_steps = np.stack(rec.step_phi)
+    off = np.array(rec.offsets, dtype=np.int64)
+    phi = np.stack([phi_steps[off[i]:off[i + 1]].sum(axis=0) for i in range(len(off) - 1)])
+    reader = rec.reader
     dt_s = env_attr(env, "dt_s")
     full_meta = {
         "meta_version": set_meta.META_VERSION,
@@ -153,8 +178,8 @@ def roll_set(env, policies: Sequence[Callable[[np.random.Generator], Any]], seed
         "state_names": state_names,
         "action_names": ["action"] if act.shape[1] == 1 else [f"action_{j}" for j in range(act.shape[1])],
         "action_space": str(env.action_space),
-        "episode_seed": ep_seeds,
-        "length": lengths,
+        "episode_seed": drives["episode_seed"],
+        "length": drives["length"],
         "resimulate": None,
     }
     if isinstance(dt_s, int | float) and dt_s > 0:
@@ -163,5 +188,6 @@ def roll_set(env, policies: Sequence[Callable[[np.random.Generator], Any]], seed
         table = env_attr(env, key)
         if isinstance(table, Mapping):
             full_meta[key] = {str(k): v for k, v in table.items() if k in reader.names}
-    return TrajectorySet(phi=phi, feature_names=reader.names, kinds=tuple(labels), outcomes=tuple(outcomes),
-                         offsets=off, states=states, actions=act, step_phi=phi_steps, meta=full_meta)
+    return TrajectorySet(phi=phi, feature_names=reader.names, kinds=tuple(drives["kind"]),
+                         outcomes=tuple(drives["outcome"]), offsets=off, states=states, actions=act,
+                         step_phi=phi_steps, meta=full_meta)

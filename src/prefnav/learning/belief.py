@@ -26,7 +26,7 @@ from prefnav.learning.types import (
 )
 
 __all__ = ["BELIEFS", "METHODS", "MIN_CAPACITY", "BeliefConfig", "BeliefState", "Diagnostics", "PreferenceData",
-           "Sampler", "capacity_for", "init", "make_data", "posterior_mean_direction", "signs_of", "update",
+           "Sampler", "capacity_for", "init", "make_data", "signs_of", "update",
            "warm_up"]
 
 # name → sampler module (init / update / warm_up); BeliefConfig.method is one of these names
@@ -55,7 +55,3 @@ def warm_up(d: int, n: int, config: BeliefConfig) -> None:
     x[:, 0] = 1.0
     BELIEFS.lookup(config.method).warm_up(make_data(x, np.ones(max(n, 1)), d), config)
 
-
-def posterior_mean_direction(state: BeliefState) -> np.ndarray:
-    m = state.samples.mean(axis=0)
-    return m / np.linalg.norm(m)

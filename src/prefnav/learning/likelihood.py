@@ -49,6 +49,21 @@ def loglik(w: jax.Array, x: jax.Array, y: jax.Array, mask: jax.Array, beta: floa
     return jnp.sum(jnp.where(mask, ll, 0.0))
 
 
+def loglik_person(w: jax.Array, beta: jax.Array, lapse_logit: jax.Array, x: jax.Array, y: jax.Array,
+                  mask: jax.Array, delta: float) -> jax.Array:
+    """Σ_i mask_i · log P(y_i | w, β, ε) for the person model with lapses: with probability ε = σ(lapse_logit) the
+    answer is uniform over the K answers the study allows (K = 2 strict, 3 weak), else it follows Eq. 7 (or the weak
+    model) with rationality β:  P(y) = ε/K + (1 − ε) · P_β(y | w). Computed in log space (logaddexp)."""
+    r = beta * (x @ w)
+    if delta == 0.0:
+        ll, n_answers = jax.nn.log_sigmoid(y * r), 2.0
+    else:
+        lps = answer_logprobs(r, delta)
+        ll, n_answers = jnp.take_along_axis(lps, answer_index(y)[:, None], axis=-1)[:, 0], 3.0
+    ll = jnp.logaddexp(jax.nn.log_sigmoid(lapse_logit) - jnp.log(n_answers), jax.nn.log_sigmoid(-lapse_logit) + ll)
+    return jnp.sum(jnp.where(mask, ll, 0.0))
+
+
 def log_sign_prior(w: jax.Array, sign: jax.Array, kappa: float) -> jax.Array:
     """Σ_i log σ(κ · s_i · w_i): a soft preference for the expected signs s (s_i = 0: none); 0 when κ = 0."""
     if kappa == 0.0:

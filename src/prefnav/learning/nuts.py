@@ -5,6 +5,9 @@ samples' covariance and the previous step size; a short burn-in nudges the share
 acceptance (Robbins–Monro on log ε), then M/C draws per chain. Data are jit arguments padded to a power-of-two
 capacity, so a new answer never recompiles. ESS, R-hat, divergences and acceptance are computed in the same
 jitted call; when they are bad, a full BlackJAX window adaptation is run and the draws are taken again.
+
+With the inferred person model (learning.person) the chains move θ = (u, log β, logit ε) ∈ R^(d+2) under the joint
+density; the same warm start, mass matrix (now (d+2)²) and diagnostics (ESS and R-hat over w, log β and logit ε).
 """
 
 from __future__ import annotations
@@ -17,13 +20,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from prefnav.learning import jaxcache, prior
+from prefnav.learning import person as person_mod
 from prefnav.learning.likelihood import log_sign_prior, loglik
 from prefnav.learning.types import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
 
 jaxcache.enable()
 
 
-def _logdensity_fn(x, y, mask, sign, beta: float, delta: float, kappa: float):
+def _logdensity_fn(x, y, mask, sign, beta: float, delta: float, kappa: float, person=None):
+    if person is not None:
+        return person_mod.logdensity_fn(x, y, mask, sign, delta, kappa, person)
+
     def logdensity(z):
         r2 = z @ z
         w = z * jax.lax.rsqrt(r2)
@@ -46,8 +53,13 @@ def _draws(key, states, logdensity, step_size, inv_mass, n_draws: int, max_doubl
     return jax.lax.scan(step, states, jax.random.split(key, n_draws))
 
 
-def _summarise(z_draws, acc, div, nsteps):
-    w = z_draws / jnp.linalg.norm(z_draws, axis=-1, keepdims=True)  # (n_draws, C, d)
+def _summarise(z_draws, acc, div, nsteps, person=None):
+    if person is None:
+        w = z_draws / jnp.linalg.norm(z_draws, axis=-1, keepdims=True)  # (n_draws, C, d)
+    else:  # the directions, log β and logit ε
+        u = z_draws[..., :-person_mod.N_EXTRA]
+        w = jnp.concatenate([u / jnp.linalg.norm(u, axis=-1, keepdims=True), z_draws[..., -person_mod.N_EXTRA:]],
+                            axis=-1)
     wc = jnp.swapaxes(w, 0, 1)  # (C, n_draws, d)
     ess = jnp.min(blackjax.diagnostics.effective_sample_size(wc, chain_axis=0, sample_axis=1))
     rhat = jnp.max(blackjax.diagnostics.potential_scale_reduction(wc, chain_axis=0, sample_axis=1))
@@ -55,10 +67,10 @@ def _summarise(z_draws, acc, div, nsteps):
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_burnin", "n_draws", "max_doublings",
-                                             "target"))
+                                             "target", "person"))
 def _warm_run(key, positions, log_step, inv_mass, x, y, mask, sign, *, beta, delta, kappa, n_burnin, n_draws,
-              max_doublings, target):
-    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa)
+              max_doublings, target, person=None):
+    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa, person)
     kernel = blackjax.nuts.build_kernel()
     states = jax.vmap(lambda p: blackjax.nuts.init(p, logdensity))(positions)
     n_chains = positions.shape[0]
@@ -78,15 +90,16 @@ def _warm_run(key, positions, log_step, inv_mass, x, y, mask, sign, *, beta, del
         burn, (states, log_step, 0.0), jax.random.split(k_burn, n_burnin))
     states, (z, acc, div, nsteps) = _draws(k_draw, states, logdensity, jnp.exp(log_eps), inv_mass, n_draws,
                                            max_doublings)
-    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps)
+    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps, person)
     return z, states.position, log_eps, ess, rhat, ndiv, macc, ngrad + jnp.sum(burn_steps)
 
 
 @functools.partial(jax.jit, static_argnames=("beta", "delta", "kappa", "n_adapt", "n_draws", "max_doublings",
-                                             "target"))
-def _adapted_run(key, positions, x, y, mask, sign, *, beta, delta, kappa, n_adapt, n_draws, max_doublings, target):
+                                             "target", "person"))
+def _adapted_run(key, positions, x, y, mask, sign, *, beta, delta, kappa, n_adapt, n_draws, max_doublings, target,
+                 person=None):
     """Fallback: Stan-style window adaptation (dense mass) on the first chain, then draws on all chains."""
-    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa)
+    logdensity = _logdensity_fn(x, y, mask, sign, beta, delta, kappa, person)
     k_adapt, k_draw = jax.random.split(key)
     warmup = blackjax.window_adaptation(blackjax.nuts, logdensity, is_mass_matrix_diagonal=False,
                                         target_acceptance_rate=target, max_num_doublings=max_doublings)
@@ -94,7 +107,7 @@ def _adapted_run(key, positions, x, y, mask, sign, *, beta, delta, kappa, n_adap
     states = jax.vmap(lambda p: blackjax.nuts.init(p, logdensity))(positions)
     states, (z, acc, div, nsteps) = _draws(k_draw, states, logdensity, params["step_size"],
                                            params["inverse_mass_matrix"], n_draws, max_doublings)
-    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps)
+    ess, rhat, ndiv, macc, ngrad = _summarise(z, acc, div, nsteps, person)
     return z, states.position, jnp.log(params["step_size"]), params["inverse_mass_matrix"], ess, rhat, ndiv, \
         macc, ngrad
 
@@ -109,9 +122,12 @@ def _bad(ess: float, rhat: float, ndiv: int, n_total: int, config: BeliefConfig)
 
 
 def _static(config: BeliefConfig) -> dict:
-    return dict(beta=float(config.beta), delta=float(config.delta), kappa=float(config.prior_kappa),
-                n_draws=-(-config.n_samples // config.n_chains),
-                max_doublings=config.max_doublings, target=float(config.target_accept))
+    static = dict(beta=float(config.beta), delta=float(config.delta), kappa=float(config.prior_kappa),
+                  n_draws=-(-config.n_samples // config.n_chains),
+                  max_doublings=config.max_doublings, target=float(config.target_accept))
+    if config.inferred:  # the fixed model's calls stay exactly as they were
+        static["person"] = person_mod.static(config)
+    return static
 
 
 def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
@@ -121,10 +137,11 @@ def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None =
 
 def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
     """Compile both paths (warm-started run and the adaptive fallback) for this data capacity; results dropped."""
-    positions = np.tile(np.eye(1, data.d, dtype=np.float32), (config.n_chains, 1))
+    dim = person_mod.dim(data.d, config)
+    positions = np.tile(np.eye(1, dim, dtype=np.float32), (config.n_chains, 1))
     key = jax.random.key(0)
     sign = signs_of(data)
-    jax.block_until_ready(_warm_run(key, positions, jnp.float32(0.0), np.eye(data.d, dtype=np.float32), data.x,
+    jax.block_until_ready(_warm_run(key, positions, jnp.float32(0.0), np.eye(dim, dtype=np.float32), data.x,
                                     data.y, data.mask, sign, n_burnin=config.n_burnin, **_static(config)))
     jax.block_until_ready(_adapted_run(key, positions, data.x, data.y, data.mask, sign,
                                        n_adapt=config.fallback_steps, **_static(config)))
@@ -132,25 +149,44 @@ def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     d = data.d
+    dim = person_mod.dim(d, config)  # what the chains move: z (d), or θ = (u, log β, logit ε) (d + 2)
     n_draws = -(-config.n_samples // config.n_chains)  # per chain; the total is cut to n_samples
     static = _static(config)
+    if np.shape(state.z)[1] != dim:  # a state of the other person model: start from this model's prior
+        state = prior.draw(d, key, config, signs_of(data), config.n_samples, config.n_chains)
     positions = np.asarray(state.positions, np.float32)
     if positions.shape[0] != config.n_chains:  # e.g. a state from another sampler: spread chains over samples
         idx = np.linspace(0, len(state.z) - 1, config.n_chains).astype(int)
         positions = np.asarray(state.z[idx], np.float32)
-    inv_mass = _mass_from(np.asarray(state.z), d).astype(np.float32)
+    inv_mass = _mass_from(np.asarray(state.z), dim).astype(np.float32)
     k_warm, k_fallback = jax.random.split(key)
     sign = signs_of(data)
     out = _warm_run(k_warm, positions, jnp.float32(np.log(state.step_size)), inv_mass, data.x, data.y, data.mask,
                     sign, n_burnin=config.n_burnin, **static)
     z, last, log_eps, ess, rhat, ndiv, macc, ngrad = jax.device_get(out)
     fallback = _bad(float(ess), float(rhat), int(ndiv), n_draws * config.n_chains, config)
+    if fallback and config.inferred:
+        # log β mixes slowest in the joint posterior and a chain in its tail can hold R-hat up: first go on from where
+        # the chains are, with the mass matrix of the draws just taken (a fifth of the window adaptation's cost)
+        k_retry, k_fallback = jax.random.split(k_fallback)
+        retry_mass = _mass_from(np.asarray(z, np.float64).reshape(-1, dim), dim).astype(np.float32)
+        out = _warm_run(k_retry, np.asarray(last), jnp.float32(log_eps), retry_mass, data.x, data.y, data.mask, sign,
+                        n_burnin=config.n_burnin, **static)
+        z, last, log_eps, ess, rhat, ndiv, macc, ngrad2 = jax.device_get(out)
+        inv_mass, ngrad = retry_mass, ngrad + ngrad2
+        fallback = _bad(float(ess), float(rhat), int(ndiv), n_draws * config.n_chains, config)
     if fallback:
         out = _adapted_run(k_fallback, np.asarray(last), data.x, data.y, data.mask, sign,
                            n_adapt=config.fallback_steps, **static)
         z, last, log_eps, inv_mass, ess2, rhat, ndiv, macc, ngrad2 = jax.device_get(out)
         ess, ngrad = ess2, ngrad + ngrad2
-    z = np.asarray(z, np.float64).reshape(-1, d)[: config.n_samples]  # draw-major: chains stay balanced
+    z = np.asarray(z, np.float64).reshape(-1, dim)[: config.n_samples]  # draw-major: chains stay balanced
+    diagnostics = Diagnostics("nuts", float(ess), float(rhat), int(ndiv), float(macc), int(ngrad), fallback)
+    if config.inferred:
+        w, betas, lapses = person_mod.split(z, d)
+        return BeliefState(samples=w, z=z, positions=np.asarray(last, np.float64), step_size=float(np.exp(log_eps)),
+                           inv_mass=np.asarray(inv_mass, np.float64), diagnostics=diagnostics, n_data=data.n,
+                           betas=betas, lapses=lapses)
     return BeliefState(
         samples=z / np.linalg.norm(z, axis=1, keepdims=True),
         z=z,

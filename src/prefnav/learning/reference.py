@@ -2,6 +2,9 @@
 the sign prior when the config has one).
 
 Exact in the limit of many proposals for d ≤ ~8 and moderate data; used by tests and benchmarks as the known answer.
+With the inferred person model (learning.person) each proposal also draws (log β, logit ε) from their priors and is
+weighted by the lapse likelihood: the known answer for the joint posterior of w, β and ε (small problems only: the
+proposals then cover d + 2 dimensions).
 """
 
 from __future__ import annotations
@@ -12,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from prefnav.learning import prior
-from prefnav.learning.likelihood import log_sign_prior, loglik
+from prefnav.learning import person, prior
+from prefnav.learning.likelihood import log_sign_prior, loglik, loglik_person
 from prefnav.learning.types import BeliefConfig, BeliefState, Diagnostics, PreferenceData, signs_of
 
 
@@ -25,8 +28,32 @@ def _weighted(key, x, y, mask, sign, *, beta, delta, kappa, n_proposals, d):
     return w, logw - jax.scipy.special.logsumexp(logw)
 
 
+@functools.partial(jax.jit, static_argnames=("delta", "kappa", "n_proposals", "d"))
+def _weighted_person(key, extra, x, y, mask, sign, *, delta, kappa, n_proposals, d):
+    z = jax.random.normal(key, (n_proposals, d))
+    w = z / jnp.linalg.norm(z, axis=1, keepdims=True)
+    logw = jax.vmap(lambda wi, ei: loglik_person(wi, jnp.exp(ei[0]), ei[1], x, y, mask, delta)
+                    + log_sign_prior(wi, sign, kappa))(w, extra)
+    return w, logw - jax.scipy.special.logsumexp(logw)
+
+
+def weighted_person_posterior(data: PreferenceData, key: jax.Array, config: BeliefConfig
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The inferred person model's proposals: (W (P, d), β (P,), ε (P,), normalised log-weights (P,))."""
+    k_w, k_e = jax.random.split(key)
+    extra = person.draw_extra(k_e, config.ref_proposals, config)
+    w, logw = _weighted_person(k_w, extra.astype(np.float32), data.x, data.y, data.mask, signs_of(data),
+                               delta=float(config.delta), kappa=float(config.prior_kappa),
+                               n_proposals=config.ref_proposals, d=data.d)
+    betas, lapses = np.exp(extra[:, 0]), 1.0 / (1.0 + np.exp(-extra[:, 1]))
+    return np.asarray(w, np.float64), betas, lapses, np.asarray(logw, np.float64)
+
+
 def weighted_posterior(data: PreferenceData, key: jax.Array, config: BeliefConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(W (P, d), normalised log-weights (P,))."""
+    """(W (P, d), normalised log-weights (P,)); with the inferred person model, the joint proposals' directions."""
+    if config.inferred:
+        w, _, _, logw = weighted_person_posterior(data, key, config)
+        return w, logw
     w, logw = _weighted(key, data.x, data.y, data.mask, signs_of(data), beta=float(config.beta),
                         delta=float(config.delta), kappa=float(config.prior_kappa), n_proposals=config.ref_proposals,
                         d=data.d)
@@ -52,14 +79,22 @@ def warm_up(data: PreferenceData, config: BeliefConfig) -> None:
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     k_w, k_r = jax.random.split(key)
-    w, logw = weighted_posterior(data, k_w, config)
+    if config.inferred:
+        w, betas, lapses, logw = weighted_person_posterior(data, k_w, config)
+    else:
+        w, logw = weighted_posterior(data, k_w, config)
     p = np.exp(logw)
     # systematic resampling to n_samples equally weighted draws
     u = (np.asarray(jax.random.uniform(k_r)) + np.arange(config.n_samples)) / config.n_samples
     idx = np.minimum(np.searchsorted(np.cumsum(p), u), len(p) - 1)
     samples = w[idx]
     ess = float(1.0 / np.sum(p**2))
+    diagnostics = Diagnostics("reference", ess, float("nan"), 0, float("nan"), config.ref_proposals, False)
+    if config.inferred:  # z: the draws as NUTS positions θ = (w, log β, logit ε)
+        b, e = betas[idx], lapses[idx]
+        theta = np.concatenate([samples, np.log(b)[:, None], (np.log(e) - np.log1p(-e))[:, None]], axis=1)
+        return BeliefState(samples=samples, z=theta, positions=theta[:1].copy(), step_size=0.0,
+                           inv_mass=np.eye(theta.shape[1]), diagnostics=diagnostics, n_data=data.n, betas=b,
+                           lapses=e)
     return BeliefState(samples=samples, z=samples, positions=samples[:1].copy(), step_size=0.0,
-                       inv_mass=np.eye(data.d), diagnostics=Diagnostics("reference", ess, float("nan"), 0,
-                                                                        float("nan"), config.ref_proposals, False),
-                       n_data=data.n)
+                       inv_mass=np.eye(data.d), diagnostics=diagnostics, n_data=data.n)

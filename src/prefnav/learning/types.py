@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
-import jax
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: the types (a stored belief) load without JAX
+    import jax
 
 MIN_CAPACITY = 64
 METHODS = ("nuts", "metropolis", "reference")  # the belief samplers (learning.belief.BELIEFS has one of each)
+# how the person answers: "fixed" β (the paper's model), or β and a lapse rate inferred with w (learning.person)
+PERSON_MODELS = ("fixed", "inferred")
 
 
 class PreferenceData(NamedTuple):
@@ -70,6 +74,10 @@ class BeliefState(NamedTuple):
     inv_mass: np.ndarray  # (d, d)
     diagnostics: Diagnostics
     n_data: int
+    # person_model "inferred" only (None for the fixed model): per sample, the person's rationality β and lapse rate
+    # ε of the same joint draw as samples[m]; z then holds (u, log β, logit ε) per draw (learning.person)
+    betas: np.ndarray | None = None  # (M,)
+    lapses: np.ndarray | None = None  # (M,)
 
 
 @dataclass(frozen=True)
@@ -83,6 +91,13 @@ class BeliefConfig:
     n_samples: int = 1000
     # prior: uniform on the sphere, times Π_i σ(prior_kappa · s_i · w_i) with the data's expected signs s (0: uniform)
     prior_kappa: float = 0.0
+    # the person: "fixed" answers with `beta` and never lapses; "inferred" samples β and a lapse rate ε jointly with w
+    # (learning.person: log β ~ Normal(beta_prior_mean, beta_prior_sd), ε ~ Beta(lapse_prior_a, lapse_prior_b))
+    person_model: str = "fixed"
+    beta_prior_mean: float = 0.0
+    beta_prior_sd: float = 1.5
+    lapse_prior_a: float = 1.0
+    lapse_prior_b: float = 19.0
     # NUTS
     n_chains: int = 16  # vmapped: 16 short chains cost less per independent draw than 4-8 long ones
     n_burnin: int = 25  # per chain, after the warm start
@@ -113,6 +128,21 @@ class BeliefConfig:
                 raise ValueError(f"{name} must be >= 1")
         if not 0 < self.target_accept < 1:
             raise ValueError("target_accept must be in (0, 1)")
+        if self.person_model not in PERSON_MODELS:
+            raise ValueError(f"unknown person model {self.person_model!r}; use fixed or inferred")
+        if self.person_model == "inferred" and self.method == "metropolis":
+            raise ValueError("the metropolis belief has the fixed person model only: use belief nuts (or reference) "
+                             "to infer the person's rationality and lapses")
+        for name in ("beta_prior_sd", "lapse_prior_a", "lapse_prior_b"):
+            if not (getattr(self, name) > 0 and np.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} must be a positive number, got {getattr(self, name)}")
+        if not np.isfinite(self.beta_prior_mean):
+            raise ValueError(f"beta_prior_mean must be finite, got {self.beta_prior_mean}")
+
+    @property
+    def inferred(self) -> bool:
+        """Whether the person's β and lapse rate are sampled with w (person_model "inferred")."""
+        return self.person_model == "inferred"
 
 
 class Sampler(Protocol):

@@ -45,6 +45,24 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from prefnav import maps
+from prefnav.sim.carla_route import RoadGraph
+from prefnav.sim.render import draw_marker, topdown_image
+from prefnav.sim.town import (
+    BUILDING,
+    BUILDING_PALETTE,
+    CLASS_COLORS,
+    DRIVABLE_CLASSES,
+    GRASS,
+    MARKING,
+    ROAD,
+    SIDEWALK,
+    TREE,
+    footprint_blocked,
+)
+from prefnav.sim.town10hd import load_town10hd, load_town10hd_arrays
+from prefnav.sim.vehicle import VehicleParams, footprint_offsets
+
 NAME = "Town10HD"
 MPP = 0.25
 SAMPLE_M = 0.5
@@ -126,8 +144,6 @@ def _fill_lanes(img: np.ndarray, rows: np.ndarray, value: int) -> None:
 
 
 def _markings(sem: np.ndarray, rows: np.ndarray) -> None:
-    from prefnav.sim.town import MARKING, ROAD
-
     d = rows[(rows[:, 0] == 0) & (rows[:, 9] > 0) & (rows[:, 10] == 0)]
     left, _ = _borders(d)
     layer = np.zeros(sem.shape, dtype=np.uint8)
@@ -269,7 +285,6 @@ def _lane_graph(carla_map, origin: np.ndarray):
     polyline the lane's centre moved half a lane to the left, so the modular driver's path (half a lane right of the
     edge) is the lane's centre; nodes join a lane's end to its successors' entries; lane changes as in
     `_change_windows`."""
-    from prefnav.sim.carla_route import RoadGraph
 
     g = RoadGraph(carla_map, step_m=1.0, lane_changes=True)
     parent = {}
@@ -344,9 +359,6 @@ def _assign_lanes(spawn: np.ndarray, road_lane: np.ndarray, keys, centres, polys
 
 
 def _spawn(rows: np.ndarray, road_ids: np.ndarray, polys, blocked: np.ndarray, origin: np.ndarray):
-    from prefnav.sim.town import footprint_blocked
-    from prefnav.sim.vehicle import VehicleParams, footprint_offsets
-
     fp = footprint_offsets(VehicleParams())
     edge_of = {int(r): e for e, r in enumerate(road_ids)}
     d = rows[(rows[:, 0] == 0) & (rows[:, 10] == 0)]
@@ -378,8 +390,6 @@ def _spawn(rows: np.ndarray, road_ids: np.ndarray, polys, blocked: np.ndarray, o
 
 def build_arrays(seed: int = SEED) -> dict[str, np.ndarray]:
     """Every array of the embedded Town10HD (the npz's contents), built from the packaged OpenDRIVE file."""
-    from prefnav import maps
-    from prefnav.sim.town import BUILDING, BUILDING_PALETTE, CLASS_COLORS, DRIVABLE_CLASSES, GRASS, ROAD, SIDEWALK, TREE
 
     xodr = maps.xodr_text(NAME)
     cmap = maps.carla_map(NAME)
@@ -457,10 +467,8 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 
 def lane_plot(ax, carla_map=None) -> None:
     """The OpenDRIVE lanes (driving, shoulders, sidewalks as sample points) in the town frame, on a matplotlib axis."""
-    from prefnav import maps
 
     cmap = carla_map if carla_map is not None else maps.carla_map(NAME)
-    from prefnav.sim.town10hd import load_town10hd_arrays
 
     origin = load_town10hd_arrays()["origin_m"]
     rows = _lane_rows(cmap)
@@ -479,9 +487,6 @@ def make_figure(path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from prefnav.sim.render import draw_marker, topdown_image
-    from prefnav.sim.town10hd import load_town10hd
 
     town = load_town10hd()
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.4))

@@ -9,23 +9,19 @@ state (the town, the car pose, the goal): they generate query trajectories, they
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from prefnav.rollout import Episode, Policy, StepsEnd, roll_steps, run_episode
 
-class Policy(Protocol):
-    kind: str
-
-    def reset(self, env: Any) -> None: ...
-
-    def act(self, obs: Any, env: Any) -> np.ndarray: ...
+__all__ = ["ALL_KINDS", "DESIGNED_KINDS", "MODULAR_KINDS", "RANDOM_KINDS", "SPECIAL_KINDS", "Episode", "Policy",
+           "StepsEnd", "make_policy", "roll_steps", "run_episode"]
 
 
 def _registry() -> dict[str, Callable[[np.random.Generator], Policy]]:
     from functools import partial
 
-    from prefnav.policies import designed, modular, random, special
+    from prefnav.policies import designed, modular, random, special  # cv2 (the town): off gymenv and --help
 
     return {
         **{kind: partial(designed.make_variant, kind) for kind in designed.DESIGNED_KINDS},
@@ -58,32 +54,3 @@ def make_policy(kind: str, rng: np.random.Generator) -> Policy:
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
     return reg[kind](rng)
-
-
-class Episode(NamedTuple):
-    """One rolled episode: per step the action, the step's info and the ego vector after it; how it ended."""
-
-    actions: np.ndarray  # (T, 2) float32
-    infos: list[dict]
-    outcome: str
-    start: int  # spawn indices of the start and the goal
-    goal: int
-    ego: np.ndarray  # (T, k) float32: obs["ego"] after each step
-    reset_info: dict  # the info of the reset (the start pose)
-
-
-def run_episode(env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None) -> Episode:
-    """Roll one episode of `policy` in a town / CARLA env from reset(seed, options) to its end."""
-    obs, reset_info = env.reset(seed=seed, options=options)
-    policy.reset(env)
-    actions, infos, egos = [], [], []
-    while True:
-        a = np.asarray(policy.act(obs, env), dtype=np.float32)
-        obs, _, terminated, truncated, info = env.step(a)
-        actions.append(a)
-        infos.append(info)
-        egos.append(obs["ego"])
-        if terminated or truncated:
-            break
-    return Episode(np.array(actions, dtype=np.float32).reshape(-1, 2), infos, info["outcome"], int(env.start_index),
-                   int(env.goal_index), np.array(egos, dtype=np.float32), reset_info)

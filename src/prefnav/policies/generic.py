@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from prefnav.callables import resolve
+
 SB3_ALGOS: tuple[str, ...] = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3")
 
 
@@ -134,8 +136,6 @@ def policy_factory(spec: str) -> Callable[[np.random.Generator], Any]:
     if head in SB3_ALGOS:
         model = load_sb3(head, rest)
         return lambda rng: ModelPolicy(model, kind=spec)
-    from prefnav.gymenv.factory import resolve
-
     fn = resolve(rest)
 
     def build(rng: np.random.Generator):

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prefnav.sim.carla_route import env_vehicle_geometry, plan_route
 from prefnav.sim.town import Town
 
 
@@ -521,7 +522,6 @@ def vehicle_geometry(env) -> tuple[float, float, float]:
     if is_town(env):
         vp = env.vehicle
         return vp.wheelbase_m, vp.max_steer_rad, vp.dt_s
-    from prefnav.sim.carla_route import env_vehicle_geometry
 
     g = env_vehicle_geometry(env)
     return g.wheelbase_m, g.max_steer_rad, g.dt_s
@@ -538,8 +538,6 @@ class ModularDriver:
 
     def plan(self, env) -> tuple[np.ndarray, float | None]:
         if not is_town(env):
-            from prefnav.sim.carla_route import plan_route
-
             path = extend_straight(plan_route(env))
             return path, goal_arc_length_m(path, env.goal_xy)
         town = env.town

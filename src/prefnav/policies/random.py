@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from prefnav.policies.modular import DriverParams, ModularDriver, extend_straight, is_town, lane_path, next_steps
+from prefnav.sim.carla_route import random_route
 
 
 class UniformRandom:
@@ -96,7 +97,6 @@ class RandomRoute(ModularDriver):
 
     def plan(self, env):
         if not is_town(env):  # CARLA: a random walk over the map's lane graph, 40 lanes
-            from prefnav.sim.carla_route import random_route
 
             path = extend_straight(random_route(env, self.rng, n_lanes=40))
             self.params = DriverParams(target_speed_kmh=float(self.rng.uniform(20.0, 45.0)))

@@ -16,6 +16,11 @@ sign_information (beyond the paper): I(answer; sign pattern of w) in bits, the i
 expected_cosine (beyond the paper): E_answer ‖E[w | data, answer]‖, the expected cosine similarity between the
   posterior-mean estimate and w after the answer, under the current belief — one-step Bayes-optimal for the
   Fig. 6 measure: with unit w, E[cos(ŵ, w)] = ‖E[w]‖ when ŵ is the normalised posterior mean.
+
+Every score takes the answer model's rationality `beta` as one number (the fixed person model) or one per sample
+(M,), with an optional lapse rate per sample (M,) (the inferred person model, learning.person): then
+P(r | w_m, q) = ε_m/K + (1 − ε_m) P_βm(r | w_m, q), K the number of answers, so every score marginalises over the
+person's β and ε through the joint posterior draws. A scalar beta and no lapses take exactly the original path.
 """
 
 from __future__ import annotations
@@ -73,6 +78,29 @@ def _entropy_terms(w, x, beta: float, delta: float):
     h_pred = -jnp.sum(jnp.where(pbar > 0, pbar * jnp.log(pbar), 0.0), axis=-1)
     h_user = -jnp.mean(jnp.sum(jnp.where(p > 0, p * logs, 0.0), axis=-1), axis=0)
     return h_pred, h_user, pbar
+
+
+def _person_probs(w, x, beta, lapse, delta: float):
+    """(probabilities, log-probabilities) of the answers, each (M, Q, R) (R = 2 strict, 3 weak), for per-sample β (M,)
+    and lapse rates ε (M,): P = ε/R + (1 − ε) P_β. Strict answers: one exp and two logs per element (a log of 0, for
+    ε = 0 and P_β rounded to 0, is -inf, which callers weigh by P = 0 through _plogp)."""
+    r = beta[:, None] * (w @ x.T)  # (M, Q)
+    if delta == 0.0:
+        e = jnp.exp(-jnp.abs(r))
+        p_soft = jnp.where(r >= 0, 1.0, e) / (1.0 + e)
+        slip, keep = (0.5 * lapse)[:, None], (1.0 - lapse)[:, None]
+        p = slip + keep * p_soft
+        q = slip + keep * (1.0 - p_soft)
+        probs = jnp.stack([p, q], axis=-1)
+        return probs, jnp.log(probs)
+    logs = answer_logprobs(r, delta)
+    log_slip = (jnp.log(lapse) - jnp.log(3.0))[:, None, None]
+    logs = jnp.logaddexp(log_slip, jnp.log1p(-lapse)[:, None, None] + logs)
+    return jnp.exp(logs), logs
+
+
+def _plogp(p, logs):
+    return jnp.where(p > 0, p * logs, 0.0)
 
 
 QUERY_BLOCK = 64  # queries per block: keeps the (M, block) intermediates in cache (5x faster at M = 3000)
@@ -142,6 +170,65 @@ def sign_information(w: jax.Array, groups: jax.Array, x: jax.Array, beta: float 
     return _by_blocks(block, x) / _LOG2
 
 
+@functools.partial(jax.jit, static_argnames=("delta",))
+def mutual_information_person(w: jax.Array, x: jax.Array, beta: jax.Array, lapse: jax.Array, delta: float = 0.0
+                              ) -> jax.Array:
+    """mutual_information with per-sample β (M,) and lapse rates ε (M,)."""
+    def block(xk):
+        if delta == 0.0:  # the two answers without stacking them (a third faster)
+            r = beta[:, None] * (w @ xk.T)
+            e = jnp.exp(-jnp.abs(r))
+            p_soft = jnp.where(r >= 0, 1.0, e) / (1.0 + e)
+            slip, keep = (0.5 * lapse)[:, None], (1.0 - lapse)[:, None]
+            p, q = slip + keep * p_soft, slip + keep * (1.0 - p_soft)
+            h_user = -jnp.mean(_plogp(p, jnp.log(p)) + _plogp(q, jnp.log(q)), axis=0)
+            pbar = jnp.mean(p, axis=0)
+            qbar = 1.0 - pbar
+            return -(_plogp(pbar, jnp.log(pbar)) + _plogp(qbar, jnp.log(qbar))) - h_user
+        p, logs = _person_probs(w, xk, beta, lapse, delta)
+        pbar = jnp.mean(p, axis=0)
+        h_pred = -jnp.sum(_plogp(pbar, jnp.log(jnp.where(pbar > 0, pbar, 1.0))), axis=-1)
+        return h_pred + jnp.mean(jnp.sum(_plogp(p, logs), axis=-1), axis=0)
+
+    return _by_blocks(block, x) / _LOG2
+
+
+@functools.partial(jax.jit, static_argnames=("delta",))
+def volume_removal_person(w: jax.Array, x: jax.Array, beta: jax.Array, lapse: jax.Array, delta: float = 0.0
+                          ) -> jax.Array:
+    """volume_removal with per-sample β (M,) and lapse rates ε (M,)."""
+    return _by_blocks(lambda xk: -jnp.sum(jnp.mean(_person_probs(w, xk, beta, lapse, delta)[0], axis=0) ** 2,
+                                          axis=-1), x)
+
+
+@functools.partial(jax.jit, static_argnames=("delta",))
+def expected_cosine_person(w: jax.Array, x: jax.Array, beta: jax.Array, lapse: jax.Array, delta: float = 0.0
+                           ) -> jax.Array:
+    """expected_cosine with per-sample β (M,) and lapse rates ε (M,)."""
+    def block(xk):
+        p, _ = _person_probs(w, xk, beta, lapse, delta)  # (M, Q, R)
+        return jnp.sum(jnp.linalg.norm(jnp.einsum("mqr,md->qrd", p, w), axis=-1), axis=-1) / w.shape[0]
+
+    return _by_blocks(block, x)
+
+
+@functools.partial(jax.jit, static_argnames=("delta",))
+def sign_information_person(w: jax.Array, groups: jax.Array, x: jax.Array, beta: jax.Array, lapse: jax.Array,
+                            delta: float = 0.0) -> jax.Array:
+    """sign_information with per-sample β (M,) and lapse rates ε (M,)."""
+    weight = jnp.sum(groups > 0, axis=1) / w.shape[0]
+
+    def entropy(p):
+        return -jnp.sum(jnp.where(p > 0, p * jnp.log(jnp.where(p > 0, p, 1.0)), 0.0), axis=-1)
+
+    def block(xk):
+        probs, _ = _person_probs(w, xk, beta, lapse, delta)
+        by_group = jnp.einsum("km,mqr->kqr", groups, probs)
+        return entropy(jnp.mean(probs, axis=0)) - jnp.einsum("k,kq->q", weight, entropy(by_group))
+
+    return _by_blocks(block, x) / _LOG2
+
+
 def sign_groups(w: np.ndarray) -> np.ndarray:
     """(2**d, M) float32 averaging matrix of the samples' sign vectors (w > 0 per feature; a weight fixed at 0 puts
     every sample in one group for it): row k holds 1/n_k on the samples of sign pattern k, 0 elsewhere."""
@@ -152,12 +239,16 @@ def sign_groups(w: np.ndarray) -> np.ndarray:
     return groups / np.maximum(groups.sum(axis=1, keepdims=True), 1.0)
 
 
-def sign_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
-    """I(answer; sign pattern) by its definition, a slow loop over queries and groups (for tests)."""
+def sign_information_reference(w: np.ndarray, x: np.ndarray, beta: float | np.ndarray = 1.0,
+                               lapse: np.ndarray | None = None) -> np.ndarray:
+    """I(answer; sign pattern) by its definition, a slow loop over queries and groups (for tests); beta one number or
+    one per sample, lapse None or one per sample."""
     keys = [tuple(row) for row in (w > 0)]
     out = np.zeros(x.shape[0])
     for q in range(x.shape[0]):
         pa = 1.0 / (1.0 + np.exp(-beta * (w @ x[q])))
+        if lapse is not None:
+            pa = lapse / 2 + (1 - lapse) * pa
         h = lambda p: -sum(v * np.log2(v) for v in (p, 1.0 - p) if v > 0)  # noqa: E731
         cond = 0.0
         for key in set(keys):
@@ -167,12 +258,16 @@ def sign_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) 
     return out
 
 
-def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
-    """Eq. 3 literally, as a slow loop over queries and answers (for tests)."""
+def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float | np.ndarray = 1.0,
+                                 lapse: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 3 literally, as a slow loop over queries and answers (for tests); beta one number or one per sample, lapse
+    None or one per sample (a strict answer is then a coin flip with probability lapse)."""
     m = w.shape[0]
     out = np.zeros(x.shape[0])
     for q in range(x.shape[0]):
         pa = 1.0 / (1.0 + np.exp(-beta * (w @ x[q])))
+        if lapse is not None:
+            pa = lapse / 2 + (1 - lapse) * pa
         total = 0.0
         for pr in (pa, 1.0 - pa):
             s = pr.sum()
@@ -184,13 +279,21 @@ def mutual_information_reference(w: np.ndarray, x: np.ndarray, beta: float = 1.0
 SCORE_BUDGET = 1_250_000  # samples × pairs per score evaluation: 1000 samples over C(50, 2) pairs fit in it
 
 
-def selection_samples(w: np.ndarray, n_pairs: int, budget: int = SCORE_BUDGET, min_samples: int = 200) -> np.ndarray:
-    """The belief samples a score uses: all of them, or an evenly spaced subset when samples × pairs would exceed
-    the budget (a 200-drive pool has 19,900 pairs: 250 of 1000 samples keep one selection near 25 ms)."""
+def selection_index(n_samples: int, n_pairs: int, budget: int = SCORE_BUDGET, min_samples: int = 200
+                    ) -> np.ndarray | None:
+    """Which belief samples a score uses: None for all of them, else the indices of an evenly spaced subset when
+    samples × pairs would exceed the budget (a 200-drive pool has 19,900 pairs: 250 of 1000 samples keep one
+    selection near 25 ms)."""
     m = max(min_samples, budget // max(n_pairs, 1))
-    if len(w) <= m:
-        return w
-    return w[np.linspace(0, len(w) - 1, m).astype(int)]
+    if n_samples <= m:
+        return None
+    return np.linspace(0, n_samples - 1, m).astype(int)
+
+
+def selection_samples(w: np.ndarray, n_pairs: int, budget: int = SCORE_BUDGET, min_samples: int = 200) -> np.ndarray:
+    """The belief samples a score uses (selection_index): all of them, or an evenly spaced subset."""
+    idx = selection_index(len(w), n_pairs, budget, min_samples)
+    return w if idx is None else w[idx]
 
 
 class Candidates(NamedTuple):
@@ -200,9 +303,18 @@ class Candidates(NamedTuple):
     phi: np.ndarray  # (N, d) the drives' features in learning units
     pairs: np.ndarray  # (Q, 2) all_pairs(N)
     x: np.ndarray  # (Q, d) pair_differences(phi, pairs)
-    beta: float
+    beta: float | np.ndarray  # the fixed model's β, or (M,) each sample's β (the inferred person model)
     delta: float  # the weak-answer threshold (0: strict answers)
     cost_s: np.ndarray | None = None  # (Q,) > 0: modelled seconds per pair (information_rate's cost)
+    lapse: np.ndarray | None = None  # (M,) each sample's lapse rate (the inferred person model); None: no lapses
+
+    def selected(self) -> tuple[np.ndarray, float | np.ndarray, np.ndarray | None]:
+        """(w, beta, lapse) of the samples a score uses (selection_index), per-sample arrays thinned alike."""
+        idx = selection_index(len(self.w), len(self.x))
+        if idx is None:
+            return self.w, self.beta, self.lapse
+        beta = self.beta if np.ndim(self.beta) == 0 else np.asarray(self.beta)[idx]
+        return self.w[idx], beta, None if self.lapse is None else np.asarray(self.lapse)[idx]
 
 
 class Optimizer(Protocol):
@@ -212,8 +324,10 @@ class Optimizer(Protocol):
         ...
 
 
-# a score: (w (M, d), x (Q, d), beta, delta, rng, cost_s) → (Q,) float64, higher is better
-Score = Callable[[np.ndarray, np.ndarray, float, float, np.random.Generator, np.ndarray | None], np.ndarray]
+# a score: (w (M, d), x (Q, d), beta (a number or (M,)), delta, rng, cost_s, lapse ((M,) or None)) → (Q,) float64,
+# higher is better
+Score = Callable[[np.ndarray, np.ndarray, float | np.ndarray, float, np.random.Generator, np.ndarray | None,
+                  np.ndarray | None], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -224,7 +338,8 @@ class Scored:
 
     def choose(self, c: Candidates, b: int, available: np.ndarray, batch_method: str,
                rng: np.random.Generator) -> np.ndarray:
-        s = self.score(selection_samples(c.w, len(c.x)), c.x, c.beta, c.delta, rng, c.cost_s)
+        w, beta, lapse = c.selected()
+        s = self.score(w, c.x, beta, c.delta, rng, c.cost_s, lapse)
         return batch.select(batch_method, s, c.x, b, available, rng)
 
 
@@ -249,19 +364,40 @@ def _jnp(a: np.ndarray) -> jax.Array:
     return jnp.asarray(a, jnp.float32)
 
 
-def _random(w, x, beta, delta, rng, cost_s):
+def _per_sample(w: np.ndarray, beta: float | np.ndarray, lapse: np.ndarray | None
+                ) -> tuple[jax.Array, jax.Array] | None:
+    """(β (M,), ε (M,)) as float32 when the person model is per sample (beta an array or lapses given); None for
+    one scalar beta and no lapses (the original path)."""
+    if np.ndim(beta) == 0 and lapse is None:
+        return None
+    m = len(w)
+    b = np.broadcast_to(np.asarray(beta, np.float64), (m,))
+    e = np.zeros(m) if lapse is None else np.asarray(lapse, np.float64).reshape(m)
+    return _jnp(b), _jnp(e)
+
+
+def _random(w, x, beta, delta, rng, cost_s, lapse=None):
     return rng.random(x.shape[0])
 
 
-def _mutual_information(w, x, beta, delta, rng, cost_s):
+def _mutual_information(w, x, beta, delta, rng, cost_s, lapse=None):
+    person = _per_sample(w, beta, lapse)
+    if person is not None:
+        return np.asarray(mutual_information_person(_jnp(w), _jnp(x), *person, float(delta)), np.float64)
     return np.asarray(mutual_information(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
 
 
-def _volume_removal(w, x, beta, delta, rng, cost_s):
+def _volume_removal(w, x, beta, delta, rng, cost_s, lapse=None):
+    person = _per_sample(w, beta, lapse)
+    if person is not None:
+        return np.asarray(volume_removal_person(_jnp(w), _jnp(x), *person, float(delta)), np.float64)
     return np.asarray(volume_removal(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
 
 
-def _expected_cosine(w, x, beta, delta, rng, cost_s):
+def _expected_cosine(w, x, beta, delta, rng, cost_s, lapse=None):
+    person = _per_sample(w, beta, lapse)
+    if person is not None:
+        return np.asarray(expected_cosine_person(_jnp(w), _jnp(x), *person, float(delta)), np.float64)
     return np.asarray(expected_cosine(_jnp(w), _jnp(x), float(beta), float(delta)), np.float64)
 
 
@@ -270,17 +406,21 @@ def _per_second(bits: np.ndarray, cost_s: np.ndarray | None) -> np.ndarray:
     return bits if cost_s is None else bits / np.asarray(cost_s, np.float64)
 
 
-def _information_rate(w, x, beta, delta, rng, cost_s):
-    return _per_second(_mutual_information(w, x, beta, delta, rng, cost_s), cost_s)
+def _information_rate(w, x, beta, delta, rng, cost_s, lapse=None):
+    return _per_second(_mutual_information(w, x, beta, delta, rng, cost_s, lapse), cost_s)
 
 
-def _sign_information(w, x, beta, delta, rng, cost_s):
+def _sign_information(w, x, beta, delta, rng, cost_s, lapse=None):
+    person = _per_sample(w, beta, lapse)
+    if person is not None:
+        return np.asarray(sign_information_person(_jnp(w), _jnp(sign_groups(w)), _jnp(x), *person, float(delta)),
+                          np.float64)
     return np.asarray(sign_information(_jnp(w), _jnp(sign_groups(w)), _jnp(x), float(beta), float(delta)),
                       np.float64)
 
 
-def _sign_information_rate(w, x, beta, delta, rng, cost_s):
-    return _per_second(_sign_information(w, x, beta, delta, rng, cost_s), cost_s)
+def _sign_information_rate(w, x, beta, delta, rng, cost_s, lapse=None):
+    return _per_second(_sign_information(w, x, beta, delta, rng, cost_s, lapse), cost_s)
 
 
 OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
@@ -296,17 +436,18 @@ OPTIMIZERS: Registry[Optimizer] = Registry("optimizer", {
 SCORED = tuple(name for name, opt in OPTIMIZERS.items() if isinstance(opt, Scored))  # the names scores() takes
 
 
-def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float, delta: float,
-           rng: np.random.Generator, cost_s: np.ndarray | None = None) -> np.ndarray:
+def scores(optimizer: str, w: np.ndarray, x: np.ndarray, beta: float | np.ndarray, delta: float,
+           rng: np.random.Generator, cost_s: np.ndarray | None = None, lapse: np.ndarray | None = None) -> np.ndarray:
     """Scores (Q,) of a score-based optimizer (one of SCORED; higher is better) for every pair difference in x, from
-    the samples w as given; cost_s (Q,) > 0 is information_rate's cost."""
+    the samples w as given; cost_s (Q,) > 0 is information_rate's cost; beta one number or one per sample (M,),
+    lapse None or one lapse rate per sample (M,)."""
     opt = OPTIMIZERS.get(optimizer)
     if not isinstance(opt, Scored):
         if opt is not None:
             raise ValueError(f"{optimizer!r} chooses pairs without scoring them (OPTIMIZERS[{optimizer!r}].choose); "
                              f"optimizers with scores: {SCORED}")
         raise ValueError(f"unknown optimizer {optimizer!r}; choose from {SCORED}")
-    return opt.score(w, x, beta, delta, rng, cost_s)
+    return opt.score(w, x, beta, delta, rng, cost_s, lapse)
 
 
 def thompson_pair(w: np.ndarray, phi_scaled: np.ndarray, rng: np.random.Generator,

@@ -23,6 +23,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
 from prefnav.rl.curriculum import CurriculumConfig, CurriculumState, advance
+from prefnav.rl.evaluate import run_episodes, summarize
 
 METRIC_FIELDS = ("timestep", "episodes", "mean_length", "mean_reward", "success_rate", "ep_length", "ep_reward",
                  "outcome", "steps_per_s")
@@ -213,8 +214,6 @@ class PeriodicEval(Periodic, RowCallback):
             self.evaluate()
 
     def evaluate(self) -> dict[str, Any]:
-        from prefnav.rl.evaluate import run_episodes, summarize
-
         episodes = run_episodes(self.model, self.eval_env, self.n_episodes, self.seed, self.reward_scale)
         row = {"timestep": int(self.num_timesteps), **summarize(episodes), "best": False}
         if row["mean_reward"] > self.best_reward:

@@ -13,9 +13,11 @@ import gymnasium as gym
 import numpy as np
 
 from prefnav.features import FEATURE_NAMES
-from prefnav.gymenv.factory import resolve
+from prefnav.gymenv.factory import make_gym_env, resolve
+from prefnav.gymenv.features import env_feature_names
 from prefnav.named_weights import check_names
 from prefnav.rl.curriculum import CurriculumConfig, CurriculumPairs
+from prefnav.rl.vae import FrozenEncoder, load_vae
 from prefnav.rl.wrappers import (
     BoundedPairs,
     EpisodeOutcome,
@@ -26,6 +28,7 @@ from prefnav.rl.wrappers import (
     StateObservation,
     ThrottleRange,
 )
+from prefnav.sim.towns import make_town_env
 
 KINDS: tuple[str, ...] = ("drive", "gym")
 
@@ -34,14 +37,12 @@ DEFAULT_FACTORY = "prefnav.rl.envs:make_town"
 
 def make_town(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     """The embedded town simulator (prefnav.sim.env.TownEnv) built from TownConfig keyword arguments."""
-    from prefnav.sim.towns import make_town_env
 
     return make_town_env("town", town, render_mode)
 
 
 def make_town10hd(town: Mapping[str, Any], render_mode: str | None = None) -> gym.Env:
     """The embedded Town10HD (prefnav.sim.town10hd.Town10HDEnv) built from Town10HDConfig keyword arguments."""
-    from prefnav.sim.towns import make_town_env
 
     return make_town_env("town10hd", town, render_mode)
 
@@ -182,9 +183,6 @@ def _gym_stack(spec: EnvSpec, render_mode: str | None) -> gym.Env:
     """factory(**env_kwargs) → flat float32 observation → reward by name → outcome."""
     from gymnasium.wrappers import FlattenObservation
 
-    from prefnav.gymenv.factory import make_gym_env
-    from prefnav.gymenv.features import env_feature_names
-
     env = make_gym_env(spec.env.factory, spec.env.env_kwargs, render_mode)
     space = env.observation_space
     if not (isinstance(space, gym.spaces.Box) and len(space.shape) == 1):
@@ -215,8 +213,6 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None, training: bool = False)
         latent_dim = encoder.latent_dim
     if cfg.vae_path is not None:
         import torch
-
-        from prefnav.rl.vae import FrozenEncoder, load_vae
 
         torch.set_num_threads(1)
         encoder = FrozenEncoder(load_vae(cfg.vae_path)[0])

@@ -1,13 +1,23 @@
-"""Evaluate a policy: the paper's mean_length, mean_reward, success_rate and response_time, plus episode videos."""
+"""Evaluate a policy: the paper's mean_length, mean_reward, success_rate and response_time, plus episode videos, and
+where each episode ended (distance to the goal, fraction of the route driven, the kind of road: `describe_ending`,
+`summarize_endings`)."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from prefnav.fsio import atomic_write_bytes, atomic_write_json
+from prefnav.policies.modular import arc_lengths_m, lane_path, route_edges
+from prefnav.rl.envs import make_env
+from prefnav.rl.run_folder import read_run
+from prefnav.sim.render import side_by_side
+from prefnav.sim.roads import ROAD_KINDS, road_place
 
 SPEED_KEYS: tuple[str, ...] = ("speed_kmh", "speed")  # the first that a step's info has is averaged per episode
 
@@ -19,12 +29,16 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
 
     Returns per-episode {length, reward (unscaled w_raw·Φ), outcome, success, collision, env_return (the env's
     own reward summed, when the reward wrapper recorded it), mean_speed_kmh or mean_speed (the mean of info's
-    speed_kmh, else speed: the env's unit), decision_s?, frames?}; with `time_decisions`, each `model.predict`
-    call is timed; the first `record` episodes keep their camera frames.
+    speed_kmh, else speed: the env's unit), ending (where a drive env's episode ended: `describe_ending`),
+    decision_s?, frames?}; with `time_decisions`, each `model.predict` call is timed; the first `record` episodes
+    keep their camera frames.
     """
     episodes = []
     for k in range(n_episodes):
-        obs, _ = env.reset(seed=int(seed + k))
+        obs, info = env.reset(seed=int(seed + k))
+        pos = info.get("pos_m") if isinstance(info, dict) else None
+        start_dist_m = info.get("dist_to_goal_m") if isinstance(info, dict) else None
+        driven_m = 0.0
         total, length, outcome = 0.0, 0, ""
         env_return, speeds, speed_key = 0.0, [], None
         times: list[float] = []
@@ -48,6 +62,9 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
                 speeds.append(float(info[speed_key]))
             length += 1
             outcome = str(info.get("outcome", ""))
+            if pos is not None and "pos_m" in info:
+                driven_m += float(np.hypot(*(np.asarray(info["pos_m"], dtype=np.float64) - pos)))
+                pos = np.asarray(info["pos_m"], dtype=np.float64)
             done = terminated or truncated
         ep: dict[str, Any] = {"seed": int(seed + k), "length": length, "reward": total / reward_scale,
                               "outcome": outcome, "success": outcome == "success",
@@ -56,12 +73,125 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
             ep["env_return"] = env_return
         if speeds:
             ep[f"mean_{speed_key}"] = float(np.mean(speeds))
+        if pos is not None and "pos_m" in info:
+            ep["ending"] = describe_ending(getattr(env.unwrapped, "town", None), info, driven_m, start_dist_m)
         if time_decisions:
             ep["decision_s"] = times
         if keep:
             ep["frames"] = frames
         episodes.append(ep)
     return episodes
+
+
+OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout", "long_time")  # the endings, in the contract's order
+
+
+def route_path(town, start: int, goal: int) -> np.ndarray | None:
+    """The modular driver's lane-centre path from spawn `start` to spawn `goal` (no straight tail), None when the
+    town has no route between them."""
+
+    seq = route_edges(town, int(start), int(goal))
+    if seq is not None and len(seq) == 0:
+        return None
+    return lane_path(town, int(start), seq, goal=int(goal), extend_m=0.0)
+
+
+def describe_ending(town, info: dict[str, Any], driven_m: float | None = None,
+                    start_dist_m: float | None = None) -> dict[str, Any]:
+    """Where an episode ended, from its last step's info (`pos_m`, `yaw_rad`, `dist_to_goal_m`, `start`, `goal`):
+
+    dist_to_goal_m (straight line, at the end); driven_m (the car's odometer) and start_dist_to_goal_m (straight
+    line, at the start) when given, and then goal_progress (1 − end distance / start distance: the straight-line
+    share of the way covered, negative when the car moved away); with the town (None: a CARLA or other env, these
+    are left out) the road there (`sim.roads.road_place`: road_kind — junction, lane_change, curve, straight —,
+    edge, lane_offset_m, heading_error_rad, change_allowed; wrong_way: heading more than 90° off the nearest lane's)
+    and the route (the modular driver's lane path from start to goal): route_m, route_progress (the arc length of the
+    end's nearest point on the route over the route's length, in [0, 1]: the fraction of the route driven) and
+    off_route_m (how far the end lies from the route; a policy that left the route, e.g. against the lanes'
+    direction, is far from it, and its route_progress then says little: read goal_progress)."""
+    out: dict[str, Any] = {}
+    if "dist_to_goal_m" in info:
+        out["dist_to_goal_m"] = float(info["dist_to_goal_m"])
+    if driven_m is not None:
+        out["driven_m"] = float(driven_m)
+    if start_dist_m is not None:
+        out["start_dist_to_goal_m"] = float(start_dist_m)
+        if "dist_to_goal_m" in out and start_dist_m > 0:  # the straight-line share of the way covered
+            out["goal_progress"] = 1.0 - out["dist_to_goal_m"] / float(start_dist_m)
+    x, y = (float(v) for v in np.asarray(info["pos_m"], dtype=np.float64)[:2])
+    out["pos_m"] = [x, y]
+    if town is None:
+        return out
+
+    place = road_place(town, x, y, float(info.get("yaw_rad", 0.0)))
+    out.update(place.to_dict())
+    out["wrong_way"] = bool(abs(place.heading_error_rad) > math.pi / 2)
+    if "start" in info and "goal" in info:
+        path = route_path(town, int(info["start"]), int(info["goal"]))
+        if path is not None:
+            cum = arc_lengths_m(path)
+            d = np.diff(path, axis=0)
+            rel = np.array([x, y]) - path[:-1]
+            t = np.clip((rel * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
+            gap = np.linalg.norm(rel - t[:, None] * d, axis=1)
+            k = int(np.argmin(gap))
+            route_m = float(cum[-1])
+            out["route_m"] = route_m
+            out["route_progress"] = float(np.clip((cum[k] + t[k] * (cum[k + 1] - cum[k])) / route_m, 0.0, 1.0)) \
+                if route_m > 0 else 1.0
+            out["off_route_m"] = float(gap[k])
+    return out
+
+
+def summarize_endings(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per outcome (in OUTCOMES order, then any other; only those that occurred): n, share of the episodes, and over
+    the episodes with an `ending`: the median and mean of dist_to_goal_m, route_progress (the fraction of the route
+    driven), goal_progress and off_route_m at the end, mean route_m, the count per road kind where they ended
+    (`road_kinds`, in sim.roads.ROAD_KINDS order) and how many ended facing against their lane (`wrong_way`)."""
+
+    outcomes = [str(e.get("outcome", "")) for e in episodes]
+    order = [o for o in OUTCOMES if o in outcomes] + sorted({o for o in outcomes if o not in OUTCOMES})
+    table: dict[str, dict[str, Any]] = {}
+    for o in order:
+        eps = [e for e, oe in zip(episodes, outcomes, strict=True) if oe == o]
+        row: dict[str, Any] = {"n": len(eps), "share": len(eps) / len(episodes)}
+        ends = [e["ending"] for e in eps if "ending" in e]
+        for key in ("dist_to_goal_m", "route_progress", "goal_progress", "off_route_m"):
+            vals = [end[key] for end in ends if key in end]
+            if vals:
+                row[f"median_{key}"] = float(np.median(vals))
+                row[f"mean_{key}"] = float(np.mean(vals))
+        routes = [end["route_m"] for end in ends if "route_m" in end]
+        if routes:
+            row["mean_route_m"] = float(np.mean(routes))
+        kinds = [end["road_kind"] for end in ends if "road_kind" in end]
+        if kinds:
+            row["road_kinds"] = {k: kinds.count(k) for k in ROAD_KINDS if k in kinds}
+            row["wrong_way"] = sum(bool(end.get("wrong_way")) for end in ends)
+        table[o] = row
+    return table
+
+
+def endings_table(endings: dict[str, dict[str, Any]]) -> list[str]:
+    """`summarize_endings` as text lines: per outcome its count and share, the medians of the distance to the goal,
+    the share of the straight-line way covered, the fraction of the route driven and the distance off the route at
+    the end, the mean route length, the road kinds where the episodes ended and how many ended facing against their
+    lane."""
+
+    def num(row: dict[str, Any], key: str, fmt: str) -> str:
+        return format(row[key], fmt) if key in row else "-"
+
+    lines = [f"{'ending':<10} {'n':>4} {'share':>6} {'to goal m':>9} {'way done':>8} {'route done':>10} "
+             f"{'off route m':>11} {'route m':>8}  "
+             + " ".join(f"{k:>11}" for k in ROAD_KINDS) + f" {'wrong way':>9}"]
+    for outcome, row in endings.items():
+        kinds = row.get("road_kinds", {})
+        lines.append(f"{outcome or 'none':<10} {row['n']:>4} {row['share']:>6.2f} "
+                     f"{num(row, 'median_dist_to_goal_m', '.1f'):>9} {num(row, 'median_goal_progress', '.2f'):>8} "
+                     f"{num(row, 'median_route_progress', '.2f'):>10} {num(row, 'median_off_route_m', '.1f'):>11} "
+                     f"{num(row, 'mean_route_m', '.0f'):>8}  " + " ".join(f"{kinds.get(k, 0):>11}" for k in ROAD_KINDS)
+                     + f" {num(row, 'wrong_way', 'd'):>9}")
+    return lines
 
 
 def _frame(env) -> np.ndarray | None:
@@ -74,7 +204,6 @@ def _frame(env) -> np.ndarray | None:
     if top is None or cam is None:
         frame = top if top is not None else cam
         return None if frame is None else np.asarray(frame, dtype=np.uint8)
-    from prefnav.sim.render import side_by_side
 
     return side_by_side([np.asarray(top)], [np.asarray(cam)])[0]
 
@@ -119,8 +248,6 @@ def write_video(path: Path, frames: Sequence[np.ndarray], fps: int = 10) -> Path
     import io
 
     import imageio.v3 as iio
-
-    from prefnav.fsio import atomic_write_bytes
 
     buf = io.BytesIO()
     iio.imwrite(buf, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
@@ -169,17 +296,14 @@ def evaluate_model(model, env, n_episodes: int, seed: int, reward_scale: float =
         torch.set_num_threads(threads)
     summary = summarize(episodes)
     rows = [{k: v for k, v in ep.items() if k not in ("frames", "decision_s")} for ep in episodes]
-    return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths}
+    endings = {"endings": summarize_endings(episodes)} if any("ending" in ep for ep in episodes) else {}
+    return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths, **endings}
 
 
 def evaluate_run(model_path, episodes: int, seed: int, out, videos: int = 0, spec=None) -> dict:
     """A model of a `train` run folder on `episodes` seeded episodes of its own env (or of `spec`, a changed copy
     of the run's EnvSpec), with GIFs in `out`; writes and returns out/evaluation.json's content."""
     from pathlib import Path
-
-    from prefnav.fsio import atomic_write_json
-    from prefnav.rl.envs import make_env
-    from prefnav.rl.run_folder import read_run
 
     model_path, out = Path(model_path), Path(out)
     run = read_run(model_path.parent)

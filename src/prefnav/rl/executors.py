@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import prefnav
 from prefnav.errors import UsageError
 
 RAY_INSTALL_HINT = "pip install 'prefnav[ray]'"
@@ -147,7 +148,6 @@ def check_reachable(address: str, timeout_s: float) -> None:
 
 def package_root() -> str:
     """The folder prefnav is imported from (what a local cluster's workers put first on their path)."""
-    import prefnav
 
     return str(Path(prefnav.__file__).resolve().parents[1])
 

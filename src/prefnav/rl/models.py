@@ -10,10 +10,13 @@ from typing import Any
 
 from stable_baselines3 import DQN, SAC
 
-from prefnav.rl import drlndt
+from prefnav.rl import drlndt, drlndt_jax
+from prefnav.rl.history_buffer import HistoryReplayBuffer
 from prefnav.rl.relabel import GoalLayout, GoalRelabelBuffer, GoalRelabelHistoryBuffer
-from prefnav.rl.replay import HistoryReplayBuffer
+from prefnav.rl.sbx_sac import SAC as SbxSAC
 from prefnav.rl.train_config import ALGOS, BACKENDS, AgentConfig
+from prefnav.sim.episode import EGO_NAMES
+from prefnav.sim.episode_config import EpisodeConfig
 
 
 def algo_class(algo: str, backend: str = "sb3") -> type:
@@ -25,7 +28,6 @@ def algo_class(algo: str, backend: str = "sb3") -> type:
     if backend == "sbx":
         if algo == "dqn":
             raise ValueError("the sbx backend trains sac and drlndt; train dqn with the sb3 backend")
-        from prefnav.rl.sbx_sac import SAC as SbxSAC  # JAX, Flax and SBX load only for this backend
 
         return SbxSAC
     return DQN if algo == "dqn" else SAC
@@ -57,8 +59,6 @@ def _policy(agent: AgentConfig) -> tuple[Any, dict[str, Any]]:
     if agent.algo != "drlndt":
         return "MlpPolicy", {"net_arch": list(agent.net_arch)}
     if agent.backend == "sbx":
-        from prefnav.rl import drlndt_jax
-
         return drlndt_jax.DrlndtPolicy, drlndt_jax.policy_kwargs(agent.transformer, list(agent.net_arch))
     return "MlpPolicy", drlndt.policy_kwargs(agent.transformer, list(agent.net_arch))
 
@@ -94,8 +94,6 @@ def build_model(agent: AgentConfig, env, tensorboard_log: str | None = None, goa
 
 def goal_layout(spec, observation_space) -> GoalLayout:
     """Where the states of `spec`'s env keep the ego vector (after the encoder's latent), and its reward."""
-    from prefnav.sim.episode import EGO_NAMES
-    from prefnav.sim.episode_config import EpisodeConfig
 
     shape = observation_space.shape
     d_state = shape[-1] - (2 + 1) if len(shape) == 2 else shape[0]  # a DRLNDT frame: [state, action (2), valid]

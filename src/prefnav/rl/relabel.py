@@ -26,7 +26,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from prefnav.features import FEATURE_NAMES, R_SUCCESS
-from prefnav.rl.replay import HistoryReplayBuffer
+from prefnav.rl.history_buffer import HistoryReplayBuffer
 from prefnav.rl.wrappers import EGO_SCALE
 from prefnav.sim.episode import EGO_NAMES
 

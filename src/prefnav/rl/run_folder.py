@@ -13,7 +13,7 @@ from prefnav.features import FEATURE_NAMES
 from prefnav.rl.envs import EnvSpec
 from prefnav.rl.models import load_model
 from prefnav.rl.train_config import TrainConfig
-from prefnav.rl.weights_io import RewardWeights, weights_from_record
+from prefnav.weights_file import RewardWeights, weights_from_record
 
 
 def run_record(config: TrainConfig, spec: EnvSpec, weights_source: str) -> dict[str, Any]:

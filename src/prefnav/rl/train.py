@@ -34,9 +34,9 @@ from prefnav.rl.callbacks import (
 )
 from prefnav.rl.envs import EnvSpec, make_env, make_vec_env
 from prefnav.rl.models import build_model, goal_layout, load_model, save_model
-from prefnav.rl.run_folder import latest_checkpoint, named_weights, run_record
+from prefnav.rl.run_folder import latest_checkpoint, named_weights, read_run, run_record
 from prefnav.rl.train_config import TrainConfig
-from prefnav.rl.weights_io import RewardWeights
+from prefnav.weights_file import RewardWeights
 
 
 @dataclass(frozen=True)
@@ -160,7 +160,6 @@ def warm_checkpoint(folder: Path, config: TrainConfig) -> Path:
     """The last checkpoint of the finished run in `folder`, checked to be one this config can continue (the same
     algorithm and backend, a buffer that keeps φ_t; loading it into this run's env checks the spaces); ValueError
     otherwise. The buffer keeps its own size."""
-    from prefnav.rl.run_folder import read_run
 
     if not (folder / "final.json").is_file():
         raise ValueError(f"a warm start continues a finished run; {folder} holds none (no final.json)")

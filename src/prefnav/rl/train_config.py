@@ -12,7 +12,7 @@ from prefnav.config import strict_from_dict
 from prefnav.features import FEATURE_NAMES
 from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.envs import EnvConfig, EnvSpec
-from prefnav.rl.weights_io import RewardWeights
+from prefnav.weights_file import RewardWeights
 
 ALGOS = ("sac", "drlndt", "dqn")
 BACKENDS = ("sb3", "sbx")  # sb3: Stable-Baselines3 on torch; sbx: SBX, the same SAC in JAX / Flax (rl/sbx_sac.py)

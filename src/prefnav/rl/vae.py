@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from prefnav.fsio import atomic_write_bytes
+
 
 @dataclass(frozen=True)
 class VaeConfig:
@@ -169,8 +171,6 @@ def reconstruction_grid(model: ConvVAE, frames: np.ndarray) -> np.ndarray:
 
 def save_vae(path: Path, model: ConvVAE, config: VaeConfig) -> None:
     import io
-
-    from prefnav.fsio import atomic_write_bytes
 
     buf = io.BytesIO()
     torch.save({"config": asdict(config), "state_dict": model.state_dict()}, buf)

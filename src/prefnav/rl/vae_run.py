@@ -9,6 +9,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from prefnav.fsio import atomic_write_bytes, atomic_write_json
 from prefnav.rl.envs import DEFAULT_FACTORY, ego_names, resolve
 from prefnav.rl.vae import VaeConfig, reconstruction_grid, save_vae, train_vae
+from prefnav.rollout import run_episode
 
 
 def scripted_action(ego: dict[str, float], rng: np.random.Generator, style: str) -> np.ndarray:
@@ -30,6 +32,25 @@ def scripted_action(ego: dict[str, float], rng: np.random.Generator, style: str)
     return np.array([steer, throttle], dtype=np.float32)
 
 
+class FrameGatherer:
+    """A scripted_action driver (a policies.Policy) that keeps each camera frame it acts on in `frames`."""
+
+    def __init__(self, ego_names: tuple[str, ...], rng: np.random.Generator, style: str, frames: list[np.ndarray],
+                 progress: Callable[[int], None] | None = None):
+        self.kind = f"vae_{style}"
+        self.ego_names, self.rng, self.style, self.frames, self.progress = ego_names, rng, style, frames, progress
+
+    def reset(self, env: Any) -> None:
+        pass
+
+    def act(self, obs: Any, env: Any) -> np.ndarray:
+        self.frames.append(np.asarray(obs["camera"], dtype=np.uint8))
+        if self.progress is not None:
+            self.progress(len(self.frames))
+        ego = dict(zip(self.ego_names, np.asarray(obs["ego"], dtype=np.float64).tolist(), strict=True))
+        return scripted_action(ego, self.rng, self.style)
+
+
 def collect_frames(make_env: Callable[[], gym.Env], ego_names: tuple[str, ...], n_frames: int, seed: int,
                    progress: Callable[[int], None] | None = None) -> np.ndarray:
     """Drive the town with alternating random and goal-seeking drivers; returns uint8 (n_frames, H, W, 3)."""
@@ -39,16 +60,9 @@ def collect_frames(make_env: Callable[[], gym.Env], ego_names: tuple[str, ...], 
     episode = 0
     try:
         while len(frames) < n_frames:
-            style = "random" if episode % 2 else "seek"
-            obs, _ = env.reset(seed=int(rng.integers(2**31)))
-            done = False
-            while not done and len(frames) < n_frames:
-                frames.append(np.asarray(obs["camera"], dtype=np.uint8))
-                if progress is not None:
-                    progress(len(frames))
-                ego = dict(zip(ego_names, np.asarray(obs["ego"], dtype=np.float64).tolist(), strict=True))
-                obs, _, terminated, truncated, _ = env.step(scripted_action(ego, rng, style))
-                done = terminated or truncated
+            driver = FrameGatherer(ego_names, rng, "random" if episode % 2 else "seek", frames, progress)
+            run_episode(env, driver, seed=int(rng.integers(2**31)),
+                        on_step=lambda env, obs, info: len(frames) >= n_frames)
             episode += 1
     finally:
         env.close()

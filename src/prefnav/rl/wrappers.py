@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.features import FeatureReader, episode_outcome
+from prefnav.policies.modular import lane_path, route_edges
 
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
 EGO_SCALE: dict[str, float] = {
@@ -154,8 +155,6 @@ def route_lengths(town) -> np.ndarray:
 
 
 def _route_lengths(town) -> np.ndarray:
-    from prefnav.policies.modular import lane_path, route_edges
-
     n = town.n_spawn
     out = np.full((n, n), np.inf)
     for i in range(n):

@@ -22,6 +22,7 @@ from prefnav.features import (
     R_SUCCESS,
     R_TIMEOUT,
 )
+from prefnav.named_weights import align
 
 EGO_NAMES: tuple[str, ...] = ("speed_kmh", "displacement_m", "accel_mps2", "dist_to_goal_m", "goal_cos",
                               "goal_sin", "prev_steer", "prev_throttle_brake")
@@ -64,8 +65,6 @@ def reward_weights_tuple(reward_weights: np.ndarray | Mapping[str, float] | None
     reward_weights: None → HAND_DESIGNED_WEIGHTS; a mapping name → weight (every feature named once); or numbers
     in FEATURE_NAMES order."""
     if isinstance(reward_weights, Mapping):
-        from prefnav.named_weights import align
-
         w = align(list(reward_weights.values()), list(reward_weights), FEATURE_NAMES, what="reward_weights")
     else:
         w = HAND_DESIGNED_WEIGHTS if reward_weights is None else np.asarray(reward_weights, dtype=np.float64)

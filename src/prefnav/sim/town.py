@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from prefnav.sim.vehicle import VehicleParams, footprint_offsets
+
 # Semantic classes of the top-down map.
 GRASS, SIDEWALK, ROAD, MARKING, BUILDING, TREE = range(6)
 CLASS_NAMES: tuple[str, ...] = ("grass", "sidewalk", "road", "marking", "building", "tree")
@@ -384,8 +386,6 @@ def footprint_blocked(blocked: np.ndarray, mpp: float, x_m: float, y_m: float, y
 
 
 def _default_footprint() -> np.ndarray:
-    from prefnav.sim.vehicle import VehicleParams, footprint_offsets
-
     return footprint_offsets(VehicleParams())
 
 

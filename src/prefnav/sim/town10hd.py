@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from prefnav.sim import map_files
 from prefnav.sim.env import TownEnv
 from prefnav.sim.episode_config import EpisodeConfig
 from prefnav.sim.town import DRIVABLE_CLASSES, Town, TownSpec
@@ -47,14 +48,12 @@ __all__ = ["Town10HDConfig", "Town10HDEnv", "carla_to_town", "load_town10hd", "l
 @functools.lru_cache(maxsize=1)
 def load_town10hd_arrays() -> dict[str, np.ndarray]:
     """The packaged npz's arrays (read-only), checked for format and against the packaged xodr's sha256."""
-    from prefnav import maps
-
-    with resources.files("prefnav.maps").joinpath(NPZ_NAME).open("rb") as f, np.load(f) as z:
+    with resources.files(map_files.PACKAGE).joinpath(NPZ_NAME).open("rb") as f, np.load(f) as z:
         arrays = {k: z[k] for k in z.files}
     if int(arrays["format_version"]) != FORMAT_VERSION:
         raise ValueError(f"{NPZ_NAME} has format {int(arrays['format_version'])}, expected {FORMAT_VERSION}: rebuild "
                          f"it with python -m prefnav.maps.build_town10hd")
-    if str(arrays["xodr_sha256"]) != maps.expected_sha256("Town10HD"):
+    if str(arrays["xodr_sha256"]) != map_files.expected_sha256("Town10HD"):
         raise ValueError(f"{NPZ_NAME} was built from another Town10HD.xodr: rebuild it with "
                          f"python -m prefnav.maps.build_town10hd")
     for a in arrays.values():

@@ -10,6 +10,7 @@ import stat
 from pathlib import Path
 
 from prefnav.fsio import atomic_write_bytes, atomic_write_json
+from prefnav.ui.app import start_server
 
 ADDRESS = "serve.json"
 TOKEN = ".token"
@@ -48,7 +49,6 @@ def load_or_make_token(run_dir: Path, new: bool = False) -> str:
 def start_study_server(session, host: str, port: int | None, run_dir: Path, new_token: bool = False):
     """Serve a study at its kept address: the saved token (or a new one) and the saved port when port is None
     (any free port when it was never served or the saved one is taken). Returns (RunningServer, note or None)."""
-    from prefnav.ui.app import start_server
 
     token = load_or_make_token(run_dir, new=new_token)
     note = None

@@ -25,9 +25,13 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from prefnav import set_meta
 from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
+from prefnav.session import AnswerError
+from prefnav.stopping import MORE_AFTER, more_answers  # noqa: F401 (the page's names for them)
+from prefnav.store import WEIGHTS
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
 from prefnav.ui.summary import summarize
+from prefnav.verdict import SIGN_CONFIDENCE
 
 log = logging.getLogger(__name__)
 
@@ -113,20 +117,7 @@ class TimingBody(BaseModel):
 
 STALE = "This tab is out of date — it now shows the current question (nothing was changed)."
 CLOSED = "The study was finished and the server is stopping: nothing was changed. Run `prefnav serve` to reopen it."
-MORE_AFTER = 5  # answers before the page estimates how many more the stopping rule needs
 PAGE = "page.json"  # what the page remembers for a study
-
-
-def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int) -> int | None:
-    """About how many more answers the stopping rule needs: with 1 − E[cos] shrinking like 1/n (a posterior whose
-    covariance shrinks like 1/n), n·(1 − e)/(1 − stop_at) answers reach it. None without a rule or before MORE_AFTER
-    answers; at most the budget left."""
-    if stop_at is None or n < MORE_AFTER:
-        return None
-    if expected_cosine >= stop_at:
-        return 0
-    need = math.ceil(n * (1.0 - expected_cosine) / (1.0 - stop_at)) - n
-    return int(min(max(need, 1), budget - n))
 
 
 class Study:
@@ -152,7 +143,7 @@ class Study:
         with self.lock:
             q = session.ask()
             if q is None:
-                self._finish()
+                self.finish_study()
         self.media.warm([q.a, q.b] if q is not None else [])
         if q is not None:
             t = threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True)
@@ -201,7 +192,7 @@ class Study:
             self._summaries[i] = summarize(self.session.trajset, i, self.media.goal_xy(i))
         return self._summaries[i]
 
-    def _finish(self) -> None:
+    def finish_study(self) -> None:
         """The study is done: write weights.json (idempotent)."""
         try:
             self.session.write_weights()
@@ -211,7 +202,6 @@ class Study:
 
     def _rewrite_weights(self) -> None:
         """After an undo, a weights.json already written must describe the answers now on disk."""
-        from prefnav.store import WEIGHTS
 
         if (self.session.run_dir / WEIGHTS).is_file():
             try:
@@ -222,7 +212,6 @@ class Study:
     def _estimate(self) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
         """The estimate the chart draws, and the trust panel: expected cosine, each weight's sign certainty, and how
         far the stopping rule is."""
-        from prefnav.verdict import SIGN_CONFIDENCE
 
         try:
             est = self.session.estimate()
@@ -246,7 +235,7 @@ class Study:
             "expected_cosine": round(float(est.expected_cosine), 4),
             "stop_at": s.config.stop_at,
             "target_met": bool(s.target_met),
-            "more_answers": more_answers(s.n_answered, float(est.expected_cosine), s.config.stop_at, s.n_queries),
+            "more_answers": s.more_answers,  # the stopping rule's "about N more answers"
             "sign_confidence": SIGN_CONFIDENCE,
             "weights": weights,
         }
@@ -294,8 +283,8 @@ class Study:
                 "done": bool(s.done),
                 "closed": closed,
                 "continued": bool(s.continued),
-                "can_continue": (s.stopped_because == "target" and s.n_answered < s.n_queries and not closed),
-                "can_finish": bool(s.continued and not s.done and not closed),
+                "can_continue": bool(s.can_continue and not closed),  # the stopping rule's, while the page is open
+                "can_finish": bool(s.can_finish and not closed),
                 "run_dir": str(self.run_dir) if self.run_dir is not None else None,
                 **prefs,
                 **self._stopping(),
@@ -330,8 +319,6 @@ class Study:
         return {"index": i, "summary": self.summary(i), "media": media}
 
     def answer(self, body: AnswerBody) -> None:
-        from prefnav.session import AnswerError
-
         with self.lock:
             s = self.session
             if body.answer == 0 and not s.config.weak:
@@ -344,7 +331,7 @@ class Study:
             except AnswerError as exc:
                 raise HTTPException(409, f"answer refused: {exc}") from exc
             if s.done:
-                self._finish()
+                self.finish_study()
             else:
                 self.finished.clear()
         took = "" if body.seconds is None else f" after {body.seconds:.1f} s"
@@ -363,8 +350,6 @@ class Study:
             raise HTTPException(409, STALE)
 
     def skip(self, body: SkipBody) -> None:
-        from prefnav.session import AnswerError
-
         with self.lock:
             s = self.session
             self._check_pending(body.query_id)
@@ -373,12 +358,11 @@ class Study:
             except AnswerError as exc:
                 raise HTTPException(409, f"skip refused: {exc}") from exc
             if s.done:
-                self._finish()
+                self.finish_study()
         log.info("query %d skipped (can't tell)", body.query_id)
 
     def go_on(self, body: StudyBody) -> None:
         """The person answers on past the stopping target."""
-        from prefnav.session import AnswerError
 
         with self.lock:
             self._check_pending(body.query_id)
@@ -392,7 +376,6 @@ class Study:
 
     def finish(self, body: StudyBody) -> None:
         """Finish: end a study that went on past its target, or close a complete one; the server may then stop."""
-        from prefnav.session import AnswerError
 
         with self.lock:
             s = self.session
@@ -403,13 +386,11 @@ class Study:
                 except AnswerError as exc:
                     raise HTTPException(409, "Finishing is possible once the stopping rule holds; to pause, just "
                                              "close the tab — the study resumes where you left off.") from exc
-                self._finish()
+                self.finish_study()
             self.closed.set()
         log.info("finished: %d answers", self.session.n_answered)
 
     def undo(self, body: UndoBody) -> None:
-        from prefnav.session import AnswerError
-
         with self.lock:
             self._check_pending(body.query_id)
             try:
@@ -437,21 +418,38 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
     study = Study(session, token, run_dir)
     app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.study = study
-
     if allowed_hosts is not None:
-        @app.middleware("http")
-        async def check_host(request: Request, call_next: Callable[..., Any]) -> Response:
-            if host_name(request.headers.get("host", "")) not in allowed_hosts:
-                return JSONResponse(status_code=403, content={
-                    "detail": "unexpected Host header: open the address that `prefnav serve` printed"})
-            return await call_next(request)
+        _check_hosts(app, allowed_hosts)
+    _malformed_requests(app)
+    _study_routes(app, study, _token_check(token))
+    _file_routes(app, study)
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return app
 
+
+def _check_hosts(app: FastAPI, allowed_hosts: frozenset[str]) -> None:
+    """Refuse (403) any request whose Host header names another host than `allowed_hosts`."""
+    @app.middleware("http")
+    async def check_host(request: Request, call_next: Callable[..., Any]) -> Response:
+        if host_name(request.headers.get("host", "")) not in allowed_hosts:
+            return JSONResponse(status_code=403, content={
+                "detail": "unexpected Host header: open the address that `prefnav serve` printed"})
+        return await call_next(request)
+
+
+def _token_check(token: str) -> Callable[..., None]:
+    """The dependency every state-changing route has: `token` in X-Prefnav-Token (constant-time compare), else 403."""
     def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
         if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
             raise HTTPException(
                 403, "missing or wrong session token: open the address that `prefnav serve` printed"
             )
 
+    return require_token
+
+
+def _malformed_requests(app: FastAPI) -> None:
+    """A malformed request body is a 422 that names the fields and says nothing changed."""
     @app.exception_handler(RequestValidationError)
     async def malformed(request: Request, exc: RequestValidationError) -> JSONResponse:
         parts = [
@@ -463,6 +461,9 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
             content={"detail": "malformed request; nothing changed (" + "; ".join(parts) + ")"},
         )
 
+
+def _study_routes(app: FastAPI, study: Study, require_token: Callable[..., None]) -> None:
+    """The page, its state and the study's writes (answer, undo, skip, continue, finish, page, timing)."""
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
@@ -506,6 +507,9 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
         study.timing(body)
         return {"ok": True}
 
+
+def _file_routes(app: FastAPI, study: Study) -> None:
+    """The reads of files: weights.json, each drive's media manifest and sheets, the town's background."""
     @app.get("/api/weights.json")
     def get_weights() -> Response:
         with study.lock:
@@ -550,9 +554,6 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
         if isinstance(f, bytes):
             return Response(f, media_type=media_type, headers=headers)
         return FileResponse(f, media_type=media_type, headers=headers)
-
-    app.mount("/static", StaticFiles(directory=STATIC), name="static")
-    return app
 
 
 # ----------------------------------------------------------------------------- running it
@@ -652,26 +653,3 @@ def start_server(
         thread=thread,
     )
 
-
-def serve(
-    session: Any,
-    host: str = "127.0.0.1",
-    port: int = 0,
-    *,
-    on_ready: Callable[[str], None] | None = None,
-    token: str | None = None,
-    run_dir: Path | None = None,
-    until_closed: bool = True,
-) -> None:
-    """Serve `session` in a web page until the person presses Finish on it (or Ctrl-C).
-
-    weights.json is written as soon as the study is complete and rewritten after an undo, so it always describes
-    the answers on disk. `on_ready(url)` is called once the server listens (the CLI prints the address there);
-    without it the address is logged at WARNING level so that a person can see where to go.
-    """
-    running = start_server(session, host, port, token=token, run_dir=run_dir)
-    if on_ready is not None:
-        on_ready(running.url)
-    else:
-        log.warning("prefnav: answer the queries at %s", running.url)
-    running.wait(until_closed=until_closed)

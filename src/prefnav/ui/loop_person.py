@@ -26,7 +26,7 @@ class PagePerson:
             on_answer({"n_answers": n})
             if done:
                 with self.study.lock:
-                    self.study._finish()  # weights.json, also after a resume that found the round answered
+                    self.study.finish_study()  # weights.json, also after a resume that found the round answered
                 return
             if not self.server.thread.is_alive():
                 raise RuntimeError(f"the page's server stopped with {n} of {total} answers; rerun the loop to resume")
@@ -39,7 +39,7 @@ class PagePerson:
     def locked(self) -> AbstractContextManager:
         return self.study.lock
 
-    def tell(self, text: str, busy: bool, over: bool = False) -> None:
+    def notify(self, text: str, busy: bool, over: bool = False) -> None:
         self.study.set_notice(text, busy, over)
 
     def answers_while_training(self) -> bool:

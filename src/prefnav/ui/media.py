@@ -185,7 +185,7 @@ class TownScene:
         if source not in set_meta.TOWN_SOURCES or not isinstance(ts.meta.get("town_config"), dict):
             return None
         try:
-            from prefnav.sim import towns
+            from prefnav.sim import towns  # cv2 (the sim extra): the page draws paths without it
         except ImportError:  # the sim extra is not installed: draw paths only
             return None
         cfg = towns.town_config(source, ts.meta["town_config"])
@@ -202,7 +202,7 @@ class TownScene:
 
     def camera(self) -> Any:
         if self._camera is None:
-            from prefnav.sim.camera import CameraParams, ForwardCamera
+            from prefnav.sim.camera import CameraParams, ForwardCamera  # cv2 (the sim extra): paths without it
 
             self._camera = ForwardCamera(self.town, CAMERA_HW, CameraParams(fov_deg=self.cfg.camera_fov_deg))
         return self._camera
@@ -232,7 +232,7 @@ class TownScene:
     def frames_from_track(self, track: Track, start: Any, goal: Any, topdown: bool = True
                           ) -> tuple[np.ndarray | None, np.ndarray]:
         """Camera frames at sampled poses of the track and, if topdown, the whole-town top-down frames."""
-        from prefnav.sim import render
+        from prefnav.sim import render  # cv2 (the sim extra): the page draws paths without it
 
         xy, yaw = track.xy, track.yaw
         start = self.xy(start) or (float(xy[0, 0]), float(xy[0, 1]))
@@ -257,7 +257,8 @@ class TownScene:
     def resimulate(self, ts: TrajectorySet, i: int) -> Track | None:
         """Trajectory i's track re-simulated from its start/goal spawn indices and actions (deterministic
         dynamics: the stored drive exactly); pose 0 is the start, pose k + 1 follows action k."""
-        from prefnav.sim.towns import make_town_env
+        from prefnav.sim.replay import replay_poses  # cv2 (the sim extra): the page draws paths without it
+        from prefnav.sim.towns import make_town_env  # cv2 (the sim extra): the page draws paths without it
 
         start, goal = _point(ts, i, "start"), _point(ts, i, "goal")
         if (
@@ -269,16 +270,9 @@ class TownScene:
             return None
         env = make_town_env(self.source, self.cfg.replace(camera=False))
         try:
-            env.reset(options={"start": int(start), "goal": int(goal)})
-            poses = [env.car_state]
-            for a in np.asarray(ts.actions[ts.steps(i)], dtype=np.float64).reshape(-1, 2):
-                _, _, term, trunc, _ = env.step(a)
-                poses.append(env.car_state)
-                if term or trunc:
-                    break
+            p = replay_poses(env, start, goal, ts.actions[ts.steps(i)])
         finally:
             env.close()
-        p = np.asarray(poses, dtype=np.float64)
         return Track(np.arange(len(p)) * summary.step_dt(ts), p[:, :2], np.unwrap(p[:, 2]), p[:, 3] * 3.6)
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from prefnav.features import FeatureScaling, unit
 from prefnav.session import PreferenceSession, SessionConfig
-from prefnav.simulate import complete_rows, metrics_row, person_w
+from prefnav.simulated_person import complete_rows, metrics_row, person_w
 from prefnav.trajectory import synthetic_set
 
 

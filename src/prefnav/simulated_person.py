@@ -19,8 +19,9 @@ from prefnav.features import FeatureScaling, unit
 from prefnav.fsio import append_jsonl, atomic_write_csv, read_jsonl
 from prefnav.learning.users import SoftmaxUser
 from prefnav.named_weights import person_weights
+from prefnav.plotting import cosine_curves
 from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
-from prefnav.store import STUDY
+from prefnav.store import METRICS, STUDY
 from prefnav.trajectory import TrajectorySet
 
 UNITS = ("scaled", "raw")
@@ -51,8 +52,6 @@ def complete_rows(session: PreferenceSession, rows: list[dict[str, Any]], w_true
 
 def write_metrics(out: Path, rows: list[dict[str, Any]], label: str) -> None:
     """metrics.csv and cosine.png of a study's rows (nothing for no rows)."""
-    from prefnav.plotting import cosine_curves
-    from prefnav.store import METRICS
 
     if rows:
         atomic_write_csv(Path(out) / METRICS, rows)
@@ -63,7 +62,7 @@ def metrics_row(session: PreferenceSession, w_true: np.ndarray, n: int | None = 
     """The Fig. 6 metrics after the first n answers (default: all, with this process's CPU timings; an earlier n
     is recomputed from its checkpoint and has no timings)."""
     now = n is None or n == session.n_answered
-    st = session.belief if now else session._belief_for(n)
+    st = session.belief if now else session.belief_after(n)
     est = session.estimate(None if now else n)
     diag = st.diagnostics
     samples, w_ref = session.reference_samples(st), session.reference_weights(w_true)  # what preferences identify

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from prefnav.generation import GenerationConfig, generate_set
-from prefnav.rl.experiment import town_run_config
-from prefnav.rl.rollout import check_world, policy_drives
+from prefnav.rl.policy_drives import check_world, policy_drives
+from prefnav.rl.presets import town_run_config
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from gymnasium import spaces
 
 from prefnav.features import HAND_DESIGNED_WEIGHTS
 from prefnav.rl.envs import EnvConfig, EnvSpec, make_env
-from prefnav.rl.replay import HistoryReplayBuffer
+from prefnav.rl.history_buffer import HistoryReplayBuffer
 
 
 def _drive(env, n_steps, rng):

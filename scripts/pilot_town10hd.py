@@ -1,0 +1,113 @@
+"""Pilot toward a `cpu-town10hd` preset: the cpu-town preset moved onto the embedded Town10HD, with its whole draw at
+0.5 m, a step limit the modular driver needs there, a curriculum sized by Town10HD's route lengths and a longer
+training. It holds the candidate preset until it moves into the library's presets.
+
+Resumable: rerun the same command; a run folder that holds this run continues from its last checkpoint (only
+--steps may differ on a resume), a finished one is reported and left alone unless --steps is larger (it then trains
+on from its last checkpoint to the new budget).
+
+    nice -n 19 .venv/bin/python scripts/pilot_town10hd.py --weights runs/pilot-town10hd-study/study/weights.json \
+        --out runs/pilot-town10hd-sac-s11 --algo sac --seed 11 --steps 400000
+
+Route lengths of Town10HD's draw (the modular route, the 16,794 ordered spawn pairs >= 40 m apart; measured with
+`rl.wrappers.route_lengths`): p5 139 m, p10 200, p25 315, p50 437, p75 565, p90 689, p95 766, p99 914, max 1,207;
+202 pairs <= 70 m, 626 <= 120 m, 1,678 <= 200 m, 3,786 <= 300 m, 8,829 <= 450 m, 13,494 <= 600 m (cpu-town's
+town: p10 / p50 / p90 = 93 / 190 / 283 m). So the stages start where Town10HD has a few hundred pairs and move
+through its quartiles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from prefnav.rl.curriculum import CurriculumConfig, Stage
+
+TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
+
+# The candidate preset's overrides of cpu-town (everything else is cpu-town's: 12x12 pixel grid + ego state, no
+# VAE, throttle_brake onto [-0.5, 1], reward scale 10, relabel 0.5, sbx, lr 3e-4, batch 128, (256, 256)).
+STAGES = (Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5))
+OVERRIDES = {
+    "agent": {"steps": 400_000, "buffer_size": 200_000},
+    "env": {"factory": TOWN10HD_FACTORY, "curriculum": CurriculumConfig(stages=STAGES)},
+    "eval": {"eval_freq": 20_000, "eval_episodes": 20, "checkpoint_freq": 20_000},
+    # the town: the whole draw at the paper's 0.5 m, 1,000 steps (the modular driver's 98.1% at 1,000 steps)
+    "town": {"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)},
+}
+
+
+def _get_preset(name: str):
+    try:
+        from prefnav.rl.presets import get_preset
+    except ImportError:  # before the presets moved
+        from prefnav.rl.experiment import get_preset
+    return get_preset(name)
+
+
+def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None):
+    """The candidate cpu-town10hd TrainConfig: cpu-town with OVERRIDES, on Town10HD."""
+    from prefnav.rl.train_config import with_overrides
+    from prefnav.sim.towns import config_keys
+
+    base = _get_preset("cpu-town")
+    keys = config_keys("town10hd")
+    town = {k: v for k, v in {**dict(base.town), **OVERRIDES["town"]}.items() if k in keys}
+    agent = {**OVERRIDES["agent"], "algo": algo, "seed": seed}
+    if steps is not None:
+        agent["steps"] = steps
+    return with_overrides(base.train, agent=agent, env={**OVERRIDES["env"], "town": town}, eval=OVERRIDES["eval"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--weights", required=True, help="a weights.json (prefnav learn) or a preset name (hand, ...)")
+    p.add_argument("--out", required=True, help="run folder (rerun to resume)")
+    p.add_argument("--algo", default="sac", choices=("sac", "drlndt"))
+    p.add_argument("--seed", type=int, default=11)
+    p.add_argument("--steps", type=int, default=None, help=f"default {OVERRIDES['agent']['steps']}")
+    p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
+    args = p.parse_args(argv)
+
+    config = pilot_config(args.algo, args.seed, args.steps)
+    if args.print_config:
+        print(json.dumps(config.to_dict(), indent=1))
+        return 0
+
+    from prefnav.xla_threads import use_one_thread
+
+    use_one_thread()
+    import cv2
+
+    cv2.setNumThreads(1)
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.train import train
+    from prefnav.weights_file import load_weights
+
+    out = Path(args.out)
+    if (out / "final.json").is_file() and \
+            json.loads((out / "final.json").read_text())["num_timesteps"] >= config.agent.steps:
+        print(f"{out} is finished (a larger --steps continues it): {(out / 'final.json').read_text()}")
+        return 0
+    weights = load_weights(args.weights, feature_names=FEATURE_NAMES)
+    t0, last = time.perf_counter(), [0.0]
+
+    def progress(n: int, total: int) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= 60:
+            last[0] = now
+            print(f"{time.strftime('%H:%M:%S')} {n}/{total} steps ({now - t0:.0f} s)", flush=True)
+
+    result = train(config, weights, out, resume=(out / "config.json").is_file(), weights_source=weights.source,
+                   progress=progress)
+    print(json.dumps({"out": result.out, "num_timesteps": result.num_timesteps, "wall_s": result.wall_s,
+                      "steps_per_s": result.steps_per_s, "episodes": result.episodes,
+                      "resumed_from": result.resumed_from, "final": dict(result.final)}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

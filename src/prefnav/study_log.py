@@ -1,0 +1,357 @@
+"""The study log: queries.jsonl, answers.jsonl and pool.jsonl records, their replay and validation, and staging.
+
+A study's history is its logs. `StudyLog` is what they say so far (the queries asked, the answers and skips that
+stand, the next sequence number, whether the person went on past the target or finished); the functions here build
+the records a session appends, apply one to a `StudyLog` (state in, state out), and replay a folder's logs into
+one, refusing any record the session could not have written. `staged` makes a new study whole in a hidden folder
+beside its place and renames it there, so a kill leaves no study or a complete one.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Collection, Iterable, Mapping
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, NamedTuple, TypeVar
+
+import numpy as np
+
+from prefnav.fsio import atomic_write_json
+from prefnav.store import ANSWERS, POOL, QUERIES, MemoryFolder, RunFolderError, StudyFolder, lock_folder, unlock_folder
+from prefnav.trajectory import TrajectorySet
+
+__all__ = [
+    "Answer", "Query", "Skip", "StudyLog", "answer_record", "answered", "closed_ids", "drop_torn_tails", "gone_on",
+    "grown", "grown_pool", "growth_record", "last_taken", "pending", "pending_refusal", "person_finished",
+    "query_record", "read_logs", "refuse_occupied", "replay_answer", "replay_queries", "skip_record", "skipped",
+    "staged", "study_record", "torn_bytes", "undo_record", "undone", "with_query",
+]
+
+Folder = StudyFolder | MemoryFolder
+T = TypeVar("T")
+
+
+class Query(NamedTuple):
+    id: int
+    a: int  # trajectory index shown as A
+    b: int  # trajectory index shown as B
+
+
+class Answer(NamedTuple):
+    query_id: int
+    answer: int
+    seq: int  # position in answers.jsonl: the update's random key
+    seconds: float | None = None  # the person's measured seconds on this query (None: not measured)
+
+
+class Skip(NamedTuple):
+    query_id: int
+    seq: int
+    seconds: float | None = None
+
+
+class StudyLog(NamedTuple):
+    """What a study's logs say so far. Never changed in place: every function returns a new one."""
+
+    asked: Mapping[int, Query] = MappingProxyType({})  # every query asked, by id, in the order asked
+    answers: tuple[Answer, ...] = ()  # the answers that stand (an undone one is gone)
+    skips: tuple[Skip, ...] = ()  # "can't tell": shown, not answered, never asked again
+    seq: int = 0  # the sequence number of the next answers.jsonl record
+    continued: bool = False  # the person chose to go on past the stopping target
+    finished: bool = False  # the person finished (after going on past the target)
+    grown_at: int = 0  # the answers.jsonl seq of the newest growth of the pool (0: none)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _bad_seconds(sec: Any) -> bool:
+    return sec is not None and (isinstance(sec, bool) or not isinstance(sec, int | float) or not sec >= 0)
+
+
+# ---------------------------------------------------------------------------------------------------- what a log says
+def closed_ids(log: StudyLog) -> set[int]:
+    """The ids of the queries answered or skipped."""
+    return {a.query_id for a in log.answers} | {k.query_id for k in log.skips}
+
+
+def pending(log: StudyLog) -> list[Query]:
+    """The queries asked and neither answered nor skipped, by id."""
+    closed = closed_ids(log)
+    return [q for qid, q in sorted(log.asked.items()) if qid not in closed]
+
+
+def last_taken(log: StudyLog) -> Answer | Skip | None:
+    """The newest answer or skip (what undo takes back)."""
+    cands = log.answers[-1:] + log.skips[-1:]
+    return max(cands, key=lambda x: x.seq) if cands else None
+
+
+def pending_refusal(log: StudyLog, query_id: Any, seconds: Any) -> str | None:
+    """Why query_id (with the measured seconds) cannot be answered or skipped now, or None when it can."""
+    if isinstance(query_id, bool) or not isinstance(query_id, int | np.integer):
+        return f"query id must be an integer, got {query_id!r}"
+    if query_id not in log.asked:
+        return f"query {query_id} was not asked"
+    if any(a.query_id == query_id for a in log.answers):
+        return f"query {query_id} was already answered"
+    if any(k.query_id == query_id for k in log.skips):
+        return f"query {query_id} was skipped"
+    if seconds is not None and (isinstance(seconds, bool) or not isinstance(seconds, int | float | np.floating)
+                                or not 0 <= float(seconds) < 86400):
+        return f"seconds must be a number in [0, 86400), got {seconds!r}"
+    return None
+
+
+
+# ------------------------------------------------------------------------------------------- a log after one record
+def with_query(log: StudyLog, q: Query) -> StudyLog:
+    """The log after query q was asked."""
+    return log._replace(asked=MappingProxyType({**log.asked, q.id: q}))
+
+
+def answered(log: StudyLog, rec: Answer) -> StudyLog:
+    return log._replace(answers=(*log.answers, rec), seq=rec.seq + 1)
+
+
+def skipped(log: StudyLog, rec: Skip) -> StudyLog:
+    return log._replace(skips=(*log.skips, rec), seq=rec.seq + 1)
+
+
+def _taken_back(log: StudyLog, last: Answer | Skip) -> StudyLog:
+    """Without its newest answer or skip `last`; a study the person finished reopens."""
+    if isinstance(last, Answer):
+        return log._replace(answers=log.answers[:-1], finished=False)
+    return log._replace(skips=log.skips[:-1], finished=False)
+
+
+def undone(log: StudyLog, seq: int) -> StudyLog:
+    """The log after an undo record with sequence number seq (the newest answer or skip taken back)."""
+    last = last_taken(log)
+    if last is None:
+        raise ValueError("there is no answer to undo")
+    return _taken_back(log, last)._replace(seq=seq + 1)
+
+
+def gone_on(log: StudyLog, seq: int) -> StudyLog:
+    """After a continue record: the target no longer ends the study."""
+    return log._replace(continued=True, seq=seq + 1)
+
+
+def person_finished(log: StudyLog, seq: int) -> StudyLog:
+    """After a finish record: the person ended the study."""
+    return log._replace(finished=True, seq=seq + 1)
+
+
+def grown(log: StudyLog) -> StudyLog:
+    """After a growth of the pool (at the next seq): the study reopens and a continue before it does not carry over."""
+    return log._replace(continued=False, finished=False, grown_at=log.seq)
+
+
+# --------------------------------------------------------------------------------------------- the records appended
+def query_record(q: Query, round_no: int) -> dict[str, Any]:
+    """queries.jsonl: one asked query (round_no: how many queries were asked before its round)."""
+    return {"id": q.id, "a": q.a, "b": q.b, "round": round_no, "time": time.time()}
+
+
+def answer_record(rec: Answer, q: Query) -> dict[str, Any]:
+    """answers.jsonl: an answer to q (seconds only when measured, to the millisecond)."""
+    record = {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "answer": rec.answer,
+              "time": time.time()}
+    if rec.seconds is not None:
+        record["seconds"] = round(rec.seconds, 3)
+    return record
+
+
+def skip_record(rec: Skip, q: Query) -> dict[str, Any]:
+    """answers.jsonl: q was shown and not answered ("can't tell")."""
+    record = {"type": "skip", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "time": time.time()}
+    if rec.seconds is not None:
+        record["seconds"] = round(rec.seconds, 3)
+    return record
+
+
+def undo_record(seq: int, query_id: int) -> dict[str, Any]:
+    """answers.jsonl: the newest answer or skip (to query_id) is taken back."""
+    return {"type": "undo", "seq": seq, "query_id": query_id, "time": time.time()}
+
+
+def study_record(kind: str, seq: int, n_answered: int) -> dict[str, Any]:
+    """answers.jsonl: the person goes on past the target ("continue") or ends the study ("finish")."""
+    if kind not in ("continue", "finish"):
+        raise ValueError(f"a study record is 'continue' or 'finish', not {kind!r}")
+    return {"type": kind, "seq": seq, "n_answered": n_answered, "time": time.time()}
+
+
+def growth_record(round_no: int, drives: TrajectorySet | None, *, n_before: int, budget: int, min_answers: int,
+                  n_answered: int, seq: int, note: dict[str, Any] | None, optimizer: str | None) -> dict[str, Any]:
+    """pool.jsonl: growth round_no of the pool (drives None: the budget alone)."""
+    return {"round": round_no, "file": pool_file(round_no) if drives is not None else None, "n_before": n_before,
+            "n_added": 0 if drives is None else drives.n,
+            "fingerprint": None if drives is None else drives.fingerprint(), "budget": int(budget),
+            "min_answers": int(min_answers), "n_answered": n_answered, "seq": seq, "note": note or {},
+            "optimizer": optimizer, "time": time.time()}
+
+
+def pool_file(round_no: int) -> str:
+    """The file under pool/ that holds the drives growth round_no added."""
+    return f"round-{round_no:03d}.npz"
+
+
+# ---------------------------------------------------------------------------------------------------------- replay
+def replay_queries(records: Iterable[dict[str, Any]], n_drives: int) -> dict[int, Query]:
+    """queries.jsonl's records as queries by id; RunFolderError for one this study could not have asked."""
+    asked: dict[int, Query] = {}
+    for rec in records:
+        try:
+            q = Query(int(rec["id"]), int(rec["a"]), int(rec["b"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RunFolderError(f"{QUERIES}: bad record {rec}: {exc}") from exc
+        if not (0 <= q.a < n_drives and 0 <= q.b < n_drives) or q.id in asked:
+            raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study")
+        asked[q.id] = q
+    return asked
+
+
+def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], has_target: bool) -> StudyLog:
+    """The log after one answers.jsonl record; a record the session could not have written is a RunFolderError.
+
+    allowed: the answers the study takes; has_target: whether it has a stopping target (else no continue)."""
+    kind, qid, seq = rec.get("type"), rec.get("query_id"), rec.get("seq")
+    if kind not in ("continue", "finish") and (not _is_int(qid) or qid not in log.asked):  # these name no query
+        raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
+    if not _is_int(seq) or seq < log.seq:
+        raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {log.seq - 1}")
+    if kind == "answer":
+        answer, sec = rec.get("answer"), rec.get("seconds")
+        if not _is_int(answer) or answer not in allowed:
+            raise RunFolderError(f"{ANSWERS}: record {rec}: the answer must be one of {tuple(allowed)}")
+        if any(a.query_id == qid for a in log.answers):
+            raise RunFolderError(f"{ANSWERS}: record {rec} answers query {qid} a second time")
+        if _bad_seconds(sec):
+            raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
+        return answered(log, Answer(qid, answer, seq, None if sec is None else float(sec)))
+    if kind == "skip":
+        sec = rec.get("seconds")
+        if qid in closed_ids(log):
+            raise RunFolderError(f"{ANSWERS}: record {rec} skips query {qid}, which was answered or skipped")
+        if _bad_seconds(sec):
+            raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
+        return skipped(log, Skip(qid, seq, None if sec is None else float(sec)))
+    if kind == "undo":
+        last = last_taken(log)
+        if last is None or last.query_id != qid:
+            raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
+        return undone(log, seq)
+    after_growth = seq >= log.grown_at  # a growth after a continue or finish reopened the study
+    if kind == "continue":  # written only at the target (the belief is not replayed yet to check it)
+        if not has_target or rec.get("n_answered") != len(log.answers):
+            raise RunFolderError(f"{ANSWERS}: record {rec} does not fit the answers before it")
+        return log._replace(continued=after_growth, seq=seq + 1)
+    if kind == "finish":
+        if after_growth and (not log.continued or rec.get("n_answered") != len(log.answers)):
+            raise RunFolderError(f"{ANSWERS}: record {rec} finishes a study that did not go on past its target")
+        return log._replace(finished=after_growth, seq=seq + 1)
+    raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
+
+
+def read_logs(folder: Folder, start: StudyLog, n_drives: int, allowed: Collection[int], has_target: bool
+              ) -> tuple[StudyLog, dict[str, int]]:
+    """Replay and validate queries.jsonl and answers.jsonl onto `start` (nothing written): the log, and the good
+    bytes of each file (a torn last line, never acknowledged, lies past them)."""
+    queries, q_good = folder.events(QUERIES)
+    answers, a_good = folder.events(ANSWERS)
+    log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)))
+    for rec in answers:
+        log = replay_answer(log, rec, allowed, has_target)
+    return log, {QUERIES: q_good, ANSWERS: a_good}
+
+
+def torn_bytes(folder: StudyFolder, good_bytes: Mapping[str, int]) -> dict[str, int]:
+    """The bytes past each log's good bytes: a torn last line (0 for a missing file)."""
+    torn = {}
+    for name, good in good_bytes.items():
+        p = folder.path / name
+        torn[name] = (p.stat().st_size - good) if p.is_file() else 0
+    return torn
+
+
+def drop_torn_tails(folder: Folder, good_bytes: Mapping[str, int]) -> None:
+    """Cut each log's torn last line (never acknowledged) so the next append starts cleanly; pool.jsonl too."""
+    for name, good in good_bytes.items():
+        folder.drop_torn_tail(name, good)
+    folder.drop_torn_tail(POOL, folder.events(POOL)[1])
+
+
+# ---------------------------------------------------------------------------------------------------------- the pool
+def grown_pool(folder: Folder, trajset: TrajectorySet, optimizers: Collection[str]
+               ) -> tuple[TrajectorySet, tuple[dict[str, Any], ...]]:
+    """The first pool followed by every growth pool.jsonl records, each checked against its file (optimizers: the
+    names a growth may switch to)."""
+    records, _ = folder.events(POOL)  # a torn last record: a growth never completed, which did not happen
+    for k, rec in enumerate(records, start=1):
+        try:
+            ok = (rec["round"] == k and rec["n_before"] == trajset.n and _is_int(rec["n_added"])
+                  and _is_int(rec["budget"]) and _is_int(rec["min_answers"]) and _is_int(rec["seq"])
+                  and rec["file"] == (pool_file(k) if rec["n_added"] else None)
+                  and rec.get("optimizer") in (None, *optimizers))
+            if ok and not rec["n_added"]:  # the budget alone
+                continue
+            added = folder.read_pool_set(rec["file"]) if ok else None
+        except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
+            raise RunFolderError(f"{POOL}: growth {k} ({rec}) cannot be read: {exc}") from exc
+        if added is None or added.n != rec["n_added"] or added.fingerprint() != rec["fingerprint"]:
+            raise RunFolderError(f"{POOL}: growth {k} ({rec}) does not fit the pool or its file (changed on "
+                                 "disk?)")
+        try:
+            trajset = trajset.concat(added)
+        except ValueError as exc:
+            raise RunFolderError(f"{POOL}: growth {k}: {exc}") from exc
+    return trajset, tuple(records)
+
+
+# --------------------------------------------------------------------------------------------------------- staging
+def refuse_occupied(folder: StudyFolder) -> None:
+    """RunFolderError unless a new study may be made at folder: a missing or empty folder."""
+    if folder.path.exists() and not folder.path.is_dir():
+        raise RunFolderError(f"{folder.path} exists and is not a folder")
+    held = folder.study_files() if folder.path.is_dir() else []
+    if held:
+        what = "a study; open it to resume" if folder.exists() else f"part of a study ({', '.join(held)})"
+        raise RunFolderError(f"{folder.path} already holds {what}, or choose a new folder")
+    if folder.path.is_dir() and any(folder.path.iterdir()):
+        raise RunFolderError(f"{folder.path} is not empty; a study needs a new or empty folder")
+
+
+def staged(folder: StudyFolder, build: Callable[[StudyFolder, tuple[int, int]], T],
+           extra_files: Callable[[T], dict[str, Any]], close: Callable[[T], None]) -> T:
+    """A new study made whole in a hidden folder beside `folder` and renamed into place.
+
+    build(staging, lock) writes the study's files into the staging folder (whose writer lock it is given: the lock
+    moves with the folder) and returns the study; extra_files(study) → {name: JSON} are written beside them. On any
+    failure the staging folder is removed, and the study closed (else the lock given back)."""
+    try:
+        folder.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.path.name}.new-", dir=folder.path.parent))
+    except OSError as exc:
+        raise RunFolderError(f"cannot create {folder.path}: {exc.strerror or exc}") from exc
+    lock, made = None, None
+    try:
+        lock = lock_folder(tmp)  # the lock file (and the lock) move with the folder
+        made = build(StudyFolder(tmp), lock)
+        for name, obj in extra_files(made).items():
+            atomic_write_json(tmp / name, obj)
+        os.rename(tmp, folder.path)  # onto a missing or empty folder: atomic
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if made is not None:
+            close(made)
+        elif lock is not None:
+            unlock_folder(lock)
+        raise
+    return made
