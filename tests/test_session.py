@@ -275,7 +275,8 @@ def test_an_inferred_person_model_study_checkpoints_and_reports_beta_and_lapses(
     assert s.belief.betas.shape == (400,) and s.belief.z.shape[1] == s.d_learned + 2  # the prior
     run_simulated(s, SoftmaxUser(s.person_weights(unit(np.array([1.0, -0.5, 0.3, 0.2]))), beta=3.0), seed=1)
     st = s.belief
-    assert st.betas.shape == st.lapses.shape == (400,) and np.all(st.betas > 0) and np.all((st.lapses > 0) & (st.lapses < 1))
+    assert st.betas.shape == st.lapses.shape == (400,) and np.all(st.betas > 0)
+    assert np.all((st.lapses > 0) & (st.lapses < 1))
     est = s.estimate()
     assert est.person.beta == pytest.approx(st.betas.mean())
     assert est.person.beta_90[0] < est.person.beta < est.person.beta_90[1]

@@ -128,7 +128,8 @@ def test_the_verdict_says_how_consistent_the_person_was():
     assert person_line(consistent) == "Answers were consistent (β ≈ 3.2, 90% 2.1–4.8; lapses ≈ 2%)."
     lines = verdict(_PersonEst(NAMES, 30, 0.96, p, p, consistent), "target", 0.95).lines
     assert person_line(consistent) in lines
-    assert not any(ln.startswith("Answers were") for ln in verdict(_PersonEst(NAMES, 30, 0.96, p, p), "target", 0.95).lines)
+    fixed = verdict(_PersonEst(NAMES, 30, 0.96, p, p), "target", 0.95).lines  # the fixed model: no such line
+    assert not any(ln.startswith("Answers were") for ln in fixed)
     random_ = person_line(PersonEstimate(0.2, (0.05, 0.42), 0.05, (0.0, 0.15)))
     assert random_.startswith("Answers were close to random (β ≈ 0.20, 90% 0.05–0.42; lapses ≈ 5%)")
     assert "however many answers" in random_

@@ -63,13 +63,12 @@ def session():
     return s
 
 
-def test_the_builder_gives_the_sessions_record_plus_its_version(session):
+def test_the_builder_gives_the_sessions_record_with_its_version_first(session):
     est, facts = _builder_args(session)
     built = weights_json(est, **facts)
-    today = session.weights_json()
-    assert list(built) == ["schema_version", *today] == list(FIELDS)  # key order included
-    assert built["schema_version"] == SCHEMA_VERSION
-    assert json.dumps(built) == json.dumps({"schema_version": SCHEMA_VERSION, **today})  # values (NaN too), order
+    assert list(built) == list(session.weights_json()) == list(FIELDS)  # key order included
+    assert list(built)[0] == "schema_version" and built["schema_version"] == SCHEMA_VERSION
+    assert json.dumps(built) == json.dumps(session.weights_json())  # values (NaN too), order
     assert None in built["sign_probability"] and built["reference_features"]  # the reference feature's
 
 
@@ -77,7 +76,7 @@ def test_a_written_record_reads_back_field_for_field(session, tmp_path):
     path = write_weights_json(tmp_path / "w" / "weights.json", session.weights_json())
     on_disk = json.loads(path.read_text())
     assert on_disk["schema_version"] == SCHEMA_VERSION  # the writer adds the version to a record without one
-    assert on_disk == json.loads(json.dumps({"schema_version": SCHEMA_VERSION, **session.weights_json()}))
+    assert on_disk == json.loads(json.dumps(session.weights_json()))
     rec = read_weights_json(path)
     assert rec.schema_version == SCHEMA_VERSION and rec.feature_names == FEATURE_NAMES
     assert list(rec.w_raw) == on_disk["w_raw"] and rec.n_answers == session.n_answered and rec.complete
@@ -88,7 +87,7 @@ def test_a_written_record_reads_back_field_for_field(session, tmp_path):
 
 
 def test_a_file_from_before_the_version_still_reads(session, tmp_path):
-    today = session.weights_json()  # what studies wrote before schema_version
+    today = {k: v for k, v in session.weights_json().items() if k != "schema_version"}  # as before the version
     path = tmp_path / "weights.json"
     path.write_text(json.dumps(today))
     assert read_weights_json(path).schema_version == 0

@@ -37,7 +37,7 @@ from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -46,6 +46,7 @@ from prefnav.config import strict_from_dict
 from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
 from prefnav.generation import GenerationConfig
+from prefnav.progress import Progress
 from prefnav.querying.acquisition import OPTIMIZERS
 from prefnav.rl.evaluate import evaluate_run
 from prefnav.rl.policy_drives import check_world, policy_drives
@@ -155,6 +156,29 @@ def world_pool(config: LoopConfig, out: Path, progress: Callable[[int, int], Non
     return ts
 
 
+class LoopPerson(Protocol):
+    """Who answers the loop's study: SimulatedPerson here, ui.loop_person.PagePerson for a person in the page."""
+
+    user: str  # "sim" or "web" (study.json's user)
+
+    def answer(self, session: PreferenceSession, study_dir: Path, study: dict[str, Any],
+               on_answer: Callable[[dict[str, Any]], None]) -> None:
+        """Return once the round's queries are answered (the study is done)."""
+
+    def grow(self, session: PreferenceSession, drives: TrajectorySet | None, more: int, min_answers: int,
+             note: dict[str, Any], optimizer: str | None = None) -> dict[str, Any]:
+        """Grow the study's pool (PreferenceSession.grow) so that `more` answers follow."""
+
+    def locked(self) -> contextlib.AbstractContextManager:
+        """Hold while reading the session."""
+
+    def notify(self, text: str, busy: bool, over: bool = False) -> None:
+        """What the loop is doing now."""
+
+    def answers_while_training(self) -> bool:
+        """Whether the person keeps answering on the pool while a round's policy trains."""
+
+
 class SimulatedPerson:
     """The study's simulated person (study.json's w*) answers each round's queries at once."""
 
@@ -183,7 +207,7 @@ class SimulatedPerson:
 
 
 def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None,
-                    user: str = "sim", progress: Callable[[str, int, int], None] | None = None
+                    user: str = "sim", progress: Progress | None = None
                     ) -> tuple[PreferenceSession, dict[str, Any]]:
     """The loop's study in out/study (created on the first pool, or reopened) after the folder's config check."""
 
@@ -225,7 +249,7 @@ def round_unsettled(names, p_before, p_after, slack: float = SIGN_SLACK) -> list
 
 def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: TrajectorySet | None = None, *,
              log: Callable[[str], None] = lambda s: None,
-             progress: Callable[[str, int, int], None] | None = None, person: Any = None,
+             progress: Progress | None = None, person: LoopPerson | None = None,
              session: PreferenceSession | None = None) -> dict[str, Any]:
     """The whole loop in `out` (resumed where it stopped); returns result.json's content. `trajset`: the first pool
     (default: generated in the training world). `person` answers (default: the simulated person of w*
@@ -244,8 +268,8 @@ def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: Trajecto
             session.close()
 
 
-def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: dict[str, Any], person: Any,
-            log: Callable[[str], None], progress: Callable[[str, int, int], None] | None) -> dict[str, Any]:
+def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: dict[str, Any], person: LoopPerson,
+            log: Callable[[str], None], progress: Progress | None) -> dict[str, Any]:
     tick = progress or (lambda stage, n, total: None)
     study_dir = out / "study"
 

@@ -32,14 +32,15 @@ class Episode(NamedTuple):
 
 
 class StepsEnd(NamedTuple):
-    """Where roll_steps stopped: the last observation and info (None before any step), whether the episode ended
-    and how many steps were taken."""
+    """Where roll_steps stopped: the last observation and info (None before any step), whether the episode ended,
+    how many steps were taken and the sum of the rewards env.step returned."""
 
     obs: Any
     info: dict | None
     terminated: Any  # as env.step returned them
     truncated: Any
     steps: int
+    reward: float = 0.0  # Σ float(r), in step order
 
 
 def roll_steps(env: Any, obs: Any, act: Callable[[Any], Any], *,
@@ -48,15 +49,16 @@ def roll_steps(env: Any, obs: Any, act: Callable[[Any], Any], *,
     """The one rollout loop: from `obs`, step `env` with act(obs) (passed to env.step as it is) until the episode
     is terminated or truncated, max_steps steps were taken or after_step(action, obs, info) (the step's) returns
     True. Any Gymnasium env; the caller resets it."""
-    info, terminated, truncated, t = None, False, False, 0
+    info, terminated, truncated, t, total = None, False, False, 0, 0.0
     while max_steps is None or t < max_steps:
         action = act(obs)
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, r, terminated, truncated, info = env.step(action)
         t += 1
+        total += float(r)
         stop = after_step is not None and after_step(action, obs, info)
         if terminated or truncated or stop:
             break
-    return StepsEnd(obs, info, terminated, truncated, t)
+    return StepsEnd(obs, info, terminated, truncated, t, total)
 
 
 def run_episode(env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None,

@@ -48,6 +48,7 @@ from prefnav.store import (
     MemoryFolder,
     RunFolderError,
     StudyFolder,
+    StudyStore,
     history_tag,
     lock_folder,
     unlock_folder,
@@ -58,7 +59,7 @@ from prefnav.trajectory import TrajectorySet
 __all__ = ["AnswerError", "Estimate", "PreferenceSession", "Query", "RunFolderError", "SessionConfig"]
 
 STOP_REASONS = stopping.STOP_REASONS  # why a study is over (see stopping)
-Store = StudyFolder | MemoryFolder  # where a study keeps its records and checkpoints
+Store = StudyStore  # where a study keeps its records and checkpoints (store.StudyStore)
 
 
 class AnswerError(ValueError):

@@ -13,7 +13,7 @@ import os
 import threading
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -90,6 +90,34 @@ def unlock_folder(key: tuple[int, int]) -> None:
         if entry[1] <= 0:
             del _LOCKS[key]
             os.close(entry[0])
+
+
+class StudyStore(Protocol):
+    """Where a study keeps its records and checkpoints: a StudyFolder (files) or a MemoryFolder (in memory)."""
+
+    path: Path | None  # the run folder (None in memory)
+
+    def exists(self) -> bool: ...
+
+    def study_files(self) -> list[str]: ...
+
+    def read_config(self) -> dict[str, Any]: ...
+
+    def write_config(self, cfg: dict[str, Any]) -> None: ...
+
+    def events(self, name: str) -> tuple[list[dict[str, Any]], int]: ...
+
+    def drop_torn_tail(self, name: str, good_bytes: int) -> bool: ...
+
+    def append(self, name: str, record: dict[str, Any]) -> None: ...
+
+    def write_pool_set(self, name: str, trajset: TrajectorySet) -> None: ...
+
+    def read_pool_set(self, name: str) -> TrajectorySet: ...
+
+    def save_belief(self, state: BeliefState, tag: str) -> bool: ...
+
+    def load_belief(self, n: int, tag: str) -> BeliefState | None: ...
 
 
 class StudyFolder:

@@ -21,7 +21,16 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 
 from prefnav.fsio import atomic_write_json
-from prefnav.store import ANSWERS, POOL, QUERIES, MemoryFolder, RunFolderError, StudyFolder, lock_folder, unlock_folder
+from prefnav.store import (
+    ANSWERS,
+    POOL,
+    QUERIES,
+    RunFolderError,
+    StudyFolder,
+    StudyStore,
+    lock_folder,
+    unlock_folder,
+)
 from prefnav.trajectory import TrajectorySet
 
 __all__ = [
@@ -31,7 +40,7 @@ __all__ = [
     "staged", "study_record", "torn_bytes", "undo_record", "undone", "with_query",
 ]
 
-Folder = StudyFolder | MemoryFolder
+Folder = StudyStore  # where a study keeps its records and checkpoints (store.StudyStore)
 T = TypeVar("T")
 
 

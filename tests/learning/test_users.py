@@ -52,5 +52,6 @@ def test_a_lapsing_user_flips_a_coin_that_often():
     with pytest.raises(ValueError, match="lapse"):
         SoftmaxUser(np.ones(2), lapse=1.5)
     plain = SoftmaxUser(np.array([1.0, 0.0]), beta=4.0)  # lapse 0: the answers as before
+    zero = SoftmaxUser(np.array([1.0, 0.0]), beta=4.0, lapse=0.0)
     assert [plain.answer(x * 0.1, np.random.default_rng(s)) for s in range(20)] == [
-        SoftmaxUser(np.array([1.0, 0.0]), beta=4.0, lapse=0.0).answer(x * 0.1, np.random.default_rng(s)) for s in range(20)]
+        zero.answer(x * 0.1, np.random.default_rng(s)) for s in range(20)]

@@ -9,7 +9,7 @@ from prefnav.rl.presets import PRESETS, Preset, get_preset
 
 
 def test_presets_are_valid_and_frozen():
-    assert set(PRESETS) == {"smoke", "cpu", "cpu-town", "paper"}
+    assert set(PRESETS) == {"smoke", "cpu", "cpu-town", "cpu-town10hd", "paper"}
     town = get_preset("cpu-town")  # the paper's task: the whole draw at 0.5 m, reached through the curriculum
     assert town.train.env.max_route_m is None and town.town["success_radius_m"] == 0.5
     final = town.train.env.curriculum.final

@@ -40,3 +40,40 @@ def test_a_task_moves_onto_town10hd_or_a_carla_server():
     assert carla["max_route_m"] is None and carla["factory"] == "prefnav.sim.carla_env:make_carla"
     with pytest.raises(ValueError):
         simulator_env_fields("carla", town, {"port": "not a port"})
+
+
+def test_the_preset_names_the_commands_offer_are_the_presets():
+    from prefnav.rl import TOWN_PRESET_NAMES
+    from prefnav.rl.presets import PRESETS
+
+    assert TOWN_PRESET_NAMES == tuple(PRESETS)
+
+
+def test_the_town10hd_preset_runs_on_town10hd_with_the_whole_draw_at_half_a_metre(tmp_path):
+    """A smoke run of cpu-town10hd: its env is Town10HD (the map's spawn points, 1,000 steps, 0.5 m), and a few
+    hundred steps of training write a run folder."""
+    from dataclasses import replace
+
+    from prefnav.features import FEATURE_NAMES
+    from prefnav.rl.envs import make_env
+    from prefnav.rl.train import train
+    from prefnav.rl.train_config import with_overrides
+    from prefnav.weights_file import load_weights as load
+
+    def load_weights(name):
+        return load(name, feature_names=FEATURE_NAMES)
+
+    preset = get_preset("cpu-town10hd")
+    config = preset.train_config(type("P", (), {"algo": "sac"})(), seed=1, vae_path=None)
+    env = make_env(config.env_spec(load_weights("navigator")), monitor=False)
+    try:
+        base = env.unwrapped
+        assert type(base).__name__ == "Town10HDEnv"
+        assert base.config.max_steps == 1000 and base.config.success_radius_m == 0.5
+    finally:
+        env.close()
+    tiny = with_overrides(config, agent={"steps": 200, "learning_starts": 50, "buffer_size": 1_000},
+                          eval={"eval_freq": 100, "eval_episodes": 1, "checkpoint_freq": 100})
+    tiny = replace(tiny, env=replace(tiny.env, town={**tiny.env.town, "max_steps": 50}))
+    result = train(tiny, load_weights("navigator"), tmp_path / "run")
+    assert result.num_timesteps == 200 and (tmp_path / "run" / "final.json").is_file()

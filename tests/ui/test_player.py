@@ -180,8 +180,12 @@ def test_the_shorter_drive_shows_its_end_while_the_longer_plays_on(browser, tmp_
         first = {p["side"]: p for p in panels(page)}
         label = page.locator(f"#traj-{short} .end-label").inner_text()
         long_label_hidden = page.locator(f"#traj-{long_} .end-label").is_hidden()
-        page.wait_for_timeout(400)
         later = {p["side"]: p for p in panels(page)}
+        for _ in range(100):  # until the long drive has played 0.4 s more (however fast a loaded machine plays)
+            if later[long_]["t"] > first[long_]["t"] + 0.4:
+                break
+            page.wait_for_timeout(100)
+            later = {p["side"]: p for p in panels(page)}
         page.wait_for_function("prefnav.player.endedAt > 0", timeout=10_000)
         final = page.locator(f"#traj-{long_} .end-label").inner_text()
         both_ended = all(p["ended"] for p in panels(page))

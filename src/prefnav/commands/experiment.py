@@ -11,6 +11,7 @@ from prefnav.errors import CliError
 from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import atomic_write_csv
 from prefnav.metrics import cosine
+from prefnav.rl import TOWN_PRESET_NAMES
 from prefnav.rl.executors import InProcessExecutor, RayExecutor, RaySettings
 from prefnav.weights_file import load_weights, read_weights_json
 
@@ -18,9 +19,10 @@ HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (r
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="cpu", choices=("smoke", "cpu", "cpu-town", "paper"),
+    parser.add_argument("--preset", default="cpu", choices=TOWN_PRESET_NAMES,
                         help="sizes, steps and town: cpu (routes <= 70 m, 2 m radius), cpu-town (the town's whole "
-                             "draw at 0.5 m: curriculum and goal relabelling), smoke, paper")
+                             "draw at 0.5 m: curriculum and goal relabelling), cpu-town10hd (the same task on "
+                             "Town10HD, 1,000 steps), smoke, paper")
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--weights", help="one learned weights.json (or a preset: paper, navigator, ...) for every seed")
     src.add_argument("--learn-from", type=Path, metavar="TRAJECTORIES",

@@ -16,12 +16,13 @@ from prefnav.errors import CliError
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.factory import make_gym_env
 from prefnav.gymenv.features import probe_feature_names
+from prefnav.rl import TOWN_PRESET_NAMES
 from prefnav.weights_file import DEFAULT, load_weights
 from prefnav.xla_threads import use_one_thread
 
 HELP = "train SAC, DRLNDT or DQN on a weights.json reward (resumable; metrics CSV, TensorBoard, best model)"
 
-TOWN_PRESETS = ("smoke", "cpu", "cpu-town", "paper")
+TOWN_PRESETS = TOWN_PRESET_NAMES
 GYM_PRESET_NAMES = ("smoke", "default", "highway")
 BACKEND_NAMES = ("sb3", "sbx")  # prefnav.rl.train_config.BACKENDS (not imported: building the parser stays light)
 # town / CARLA flags and their defaults: refused with --env
@@ -44,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent and the episodes")
     parser.add_argument("--preset", default=None, choices=sorted({*TOWN_PRESETS, *GYM_PRESET_NAMES}),
                         help="sizes (and town): smoke, cpu (the town's default: routes <= 70 m, 2 m), cpu-town "
-                             "(the town's whole draw at 0.5 m, with a curriculum and relabelling), paper; with --env "
+                             "(the town's whole draw at 0.5 m, with a curriculum and relabelling), cpu-town10hd "
+                             "(the same task on Town10HD's whole draw, 1,000 steps), paper; with --env "
                              "smoke, default (its default) or highway (highway-env's documented DQN settings)")
     parser.add_argument("--backend", choices=BACKEND_NAMES, default=None,
                         help="sb3 (Stable-Baselines3 on torch) or sbx (SBX on JAX: the same SAC / DRLNDT and "

@@ -16,6 +16,7 @@ from prefnav.fsio import atomic_write_bytes, atomic_write_json
 from prefnav.policies.modular import arc_lengths_m, lane_path, route_edges
 from prefnav.rl.envs import make_env
 from prefnav.rl.run_folder import read_run
+from prefnav.rollout import roll_steps
 from prefnav.sim.render import side_by_side
 from prefnav.sim.roads import ROAD_KINDS, road_place
 
@@ -33,54 +34,66 @@ def run_episodes(model, env, n_episodes: int, seed: int, reward_scale: float = 1
     decision_s?, frames?}; with `time_decisions`, each `model.predict` call is timed; the first `record` episodes
     keep their camera frames.
     """
-    episodes = []
-    for k in range(n_episodes):
-        obs, info = env.reset(seed=int(seed + k))
-        pos = info.get("pos_m") if isinstance(info, dict) else None
-        start_dist_m = info.get("dist_to_goal_m") if isinstance(info, dict) else None
-        driven_m = 0.0
-        total, length, outcome = 0.0, 0, ""
-        env_return, speeds, speed_key = 0.0, [], None
-        times: list[float] = []
-        frames: list[np.ndarray] = []
-        keep = k < record
-        done = False
-        while not done:
-            if keep:
-                frame = _frame(env)
-                if frame is not None:
-                    frames.append(frame)
-            t = time.perf_counter()
-            action, _ = model.predict(obs, deterministic=deterministic)
-            if time_decisions:
-                times.append(time.perf_counter() - t)
-            obs, r, terminated, truncated, info = env.step(action)
-            total += float(r)
-            env_return += float(info.get("env_reward", np.nan))
-            speed_key = speed_key or next((key for key in SPEED_KEYS if key in info), None)
-            if speed_key is not None:
-                speeds.append(float(info[speed_key]))
-            length += 1
-            outcome = str(info.get("outcome", ""))
-            if pos is not None and "pos_m" in info:
-                driven_m += float(np.hypot(*(np.asarray(info["pos_m"], dtype=np.float64) - pos)))
-                pos = np.asarray(info["pos_m"], dtype=np.float64)
-            done = terminated or truncated
-        ep: dict[str, Any] = {"seed": int(seed + k), "length": length, "reward": total / reward_scale,
-                              "outcome": outcome, "success": outcome == "success",
-                              "collision": outcome == "collision"}
-        if np.isfinite(env_return):
-            ep["env_return"] = env_return
-        if speeds:
-            ep[f"mean_{speed_key}"] = float(np.mean(speeds))
-        if pos is not None and "pos_m" in info:
-            ep["ending"] = describe_ending(getattr(env.unwrapped, "town", None), info, driven_m, start_dist_m)
-        if time_decisions:
-            ep["decision_s"] = times
-        if keep:
-            ep["frames"] = frames
-        episodes.append(ep)
-    return episodes
+    return [_run_episode(model, env, int(seed + k), reward_scale, deterministic=deterministic,
+                         time_decisions=time_decisions, record=k < record) for k in range(n_episodes)]
+
+
+class _EpisodeRecord:
+    """What run_episodes keeps of one episode as it is rolled (rollout.roll_steps' act and after_step)."""
+
+    def __init__(self, model, env, deterministic: bool, time_decisions: bool, keep_frames: bool, reset_info: Any):
+        self.model, self.env, self.deterministic = model, env, deterministic
+        self.time_decisions, self.keep_frames = time_decisions, keep_frames
+        self.pos = reset_info.get("pos_m") if isinstance(reset_info, dict) else None
+        self.driven_m, self.env_return = 0.0, 0.0
+        self.speeds: list[float] = []
+        self.speed_key: str | None = None
+        self.times: list[float] = []
+        self.frames: list[np.ndarray] = []
+
+    def act(self, obs: Any) -> Any:
+        if self.keep_frames:
+            frame = _frame(self.env)
+            if frame is not None:
+                self.frames.append(frame)
+        t = time.perf_counter()
+        action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        if self.time_decisions:
+            self.times.append(time.perf_counter() - t)
+        return action
+
+    def after_step(self, action: Any, obs: Any, info: dict) -> None:
+        self.env_return += float(info.get("env_reward", np.nan))
+        self.speed_key = self.speed_key or next((key for key in SPEED_KEYS if key in info), None)
+        if self.speed_key is not None:
+            self.speeds.append(float(info[self.speed_key]))
+        if self.pos is not None and "pos_m" in info:
+            self.driven_m += float(np.hypot(*(np.asarray(info["pos_m"], dtype=np.float64) - self.pos)))
+            self.pos = np.asarray(info["pos_m"], dtype=np.float64)
+
+
+def _run_episode(model, env, seed: int, reward_scale: float, *, deterministic: bool, time_decisions: bool,
+                 record: bool) -> dict[str, Any]:
+    """One episode of run_episodes, from env.reset(seed=seed), through the one rollout loop."""
+    obs, reset_info = env.reset(seed=seed)
+    start_dist_m = reset_info.get("dist_to_goal_m") if isinstance(reset_info, dict) else None
+    rec = _EpisodeRecord(model, env, deterministic, time_decisions, record, reset_info)
+    end = roll_steps(env, obs, rec.act, after_step=rec.after_step)
+    info = end.info if end.info is not None else {}
+    outcome = str(info.get("outcome", ""))
+    ep: dict[str, Any] = {"seed": seed, "length": end.steps, "reward": end.reward / reward_scale,
+                          "outcome": outcome, "success": outcome == "success", "collision": outcome == "collision"}
+    if np.isfinite(rec.env_return):
+        ep["env_return"] = rec.env_return
+    if rec.speeds:
+        ep[f"mean_{rec.speed_key}"] = float(np.mean(rec.speeds))
+    if rec.pos is not None and "pos_m" in info:
+        ep["ending"] = describe_ending(getattr(env.unwrapped, "town", None), info, rec.driven_m, start_dist_m)
+    if time_decisions:
+        ep["decision_s"] = rec.times
+    if record:
+        ep["frames"] = rec.frames
+    return ep
 
 
 OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout", "long_time")  # the endings, in the contract's order

@@ -49,6 +49,8 @@ class Preset:
                        env=replace(t.env, vae_path=vae_path, town=dict(self.town)))
 
 
+TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke",
@@ -102,6 +104,28 @@ PRESETS: dict[str, Preset] = {
         final_eval_episodes=50, videos=1,
         town={"blocks": (2, 2), "success_radius_m": 0.5, "max_steps": 500, "camera_hw": (32, 32)},
     ),
+    "cpu-town10hd": Preset(
+        name="cpu-town10hd",
+        # The paper's task on the paper's map: Town10HD's whole draw (16,794 ordered spawn pairs >= 40 m apart;
+        # modular routes p10 / p50 / p90 = 200 / 437 / 689 m, the longest 1,207 m) at 0.5 m, 1,000 steps (the
+        # modular driver arrives in 98.1% of 1,000 pairs within 1,000 steps; at cpu-town's 500 the long routes are
+        # cut). State, actions, reward scale, relabelling and backend as cpu-town; the curriculum starts at 120 m
+        # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. A pilot (SAC, seed 11, 400,000
+        # steps, 30 min on the shared cores) reached the 0.5 m stage at 92,000 steps and 0.78 success / 0.20
+        # collision on 50 fresh episodes with its best model; most of its collisions were in junctions.
+        train=TrainConfig(
+            agent=AgentConfig(steps=400_000, learning_starts=1_000, batch_size=128, buffer_size=200_000,
+                              learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
+                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
+                              reward_scale=10.0, relabel=0.5, backend="sbx"),
+            env=EnvConfig(pixels=12, min_throttle=-0.5, factory=TOWN10HD_FACTORY, curriculum=CurriculumConfig(
+                stages=(Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0),
+                        Stage(None, 0.5)))),
+            eval=EvalConfig(eval_freq=20_000, eval_episodes=20, checkpoint_freq=20_000)),
+        vae=None,
+        final_eval_episodes=50, videos=1,
+        town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)},
+    ),
     "paper": Preset(
         name="paper",
         train=TrainConfig(
@@ -143,7 +167,6 @@ def run_backend(requested: str | None, folder: Path, resume: bool, default: str 
 
 
 CARLA_FACTORY = "prefnav.sim.carla_env:make_carla"
-TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
 # episode settings of an RL preset's town that mean the same on a CARLA server
 CARLA_SHARED_KEYS = ("success_radius_m", "max_steps", "camera_hw", "timeout_steps", "timeout_speed_kmh")
 
