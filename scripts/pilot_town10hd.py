@@ -1,6 +1,6 @@
 """Pilot toward a `cpu-town10hd` preset: the cpu-town preset moved onto the embedded Town10HD, with its whole draw at
 0.5 m, a step limit the modular driver needs there, a curriculum sized by Town10HD's route lengths and a longer
-training. It holds the candidate preset until it moves into the library's presets.
+training: one run of the `cpu-town10hd` preset (prefnav.rl.presets), trained and resumed by rerunning.
 
 Resumable: rerun the same command; a run folder that holds this run continues from its last checkpoint (only
 --steps may differ on a resume), a finished one is reported and left alone unless --steps is larger (it then trains
@@ -22,44 +22,18 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from prefnav.rl.curriculum import CurriculumConfig, Stage
-
-TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
-
-# The candidate preset's overrides of cpu-town (everything else is cpu-town's: 12x12 pixel grid + ego state, no
-# VAE, throttle_brake onto [-0.5, 1], reward scale 10, relabel 0.5, sbx, lr 3e-4, batch 128, (256, 256)).
-STAGES = (Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5))
-OVERRIDES = {
-    "agent": {"steps": 400_000, "buffer_size": 200_000},
-    "env": {"factory": TOWN10HD_FACTORY, "curriculum": CurriculumConfig(stages=STAGES)},
-    "eval": {"eval_freq": 20_000, "eval_episodes": 20, "checkpoint_freq": 20_000},
-    # the town: the whole draw at the paper's 0.5 m, 1,000 steps (the modular driver's 98.1% at 1,000 steps)
-    "town": {"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)},
-}
-
-
-def _get_preset(name: str):
-    try:
-        from prefnav.rl.presets import get_preset
-    except ImportError:  # before the presets moved
-        from prefnav.rl.experiment import get_preset
-    return get_preset(name)
+from prefnav.rl.presets import get_preset
 
 
 def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None):
-    """The candidate cpu-town10hd TrainConfig: cpu-town with OVERRIDES, on Town10HD."""
-    from prefnav.rl.train_config import with_overrides
-    from prefnav.sim.towns import config_keys
-
-    base = _get_preset("cpu-town")
-    keys = config_keys("town10hd")
-    town = {k: v for k, v in {**dict(base.town), **OVERRIDES["town"]}.items() if k in keys}
-    agent = {**OVERRIDES["agent"], "algo": algo, "seed": seed}
-    if steps is not None:
-        agent["steps"] = steps
-    return with_overrides(base.train, agent=agent, env={**OVERRIDES["env"], "town": town}, eval=OVERRIDES["eval"])
+    """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains."""
+    preset = get_preset("cpu-town10hd")
+    agent = replace(preset.train.agent, algo=algo, seed=seed, steps=preset.train.agent.steps if steps is None
+                    else steps)
+    return replace(preset.train, agent=agent, env=replace(preset.train.env, town=dict(preset.town)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="run folder (rerun to resume)")
     p.add_argument("--algo", default="sac", choices=("sac", "drlndt"))
     p.add_argument("--seed", type=int, default=11)
-    p.add_argument("--steps", type=int, default=None, help=f"default {OVERRIDES['agent']['steps']}")
+    p.add_argument("--steps", type=int, default=None, help="default: the preset's")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
     args = p.parse_args(argv)
 

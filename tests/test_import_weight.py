@@ -56,6 +56,8 @@ def study(tmp_path_factory):
                                                                                    belief="reference"))
     prefnav.run_simulated(session, prefnav.SoftmaxUser(np.ones(trajset.phi.shape[1])), seed=0)
     assert session.n_answered == 3
+    session.write_weights()  # a complete study has its weights.json (check compares it with the answers)
+    session.close()
     return run
 
 

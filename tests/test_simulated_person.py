@@ -34,3 +34,41 @@ def test_complete_rows_keeps_the_newest_row_per_count_and_recomputes_a_missing_o
     rows, added = complete_rows(session, [stale, r1, r3, {**r3, "n_answers": 4}], w)  # 2 missing, 4 undone
     assert [r["n_answers"] for r in rows] == [1, 2, 3] and rows[0]["cos_mean"] == r1["cos_mean"]
     assert [r["n_answers"] for r in added] == [2] and added[0] is rows[1]
+
+
+def test_teachers_answer_as_defined():
+    """The B-Pref teachers (prefnav.teachers): the oracle always picks the better drive, noisy_B follows σ(B u),
+    mistake flips a tenth, skip and equal act below their threshold, and each is given in the model's terms."""
+    from prefnav.teachers import SUITE, Teacher, teacher
+
+    rng = np.random.default_rng(0)
+    assert all(SUITE["oracle"].answer(u, rng) == (1 if u > 0 else -1) for u in (-2.0, -0.01, 0.01, 3.0))
+    ys = np.array([teacher("noisy_0.3").answer(1.0, np.random.default_rng([0, 11, k])) for k in range(4000)])
+    assert np.mean(ys == 1) == pytest.approx(1 / (1 + np.exp(-0.3)), abs=0.03)
+    flips = np.array([SUITE["mistake"].answer(1.0, np.random.default_rng([1, 11, k])) for k in range(4000)])
+    assert np.mean(flips == -1) == pytest.approx(0.1, abs=0.02)
+    assert SUITE["skip"].answer(0.1, rng) is None and SUITE["skip"].answer(1.0, rng) == 1
+    assert SUITE["equal"].answer(0.1, rng, weak=True) == 0 and SUITE["equal"].answer(-1.0, rng, weak=True) == -1
+    assert {SUITE["equal"].answer(0.1, np.random.default_rng(k)) for k in range(20)} == {1, -1}  # strict: a coin
+    assert (SUITE["mistake"].model_beta, SUITE["mistake"].model_lapse) == (np.inf, pytest.approx(0.2))
+    assert SUITE["noisy_4"].model_beta == 4 and SUITE["myopic"].model_beta is None
+    with pytest.raises(ValueError, match="unknown teacher"):
+        teacher("sleepy")
+    with pytest.raises(ValueError):
+        Teacher("bad", gamma=0.0)
+
+
+def test_myopic_teacher_discounts_from_the_end_and_skips_reach_the_session():
+    from prefnav.teachers import SUITE, Teacher, run_teacher
+    from prefnav.trajectory import TrajectorySet
+
+    step = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 2.0]])  # drive 0: steps 0-1, drive 1: steps 2-3
+    ts = TrajectorySet(phi=np.array([[1.0, 0.0], [0.0, 3.0]]), step_phi=step, offsets=np.array([0, 2, 4]),
+                       feature_names=("a", "b"))
+    w, scale = np.array([1.0, 1.0]), np.ones(2)
+    np.testing.assert_allclose(Teacher("m", gamma=0.5).returns(ts, scale, w), [0.5, 2.5])
+    np.testing.assert_allclose(SUITE["oracle"].returns(ts, scale, w), [1.0, 3.0])
+    s = PreferenceSession.in_memory(synthetic_set(8, 3, np.random.default_rng(2)),
+                                    SessionConfig(n_queries=3, n_samples=200))
+    skipped = run_teacher(s, Teacher("always-skips", skip_below=1e9), unit(np.ones(3)), 0)
+    assert s.n_answered == 0 and skipped == s.n_skipped > 0

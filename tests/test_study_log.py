@@ -67,13 +67,15 @@ def test_a_record_the_session_never_writes_is_refused(record, match):
 
 
 def test_answers_run_forward_once_each():
-    first = {"type": "answer", "seq": 5, "query_id": 0, "answer": 1}
+    first = {"type": "answer", "seq": 0, "query_id": 0, "answer": 1}
     with pytest.raises(RunFolderError, match="a second time"):
-        _replay([first, {**first, "seq": 6}])
-    with pytest.raises(RunFolderError, match="no sequence number after 5"):
-        _replay([first, {"type": "answer", "seq": 5, "query_id": 1, "answer": 1}])
+        _replay([first, {**first, "seq": 1}])
+    with pytest.raises(RunFolderError, match="no sequence number after 0"):
+        _replay([first, {"type": "answer", "seq": 0, "query_id": 1, "answer": 1}])
     with pytest.raises(RunFolderError, match="answered or skipped"):
-        _replay([first, {"type": "skip", "seq": 6, "query_id": 0}])
+        _replay([first, {"type": "skip", "seq": 1, "query_id": 0}])
+    with pytest.raises(RunFolderError, match="it must be 1"):  # the session numbers its records 0, 1, 2, ...
+        _replay([first, {"type": "answer", "seq": 2, "query_id": 1, "answer": 1}])
 
 
 def test_continue_needs_a_target_and_a_growth_after_it_reopens_the_study():

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from prefnav import __version__
-from prefnav.errors import CliError
+from prefnav.errors import CliError, disk_full, disk_full_message
 
 # name -> module; each module's HELP is its one line. The order is the order in `prefnav --help`.
 COMMANDS: dict[str, str] = {
@@ -136,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"prefnav {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:
+        full = disk_full(exc)  # a full disk anywhere (a log, a checkpoint, a set, weights.json): one line, exit 2
+        if full is not None:
+            print(f"prefnav {args.command}: error: {disk_full_message(full)}", file=sys.stderr)
+            return 2
         if not _simulator_error(exc):
             raise
         print(f"prefnav {args.command}: error: {exc}", file=sys.stderr)

@@ -46,6 +46,7 @@ from prefnav.config import strict_from_dict
 from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, read_jsonl
 from prefnav.generation import GenerationConfig
+from prefnav.named_weights import person_weights
 from prefnav.progress import Progress
 from prefnav.querying.acquisition import OPTIMIZERS
 from prefnav.rl.evaluate import evaluate_run
@@ -212,6 +213,13 @@ def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: T
     """The loop's study in out/study (created on the first pool, or reopened) after the folder's config check."""
 
     out = Path(out)
+    # everything that can be refused is, before anything is written: the folder, the pool's world, w*, the study
+    check_loop_folder(out, config, true_weights, user)
+    if trajset is not None:
+        check_world(trajset.meta, _spec(config, config.round_steps, (1.0,) * trajset.d))
+    person_weights(true_weights, trajset.feature_names if trajset is not None else FEATURE_NAMES, config.seed)
+    session_config = SessionConfig(n_queries=config.first_answers, stop_at=config.stop_at, optimizer=config.optimizer,
+                                   n_samples=config.n_samples, seed=config.seed)
     _check_or_write_config(out, config, true_weights, user)
     tick = progress or (lambda stage, n, total: None)
     pool = trajset if trajset is not None else world_pool(
@@ -220,9 +228,7 @@ def open_loop_study(out: Path, config: LoopConfig, true_weights: str, trajset: T
     study_dir = out / "study"
     if (study_dir / "config.json").is_file():
         return open_study(study_dir)
-    return create_study(study_dir, pool, SessionConfig(
-        n_queries=config.first_answers, stop_at=config.stop_at, optimizer=config.optimizer,
-        n_samples=config.n_samples, seed=config.seed), true_weights, user=user)
+    return create_study(study_dir, pool, session_config, true_weights, user=user)
 
 
 def loop_growth(session: PreferenceSession, k: int) -> dict[str, Any] | None:
@@ -261,6 +267,8 @@ def run_loop(out: Path, config: LoopConfig, true_weights: str, trajset: Trajecto
         session, study = open_loop_study(out, config, true_weights, trajset, person.user, progress)
     else:
         study = json.loads((out / "study" / "study.json").read_text())
+    for line in session.dropped_warnings():  # a torn last line the study's open cut: said, not hidden
+        log(line)
     try:
         return _rounds(out, config, session, study, person, log, progress)
     finally:
@@ -315,6 +323,10 @@ def _rounds(out: Path, config: LoopConfig, session: PreferenceSession, study: di
         atomic_write_json(rdir / "summary.json", summary)
         append_jsonl(out / "rounds.jsonl", summary)
         log(summary["line"])
+    with person.locked():
+        short = not session.done
+    if short:  # every round is recorded, yet the study lost its last answer since (a torn line cut): ask it again
+        person.answer(session, study_dir, study, on_answer)
     person.notify("The final policy is training on the reward learned from every answer.", busy=True)
     result = _final(out, config, session, person, tick, log)
     person.notify(f"Done: the final policy reached the goal in {result['success_rate']:.0%} of its evaluation "
@@ -516,6 +528,9 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
     if not (fdir / "weights.json").is_file():
         with person.locked():
             write_weights_json(fdir / "weights.json", session.weights_json())
+    else:
+        with person.locked():
+            _refuse_stale_final(fdir, session, out / "study")
     weights = load_weights(fdir / "weights.json", allow_incomplete=True, feature_names=FEATURE_NAMES)
     _, model_path = train_policy(config, config.final_steps, weights, fdir / "policy", "final reward", "final policy",
                                  tick, carried_policy(config, out / "rounds", config.rounds))
@@ -536,6 +551,18 @@ def _final(out: Path, config: LoopConfig, session: PreferenceSession, person, ti
     atomic_write_bytes(out / "report.md", report(result).encode())
     log(f"final policy: success {result['success_rate']:.2f} on {config.eval_episodes} episodes")
     return result
+
+
+def _refuse_stale_final(fdir: Path, session: PreferenceSession, study_dir: Path) -> None:
+    """LoopFolderError unless final/weights.json is the reward of the study's answers as they stand (their count and
+    w_raw): the final policy and its evaluation were made from it, and must not outlive a change to the log."""
+    w, est = read_weights_json(fdir / "weights.json"), session.estimate()
+    if w.n_answers == session.n_answered and np.allclose(w.w_raw, est.w_raw, rtol=1e-6, atol=1e-12):
+        return
+    raise LoopFolderError(f"{fdir / 'weights.json'} is the reward of {w.n_answers} answers, but the study in "
+                          f"{study_dir} now holds {session.n_answered} with another reward (its log changed since the "
+                          f"final policy was trained): move {fdir}, result.json and report.md aside and rerun to "
+                          "train and evaluate the final policy on the study's answers")
 
 
 def report(result: Mapping[str, Any]) -> str:

@@ -57,15 +57,35 @@ def atomic_write_csv(path: Path, rows: Sequence[Mapping[str, Any]], fieldnames: 
     atomic_write_bytes(Path(path), buf.getvalue().encode())
 
 
+def _complete_length(fd: int, size: int, chunk: int = 65536) -> int:
+    """The length of the file up to the end of its last complete line (size when it ends in a newline or is empty):
+    what lies past it is a torn final line (a crash mid-append, never acknowledged)."""
+    if size == 0 or os.pread(fd, 1, size - 1) == b"\n":
+        return size  # the usual case: one byte read
+    end = size
+    while end > 0:
+        start = max(0, end - chunk)
+        nl = os.pread(fd, end - start, start).rfind(b"\n")
+        if nl >= 0:
+            return start + nl + 1
+        end = start
+    return 0
+
+
 def append_jsonl(path: Path, record: dict[str, Any]) -> None:
-    """Append one JSON line and fsync before returning (the record is on disk when this returns). A failed append
-    (a full disk) is rolled back to the file's previous length and re-raised: an error means "not recorded".
-    Unbuffered: no byte of a failed line is left in a buffer to be written later."""
+    """Append one JSON line and fsync before returning (the record is on disk when this returns). A torn final line
+    (a crash mid-append, never acknowledged) is cut first, so the record starts on a fresh line and never fuses with
+    it into a corrupt one. A failed append (a full disk) is rolled back to the file's previous complete length and
+    re-raised: an error means "not recorded". Unbuffered: no byte of a failed line is left in a buffer to be written
+    later."""
     path = Path(path)
     data = (json.dumps(record, sort_keys=True) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
     try:
-        size = os.fstat(fd).st_size
+        on_disk = os.fstat(fd).st_size
+        size = _complete_length(fd, on_disk)
+        if on_disk > size:
+            os.ftruncate(fd, size)  # O_APPEND: the write below lands at the new end
         try:
             view = memoryview(data)
             while view:

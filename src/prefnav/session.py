@@ -24,6 +24,7 @@ import weakref
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import jax
@@ -41,6 +42,7 @@ from prefnav.querying import acquisition, batch
 from prefnav.querying.human_time import TimeModel, pair_seconds
 from prefnav.store import (
     ANSWERS,
+    NPZ_ERRORS,
     POOL,
     QUERIES,
     TRAJECTORIES,
@@ -49,8 +51,10 @@ from prefnav.store import (
     RunFolderError,
     StudyFolder,
     StudyStore,
+    belief_misfit,
     history_tag,
     lock_folder,
+    read_belief,
     unlock_folder,
 )
 from prefnav.study_log import Answer, Query, Skip
@@ -211,9 +215,17 @@ class BeliefHistory:
         self.d, self.config, self.sign = d, config, sign
         self.key = jax.random.key(seed)
         self.last_update_cpu_s = float("nan")  # CPU seconds of the newest update
+        self._like: BeliefState | None = None  # the prior: every belief of this study has its arrays' shapes
 
     def prior(self) -> BeliefState:
         return belief_mod.init(self.d, jax.random.fold_in(self.key, 2**31 - 1), self.config, self.sign)
+
+    @property
+    def like(self) -> BeliefState:
+        """A belief with the shapes every belief of this study has (the prior's), to check a checkpoint against."""
+        if self._like is None:
+            self._like = self.prior()
+        return self._like
 
     def update(self, store: Store, state: BeliefState, answers: Sequence[Answer], x: np.ndarray, y: np.ndarray
                ) -> BeliefState:
@@ -231,7 +243,7 @@ class BeliefHistory:
         k = len(answers)
         state = None
         while k > 0:
-            state = store.load_belief(k, _tag(answers[:k]))
+            state = store.load_belief(k, _tag(answers[:k]), self.like)
             if state is not None:
                 break
             k -= 1
@@ -244,6 +256,23 @@ class BeliefHistory:
     def warm_up(self, n: int) -> None:
         """Compile the update after n answers (every path it may take)."""
         belief_mod.warm_up(self.d, n, self.config)
+
+
+class _ReadOnly:
+    """A study's store read without a write (`inspect`, for `prefnav check`): its records and checkpoints are read;
+    a recomputed belief is not saved, and any other write is refused."""
+
+    def __init__(self, store: Store):
+        self._store = store
+        self.path = store.path
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("write_config", "drop_torn_tail", "append", "write_pool_set"):
+            raise AttributeError(f"a study opened to inspect it is read-only ({name})")
+        return getattr(self._store, name)
+
+    def save_belief(self, state: BeliefState, tag: str) -> bool:
+        return False
 
 
 def _tag(answers: Sequence[Answer]) -> str:
@@ -303,9 +332,13 @@ def _study_parts(folder: StudyFolder, cfg: dict[str, Any]
         # it resumes as it was made
         config = SessionConfig.from_dict({"identify": False, "scaling": "std", **cfg["session"]})
         scale = np.asarray(cfg["scale"], np.float64)
-        trajset = TrajectorySet.load(folder.path / TRAJECTORIES)
-    except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
+    except (KeyError, TypeError, ValueError) as exc:
         raise RunFolderError(f"{folder.path}: cannot resume: {exc}") from exc
+    try:
+        trajset = TrajectorySet.load(folder.path / TRAJECTORIES)
+    except NPZ_ERRORS as exc:  # TrajectoryFileError is a ValueError
+        raise RunFolderError(f"{folder.path}: cannot resume: {TRAJECTORIES} cannot be read: "
+                             f"{' '.join(str(exc).split())}") from exc
     if trajset.fingerprint() != cfg.get("trajectories_fingerprint"):
         raise RunFolderError(f"{folder.path}: trajectories.npz does not match config.json (changed on disk?)")
     if scale.shape != (trajset.d,) or not np.all(scale > 0):
@@ -479,8 +512,35 @@ class StudyState:
         return self._log.continued
 
 
+def _torn_tails(folder: StudyFolder, good: Mapping[str, int]) -> dict[str, bytes]:
+    """The torn last line (never acknowledged) of each log, pool.jsonl included, by log name: what opening the study
+    cuts. Nothing for a log that ends in a complete line."""
+    torn = {}
+    for name, n in {**good, POOL: folder.events(POOL)[1]}.items():
+        p = folder.path / name
+        if p.is_file() and p.stat().st_size > n:
+            with open(p, "rb") as f:
+                f.seek(n)
+                torn[name] = f.read()
+    return torn
+
+
 class PreferenceSession(StudyState):
     """Use `create` or `open`; the constructor is internal."""
+
+    # what `open` cut: the torn last line of each log that had one (log name → its bytes, never acknowledged)
+    dropped_tails: Mapping[str, bytes] = MappingProxyType({})
+
+    def dropped_warnings(self) -> list[str]:
+        """One warning line per torn last line `open` cut (a crash mid-append, so never acknowledged): which log,
+        how many bytes and how they began, and what the study holds now. Empty when nothing was cut."""
+        lines = []
+        for name, data in self.dropped_tails.items():
+            text = data.decode(errors="replace")
+            shown = text if len(text) <= 60 else text[:57] + "..."
+            lines.append(f"warning: {name} ended in a torn line ({len(data)} bytes, never acknowledged: {shown!r}); "
+                         f"it was dropped: the study holds {self.n_answered} answers")
+        return lines
 
     def __init__(self, folder: Store, trajset: TrajectorySet, config: SessionConfig, scaling: FeatureScaling,
                  lock: tuple[int, int] | None = None, pool: tuple[dict[str, Any], ...] = ()):
@@ -534,6 +594,8 @@ class PreferenceSession(StudyState):
             raise
         try:
             good = session._replay_logs()
+            session._check_continues()
+            session.dropped_tails = _torn_tails(folder, good)  # what the cut below drops, for the commands to say
             study_log.drop_torn_tails(folder, good)  # a torn last line was never acknowledged: cut it
             session._belief = session.belief_after(session.n_answered)
         except BaseException:
@@ -544,17 +606,54 @@ class PreferenceSession(StudyState):
     @classmethod
     def inspect(cls, run_dir: str | Path) -> tuple[PreferenceSession, dict[str, int]]:
         """Read a study without writing anything or taking its lock (for `prefnav check`): the session with its
-        logs replayed and validated (belief: the prior) and the torn bytes at the end of each log."""
+        logs replayed and validated and its belief restored (from the checkpoints that fit, the rest recomputed and
+        not saved), and the torn bytes at the end of each log. The session cannot write."""
         folder = StudyFolder(run_dir)
         trajset, config, scaling, pool = _study_parts(folder, folder.read_config())
-        session = cls(folder, trajset, config, scaling, None, pool)
-        return session, study_log.torn_bytes(folder, session._replay_logs())
+        session = cls(_ReadOnly(folder), trajset, config, scaling, None, pool)
+        torn = study_log.torn_bytes(folder, session._replay_logs())
+        session._check_continues()
+        session._belief = session.belief_after(session.n_answered)
+        return session, torn
 
     def _replay_logs(self) -> dict[str, int]:
         """Replay and validate the logs into this session (nothing written); the good bytes of each log."""
         self._log, good = study_log.read_logs(self.folder, self._log, self.trajset.n, self.allowed_answers(),
-                                              self.config.stop_at is not None)
+                                              self.config.stop_at is not None, self._pool, self.config.n_queries)
         return good
+
+    def _check_continues(self) -> None:
+        """RunFolderError for a continue record written where the session would not write one: the study had not
+        stopped at its target (the expected cosine of the belief after the answers that stood then, with the
+        stopping rule of that time) or its budget was spent."""
+        for seq, answers in self._log.continues:
+            rule = stopping.StoppingRule.of(self.config.stop_at, self.config.n_queries,
+                                            [g for g in self._pool if g["seq"] <= seq])
+            n = len(answers)
+            if n >= rule.budget:
+                raise RunFolderError(f"{ANSWERS}: the continue record with seq {seq} goes on after the budget of "
+                                     f"{rule.budget} answers was spent")
+            ecos = float("nan")
+            if stopping.target_met(rule, n, lambda: 1.0):  # the rest of the rule holds: the belief's cosine
+                belief = self._beliefs.after(self.folder, answers,
+                                             *_answer_data(self._phi_learn, self._log.asked, answers))
+                ecos = float(np.linalg.norm(self.reference_samples(belief).mean(axis=0)))
+            if not stopping.target_met(rule, n, lambda: ecos):  # noqa: B023 (called here, in this iteration)
+                raise RunFolderError(f"{ANSWERS}: the continue record with seq {seq} goes on past a target the study "
+                                     f"had not met (after {n} answers: expected cosine {ecos:.4f}, stop_at "
+                                     f"{rule.stop_at}, {rule.min_answers} answer(s) needed since the last growth)")
+
+    def checkpoint_problem(self, path: str | Path) -> str | None:
+        """Why the checkpoint file at `path` (checkpoints/belief-NNNNN.npz) cannot be trusted by this study: it is
+        unreadable, or its arrays do not have this study's shapes (store.belief_misfit); None when it can (whether
+        it belongs to the answers is its tag's business)."""
+        path = Path(path)
+        try:
+            n = int(path.name.removeprefix("belief-").removesuffix(".npz"))
+            state, _ = read_belief(path)
+        except NPZ_ERRORS as exc:
+            return f"unreadable ({' '.join(str(exc).split())})"
+        return belief_misfit(state, n, self._beliefs.like)
 
     def close(self) -> None:
         """Give back the folder's writer lock (also done when the session is garbage-collected)."""

@@ -12,6 +12,7 @@ import logging
 import os
 import threading
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -44,18 +45,29 @@ def history_tag(answers: list[tuple[int, int]]) -> str:
     return hashlib.sha256(json.dumps(answers).encode()).hexdigest()[:16]
 
 
-# The writer locks this process holds: (st_dev, st_ino) of a folder's lock file → [fd, holders]. A lock file's
-# inode moves with its folder, so a lock taken in a study's temporary folder still holds after the rename.
+# The writer locks this process holds: (st_dev, st_ino) of a study folder → [fd, holders]. The lock is an flock on
+# the folder itself (an O_DIRECTORY fd), not on a file in it that another process could delete or replace; the
+# folder's inode moves with it, so a lock taken in a study's temporary folder still holds after the rename.
 _LOCKS: dict[tuple[int, int], list[int]] = {}
 _LOCKS_GUARD = threading.Lock()
 
 
-def lock_folder(path: Path) -> tuple[int, int]:
-    """Take the writer lock of a study folder: an exclusive flock on path/.lock, held by this process until every
-    holder released it (or the process ends: the OS drops it, so a killed writer never blocks the next). Another
-    process holding it is a RunFolderError that names its PID. Re-entrant within a process."""
+def _lock_holder(path: Path) -> str:
+    """The PID the holder noted in path/.lock ("?" when it is gone or unreadable): for the message only."""
     try:
-        fd = os.open(Path(path) / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        with open(Path(path) / LOCK, "rb") as f:
+            return f.read(32).decode(errors="replace").strip() or "?"
+    except OSError:
+        return "?"
+
+
+def lock_folder(path: Path) -> tuple[int, int]:
+    """Take the writer lock of a study folder: an exclusive flock on the folder itself, held by this process until
+    every holder released it (or the process ends: the OS drops it, so a killed writer never blocks the next). The
+    holder notes its PID in path/.lock for another process's refusal, a RunFolderError that names it; deleting that
+    file takes nothing away. Re-entrant within a process."""
+    try:
+        fd = os.open(Path(path), os.O_RDONLY | os.O_DIRECTORY)
     except OSError as exc:
         raise RunFolderError(f"{path}: cannot open its lock file: {exc.strerror or exc}") from exc
     st = os.fstat(fd)
@@ -68,20 +80,27 @@ def lock_folder(path: Path) -> tuple[int, int]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
-            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
             os.close(fd)
             if exc.errno in (errno.EAGAIN, errno.EACCES):
-                raise RunFolderError(f"{path} is being written by another process (PID {holder}): a study has one "
-                                     "writer at a time; stop that `prefnav serve` / `learn` first") from None
+                raise RunFolderError(f"{path} is being written by another process (PID {_lock_holder(path)}): a "
+                                     "study has one writer at a time; stop that `prefnav serve` / `learn` first"
+                                     ) from None
             raise RunFolderError(f"{path}: cannot lock it: {exc.strerror or exc}") from exc
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            note = os.open(Path(path) / LOCK, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
+            try:
+                os.write(note, f"{os.getpid()}\n".encode())
+            finally:
+                os.close(note)
+        except OSError as exc:
+            os.close(fd)  # gives the flock back
+            raise RunFolderError(f"{path}: cannot open its lock file: {exc.strerror or exc}") from exc
         _LOCKS[key] = [fd, 1]
     return key
 
 
 def unlock_folder(key: tuple[int, int]) -> None:
-    """Give back one hold of a lock taken by lock_folder; the last one closes it (the lock file stays)."""
+    """Give back one hold of a lock taken by lock_folder; the last one closes it (the PID note in .lock stays)."""
     with _LOCKS_GUARD:
         entry = _LOCKS.get(key)
         if entry is None:
@@ -117,7 +136,7 @@ class StudyStore(Protocol):
 
     def save_belief(self, state: BeliefState, tag: str) -> bool: ...
 
-    def load_belief(self, n: int, tag: str) -> BeliefState | None: ...
+    def load_belief(self, n: int, tag: str, like: BeliefState | None = None) -> BeliefState | None: ...
 
 
 class StudyFolder:
@@ -188,8 +207,9 @@ class StudyFolder:
             return False
         return True
 
-    def load_belief(self, n: int, tag: str) -> BeliefState | None:
-        """The checkpoint after n answers if it exists, is readable and belongs to this history; else None."""
+    def load_belief(self, n: int, tag: str, like: BeliefState | None = None) -> BeliefState | None:
+        """The checkpoint after n answers if it exists, is readable, belongs to this history and (given `like`, a
+        belief of this study) has its arrays' shapes (belief_misfit); else None."""
         p = self._ckpt(n)
         if not p.is_file():
             return None
@@ -197,16 +217,54 @@ class StudyFolder:
             with np.load(p, allow_pickle=False) as z:
                 if z["tag"].tobytes().decode() != tag:
                     return None
-                diag = Diagnostics(**json.loads(z["diagnostics"].tobytes().decode()))
-                return BeliefState(samples=z["samples"], z=z["z"], positions=z["positions"],
-                                   step_size=float(z["step_size"]), inv_mass=z["inv_mass"],
-                                   diagnostics=diag, n_data=int(z["n_data"]),
-                                   betas=z["betas"] if "betas" in z.files else None,
-                                   lapses=z["lapses"] if "lapses" in z.files else None)
-        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+            state, _ = read_belief(p)
+        except NPZ_ERRORS as exc:
             log.warning("%s: checkpoint %s is unreadable (%s); recomputing it from the logs", self.path, p.name,
                         exc)
             return None  # a torn or foreign checkpoint is recomputed, not trusted
+        misfit = belief_misfit(state, n, like) if like is not None else None
+        if misfit is not None:
+            log.warning("%s: checkpoint %s does not fit this study (%s); recomputing it from the logs", self.path,
+                        p.name, misfit)
+            return None
+        return state
+
+
+# what reading a damaged .npz may raise (a torn or bit-flipped zip, a bad header or compression method)
+NPZ_ERRORS = (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError)
+
+
+def read_belief(path: Path) -> tuple[BeliefState, str]:
+    """A checkpoint file's belief and tag; one of NPZ_ERRORS when it cannot be read."""
+    with np.load(path, allow_pickle=False) as z:
+        tag = z["tag"].tobytes().decode()
+        diag = Diagnostics(**json.loads(z["diagnostics"].tobytes().decode()))
+        return BeliefState(samples=z["samples"], z=z["z"], positions=z["positions"],
+                           step_size=float(z["step_size"]), inv_mass=z["inv_mass"],
+                           diagnostics=diag, n_data=int(z["n_data"]),
+                           betas=z["betas"] if "betas" in z.files else None,
+                           lapses=z["lapses"] if "lapses" in z.files else None), tag
+
+
+def belief_misfit(state: BeliefState, n: int, like: BeliefState) -> str | None:
+    """Why a checkpoint's belief (after n answers) is not one of the study whose belief `like` is (its prior): an
+    array of another shape or not of finite numbers, a person model's arrays it lacks or has, or another n; None
+    when it fits."""
+    if state.n_data != n:
+        return f"it holds the belief after {state.n_data} answers, not {n}"
+    for name in ("samples", "z", "positions", "inv_mass", "betas", "lapses"):
+        got, want = getattr(state, name), getattr(like, name)
+        if (got is None) != (want is None):
+            return f"{name} is {'missing' if got is None else 'there'}, which does not fit this study's person model"
+        if want is None:
+            continue
+        if np.shape(got) != np.shape(want):
+            return f"{name} has shape {np.shape(got)}, this study's is {np.shape(want)}"
+        if got.dtype.kind != "f" or not np.all(np.isfinite(got)):
+            return f"{name} is not an array of finite numbers"
+    if not np.isfinite(state.step_size):
+        return "its step size is not a finite number"
+    return None
 
 
 class MemoryFolder:
@@ -255,6 +313,6 @@ class MemoryFolder:
         self._beliefs[int(state.n_data)] = (tag, state)
         return True
 
-    def load_belief(self, n: int, tag: str) -> BeliefState | None:
+    def load_belief(self, n: int, tag: str, like: BeliefState | None = None) -> BeliefState | None:
         got = self._beliefs.get(int(n))
         return got[1] if got is not None and got[0] == tag else None

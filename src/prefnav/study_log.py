@@ -9,11 +9,12 @@ beside its place and renames it there, so a kill leaves no study or a complete o
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, NamedTuple, TypeVar
@@ -23,6 +24,8 @@ import numpy as np
 from prefnav.fsio import atomic_write_json
 from prefnav.store import (
     ANSWERS,
+    CONFIG,
+    NPZ_ERRORS,
     POOL,
     QUERIES,
     RunFolderError,
@@ -73,6 +76,8 @@ class StudyLog(NamedTuple):
     continued: bool = False  # the person chose to go on past the stopping target
     finished: bool = False  # the person finished (after going on past the target)
     grown_at: int = 0  # the answers.jsonl seq of the newest growth of the pool (0: none)
+    # every continue record: its seq and the answers that stood then (the target it went past is checked on them)
+    continues: tuple[tuple[int, tuple[Answer, ...]], ...] = ()
 
 
 def _is_int(v: Any) -> bool:
@@ -149,7 +154,7 @@ def undone(log: StudyLog, seq: int) -> StudyLog:
 
 def gone_on(log: StudyLog, seq: int) -> StudyLog:
     """After a continue record: the target no longer ends the study."""
-    return log._replace(continued=True, seq=seq + 1)
+    return log._replace(continued=True, seq=seq + 1, continues=(*log.continues, (seq, log.answers)))
 
 
 def person_finished(log: StudyLog, seq: int) -> StudyLog:
@@ -216,13 +221,25 @@ def pool_file(round_no: int) -> str:
 def replay_queries(records: Iterable[dict[str, Any]], n_drives: int) -> dict[int, Query]:
     """queries.jsonl's records as queries by id; RunFolderError for one this study could not have asked."""
     asked: dict[int, Query] = {}
+    round_no = None  # the round of the query before (a round is named by how many queries were asked before it)
     for rec in records:
         try:
-            q = Query(int(rec["id"]), int(rec["a"]), int(rec["b"]))
-        except (KeyError, TypeError, ValueError) as exc:
+            q = Query(rec["id"], rec["a"], rec["b"])
+        except (KeyError, TypeError) as exc:
             raise RunFolderError(f"{QUERIES}: bad record {rec}: {exc}") from exc
-        if not (0 <= q.a < n_drives and 0 <= q.b < n_drives) or q.id in asked:
-            raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study")
+        if not all(_is_int(v) for v in q):
+            raise RunFolderError(f"{QUERIES}: bad record {rec}: id, a and b must be integers")
+        if q.id != len(asked):
+            raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study (ids run 0, 1, 2, ... in the order "
+                                 f"asked: this one must be {len(asked)})")
+        if not (0 <= q.a < n_drives and 0 <= q.b < n_drives) or q.a == q.b:
+            raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study (two different drives of "
+                                 f"{n_drives})")
+        if "round" in rec:  # a new round begins at its first query's id; the rest of a round keeps its number
+            if not _is_int(rec["round"]) or rec["round"] not in (q.id, round_no):
+                raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study (its round must be {q.id}"
+                                     f"{'' if round_no is None else f' or {round_no}'})")
+            round_no = rec["round"]
         asked[q.id] = q
     return asked
 
@@ -234,14 +251,25 @@ def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], 
     kind, qid, seq = rec.get("type"), rec.get("query_id"), rec.get("seq")
     if kind not in ("continue", "finish") and (not _is_int(qid) or qid not in log.asked):  # these name no query
         raise RunFolderError(f"{ANSWERS}: record {rec} names a query that was never asked")
-    if not _is_int(seq) or seq < log.seq:
-        raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {log.seq - 1}")
+    if not _is_int(seq) or seq != log.seq:  # the session numbers its records 0, 1, 2, ...
+        raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {log.seq - 1} (it must be "
+                             f"{log.seq})")
+    after_growth = seq >= log.grown_at  # a growth after a continue or finish reopened the study
+    if kind in ("answer", "skip"):
+        q = log.asked[qid]
+        if ("a" in rec or "b" in rec) and not (_is_int(rec.get("a")) and _is_int(rec.get("b"))
+                                               and (rec["a"], rec["b"]) == (q.a, q.b)):
+            raise RunFolderError(f"{ANSWERS}: record {rec} shows other drives than query {qid} (a={q.a}, b={q.b})")
+        if after_growth and log.finished:
+            raise RunFolderError(f"{ANSWERS}: record {rec} comes after the person finished the study")
     if kind == "answer":
         answer, sec = rec.get("answer"), rec.get("seconds")
         if not _is_int(answer) or answer not in allowed:
             raise RunFolderError(f"{ANSWERS}: record {rec}: the answer must be one of {tuple(allowed)}")
         if any(a.query_id == qid for a in log.answers):
             raise RunFolderError(f"{ANSWERS}: record {rec} answers query {qid} a second time")
+        if any(k.query_id == qid for k in log.skips):
+            raise RunFolderError(f"{ANSWERS}: record {rec} answers query {qid}, which was skipped")
         if _bad_seconds(sec):
             raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
         return answered(log, Answer(qid, answer, seq, None if sec is None else float(sec)))
@@ -257,27 +285,57 @@ def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], 
         if last is None or last.query_id != qid:
             raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
         return undone(log, seq)
-    after_growth = seq >= log.grown_at  # a growth after a continue or finish reopened the study
-    if kind == "continue":  # written only at the target (the belief is not replayed yet to check it)
-        if not has_target or rec.get("n_answered") != len(log.answers):
+    n_answered = rec.get("n_answered")
+    if kind == "continue":  # written only at the target: the session checks it on the belief after the replay
+        if (not has_target or not _is_int(n_answered) or n_answered != len(log.answers)
+                or (after_growth and (log.continued or log.finished))):
             raise RunFolderError(f"{ANSWERS}: record {rec} does not fit the answers before it")
-        return log._replace(continued=after_growth, seq=seq + 1)
+        return log._replace(continued=after_growth, seq=seq + 1, continues=(*log.continues, (seq, log.answers)))
     if kind == "finish":
-        if after_growth and (not log.continued or rec.get("n_answered") != len(log.answers)):
-            raise RunFolderError(f"{ANSWERS}: record {rec} finishes a study that did not go on past its target")
+        if after_growth and (not log.continued or log.finished or not _is_int(n_answered)
+                             or n_answered != len(log.answers)):
+            raise RunFolderError(f"{ANSWERS}: record {rec} finishes a study that did not go on past its target, "
+                                 "or was finished")
         return log._replace(finished=after_growth, seq=seq + 1)
     raise RunFolderError(f"{ANSWERS}: unknown record type in {rec}")
 
 
-def read_logs(folder: Folder, start: StudyLog, n_drives: int, allowed: Collection[int], has_target: bool
+def read_logs(folder: Folder, start: StudyLog, n_drives: int, allowed: Collection[int], has_target: bool,
+              pool: Sequence[Mapping[str, Any]] = (), n_queries: int | None = None
               ) -> tuple[StudyLog, dict[str, int]]:
     """Replay and validate queries.jsonl and answers.jsonl onto `start` (nothing written): the log, and the good
-    bytes of each file (a torn last line, never acknowledged, lies past them)."""
+    bytes of each file (a torn last line, never acknowledged, lies past them).
+
+    pool: the growths (pool.jsonl records, grown_pool), each replayed where its seq puts it and checked against the
+    answers standing there; n_queries: the config's budget (then no answer, skip, continue or finish may come once
+    the budget in force is spent)."""
     queries, q_good = folder.events(QUERIES)
     answers, a_good = folder.events(ANSWERS)
     log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)))
+    if pool:
+        log = log._replace(grown_at=0)  # each growth is replayed in its place below
+    budget, source, k = n_queries, f"{CONFIG} (session.n_queries)", 0
+
+    def growths_until(seq: int) -> None:
+        nonlocal log, budget, source, k
+        while k < len(pool) and pool[k]["seq"] <= seq:
+            g = pool[k]
+            if g["seq"] != log.seq or g["n_answered"] != len(log.answers):
+                raise RunFolderError(f"{POOL}: growth {k + 1} ({dict(g)}) does not fit the answers log (seq "
+                                     f"{log.seq} with {len(log.answers)} answers)")
+            log, budget, source, k = grown(log), g["budget"], f"{POOL} (growth {k + 1})", k + 1
+
     for rec in answers:
+        growths_until(log.seq)
+        if (budget is not None and rec.get("type") in ("answer", "skip", "continue", "finish")
+                and len(log.answers) >= budget):
+            raise RunFolderError(f"{ANSWERS}: record {rec} comes after the budget of {budget} answers ({source}) "
+                                 "was spent")
         log = replay_answer(log, rec, allowed, has_target)
+    growths_until(log.seq)
+    if k < len(pool):
+        raise RunFolderError(f"{POOL}: growth {k + 1} ({dict(pool[k])}) names seq {pool[k]['seq']}, beyond the "
+                             f"answers log (next seq {log.seq})")
     return log, {QUERIES: q_good, ANSWERS: a_good}
 
 
@@ -298,12 +356,35 @@ def drop_torn_tails(folder: Folder, good_bytes: Mapping[str, int]) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------------- the pool
+def _growth_refusal(rec: Any, seq_before: int) -> str | None:
+    """Why a pool.jsonl record is not one the session writes (grow: session._check_growth), or None; seq_before:
+    the seq of the growth before it (0 for the first)."""
+    if not isinstance(rec, dict):
+        return "is not a record"
+    fields = ("budget", "min_answers", "n_answered", "seq", "n_added")
+    if not all(_is_int(rec.get(f)) for f in fields):
+        return f"cannot be read: {', '.join(fields)} must be integers"
+    if rec["min_answers"] < 0 or rec["n_answered"] < 0 or rec["n_added"] < 0:
+        return "has a negative count"
+    if rec["budget"] < max(1, rec["n_answered"] + rec["min_answers"]):
+        return (f"has a budget below the {rec['n_answered']} answers given and the {rec['min_answers']} that must "
+                "follow")
+    if rec["seq"] < seq_before:
+        return f"has seq {rec['seq']}, before the growth before it ({seq_before})"
+    return None
+
+
 def grown_pool(folder: Folder, trajset: TrajectorySet, optimizers: Collection[str]
                ) -> tuple[TrajectorySet, tuple[dict[str, Any], ...]]:
     """The first pool followed by every growth pool.jsonl records, each checked against its file (optimizers: the
     names a growth may switch to)."""
     records, _ = folder.events(POOL)  # a torn last record: a growth never completed, which did not happen
+    seq = 0
     for k, rec in enumerate(records, start=1):
+        refusal = _growth_refusal(rec, seq)
+        if refusal is not None:
+            raise RunFolderError(f"{POOL}: growth {k} ({rec}) {refusal}")
+        seq = rec["seq"]
         try:
             ok = (rec["round"] == k and rec["n_before"] == trajset.n and _is_int(rec["n_added"])
                   and _is_int(rec["budget"]) and _is_int(rec["min_answers"]) and _is_int(rec["seq"])
@@ -312,9 +393,10 @@ def grown_pool(folder: Folder, trajset: TrajectorySet, optimizers: Collection[st
             if ok and not rec["n_added"]:  # the budget alone
                 continue
             added = folder.read_pool_set(rec["file"]) if ok else None
-        except (KeyError, TypeError, ValueError) as exc:  # TrajectoryFileError is a ValueError
-            raise RunFolderError(f"{POOL}: growth {k} ({rec}) cannot be read: {exc}") from exc
-        if added is None or added.n != rec["n_added"] or added.fingerprint() != rec["fingerprint"]:
+        except NPZ_ERRORS as exc:
+            raise RunFolderError(f"{POOL}: growth {k} ({rec}) cannot be read: {' '.join(str(exc).split())}"
+                                 ) from exc  # TrajectoryFileError is a ValueError
+        if added is None or added.n != rec["n_added"] or added.fingerprint() != rec.get("fingerprint"):
             raise RunFolderError(f"{POOL}: growth {k} ({rec}) does not fit the pool or its file (changed on "
                                  "disk?)")
         try:
@@ -355,7 +437,13 @@ def staged(folder: StudyFolder, build: Callable[[StudyFolder, tuple[int, int]], 
         made = build(StudyFolder(tmp), lock)
         for name, obj in extra_files(made).items():
             atomic_write_json(tmp / name, obj)
-        os.rename(tmp, folder.path)  # onto a missing or empty folder: atomic
+        try:
+            os.rename(tmp, folder.path)  # onto a missing or empty folder: atomic
+        except OSError as exc:  # another process's study (or files) got there while this one was being made
+            if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+                raise
+            raise RunFolderError(f"{folder.path} already holds a study (another process made it while this one was "
+                                 "being written); open it to resume, or choose a new folder") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         if made is not None:

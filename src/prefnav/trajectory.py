@@ -163,8 +163,7 @@ class TrajectorySet:
             header = json.loads(data["header_json"].tobytes().decode())
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise TrajectoryFileError(f"{path}: corrupt header: {exc}") from exc
-        if header.get("format_version") != FORMAT_VERSION:
-            raise TrajectoryFileError(f"{path}: format version {header.get('format_version')} != {FORMAT_VERSION}")
+        _check_header(path, header)
         meta = header.get("meta", {})
         if not isinstance(meta, dict):
             raise TrajectoryFileError(f"{path}: meta must be a JSON object, got {type(meta).__name__}")
@@ -173,17 +172,35 @@ class TrajectorySet:
             set_meta.validate(meta, len(data["phi"]))
         except ValueError as exc:
             raise TrajectoryFileError(f"{path}: meta: {exc}") from exc
-        return cls(
-            phi=data["phi"],
-            feature_names=tuple(header["feature_names"]),
-            kinds=tuple(header.get("kinds", ())),
-            outcomes=tuple(header.get("outcomes", ())),
-            offsets=data.get("offsets"),
-            states=data.get("states"),
-            actions=data.get("actions"),
-            step_phi=data.get("step_phi"),
-            meta=meta,
-        )
+        try:
+            return cls(
+                phi=data["phi"],
+                feature_names=tuple(header["feature_names"]),
+                kinds=tuple(header.get("kinds", ())),
+                outcomes=tuple(header.get("outcomes", ())),
+                offsets=data.get("offsets"),
+                states=data.get("states"),
+                actions=data.get("actions"),
+                step_phi=data.get("step_phi"),
+                meta=meta,
+            )
+        except (TrajectoryFileError, TypeError, ValueError) as exc:  # arrays that do not fit the header or each other
+            raise TrajectoryFileError(f"{path}: {exc}") from exc
+
+
+def _check_header(path: Path, header: Any) -> None:
+    """TrajectoryFileError naming the file and the key unless the header is a JSON object of format_version 1 with
+    feature_names (a list of strings) and, when present, kinds and outcomes (lists of strings)."""
+    if not isinstance(header, dict):
+        raise TrajectoryFileError(f"{path}: corrupt header: a JSON object expected, got {type(header).__name__}")
+    if header.get("format_version") != FORMAT_VERSION:
+        raise TrajectoryFileError(f"{path}: format version {header.get('format_version')} != {FORMAT_VERSION}")
+    if "feature_names" not in header:
+        raise TrajectoryFileError(f"{path}: corrupt header: no 'feature_names'")
+    for key in ("feature_names", "kinds", "outcomes"):
+        v = header.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise TrajectoryFileError(f"{path}: corrupt header: '{key}' must be a list of strings, got {v!r:.80}")
 
 
 def synthetic_set(n: int, d: int, rng: np.random.Generator, names: tuple[str, ...] | None = None) -> TrajectorySet:

@@ -30,3 +30,42 @@ def test_bench_study_smoke(tmp_path, capsys):
 def test_bench_study_bad_input(tmp_path, capsys, argv, msg):
     assert main(["bench", "study", "--preset", "smoke", "--out", str(tmp_path / "b")] + argv) == 2
     assert msg in capsys.readouterr().err
+
+
+def test_bench_study_teachers_smoke(tmp_path, capsys):
+    """2 teachers × the fixed and inferred person model × 1 seed on the smoke preset's tiny pool: the per-study
+    files, the tables and their columns; a rerun skips the studies found and other settings are refused."""
+    from prefnav.bench.teachers import COLUMNS, FIT_AT, study_path
+
+    out = tmp_path / "t"
+    argv = ["bench", "study", "--preset", "smoke", "--seeds", "1", "--first-seed", "3", "--teachers",
+            "oracle,noisy_0.3", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert all(c.split()[0] in text for c in COLUMNS) and "4 studies run" in text
+    for teacher in ("oracle", "noisy_0.3"):
+        for arm in ("fixed", "inferred"):
+            assert study_path(out, teacher, arm, 3).is_file()
+    summary = json.loads((out / "summary.json").read_text())["rows"]
+    assert [(r["teacher"], r["arm"]) for r in summary] == [("oracle", "fixed"), ("oracle", "inferred"),
+                                                          ("noisy_0.3", "fixed"), ("noisy_0.3", "inferred")]
+    cols = {"target_stops", "target_stops_low_cosine", "median_cosine", "calibration_target", "calibration_all",
+            "wrong_success_collision_target", "wrong_success_collision_all", "median_answers", "median_minutes",
+            "beta_fitted", f"beta_at_{FIT_AT}", "beta_true", "lapse_fitted", f"lapse_at_{FIT_AT}", "lapse_true"}
+    assert all(cols <= set(r) for r in summary) and all(r["median_answers"] <= 6 for r in summary)
+    assert [r["beta_true"] for r in summary][2:] == [0.3, 0.3]
+    inferred = [r for r in summary if r["arm"] == "inferred"]
+    assert all(r["beta_fitted"] > 0 and 0 <= r["lapse_fitted"] <= 1 for r in inferred)
+    studies = list(csv.DictReader(open(out / "studies.csv")))
+    assert len(studies) == 4 and {s["persona"] for s in studies} == {"navigator"}  # seed 3: 3 mod 3
+    assert len(list(csv.DictReader(open(out / "summary.csv")))) == 4
+    assert {int(r["n_answers"]) for r in csv.DictReader(open(out / "answers.csv"))} <= set(range(1, 7))
+    assert main(argv) == 0 and "0 studies run, 4 in the tables" in capsys.readouterr().out
+    assert main(argv + ["--true-weights", "cautious"]) == 2
+    assert "other settings (personas)" in capsys.readouterr().err
+
+
+def test_bench_study_unknown_teacher(tmp_path, capsys):
+    assert main(["bench", "study", "--preset", "smoke", "--teachers", "oracle,sleepy", "--out",
+                 str(tmp_path / "t")]) == 2
+    assert "unknown teacher" in capsys.readouterr().err

@@ -30,6 +30,10 @@ def make_run(run_dir: Path, n_queries: int = 3) -> Path:
 def test_parser_knows_serve():
     args = cli.build_parser().parse_args(["serve", "--session", "x"])
     assert args.session == "x" and args.host == "127.0.0.1" and args.port is None and not args.new_token
+    assert args.allowed_host == []
+    for argv in (["serve", "--session", "x"], ["learn", "--user", "web"], ["loop", "--person", "web", "--out", "x"]):
+        args = cli.build_parser().parse_args([*argv, "--allowed-host", "a.example", "--allowed-host", "b.example"])
+        assert args.allowed_host == ["a.example", "b.example"], argv
     with pytest.raises(SystemExit):
         cli.build_parser().parse_args(["serve"])
 
@@ -40,6 +44,8 @@ def test_parser_knows_serve():
         (["--session", "{tmp}/missing"], "no run folder"),
         (["--session", "{tmp}"], "not a prefnav run folder"),
         (["--session", "{tmp}", "--port", "70000"], "--port"),
+        (["--session", "{tmp}", "--allowed-host", "study.example.org:8080"], "--allowed-host"),
+        (["--session", "{tmp}", "--allowed-host", "http://study.example.org"], "--allowed-host"),
     ],
 )
 def test_user_errors(tmp_path, capsys, argv, message):
@@ -93,7 +99,7 @@ class Server:
         threading.Thread(target=self._pump, args=(self.proc.stdout, self.out), daemon=True).start()
         self.base = self.url.split("?")[0].rstrip("/")
         self.token = self.url.split("token=")[1]
-        self.client = httpx.Client(base_url=self.base, timeout=60)
+        self.client = httpx.Client(base_url=self.base, timeout=60, params={"token": self.token})  # as the link
 
     @staticmethod
     def _pump(stream, sink: list[str]) -> None:
@@ -123,9 +129,14 @@ def test_killed_server_resumes_with_nothing_lost(tmp_path):
         s1.proc.send_signal(signal.SIGKILL)
         s1.proc.wait(10)
 
-    s2 = Server(run_dir, "--host", "0.0.0.0", "--new-token")
+    s2 = Server(run_dir, "--host", "0.0.0.0", "--new-token", "--allowed-host", "study.example.org")
     try:
         assert any("warning" in line for line in s2.err)
+        # bound to every address: the Host is still checked, and reads need the token too
+        evil = httpx.get(f"{s2.base}/api/state", params={"token": s2.token}, headers={"Host": "evil.example.com"})
+        assert evil.status_code == 403 and "Host" in evil.json()["detail"]
+        assert httpx.get(f"{s2.base}/api/state").status_code == 403
+        assert s2.client.get("/api/state", headers={"Host": "study.example.org"}).status_code == 200
         assert "1 of 3 answered" in "".join(s2.out)
         st = s2.state()
         assert st["n_answered"] == 1 and {k: st["query"][k] for k in "id a b".split()} == {
@@ -219,7 +230,8 @@ def test_learn_with_a_person_serves_at_a_kept_address_and_says_how_to_resume(tmp
             assert line, proc.stderr.read()
             m = re.search(r"(http://\S+)", line)
             url = m.group(1) if m else None
-        assert httpx.get(url.split("?")[0] + "api/state", timeout=30).json()["n_answered"] == 0
+        state = httpx.get(url.split("?")[0] + "api/state", params={"token": url.split("token=")[1]}, timeout=30)
+        assert state.json()["n_answered"] == 0
     finally:
         proc.send_signal(signal.SIGINT)
         try:

@@ -60,6 +60,38 @@ def test_a_second_process_cannot_write_the_study_and_a_killed_one_never_blocks(s
     assert again.n_answered == 5
 
 
+HOLD = ("import sys, time; import numpy as np; from prefnav.session import PreferenceSession, SessionConfig; "
+        "from prefnav.trajectory import synthetic_set; run = sys.argv[1]; "
+        "s = (PreferenceSession.open(run) if sys.argv[2] == 'open' else PreferenceSession.create("
+        "run, synthetic_set(10, 6, np.random.default_rng(0)), SessionConfig(n_samples=200))); "
+        "print('held', flush=True); time.sleep(60)")
+
+
+@pytest.mark.parametrize("how", ["open", "create"])
+def test_deleting_the_lock_file_lets_no_second_writer_in(study, tmp_path, how):
+    """The writer lock is the folder's, not .lock's: with .lock deleted (or replaced) under a running writer, a
+    second one is still refused, and the study is never written by two processes."""
+    run = study[0] if how == "open" else tmp_path / "fresh"  # create: the lock moves with the staging folder
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run), how], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert (run / ".lock").read_text().strip() == str(holder.pid)  # the PID note is kept
+        (run / ".lock").unlink()
+        with pytest.raises(RunFolderError, match="being written by another process"):
+            PreferenceSession.open(run)
+        (run / ".lock").write_text("1\n")  # a replaced note changes nothing either
+        with pytest.raises(RunFolderError, match="being written by another process"):
+            PreferenceSession.open(run)
+        assert main(["learn", "--resume", "--out", str(run)]) == 2
+        assert main(["serve", "--session", str(run)]) == 2
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(10)
+    s = PreferenceSession.open(run)  # the dead holder's lock is gone with it
+    assert (run / ".lock").read_text().strip() == str(os.getpid())
+    s.close()
+
+
 def test_creation_is_atomic_a_failure_leaves_no_folder(tmp_path):
     ts = synthetic_set(6, 6, np.random.default_rng(0))
 

@@ -10,9 +10,10 @@ from fastapi.testclient import TestClient
 from ui_sets import TOKEN, make_session
 
 from prefnav.session import PreferenceSession
-from prefnav.ui.app import create_app
+from prefnav.ui.app import create_app, reads_cookie
 
 H = {"X-Prefnav-Token": TOKEN}
+READS = dict([reads_cookie(TOKEN)])  # what the page's link sets: reads need the token too
 
 
 def records(run_dir):
@@ -25,7 +26,7 @@ def study(tmp_path):
     run_dir = tmp_path / "run"
     session = make_session(run_dir)
     app = create_app(session, TOKEN)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         yield client, session, run_dir
     app.state.study.media.stop()
 
@@ -190,7 +191,7 @@ def test_a_whole_study_and_the_weights(study):
 def test_weak_study_accepts_about_the_same(tmp_path):
     run_dir = tmp_path / "weak"
     app = create_app(make_session(run_dir, weak=True, n_queries=2), TOKEN)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         st = client.get("/api/state").json()
         assert st["weak"] is True
         r = client.post("/api/answer", json={"query_id": st["query"]["id"], "answer": 0}, headers=H)
@@ -201,7 +202,7 @@ def test_weak_study_accepts_about_the_same(tmp_path):
 def test_resume_after_restart_keeps_answers_and_the_pending_query(tmp_path):
     run_dir = tmp_path / "run"
     app = create_app(make_session(run_dir), TOKEN)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         st = client.get("/api/state").json()
         for a in (1, -1):
             st = client.post(
@@ -210,7 +211,7 @@ def test_resume_after_restart_keeps_answers_and_the_pending_query(tmp_path):
         pending = st["query"]
     app.state.study.media.stop()
     app2 = create_app(PreferenceSession.open(run_dir), "other-token")
-    with TestClient(app2) as client:
+    with TestClient(app2, cookies=dict([reads_cookie("other-token")])) as client:
         st = client.get("/api/state").json()
         assert st["n_answered"] == 2
         assert {k: st["query"][k] for k in ("id", "a", "b")} == {k: pending[k] for k in ("id", "a", "b")}
@@ -266,7 +267,7 @@ def test_other_host_headers_are_refused_reads_included(tmp_path):
     """DNS rebinding: a page that re-resolves its own name to 127.0.0.1 sends that name as Host."""
     run_dir = tmp_path / "run"
     app = create_app(make_session(run_dir), TOKEN, allowed_hosts=frozenset({"127.0.0.1", "localhost"}))
-    with TestClient(app, base_url="http://127.0.0.1:8123") as client:
+    with TestClient(app, base_url="http://127.0.0.1:8123", cookies=READS) as client:
         assert client.get("/api/state").status_code == 200
         assert client.get("/api/state", headers={"host": "localhost:8123"}).status_code == 200
         qid = client.get("/api/state").json()["query"]["id"]
@@ -290,7 +291,7 @@ def test_served_on_loopback_checks_the_host_header(tmp_path):
         for host, status in ((f"127.0.0.1:{server.port}", 200), (f"localhost:{server.port}", 200),
                              ("rebind.example", 403)):
             conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
-            conn.request("GET", "/api/state", headers={"Host": host})
+            conn.request("GET", "/api/state", headers={"Host": host, "X-Prefnav-Token": server.token})
             assert conn.getresponse().status == status, host
             conn.close()
     finally:
@@ -360,7 +361,7 @@ def test_state_says_when_the_study_stops_and_what_the_query_costs(study):
 def test_stop_at_target_or_budget(tmp_path, stop_at, n_queries, why, n_answers):
     run_dir = tmp_path / "run"
     app = create_app(make_session(run_dir, n_queries=n_queries, stop_at=stop_at), TOKEN)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         st = client.get("/api/state").json()
         assert st["stop_at"] == stop_at and st["stopped_because"] is None and st["n_queries"] == n_queries
         while not st["done"]:
@@ -378,7 +379,7 @@ def test_media_manifest_has_crawl_intervals(tmp_path):
     run_dir = tmp_path / "run"
     ts = speed_set([np.zeros(30), np.r_[np.full(10, 8.0), np.zeros(20)], np.full(20, 8.0)])
     app = create_app(make_session(run_dir, ts), TOKEN)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         got = [client.get(f"/api/media/{i}").json() for i in range(3)]
     app.state.study.media.stop()
     assert [m["crawl_s"] for m in got] == [[[0.0, 3.0]], [[1.0, 3.0]], []]
@@ -433,7 +434,7 @@ def test_go_on_past_the_target_then_finish_closes(tmp_path):
     app = create_app(session, TOKEN, run_dir)
     user = SoftmaxUser(np.ones(6) / np.sqrt(6), beta=20.0)
     phi = session.scaling.apply(session.trajset.phi)
-    with TestClient(app) as client:
+    with TestClient(app, cookies=READS) as client:
         st = client.get("/api/state").json()
         assert client.post("/api/continue", json={"query_id": st["query"]["id"]}, headers=H).status_code == 409
         while not st["done"]:

@@ -192,7 +192,14 @@ def test_two_tabs_the_second_answer_to_a_query_is_refused(browser, new_study):
 def test_page_without_the_token_cannot_answer(browser, new_study):
     run_dir = new_study(n_queries=4)
     with serving(run_dir) as server:
-        page = open_page(browser, server.url.split("?")[0])
+        bare = server.url.split("?")[0]
+        page = browser.new_page()  # a browser that never had the link: every route is refused, the page included
+        response = page.goto(bare)
+        assert response.status == 403 and "token" in page.content()
+        page.close()
+        page = open_page(browser, server.url)  # the link sets the reads cookie: the bare address then shows the
+        page.goto(bare)  # study, but without the token in the address it cannot answer
+        page.wait_for_function("window.prefnav && window.prefnav.ready")
         assert page.locator("#token-warning").is_visible()
         page.click("#answer-a")
         page.wait_for_function(MESSAGE_HAS % "token")

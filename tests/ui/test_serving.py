@@ -13,7 +13,7 @@ class FakeServer:
 def _serving_with(monkeypatch, outcome):
     """start_study_server replaced: it returns `outcome` (server, note) or raises it."""
 
-    def start(session, host, port, run_dir, new_token=False):
+    def start(session, host, port, run_dir, new_token=False, allowed_hosts=()):
         if isinstance(outcome, Exception):
             raise outcome
         return outcome
@@ -49,3 +49,12 @@ def test_importing_it_leaves_the_web_stack_unloaded():
             "assert not {'fastapi', 'uvicorn', 'prefnav.ui.app'} & set(sys.modules), 'web stack'")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
+
+
+def test_allowed_hosts_are_names_without_a_port():
+    assert serving.check_allowed_hosts(["Study.Example.Org.", "[::1]", "10.0.0.7", "fd00::2"]) == (
+        "study.example.org", "::1", "10.0.0.7", "fd00::2")
+    assert serving.check_allowed_hosts(None) == ()
+    for bad in ("", " ", "study.example.org:8080", "http://x", "a b", "x/y", "[::1]:80", "u@x"):
+        with pytest.raises(UsageError, match="--allowed-host"):
+            serving.check_allowed_hosts([bad])

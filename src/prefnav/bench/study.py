@@ -14,72 +14,25 @@ import argparse
 import multiprocessing as mp
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
+from prefnav.bench import teachers
 from prefnav.bench.preference import _single_thread_env
+from prefnav.bench.study_arms import ARMS, PRESETS, TEACHER_ARMS, StudyBenchConfig, session_fields, true_weights
 from prefnav.errors import UsageError
-from prefnav.features import FEATURE_NAMES, PERSONAS_RAW
+from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import atomic_write_csv, atomic_write_json
 from prefnav.generation import GenerationConfig, generate_set
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession, SessionConfig
-from prefnav.simulated_person import person_w, run_simulated
+from prefnav.simulated_person import run_simulated
+from prefnav.teachers import SUITE
 
 HELP = "simulated studies on fresh towns: the paper protocol vs designed pools, information rate and a stopping rule"
 
-# arm -> (pool protocol, SessionConfig fields)
-ARMS: dict[str, tuple[str, dict]] = {
-    "paper": ("paper", {"optimizer": "mutual_information", "scaling": "std", "n_queries": 40, "identify": False}),
-    "paper_identify": ("paper", {"optimizer": "mutual_information", "scaling": "std", "n_queries": 40}),
-    "paper_max_std": ("paper", {"optimizer": "mutual_information", "scaling": "terminal_max_std", "n_queries": 40}),
-    "designed_mi40": ("designed", {"optimizer": "mutual_information", "scaling": "terminal_max_std",
-                                   "n_queries": 40}),
-    "ours": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
-                          "stop_at": 0.95}),
-    "ours_signs": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
-                                "stop_at": 0.95, "prior_kappa": 4.0}),
-    "designed_rate40": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std",
-                                     "n_queries": 40}),
-    "designed_signrate40": ("designed", {"optimizer": "sign_information_rate", "scaling": "terminal_max_std",
-                                         "n_queries": 40}),
-}
 STD_AT = 40  # report the posterior std per feature after this many answers
 CALIBRATION_BINS = (0.0, 0.5, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 1.0)
-
-
-@dataclass(frozen=True)
-class StudyBenchConfig:
-    seeds: int = 20
-    first_seed: int = 0
-    n_trajectories: int = 50
-    personas: tuple[str, ...] = ("navigator", "cautious", "hurried")
-    arms: tuple[str, ...] = ("paper", "ours")
-    beta: float = 1.0
-    n_samples: int = 1000
-    max_steps: int = 1000
-    workers: int = 2
-    overrides: dict = field(default_factory=dict)  # SessionConfig fields applied to the `ours` arm
-
-    def __post_init__(self) -> None:
-        if self.seeds < 1 or self.first_seed < 0 or self.n_trajectories < 2 or self.workers < 1:
-            raise ValueError("seeds >= 1, first_seed >= 0, n_trajectories >= 2, workers >= 1")
-        if self.max_steps < 1 or self.n_samples < 10:
-            raise ValueError("max_steps >= 1, n_samples >= 10")
-        unknown = [a for a in self.arms if a not in ARMS]
-        if unknown or not self.arms:
-            raise ValueError(f"unknown arms {unknown}; choose from {sorted(ARMS)}")
-        bad = [p for p in self.personas if p not in PERSONAS_RAW and p != "random"]
-        if bad or not self.personas:
-            raise ValueError(f"unknown personas {bad}; choose from {sorted(PERSONAS_RAW) + ['random']}")
-
-
-PRESETS = {
-    "default": StudyBenchConfig(),
-    "smoke": StudyBenchConfig(seeds=2, n_trajectories=14, n_samples=200, max_steps=150, workers=1,
-                              overrides={"n_queries": 6}),
-}
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="default", choices=sorted(PRESETS))
@@ -90,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated simulated people (default navigator,cautious,hurried; seed s gets the "
                         "(s mod k)-th); random: a person drawn from the learner's prior")
     p.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    p.add_argument("--teachers", nargs="?", const="all", default=None, metavar="NAME,...",
+                   help="the teacher bench: B-Pref's simulated teachers (prefnav.teachers: oracle, noisy_0.3, "
+                        "noisy_1, noisy_4, mistake, myopic, skip, equal, or noisy_B) answer instead of the softmax "
+                        "person, in the arms fixed,inferred (default; the person model); all or no value: the "
+                        "whole suite. Resumable: a rerun into the same --out skips the studies it holds")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-study-TIMESTAMP)")
 
 
@@ -97,8 +55,6 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     """Every arm on one seed's town, pools and person (in a fresh worker process)."""
     seed, cfgd = args
     cfg = StudyBenchConfig(**cfgd)
-    import numpy as np
-
     persona = cfg.personas[seed % len(cfg.personas)]
     pools = {}
     rows = []
@@ -110,17 +66,9 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
                                        town={"town_seed": seed, "max_steps": cfg.max_steps})
                 pools[protocol] = generate_set(gen, seed=seed)
             ts = pools[protocol]
-            fields = {**fields, **(cfg.overrides if arm.startswith("ours") else {})}
-            if "n_queries" in cfg.overrides:  # a smaller budget everywhere (smoke)
-                fields["n_queries"] = min(fields["n_queries"], cfg.overrides["n_queries"])
-            sc = SessionConfig(beta=cfg.beta, n_samples=cfg.n_samples, seed=seed, **fields)
+            sc = SessionConfig(beta=cfg.beta, n_samples=cfg.n_samples, seed=seed, **session_fields(cfg, arm))
             session = PreferenceSession.create(Path(tmp) / arm, ts, sc)
-            if persona == "random":  # a person drawn from the learner's own prior (uniform on its sphere)
-                z = np.random.default_rng([seed, 31]).standard_normal(session.d_learned)
-                w_true = session.gauge.expand(z) if session.d_learned < ts.d else z
-                w_true = w_true / np.linalg.norm(w_true)
-            else:
-                w_true = person_w(session, PERSONAS_RAW[persona], "raw")
+            w_true = true_weights(session, ts, persona, seed)
             rows += _study_rows(session, SoftmaxUser(w_true, beta=cfg.beta), seed,
                                 {"seed": seed, "arm": arm, "persona": persona})
     return rows
@@ -245,6 +193,11 @@ def _config(args: argparse.Namespace) -> StudyBenchConfig:
         over["arms"] = tuple(a.strip() for a in args.arms.split(",") if a.strip())
     if args.personas:
         over["personas"] = tuple(a.strip() for a in args.personas.split(",") if a.strip())
+    if getattr(args, "teachers", None):
+
+        names = tuple(a.strip() for a in args.teachers.split(",") if a.strip())
+        over["teachers"] = tuple(SUITE) if names in ((), ("all",)) else names
+        over.setdefault("arms", TEACHER_ARMS)
     try:
         cfg = StudyBenchConfig(**{**asdict(base), **over})
     except (ValueError, TypeError) as exc:
@@ -277,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     out = args.out or Path("runs") / time.strftime("bench-study-%Y%m%d-%H%M%S")
+    if cfg.teachers:
+        return teachers.run(cfg, out, args.preset, Console(width=max(200, Console().width)))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"bench": "study", "preset": args.preset, **asdict(cfg),
                                             "arm_definitions": {a: ARMS[a] for a in cfg.arms}})

@@ -20,6 +20,24 @@ def add_web_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
     p.add_argument("--new-token", action="store_true",
                    help=f"{prefix}make a new token for the page's address (the old link stops working; default: "
                         "keep the study's token, so an open tab keeps working after a restart)")
+    add_allowed_host_argument(p, prefix)
+
+
+def add_allowed_host_argument(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    """--allowed-host NAME (repeatable): a Host name the page may be reached by besides this machine's own."""
+    p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                   help=f"{prefix}a host name the page may be opened by besides this machine's own names and "
+                        "addresses (e.g. a reverse proxy's); repeatable. Any other Host header is refused")
+
+
+def refuse_file_in_the_way(out: Path, flag: str = "--out") -> None:
+    """CliError when `out`, or the nearest folder above it that exists, is not a folder (a file in the way), before
+    anything is written."""
+    for p in (Path(out), *Path(out).parents):
+        if p.exists():
+            if not p.is_dir():
+                raise CliError(f"{flag} {out}: {p} exists and is not a folder")
+            return
 
 
 def parse_weights(spec: str, features, seed: int):
@@ -81,6 +99,17 @@ class Bars:
 def log_to(console):
     """A library's `log(line)` callback: the line on the console as it is (no markup, no highlighting)."""
     return lambda line: console.print(line, highlight=False, markup=False)
+
+
+def say_dropped(session, out: Path, say) -> None:
+    """Say what opening the study cut (`PreferenceSession.dropped_warnings`: a torn last line, never acknowledged);
+    after an answers line was cut, a weights.json written before may count an answer the log no longer holds: it is
+    rewritten from the answers that stand."""
+    for line in session.dropped_warnings():
+        say(line)
+    if "answers.jsonl" in session.dropped_tails and (Path(out) / "weights.json").is_file():
+        session.write_weights()
+        say(f"rewrote {Path(out) / 'weights.json'} from the {session.n_answered} answers that stand")
 
 
 def print_next(console, out: Path, session) -> None:

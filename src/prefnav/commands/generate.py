@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 
+from prefnav.commands.common import refuse_file_in_the_way
 from prefnav.commands.simargs import (
     add_env_arguments,
     add_sim_arguments,
@@ -83,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a folder")
+    refuse_file_in_the_way(out)  # e.g. --out FILE/x
     if (out / "trajectories.npz").exists() and not args.force:
         raise CliError(f"{out} already holds a trajectory set (studies may refer to it): choose another --out, "
                        "or pass --force to replace it")

@@ -8,13 +8,23 @@ import time
 from pathlib import Path
 
 from prefnav.cli import RegistryChoices
-from prefnav.commands.common import add_web_arguments, load_trajectories, parse_weights, print_next, print_verdict
+from prefnav.commands.common import (
+    add_web_arguments,
+    load_trajectories,
+    log_to,
+    parse_weights,
+    print_next,
+    print_verdict,
+    say_dropped,
+)
 from prefnav.errors import CliError, RunFolderError
-from prefnav.ui.serving import check_port, serve_study
+from prefnav.ui.serving import check_allowed_hosts, check_host, check_port, serve_study
 
 OPTIMIZERS = RegistryChoices("prefnav.querying.acquisition", "OPTIMIZERS")
 BELIEFS = RegistryChoices("prefnav.learning.belief", "BELIEFS")
 BATCH_METHODS = RegistryChoices("prefnav.querying.batch", "BATCH_METHODS")
+
+SYNTHETIC_N, SYNTHETIC_D = 50, 6  # --synthetic, --dim defaults
 
 HELP = "run a preference study (simulated user or web page) and write weights.json and per-query metrics"
 
@@ -22,9 +32,9 @@ HELP = "run a preference study (simulated user or web page) and write weights.js
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_argument_group("trajectories")
     src.add_argument("--trajectories", type=Path, help="a trajectory set (.npz) or a `prefnav generate` folder")
-    src.add_argument("--synthetic", type=int, default=50, metavar="N",
+    src.add_argument("--synthetic", type=int, default=SYNTHETIC_N, metavar="N",
                      help="without --trajectories: N trajectories of standard-normal features (default 50)")
-    src.add_argument("--dim", type=int, default=6, help="feature dimension of a synthetic set (default 6)")
+    src.add_argument("--dim", type=int, default=SYNTHETIC_D, help="feature dimension of a synthetic set (default 6)")
     p.add_argument("--out", type=Path, help="run folder (default runs/learn-TIMESTAMP)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     # metavar: argparse would list lazy choices while building the parser; %(choices)s lists them in --help only
@@ -38,7 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=1, help="queries chosen per round")
     p.add_argument("--batch-method", default="greedy", choices=BATCH_METHODS, metavar="NAME",
                    help="how a round of several queries is chosen: %(choices)s")
-    p.add_argument("--beta", type=float, default=1.0, help="rationality of the answer model (Eq. 7)")
+    p.add_argument("--beta", type=float, default=1.0,
+                   help="rationality of the answer model (Eq. 7) with --person-model fixed")
+    p.add_argument("--person-model", default="fixed", choices=["fixed", "inferred"],
+                   help="the person's answer model: fixed (the paper's: --beta, no slips) or inferred (the "
+                        "person's rationality β and lapse rate sampled with w; --beta is then unused)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")
     p.add_argument("--delta", type=float, default=0.5, help="weak-comparison threshold")
     p.add_argument("--samples", type=int, default=1000, help="belief samples M")
@@ -53,12 +67,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the weights whose sign the feature definitions imply (e.g. 4: a crash should cost)")
     p.add_argument("--no-identify", action="store_true",
                    help="learn all d weights, including a direction no preference can see (the paper's learner)")
-    p.add_argument("--user", default="sim", choices=["sim", "web"],
+    # --user and --true-weights default to None (sim, paper): a resumed study refuses either when given
+    p.add_argument("--user", default=None, choices=["sim", "web"],
                    help="who answers: sim (a simulated softmax user with --true-weights) or web (a person in a web "
-                        "page)")
-    p.add_argument("--true-weights", default="paper",
+                        "page) (default: sim)")
+    p.add_argument("--true-weights", default=None,
                    help="simulated user's w*: a person (navigator: wants to arrive; cautious: fears a crash; "
-                        "hurried: wants progress), paper (Table 2 learned), hand, random, or comma-separated numbers")
+                        "hurried: wants progress), paper (Table 2 learned), hand, random, or comma-separated numbers "
+                        "(default: paper)")
     p.add_argument("--true-units", default=None, choices=["scaled", "raw"],
                    help="whether --true-weights are in scaled-feature or raw-feature units (default: raw for a "
                         "person, scaled otherwise)")
@@ -80,6 +96,9 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--playback-speed", type=float, default=2.0, help="time model: the page's playback speed")
 
 
+MAX_QUERIES = 100_000  # --queries / --max-queries: far past any study a person or a simulation finishes
+
+
 def study_limits(args: argparse.Namespace) -> dict:
     """SessionConfig fields from add_study_arguments' flags (CliError on a contradiction)."""
     if args.stop_at is not None and args.queries is not None:
@@ -92,6 +111,8 @@ def study_limits(args: argparse.Namespace) -> dict:
     n = (40 if args.stop_at is None else 150) if n is None else n
     if n < 1:
         raise CliError(f"the number of queries must be >= 1, got {n}")
+    if n > MAX_QUERIES:
+        raise CliError(f"the number of queries must be <= {MAX_QUERIES:,}, got {n:,}")
     return {"n_queries": n, "stop_at": args.stop_at, "max_appearances": args.max_appearances,
             "decision_s": args.decision_s, "playback_speed": args.playback_speed}
 
@@ -101,7 +122,8 @@ RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "bat
                 "batch_method": "batch_method", "beta": "beta", "weak": "weak", "delta": "delta",
                 "samples": "n_samples", "seed": "seed", "scaling": "scaling", "stop_at": "stop_at",
                 "max_appearances": "max_appearances", "decision_s": "decision_s",
-                "playback_speed": "playback_speed", "sign_prior": "prior_kappa"}
+                "playback_speed": "playback_speed", "sign_prior": "prior_kappa",
+                "person_model": "person_model"}
 
 
 def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
@@ -125,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     out = args.out or Path("runs") / time.strftime("learn-%Y%m%d-%H%M%S")
     session, study = _open_or_create(args, out)
-    user_kind = study.get("user", args.user)
+    say_dropped(session, out, log_to(console))
+    user_kind = study.get("user", args.user or "sim")
     console.print(f"[bold]prefnav learn[/] run folder {out}  ({session.n_answered}/{session.n_queries} answered)")
     if user_kind == "web":
         _serve(args, session, out, console)
@@ -149,10 +172,52 @@ def _open_or_create(args: argparse.Namespace, out: Path):
         if not args.resume:
             return _create(args, out)
         session, study = open_study(out)
-        _refuse_changed_settings(args, session.config)
+        try:
+            _refuse_changed_settings(args, session.config)
+            _refuse_changed_study(args, session, study)
+        except BaseException:
+            session.close()  # refused: the study's lock is given back at once
+            raise
         return session, study
     except (RunFolderError, ValueError) as exc:
         raise CliError(str(exc)) from exc
+
+
+def _refuse_changed_study(args: argparse.Namespace, session, study: dict) -> None:
+    """--resume with a flag about who answers, the simulated person (study.json), the learning (config.json) or the
+    set (its fingerprint in config.json) that contradicts the stored study is an error, not silently ignored."""
+    user = study.get("user", "sim")
+    changed = []
+    if args.user is not None and args.user != user:
+        changed.append(f"--user {args.user} (the study's person is {user})")
+    for flag, given, key in (("--true-weights", args.true_weights, "true_weights_spec"),
+                             ("--true-units", args.true_units, "true_units")):
+        if given is not None and given != study.get(key):
+            changed.append(f"{flag} {given} (the study has {study.get(key)})")
+    if args.no_scaling and session.config.scale_features:
+        changed.append("--no-scaling (the study scales its features)")
+    if args.no_identify and session.config.identify:
+        changed.append("--no-identify (the study learns the identifiable weights only)")
+    if args.trajectories is not None or args.synthetic != SYNTHETIC_N or args.dim != SYNTHETIC_D:
+        trajset = load_trajectories(argparse.Namespace(trajectories=args.trajectories, synthetic=args.synthetic,
+                                                       dim=args.dim, seed=session.config.seed))
+        if trajset.fingerprint() != session.folder.read_config().get("trajectories_fingerprint"):
+            what = (f"--trajectories {args.trajectories}" if args.trajectories is not None
+                    else f"--synthetic {args.synthetic} --dim {args.dim}")
+            changed.append(f"{what} (another set than the study's {session.folder.path / 'trajectories.npz'})")
+    if changed:
+        raise CliError("a resumed study keeps the person and the set it was made with; drop " + "; ".join(changed))
+
+
+def _warn_repeats(config, n_drives: int) -> None:
+    """A warning before a study whose answer count exceeds the pool's distinct pairs: past them, pairs are asked
+    again (query_planner: rather than stall)."""
+    n_pairs = n_drives * (n_drives - 1) // 2
+    if config.n_queries > n_pairs and not config.allow_repeats:
+        flag = "--queries" if config.stop_at is None else "--max-queries"
+        print(f"warning: {flag} {config.n_queries} is more than the {n_pairs} different pairs of {n_drives} "
+              f"trajectories: after {n_pairs} answers, pairs are asked again (give more trajectories for new pairs)",
+              file=sys.stderr)
 
 
 def _create(args: argparse.Namespace, out: Path):
@@ -161,8 +226,11 @@ def _create(args: argparse.Namespace, out: Path):
     from prefnav.simulated_person import create_study  # JAX: off prefnav --help
 
     trajset = load_trajectories(args)
-    if args.user == "web":
+    user, true_weights = args.user or "sim", args.true_weights or "paper"
+    if user == "web":
         check_port(args.port)
+        check_allowed_hosts(args.allowed_host)
+        check_host(args.host, args.port)  # a host no socket can bind fails before the study folder is made
         if args.trajectories is None:
             raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
                            "folder); synthetic features have no drives to show")
@@ -171,12 +239,14 @@ def _create(args: argparse.Namespace, out: Path):
                                batch_method=args.batch_method, beta=args.beta, weak=args.weak, delta=args.delta,
                                n_samples=args.samples, seed=args.seed, scale_features=not args.no_scaling,
                                scaling=args.scaling, prior_kappa=args.sign_prior, identify=not args.no_identify,
+                               person_model=args.person_model,
                                **study_limits(args))
     except ValueError as exc:
         raise CliError(str(exc)) from exc
-    parse_weights(args.true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
+    parse_weights(true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
+    _warn_repeats(config, trajset.n)
     try:
-        return create_study(out, trajset, config, args.true_weights, args.true_units, args.user)
+        return create_study(out, trajset, config, true_weights, args.true_units, user)
     except RunFolderError as exc:
         if "already holds a study" not in str(exc):
             raise
@@ -190,6 +260,7 @@ def _serve(args: argparse.Namespace, session, out: Path, console) -> None:
 
     try:
         server = serve_study(session, args.host, args.port, out, new_token=args.new_token,
+                             allowed_hosts=args.allowed_host,
                              say=lambda line: console.print(line, highlight=False, markup=False))
     except CliError as exc:
         raise CliError(f"{exc}; the study is saved in {out}, serve it with `prefnav serve --session {out}`") from exc

@@ -6,11 +6,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from prefnav.commands.common import Bars, log_to
+from prefnav.commands.common import Bars, add_allowed_host_argument, log_to, parse_weights, refuse_file_in_the_way
 from prefnav.errors import CliError, RunFolderError
+from prefnav.features import FEATURE_NAMES
 from prefnav.trajectory import TrajectoryFileError, TrajectorySet
 from prefnav.ui.loop_person import PagePerson
-from prefnav.ui.serving import check_port, serve_study
+from prefnav.ui.serving import check_allowed_hosts, check_host, check_port, serve_study
 from prefnav.xla_threads import use_one_thread
 
 HELP = ("the closed loop: train on the reward learned so far, add the policy's drives to the study's pool, ask "
@@ -64,6 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "page says what the loop is doing, and asks on while a round's policy trains)")
     p.add_argument("--host", default="127.0.0.1", help="with --person web: the address to serve the page on")
     p.add_argument("--port", type=int, default=None, help="with --person web: its port (default: the study's last)")
+    add_allowed_host_argument(p, prefix="with --person web: ")
     p.add_argument("--seed", type=int, help="seed of every stage (default 0)")
 
 
@@ -93,8 +95,11 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     config = config_from_args(args)
+    refuse_file_in_the_way(args.out)
     if args.person == "web":
         check_port(args.port)
+        check_allowed_hosts(args.allowed_host)
+        check_host(args.host, args.port)  # a host no socket can bind fails before the loop folder is made
     trajset = None
     if args.trajectories is not None:
         path = args.trajectories / "trajectories.npz" if args.trajectories.is_dir() else args.trajectories
@@ -102,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
             trajset = TrajectorySet.load(path)
         except TrajectoryFileError as exc:
             raise CliError(str(exc)) from exc
+    parse_weights(args.true_weights, trajset.feature_names if trajset is not None else FEATURE_NAMES,
+                  config.seed)  # a bad w* before the loop folder
     use_one_thread()
     console = Console(stderr=True)
     if args.person == "web":
@@ -125,7 +132,8 @@ def _web(args: argparse.Namespace, config, trajset, console) -> int:
     except (LoopFolderError, RunFolderError, ValueError) as exc:
         raise CliError(str(exc)) from exc
     try:
-        server = serve_study(session, args.host, args.port, args.out / "study", say=log_to(console))
+        server = serve_study(session, args.host, args.port, args.out / "study", allowed_hosts=args.allowed_host,
+                             say=log_to(console))
         print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
         try:
             result = run_loop(args.out, config, args.true_weights, person=PagePerson(server), session=session,

@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from prefnav.commands.common import add_web_arguments, print_next, print_verdict
+from prefnav.commands.common import add_web_arguments, print_next, print_verdict, say_dropped
 from prefnav.errors import CliError
-from prefnav.ui.serving import check_port, serve_study
+from prefnav.ui.serving import check_allowed_hosts, check_port, serve_study
 
 HELP = (
     "serve a study's queries to a person in a web page (resumes the run folder; answers are saved as given; "
@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from prefnav.session import PreferenceSession, RunFolderError  # JAX: off prefnav --help
 
     check_port(args.port)
+    check_allowed_hosts(args.allowed_host)
     run_dir = Path(args.session)
     if not run_dir.is_dir():
         raise CliError(f"no run folder at {run_dir}; create one with `prefnav learn --user web` first")
@@ -40,8 +41,9 @@ def run(args: argparse.Namespace) -> int:
         session = PreferenceSession.open(run_dir)
     except RunFolderError as exc:
         raise CliError(str(exc)) from exc
+    say_dropped(session, run_dir, lambda line: print(line, file=sys.stderr))
     server = serve_study(session, args.host, args.port, run_dir, new_token=args.new_token,
-                         say=lambda line: print(line, file=sys.stderr))
+                         allowed_hosts=args.allowed_host, say=lambda line: print(line, file=sys.stderr))
     print(f"prefnav serve: {run_dir} ({_state(session)})")
     print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
     print("The page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving.", flush=True)

@@ -126,6 +126,9 @@ class BeliefConfig:
         for name in ("n_samples", "n_chains", "mh_samples", "mh_thin", "ref_proposals", "max_doublings"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1")
+        if self.method == "nuts" and self.n_samples <= self.n_chains:  # each chain draws ceil(M / chains) >= 2
+            raise ValueError(f"the nuts belief needs more samples than its {self.n_chains} chains: n_samples must be "
+                             f">= {self.n_chains + 1}, got {self.n_samples}")
         if not 0 < self.target_accept < 1:
             raise ValueError("target_accept must be in (0, 1)")
         if self.person_model not in PERSON_MODELS:

@@ -51,6 +51,29 @@ class Preset:
 
 TOWN10HD_FACTORY = "prefnav.rl.envs:make_town10hd"
 
+_CPU_TOWN = Preset(
+    name="cpu-town",
+    # The paper's task on the cpu preset's town: the town's whole start/goal draw (810 pairs >= 40 m apart,
+    # routes 93 / 190 / 283 m at p10 / p50 / p90) at the paper's 0.5 m goal radius, 500 steps. State, actions
+    # and reward scale as cpu. Training goes through a curriculum (rl.curriculum: routes <= 70 m at 2 m, then
+    # longer routes and tighter radii, a stage left at 60% success over its last 50 episodes) and relabels
+    # half of each replay batch with a goal the car reached later (rl.relabel); evaluation always measures
+    # the final task. 120,000 steps on the sbx backend: a pilot (SAC, sb3) reached 0.95 periodic evaluation
+    # success at 70,000 steps and its best model by 110,000; sbx halves the wall time of a run.
+    train=TrainConfig(
+        agent=AgentConfig(steps=120_000, learning_starts=1_000, batch_size=128, buffer_size=120_000,
+                          learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
+                          transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
+                          reward_scale=10.0, relabel=0.5, backend="sbx"),
+        env=EnvConfig(pixels=12, min_throttle=-0.5, curriculum=CurriculumConfig(stages=(
+            Stage(70.0, 2.0), Stage(120.0, 1.5), Stage(200.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))),
+        eval=EvalConfig(eval_freq=10_000, eval_episodes=20, checkpoint_freq=10_000)),
+    vae=None,
+    final_eval_episodes=50, videos=1,
+    town={"blocks": (2, 2), "success_radius_m": 0.5, "max_steps": 500, "camera_hw": (32, 32)},
+)
+
+
 PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         name="smoke",
@@ -83,49 +106,22 @@ PRESETS: dict[str, Preset] = {
         final_eval_episodes=30, videos=1,
         town={"blocks": (2, 2), "success_radius_m": 2.0, "max_steps": 200, "camera_hw": (32, 32)},
     ),
-    "cpu-town": Preset(
-        name="cpu-town",
-        # The paper's task on the cpu preset's town: the town's whole start/goal draw (810 pairs >= 40 m apart,
-        # routes 93 / 190 / 283 m at p10 / p50 / p90) at the paper's 0.5 m goal radius, 500 steps. State, actions
-        # and reward scale as cpu. Training goes through a curriculum (rl.curriculum: routes <= 70 m at 2 m, then
-        # longer routes and tighter radii, a stage left at 60% success over its last 50 episodes) and relabels
-        # half of each replay batch with a goal the car reached later (rl.relabel); evaluation always measures
-        # the final task. 120,000 steps on the sbx backend: a pilot (SAC, sb3) reached 0.95 periodic evaluation
-        # success at 70,000 steps and its best model by 110,000; sbx halves the wall time of a run.
-        train=TrainConfig(
-            agent=AgentConfig(steps=120_000, learning_starts=1_000, batch_size=128, buffer_size=120_000,
-                              learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
-                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
-                              reward_scale=10.0, relabel=0.5, backend="sbx"),
-            env=EnvConfig(pixels=12, min_throttle=-0.5, curriculum=CurriculumConfig(stages=(
-                Stage(70.0, 2.0), Stage(120.0, 1.5), Stage(200.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))),
-            eval=EvalConfig(eval_freq=10_000, eval_episodes=20, checkpoint_freq=10_000)),
-        vae=None,
-        final_eval_episodes=50, videos=1,
-        town={"blocks": (2, 2), "success_radius_m": 0.5, "max_steps": 500, "camera_hw": (32, 32)},
-    ),
-    "cpu-town10hd": Preset(
-        name="cpu-town10hd",
-        # The paper's task on the paper's map: Town10HD's whole draw (16,794 ordered spawn pairs >= 40 m apart;
-        # modular routes p10 / p50 / p90 = 200 / 437 / 689 m, the longest 1,207 m) at 0.5 m, 1,000 steps (the
-        # modular driver arrives in 98.1% of 1,000 pairs within 1,000 steps; at cpu-town's 500 the long routes are
-        # cut). State, actions, reward scale, relabelling and backend as cpu-town; the curriculum starts at 120 m
-        # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. A pilot (SAC, seed 11, 400,000
-        # steps, 30 min on the shared cores) reached the 0.5 m stage at 92,000 steps and 0.78 success / 0.20
-        # collision on 50 fresh episodes with its best model; most of its collisions were in junctions.
-        train=TrainConfig(
-            agent=AgentConfig(steps=400_000, learning_starts=1_000, batch_size=128, buffer_size=200_000,
-                              learning_rate=3e-4, net_arch=(256, 256), train_freq=1, gradient_steps=1,
-                              transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=16, mlp_dim=64),
-                              reward_scale=10.0, relabel=0.5, backend="sbx"),
-            env=EnvConfig(pixels=12, min_throttle=-0.5, factory=TOWN10HD_FACTORY, curriculum=CurriculumConfig(
-                stages=(Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0),
-                        Stage(None, 0.5)))),
-            eval=EvalConfig(eval_freq=20_000, eval_episodes=20, checkpoint_freq=20_000)),
-        vae=None,
-        final_eval_episodes=50, videos=1,
-        town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)},
-    ),
+    "cpu-town": _CPU_TOWN,
+    # The paper's task on the paper's map: cpu-town on Town10HD's whole draw (16,794 ordered spawn pairs >= 40 m
+    # apart; modular routes p10 / p50 / p90 = 200 / 437 / 689 m, the longest 1,207 m) at 0.5 m, 1,000 steps (the
+    # modular driver arrives in 98.1% of 1,000 pairs within 1,000 steps; at cpu-town's 500 the long routes are
+    # cut). State, actions, reward scale, relabelling and backend as cpu-town; the curriculum starts at 120 m
+    # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. A pilot (SAC, seed 11, 400,000
+    # steps, 30 min on the shared cores) reached the 0.5 m stage at 92,000 steps and 0.78 success / 0.20
+    # collision on 50 fresh episodes with its best model; most of its collisions were in junctions.
+    "cpu-town10hd": replace(
+        _CPU_TOWN, name="cpu-town10hd",
+        train=with_overrides(
+            _CPU_TOWN.train, agent={"steps": 400_000, "buffer_size": 200_000},
+            env={"factory": TOWN10HD_FACTORY, "curriculum": CurriculumConfig(stages=(
+                Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))},
+            eval={"eval_freq": 20_000, "checkpoint_freq": 20_000}),
+        town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)}),
     "paper": Preset(
         name="paper",
         train=TrainConfig(

@@ -46,21 +46,24 @@ def load_or_make_token(run_dir: Path, new: bool = False) -> str:
     return token
 
 
-def start_study_server(session, host: str, port: int | None, run_dir: Path, new_token: bool = False):
+def start_study_server(session, host: str, port: int | None, run_dir: Path, new_token: bool = False,
+                       allowed_hosts: tuple[str, ...] = ()):
     """Serve a study at its kept address: the saved token (or a new one) and the saved port when port is None
-    (any free port when it was never served or the saved one is taken). Returns (RunningServer, note or None)."""
+    (any free port when it was never served or the saved one is taken); `allowed_hosts`: Host names accepted
+    besides this machine's. Returns (RunningServer, note or None)."""
 
     token = load_or_make_token(run_dir, new=new_token)
     note = None
     saved = load_port(run_dir) if port is None else None
     if saved is not None:
         try:
-            server = start_server(session, host, saved, token=token, run_dir=run_dir)
+            server = start_server(session, host, saved, token=token, run_dir=run_dir, allowed_hosts=allowed_hosts)
         except OSError as exc:
             note = f"port {saved}, where this study was served before, is taken ({exc}): serving on another port"
         else:
             save_port(run_dir, host, server.port)
             return server, None
-    server = start_server(session, host, 0 if port is None else port, token=token, run_dir=run_dir)
+    server = start_server(session, host, 0 if port is None else port, token=token, run_dir=run_dir,
+                          allowed_hosts=allowed_hosts)
     save_port(run_dir, host, server.port)
     return server, note

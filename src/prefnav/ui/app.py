@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import atexit
+import hashlib
+import hmac
 import json
 import logging
 import math
@@ -11,18 +13,21 @@ import socket
 import threading
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import parse_qs
 
 from fastapi import Depends, FastAPI, Header, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from starlette.requests import cookie_parser
 
 from prefnav import set_meta
+from prefnav.errors import disk_full
 from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
 from prefnav.session import AnswerError
@@ -45,7 +50,120 @@ def host_name(host_header: str) -> str:
     h = host_header.strip().lower()
     if h.startswith("["):
         return h[1:h.find("]")] if "]" in h else h
-    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+    return (h.rsplit(":", 1)[0] if h.count(":") == 1 else h).rstrip(".")
+
+
+MAX_BODY = 64 * 1024  # bytes: the page's bodies are under 1 KiB; a larger one is refused before it is read
+NO_TOKEN = "missing or wrong session token: open the address that `prefnav serve` printed"
+WRONG_HOST = "unexpected Host header: open the address that `prefnav serve` printed"
+
+
+def reads_cookie(token: str) -> tuple[str, str]:
+    """The cookie that lets the page's own reads through (its scripts, images, fetches): name and value, both derived
+    from the token. A browser sends a host's cookies to every port of it, so the cookie is never the token itself and
+    opens reads only; the name differs per token, so two studies served on one host keep apart."""
+    name = "prefnav-" + hashlib.sha256(b"prefnav reads cookie\0" + token.encode()).hexdigest()[:12]
+    return name, hmac.new(token.encode(), b"prefnav reads", hashlib.sha256).hexdigest()
+
+
+class Guard:
+    """Pure ASGI middleware in front of every route: it decides on the headers, before any of the body is read.
+
+    In order: a Host header not in `allowed_hosts` (None: any) is 403; a request without the token is 403 (writes
+    need it in X-Prefnav-Token; reads, GET and HEAD, may carry it there, in the URL as `?token=` (the printed link:
+    the response then sets the reads cookie) or in the reads cookie); a body over `max_body` bytes is 413, from its
+    Content-Length or, without one, as soon as it grows past. Only then is the body (at most max_body bytes) read
+    and handed on."""
+
+    def __init__(self, app: Any, token: str, allowed_hosts: frozenset[str] | None = None,
+                 max_body: int = MAX_BODY):
+        self.app = app
+        self.token = token.encode()
+        self.allowed_hosts = allowed_hosts
+        self.max_body = int(max_body)
+        name, value = reads_cookie(token)
+        self.cookie_name, self.cookie_value = name, value.encode()
+        self.set_cookie = f"{name}={value}; Path=/; HttpOnly; SameSite=Strict".encode()
+
+    async def __call__(self, scope: dict[str, Any], receive: Callable[..., Any], send: Callable[..., Any]) -> None:
+        if scope["type"] == "lifespan":
+            await self.app(scope, receive, send)
+            return
+        if scope["type"] != "http":  # no websocket routes
+            await send({"type": "websocket.close", "code": 1008})
+            return
+        headers: dict[bytes, list[bytes]] = {}
+        for k, v in scope.get("headers", ()):
+            headers.setdefault(k.lower(), []).append(v)
+        hosts = headers.get(b"host", [])
+        host = hosts[0].decode("latin-1") if len(hosts) == 1 else ""
+        if self.allowed_hosts is not None and host_name(host) not in self.allowed_hosts:
+            await _refuse(send, 403, WRONG_HOST)
+            return
+        via_url = False
+        if not self._has_token(headers.get(b"x-prefnav-token", [])):
+            if scope.get("method") not in ("GET", "HEAD"):
+                await _refuse(send, 403, NO_TOKEN)
+                return
+            query = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [])
+            via_url = self._has_token([query[-1].encode()] if query else [])
+            if not via_url and not self._has_cookie(headers.get(b"cookie", [])):
+                await _refuse(send, 403, NO_TOKEN)
+                return
+        lengths = headers.get(b"content-length", [])
+        try:
+            announced = max((int(v) for v in lengths), default=0)
+        except ValueError:
+            await _refuse(send, 400, "malformed Content-Length: nothing changed")
+            return
+        if announced > self.max_body:
+            await _refuse(send, 413, self._too_large())
+            return
+        body, more = bytearray(), True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":  # the client went away
+                return
+            body += message.get("body", b"")
+            if len(body) > self.max_body:
+                await _refuse(send, 413, self._too_large())
+                return
+            more = bool(message.get("more_body", False))
+        replayed = False
+
+        async def replay() -> dict[str, Any]:
+            nonlocal replayed
+            if replayed:
+                return await receive()  # after the body: a disconnect, when it comes
+            replayed = True
+            return {"type": "http.request", "body": bytes(body), "more_body": False}
+
+        async def send_with_cookie(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start":
+                message = {**message, "headers": [*message.get("headers", []), (b"set-cookie", self.set_cookie)]}
+            await send(message)
+
+        await self.app(scope, replay, send_with_cookie if via_url else send)
+
+    def _has_token(self, given: list[bytes]) -> bool:
+        return len(given) == 1 and hmac.compare_digest(given[0], self.token)
+
+    def _has_cookie(self, cookie_headers: list[bytes]) -> bool:
+        cookies = cookie_parser(b"; ".join(cookie_headers).decode("latin-1"))
+        value = cookies.get(self.cookie_name)
+        return value is not None and hmac.compare_digest(value.encode("latin-1", "replace"), self.cookie_value)
+
+    def _too_large(self) -> str:
+        return f"request body over {self.max_body} bytes: refused unread; nothing changed"
+
+
+async def _refuse(send: Callable[..., Any], status: int, detail: str) -> None:
+    """A JSON {"detail": …} response, sent without reading the request's body (the server discards or drops it)."""
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                            (b"cache-control", b"no-store")]})
+    await send({"type": "http.response.body", "body": body})
 
 
 # Belief warm-ups still compiling: joined at exit, because XLA aborts the process ("terminate called …") when the
@@ -409,7 +527,9 @@ class Study:
 
 def create_app(session: Any, token: str, run_dir: Path | None = None,
                allowed_hosts: frozenset[str] | None = None) -> FastAPI:
-    """The app for one session; each state-changing request must carry `token` in X-Prefnav-Token.
+    """The app for one session, behind a Guard (before any body is read): every request needs `token` (writes in
+    X-Prefnav-Token; reads there, in the URL or in the cookie the page's link sets), and a body over MAX_BODY bytes
+    is 413.
 
     With `allowed_hosts`, a request whose Host header names another host is refused (403) before it reaches any
     route, reads included: a page on another site that re-resolves its own name to 127.0.0.1 (DNS rebinding)
@@ -418,32 +538,21 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
     study = Study(session, token, run_dir)
     app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.study = study
-    if allowed_hosts is not None:
-        _check_hosts(app, allowed_hosts)
+    app.add_middleware(Guard, token=token, allowed_hosts=allowed_hosts)
     _malformed_requests(app)
+    _disk_full_errors(app)
     _study_routes(app, study, _token_check(token))
     _file_routes(app, study)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app
 
 
-def _check_hosts(app: FastAPI, allowed_hosts: frozenset[str]) -> None:
-    """Refuse (403) any request whose Host header names another host than `allowed_hosts`."""
-    @app.middleware("http")
-    async def check_host(request: Request, call_next: Callable[..., Any]) -> Response:
-        if host_name(request.headers.get("host", "")) not in allowed_hosts:
-            return JSONResponse(status_code=403, content={
-                "detail": "unexpected Host header: open the address that `prefnav serve` printed"})
-        return await call_next(request)
-
-
 def _token_check(token: str) -> Callable[..., None]:
-    """The dependency every state-changing route has: `token` in X-Prefnav-Token (constant-time compare), else 403."""
+    """The dependency every state-changing route has (besides the Guard): `token` in X-Prefnav-Token (constant-time
+    compare), else 403."""
     def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
         if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
-            raise HTTPException(
-                403, "missing or wrong session token: open the address that `prefnav serve` printed"
-            )
+            raise HTTPException(403, NO_TOKEN)
 
     return require_token
 
@@ -460,6 +569,21 @@ def _malformed_requests(app: FastAPI) -> None:
             status_code=422,
             content={"detail": "malformed request; nothing changed (" + "; ".join(parts) + ")"},
         )
+
+
+DISK_FULL_PAGE = ("The disk of the machine running prefnav is full: this was not recorded (the answers before it "
+                  "are saved). Free space there, then try again.")
+
+
+def _disk_full_errors(app: FastAPI) -> None:
+    """A full disk (ENOSPC, EDQUOT) under any route is a 507 whose detail the page shows (nothing was recorded: a
+    failed append is rolled back); any other OSError stays a server error."""
+    @app.exception_handler(OSError)
+    async def disk_full_error(request: Request, exc: OSError) -> JSONResponse:
+        if disk_full(exc) is None:
+            raise exc
+        log.error("%s %s: the disk is full (%s); nothing recorded", request.method, request.url.path, exc)
+        return JSONResponse(status_code=507, content={"detail": DISK_FULL_PAGE})
 
 
 def _study_routes(app: FastAPI, study: Study, require_token: Callable[..., None]) -> None:
@@ -607,6 +731,49 @@ def _bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _hosts_for(host: str, extra: Iterable[str] = ()) -> frozenset[str]:
+    """The names a request's Host may give when serving on `host`: the loopback names and `extra`; bound elsewhere
+    also the bind address and this machine's own names and addresses (machine_names)."""
+    bound = host.strip().strip("[]").lower()
+    names = LOOPBACK_NAMES | {host_name(n) for n in extra}
+    return names if bound in LOOPBACK_NAMES else names | {bound} | machine_names()
+
+
+def machine_names() -> frozenset[str]:
+    """This machine's own names and addresses as a Host header gives them: its host name and fully qualified name,
+    what they resolve to, and its interfaces' addresses (where the OS tells them cheaply; Linux: all of them)."""
+    names = {socket.gethostname(), socket.getfqdn()}
+    for name in list(names):
+        try:
+            names.update(str(info[4][0]) for info in socket.getaddrinfo(name, None))
+        except (OSError, UnicodeError):
+            pass
+    for family, probe in ((socket.AF_INET, "192.0.2.1"), (socket.AF_INET6, "2001:db8::1")):
+        try:  # a UDP socket "connected" to a documentation address: nothing is sent; its address is the route's
+            with socket.socket(family, socket.SOCK_DGRAM) as s:
+                s.connect((probe, 9))
+                names.add(s.getsockname()[0])
+        except OSError:
+            pass
+    try:  # Linux: each interface's IPv4 address (SIOCGIFADDR), and every IPv6 address
+        import fcntl
+        import struct
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _, name in socket.if_nameindex():
+                try:
+                    req = struct.pack("256s", name.encode()[:15])
+                    names.add(socket.inet_ntoa(fcntl.ioctl(s.fileno(), 0x8915, req)[20:24]))
+                except OSError:
+                    pass
+        for line in Path("/proc/net/if_inet6").read_text().split("\n"):
+            if line.strip():
+                names.add(socket.inet_ntop(socket.AF_INET6, bytes.fromhex(line.split()[0])))
+    except (OSError, ImportError, AttributeError, ValueError):
+        pass
+    return frozenset(host_name(n.split("%")[0]) for n in names if n)
+
+
 def url_for(host: str, port: int, token: str) -> str:
     shown = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(host, f"[{host}]" if ":" in host else host)
     return f"http://{shown}:{port}/?token={token}"
@@ -619,13 +786,14 @@ def start_server(
     *,
     token: str | None = None,
     run_dir: Path | None = None,
+    allowed_hosts: Iterable[str] = (),
 ) -> RunningServer:
-    """Start serving `session` on a background thread; returns once the socket is listening."""
+    """Start serving `session` on a background thread; returns once the socket is listening. `allowed_hosts`: names
+    a request's Host may give besides this machine's (say, a reverse proxy's)."""
     import uvicorn
 
     token = token or secrets.token_urlsafe(16)
-    # bound to a loopback address: only loopback names in Host (no DNS rebinding); otherwise the token guards writes
-    allowed = LOOPBACK_NAMES if host.strip("[]").lower() in LOOPBACK_NAMES else None
+    allowed = _hosts_for(host, allowed_hosts)  # no DNS rebinding, on any address
     sock = _bind(host, port)  # first: a busy port fails before any thread (media, belief warm-up) has started
     app = create_app(session, token, run_dir, allowed_hosts=allowed)
     port = sock.getsockname()[1]
