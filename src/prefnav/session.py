@@ -39,7 +39,7 @@ from prefnav.learning import person as person_mod
 from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
 from prefnav.query_planner import PlannerSettings
 from prefnav.querying import acquisition, batch
-from prefnav.querying.human_time import TimeModel, pair_seconds
+from prefnav.querying.human_time import TimeModel, fit_time_model, pair_watch_seconds, seconds_of_watch
 from prefnav.store import (
     ANSWERS,
     NPZ_ERRORS,
@@ -97,6 +97,9 @@ class SessionConfig:
     # "fixed": the person answers with `beta` and never slips (the paper's model); "inferred": the person's β and lapse
     # rate are sampled with w (learning.person; beta is then unused). A config.json without it reads as "fixed".
     person_model: str = "fixed"
+    # every K-th query is an attention check (query_planner.check_pairs: a pair the set's declared signs decide) while
+    # one remains; 0: none (the default, and the paper's protocol). A config.json without it reads as 0.
+    check_every: int = 0
 
     def __post_init__(self) -> None:
         if self.n_queries < 1:
@@ -108,6 +111,7 @@ class SessionConfig:
         if self.max_appearances < 0:
             raise ValueError("max_appearances must be >= 0")
         self.time_model()  # validates playback_speed, decision_s
+        self.planner_settings()  # validates check_every
         if self.optimizer not in acquisition.OPTIMIZERS:
             raise ValueError(f"unknown optimizer {self.optimizer!r}; choose from {acquisition.OPTIMIZERS}")
         if self.batch_method not in batch.BATCH_METHODS:
@@ -121,7 +125,8 @@ class SessionConfig:
     def planner_settings(self) -> PlannerSettings:
         """How this study chooses its queries (query_planner)."""
         return PlannerSettings(seed=self.seed, batch_size=self.batch_size, batch_method=self.batch_method,
-                               allow_repeats=self.allow_repeats, max_appearances=self.max_appearances)
+                               allow_repeats=self.allow_repeats, max_appearances=self.max_appearances,
+                               check_every=self.check_every)
 
     def time_model(self) -> TimeModel:
         return TimeModel(playback_speed=self.playback_speed, decision_s=self.decision_s)
@@ -380,7 +385,12 @@ class StudyState:
         self._phi_learn = self._phi_scaled[:, self._space.learned]
         self._pairs = acquisition.all_pairs(trajset.n)
         self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
-        self._pair_s = pair_seconds(trajset, self._pairs, self.time_model)  # modelled human seconds per pair
+        # attention checks: the pairs the declared signs decide, {(low, high): the better drive}
+        self._checks = (query_planner.check_pairs(trajset.phi, [self._space.implied[n] for n in self._space.names],
+                                                  trajset.meta) if self.config.check_every else {})
+        self._pair_watch_s = pair_watch_seconds(trajset, self._pairs, self.time_model)  # simulated clip seconds
+        # modelled human seconds per pair (the configured person)
+        self._pair_s = seconds_of_watch(self._pair_watch_s, self.time_model, len(self._pairs))
 
     @property
     def d_learned(self) -> int:
@@ -477,6 +487,42 @@ class StudyState:
         """The time model's seconds for a person to watch and answer query q."""
         return float(self._pair_s[query_planner.pair_index(q.a, q.b, self.trajset.n)])
 
+    def _timed(self) -> tuple[list[int], np.ndarray]:
+        """The pair indices and measured seconds of the standing answers and skips the page timed, in log order."""
+        shown = [a for a in (*self._log.answers, *self._log.skips) if a.seconds is not None]
+        n = self.trajset.n
+        idx = [query_planner.pair_index(self._log.asked[a.query_id].a, self._log.asked[a.query_id].b, n)
+               for a in shown]
+        # to the millisecond, as answers.jsonl keeps them: a reopened study fits the same numbers
+        return idx, np.array([round(a.seconds, 3) for a in shown], dtype=np.float64)
+
+    def time_model_fitted(self) -> TimeModel:
+        """The person's own pace: the time model fitted to the seconds the page measured on their answers and skips
+        (human_time.fit_time_model, shrunk toward the configured model); the configured model itself while
+        nothing was measured (a simulated person, the bench). A function of the logs that stand, so a reopened
+        study gives the same."""
+        idx, seconds = self._timed()
+        if not idx:
+            return self.time_model
+        watch = self._pair_watch_s
+        ref = float(watch.mean()) if watch is not None and len(watch) else 0.0
+        return fit_time_model(None if watch is None else watch[idx], seconds, self.time_model, ref)
+
+    def _rate_pair_s(self) -> np.ndarray:
+        """(Q,) the seconds information_rate divides by: the fitted person's (the configured ones, unchanged, while
+        nothing was measured)."""
+        model = self.time_model_fitted()
+        if model is self.time_model:
+            return self._pair_s
+        return seconds_of_watch(self._pair_watch_s, model, len(self._pairs))
+
+    def pace_detail(self) -> dict[str, float]:
+        """The fitted pace for weights.json's human_seconds_detail: {} while nothing was measured."""
+        if not self._timed()[0]:
+            return {}
+        m = self.time_model_fitted()
+        return {"pace_playback_speed": float(m.playback_speed), "pace_decision_s": float(m.decision_s)}
+
     def human_seconds(self) -> dict[str, float | int]:
         """Seconds the answers took: measured where the page measured them, else modelled."""
         shown = [*self._log.answers, *self._log.skips]  # a skipped query took the person's time too
@@ -500,6 +546,26 @@ class StudyState:
 
     def allowed_answers(self) -> tuple[int, ...]:
         return (1, -1, 0) if self.config.weak else (1, -1)
+
+    def attention_checks(self) -> query_planner.AttentionChecks:
+        """The attention checks so far by query id: asked, answered, passed (the better drive chosen), failed."""
+        return query_planner.check_results(self._log.checks, self._log.asked,
+                                           [(a.query_id, a.answer) for a in self._log.answers], self._checks)
+
+    def _attention_record(self) -> dict[str, Any] | None:
+        """weights.json's attention_checks (None with checks off), with one phrase per failed check."""
+        if not self.config.check_every:
+            return None
+        c = self.attention_checks()
+        outcomes = tuple(self.trajset.outcomes) or ("",) * self.trajset.n
+        failures = []
+        for qid in c.failed:
+            q = self._log.asked[qid]
+            better = self._checks[(min(q.a, q.b), max(q.a, q.b))]
+            worse = q.a if better == q.b else q.b
+            failures.append(weights_file.check_failure(outcomes[worse], outcomes[better], qid))
+        return {"every": self.config.check_every, "asked": list(c.asked), "answered": list(c.answered),
+                "passed": list(c.passed), "failed": list(c.failed), "failures": failures}
 
     @property
     def n_skipped(self) -> int:
@@ -620,6 +686,11 @@ class PreferenceSession(StudyState):
         """Replay and validate the logs into this session (nothing written); the good bytes of each log."""
         self._log, good = study_log.read_logs(self.folder, self._log, self.trajset.n, self.allowed_answers(),
                                               self.config.stop_at is not None, self._pool, self.config.n_queries)
+        for qid in sorted(self._log.checks):  # only a check pair is asked as an attention check
+            q = self._log.asked[qid]
+            if (min(q.a, q.b), max(q.a, q.b)) not in self._checks:
+                raise RunFolderError(f"{QUERIES}: query {qid} is marked as an attention check, but its pair is not "
+                                     f"one of this study's (check_every {self.config.check_every})")
         return good
 
     def _check_continues(self) -> None:
@@ -720,15 +791,15 @@ class PreferenceSession(StudyState):
         st = self._belief  # the inferred person model scores with each sample's own β and lapse rate
         candidates = acquisition.Candidates(st.samples, self._phi_learn, self._pairs, self._pair_x,
                                             self.config.beta if st.betas is None else st.betas, self._bcfg.delta,
-                                            self._pair_s, st.lapses)
+                                            self._rate_pair_s(), st.lapses)
         round_no = len(self._log.asked)
         t = time.process_time()
-        queries = query_planner.new_round(candidates, self.optimizer, self._planner, self._log.asked,
-                                          self.pending(), self._log.skips, b)
+        queries, checks = query_planner.plan_round(candidates, self.optimizer, self._planner, self._log.asked,
+                                                   self.pending(), self._log.skips, b, self._checks)
         self.last_select_cpu_s = time.process_time() - t
         for q in queries:
-            self.folder.append(QUERIES, study_log.query_record(q, round_no))
-            self._log = study_log.with_query(self._log, q)
+            self.folder.append(QUERIES, study_log.query_record(q, round_no, q.id in checks))
+            self._log = study_log.with_query(self._log, q, q.id in checks)
         return queries
 
     def _check_pending(self, query_id: Any, seconds: Any) -> Query:
@@ -810,10 +881,10 @@ class PreferenceSession(StudyState):
             n_skipped=self.n_skipped, n_trajectories=self.trajset.n, pool_rounds=len(self._pool), complete=self.done,
             continued_past_target=self.continued, stopped_because=self.stopped_because, stop_at=self.config.stop_at,
             reference_features=[n for n, k in zip(est.names, self.gauge.keep, strict=True) if not k],
-            human_seconds=self.human_seconds(),
+            human_seconds={**self.human_seconds(), **self.pace_detail()},
             wrong_sign_means=set_meta.wrong_sign_means(self.trajset.meta, est.names), belief=self.config.belief,
             optimizer=self.optimizer, beta=self.config.beta, diagnostics=self._belief.diagnostics._asdict(),
-            person_model=self.config.person_model)
+            person_model=self.config.person_model, attention_checks=self._attention_record())
 
     def write_weights(self, path: str | Path | None = None) -> Path:
         if path is None and self.folder.path is None:

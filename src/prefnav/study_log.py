@@ -39,8 +39,8 @@ from prefnav.trajectory import TrajectorySet
 __all__ = [
     "Answer", "Query", "Skip", "StudyLog", "answer_record", "answered", "closed_ids", "drop_torn_tails", "gone_on",
     "grown", "grown_pool", "growth_record", "last_taken", "pending", "pending_refusal", "person_finished",
-    "query_record", "read_logs", "refuse_occupied", "replay_answer", "replay_queries", "skip_record", "skipped",
-    "staged", "study_record", "torn_bytes", "undo_record", "undone", "with_query",
+    "query_record", "read_logs", "refuse_occupied", "replay_answer", "replay_checks", "replay_queries", "skip_record",
+    "skipped", "staged", "study_record", "torn_bytes", "undo_record", "undone", "with_query",
 ]
 
 Folder = StudyStore  # where a study keeps its records and checkpoints (store.StudyStore)
@@ -78,6 +78,7 @@ class StudyLog(NamedTuple):
     grown_at: int = 0  # the answers.jsonl seq of the newest growth of the pool (0: none)
     # every continue record: its seq and the answers that stood then (the target it went past is checked on them)
     continues: tuple[tuple[int, tuple[Answer, ...]], ...] = ()
+    checks: frozenset[int] = frozenset()  # the ids of the queries asked as attention checks (queries.jsonl "check")
 
 
 def _is_int(v: Any) -> bool:
@@ -124,9 +125,10 @@ def pending_refusal(log: StudyLog, query_id: Any, seconds: Any) -> str | None:
 
 
 # ------------------------------------------------------------------------------------------- a log after one record
-def with_query(log: StudyLog, q: Query) -> StudyLog:
-    """The log after query q was asked."""
-    return log._replace(asked=MappingProxyType({**log.asked, q.id: q}))
+def with_query(log: StudyLog, q: Query, check: bool = False) -> StudyLog:
+    """The log after query q was asked (check: as an attention check)."""
+    log = log._replace(asked=MappingProxyType({**log.asked, q.id: q}))
+    return log._replace(checks=log.checks | {q.id}) if check else log
 
 
 def answered(log: StudyLog, rec: Answer) -> StudyLog:
@@ -168,9 +170,14 @@ def grown(log: StudyLog) -> StudyLog:
 
 
 # --------------------------------------------------------------------------------------------- the records appended
-def query_record(q: Query, round_no: int) -> dict[str, Any]:
-    """queries.jsonl: one asked query (round_no: how many queries were asked before its round)."""
-    return {"id": q.id, "a": q.a, "b": q.b, "round": round_no, "time": time.time()}
+def query_record(q: Query, round_no: int, check: bool = False) -> dict[str, Any]:
+    """queries.jsonl: one asked query (round_no: how many queries were asked before its round); `"check": true` only
+    for an attention check (query_planner), so a study without them writes what it always wrote."""
+    record: dict[str, Any] = {"id": q.id, "a": q.a, "b": q.b, "round": round_no}
+    if check:
+        record["check"] = True
+    record["time"] = time.time()
+    return record
 
 
 def answer_record(rec: Answer, q: Query) -> dict[str, Any]:
@@ -240,8 +247,15 @@ def replay_queries(records: Iterable[dict[str, Any]], n_drives: int) -> dict[int
                 raise RunFolderError(f"{QUERIES}: query {rec} does not fit this study (its round must be {q.id}"
                                      f"{'' if round_no is None else f' or {round_no}'})")
             round_no = rec["round"]
+        if "check" in rec and rec["check"] is not True:
+            raise RunFolderError(f"{QUERIES}: bad record {rec}: check is written only as true")
         asked[q.id] = q
     return asked
+
+
+def replay_checks(records: Iterable[dict[str, Any]]) -> frozenset[int]:
+    """The ids of queries.jsonl's attention checks (records replay_queries accepted)."""
+    return frozenset(rec["id"] for rec in records if rec.get("check") is True)
 
 
 def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], has_target: bool) -> StudyLog:
@@ -311,7 +325,7 @@ def read_logs(folder: Folder, start: StudyLog, n_drives: int, allowed: Collectio
     the budget in force is spent)."""
     queries, q_good = folder.events(QUERIES)
     answers, a_good = folder.events(ANSWERS)
-    log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)))
+    log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)), checks=replay_checks(queries))
     if pool:
         log = log._replace(grown_at=0)  # each growth is replayed in its place below
     budget, source, k = n_queries, f"{CONFIG} (session.n_queries)", 0

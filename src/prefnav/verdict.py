@@ -26,9 +26,11 @@ class Verdict(NamedTuple):
 
 
 def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
-            confidence: float = SIGN_CONFIDENCE, wrong_sign_means: Mapping[str, str] = WRONG_SIGN_MEANS) -> Verdict:
+            confidence: float = SIGN_CONFIDENCE, wrong_sign_means: Mapping[str, str] = WRONG_SIGN_MEANS,
+            attention_checks: Mapping[str, Any] | None = None) -> Verdict:
     """The verdict of an Estimate (session.Estimate) after a study that stopped for `stopped_because`;
-    wrong_sign_means says what a wrong-signed weight does, per feature (the trajectory set's, set_meta)."""
+    wrong_sign_means says what a wrong-signed weight does, per feature (the trajectory set's, set_meta);
+    attention_checks: weights.json's record of them (None: checks off): a line, and a warning when any failed."""
     names = list(est.names)
     sign_p = np.asarray(est.sign_probability, dtype=np.float64)
     implied_p = np.asarray(est.implied_sign_probability, dtype=np.float64)
@@ -73,6 +75,11 @@ def verdict(est: Any, stopped_because: str | None, stop_at: float | None,
     person = getattr(est, "person", None)
     if person is not None:  # the inferred person model only
         lines.append(person_line(person))
+    if attention_checks is not None:
+        line, warning = attention_line(attention_checks)
+        lines.append(line)
+        if warning:
+            warnings.append(warning)
     lines += [f"Warning: {w}." for w in warnings]
     target_met = (stopped_because in ("target", "fixed_count") or stop_at is None
                   or (stopped_because == "person" and ec >= stop_at))
@@ -97,6 +104,20 @@ def person_line(person: Any) -> str:
         return (f"Answers were not very consistent ({numbers}){slips}: each says little, so the weights need many "
                 "answers.")
     return f"Answers were consistent ({numbers}){slips}."
+
+
+def attention_line(checks: Mapping[str, Any]) -> tuple[str, str | None]:
+    """The verdict's line on the attention checks (weights.json's attention_checks), and a warning when the person
+    failed any: they chose the drive every reward with the declared signs ranks lower."""
+    asked, answered, failed = len(checks["asked"]), len(checks["answered"]), len(checks["failed"])
+    passed = len(checks["passed"])
+    line = (f"Attention checks (one query in {checks['every']}, a pair the features' signs decide): {asked} asked, "
+            f"{answered} answered, {passed} passed, {failed} failed.")
+    if not failed:
+        return line, None
+    which = "; ".join(checks.get("failures") or ())
+    return line, (f"the person chose the worse drive in {failed} of {answered} attention checks"
+                  f"{f' ({which})' if which else ''}: their answers may be careless")
 
 
 def sign_determined(p: float, confidence: float = SIGN_CONFIDENCE) -> bool:

@@ -42,7 +42,9 @@ FIELDS: dict[str, str] = {
     "reference_features": "the features whose weight is 0 by convention (identify.py's gauge)",
     "implied_sign_probability": "per feature, P(the weight has the sign its definition implies); null where none",
     "human_seconds": "the person's seconds for the answers and skips, measured or modelled",
-    "human_seconds_detail": "total_s, measured_s, n_measured, modelled_s, n_modelled, n_skipped",
+    "human_seconds_detail": "total_s, measured_s, n_measured, modelled_s, n_modelled, n_skipped; where the page "
+                            "measured seconds, also the person's fitted pace pace_playback_speed and "
+                            "pace_decision_s (querying.human_time.fit_time_model)",
     "verdict": "the verdict (verdict.Verdict): trustworthy, determined, undetermined, warnings, lines",
     "belief": "the belief that learned the weights (learning.belief.BELIEFS)",
     "optimizer": "the query optimizer in use (querying.acquisition.OPTIMIZERS)",
@@ -53,6 +55,10 @@ FIELDS: dict[str, str] = {
     "beta_90": "the person's β, 90% posterior interval [low, high]; null for the fixed model",
     "lapse": "the person's lapse rate (share of answers that are coin flips), posterior mean; null for the fixed model",
     "lapse_90": "the lapse rate's 90% posterior interval [low, high]; null for the fixed model",
+    "attention_checks": "the attention checks (session check_every K > 0: every K-th query a pair the set's declared "
+                        "signs decide, query_planner.check_pairs): every (K), the query ids asked, answered, passed "
+                        "and failed, and one phrase per failure; null with checks off, absent in a file from before "
+                        "them",
     "diagnostics": "the last belief update's method, ess, rhat, divergences, acceptance, grad_evals, fallback",
     "note": "how w_scaled and w_raw relate (NOTE)",
 }
@@ -63,6 +69,7 @@ ORIGINAL_FIELDS: tuple[str, ...] = ("feature_names", "w_scaled", "w_scaled_std",
 PERSON_FIELDS: tuple[str, ...] = ("person_model", "beta_90", "lapse", "lapse_90")
 PERSON_MODELS: tuple[str, ...] = ("fixed", "inferred")  # learning.types.PERSON_MODELS
 SECONDS_KEYS: tuple[str, ...] = ("total_s", "measured_s", "n_measured", "modelled_s", "n_modelled")
+PACE_KEYS: tuple[str, ...] = ("pace_playback_speed", "pace_decision_s")  # in human_seconds_detail, both or neither
 DIAGNOSTICS_KEYS: tuple[str, ...] = ("method", "ess", "rhat", "divergences", "acceptance", "grad_evals", "fallback")
 
 
@@ -106,6 +113,7 @@ class WeightsRecord:
     beta_90: tuple[float, float] | None = None
     lapse: float | None = None
     lapse_90: tuple[float, float] | None = None
+    attention_checks: dict[str, Any] | None = None
 
 
 def _probabilities(p: Any) -> list[float | None]:
@@ -116,10 +124,12 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
                  pool_rounds: int, complete: bool, continued_past_target: bool, stopped_because: str | None,
                  stop_at: float | None, reference_features: Sequence[str], human_seconds: Mapping[str, float | int],
                  wrong_sign_means: Mapping[str, str], belief: str, optimizer: str, beta: float,
-                 diagnostics: Mapping[str, Any], person_model: str = "fixed") -> dict[str, Any]:
+                 diagnostics: Mapping[str, Any], person_model: str = "fixed",
+                 attention_checks: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The weights.json record of a study whose estimate is `est` (a session.Estimate), in FIELDS' order: the
     study's facts as given, the verdict computed from `est` (wrong_sign_means: the set's, set_meta). With
-    person_model "inferred", beta is est.person's posterior mean and the person's intervals and lapse rate follow."""
+    person_model "inferred", beta is est.person's posterior mean and the person's intervals and lapse rate follow;
+    attention_checks (the session's, or None with checks off) is written as given and read by the verdict."""
     person = getattr(est, "person", None) if person_model == "inferred" else None
     if person_model == "inferred" and person is None:
         raise ValueError("person_model 'inferred' needs an estimate with the person's β and lapse rate (est.person)")
@@ -145,7 +155,8 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
         "implied_sign_probability": _probabilities(est.implied_sign_probability),
         "human_seconds": human_seconds["total_s"],
         "human_seconds_detail": dict(human_seconds),
-        "verdict": verdict(est, stopped_because, stop_at, wrong_sign_means=wrong_sign_means)._asdict(),
+        "verdict": verdict(est, stopped_because, stop_at, wrong_sign_means=wrong_sign_means,
+                           attention_checks=attention_checks)._asdict(),
         "belief": belief,
         "optimizer": optimizer,
         "beta": beta if person is None else float(person.beta),
@@ -153,6 +164,7 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
         "beta_90": None if person is None else [float(v) for v in person.beta_90],
         "lapse": None if person is None else float(person.lapse),
         "lapse_90": None if person is None else [float(v) for v in person.lapse_90],
+        "attention_checks": None if attention_checks is None else dict(attention_checks),
         "diagnostics": dict(diagnostics),
         "note": NOTE,
     }
@@ -293,6 +305,9 @@ def _seconds_detail(version: int) -> Callable[[Any], dict[str, float | int]]:
         if (not isinstance(v, dict) or not all(k in v for k in keys)
                 or not all(_is_number(x) and math.isfinite(x) and x >= 0 for x in v.values())):
             raise _Invalid(f"an object of seconds and counts >= 0 with {', '.join(keys)}")
+        pace = [k for k in PACE_KEYS if k in v]
+        if pace and (len(pace) < len(PACE_KEYS) or not v["pace_playback_speed"] > 0):
+            raise _Invalid(f"an object whose pace has both {' and '.join(PACE_KEYS)} (playback speed > 0)")
         return dict(v)
     return read
 
@@ -326,6 +341,34 @@ def _interval(positive: bool) -> Callable[[Any], tuple[float, float]]:
                            f"{'' if positive else ' <= 1'}")
         return (v[0], v[1])
     return read
+
+
+OUTCOME_WORDS: dict[str, str] = {"success": "arriving", "collision": "crashing", "timeout": "stopping short",
+                                 "long_time": "running out of time"}
+CHECK_LISTS: tuple[str, ...] = ("asked", "answered", "passed", "failed")
+
+
+def check_failure(chosen: str, over: str, query_id: int) -> str:
+    """One failed attention check in words, from the outcomes of the drive chosen and the better one: "crashing over
+    arriving in query 12"; "the worse drive in query 12" where the outcomes do not tell them apart."""
+    a, b = OUTCOME_WORDS.get(chosen), OUTCOME_WORDS.get(over)
+    what = f"{a} over {b}" if a and b and a != b else "the worse drive"
+    return f"{what} in query {query_id}"
+
+
+def _attention_checks(v: Any) -> dict[str, Any]:
+    ids = {k: v.get(k) for k in CHECK_LISTS} if isinstance(v, dict) else {}
+    ok = (isinstance(v, dict) and _is_int(v.get("every")) and v["every"] >= 1
+          and all(isinstance(x, list) and all(_is_int(i) and i >= 0 for i in x) and len(set(x)) == len(x)
+                  for x in ids.values()) and len(ids) == len(CHECK_LISTS)
+          and set(ids["answered"]) <= set(ids["asked"]) and set(ids["passed"]) | set(ids["failed"]) <= set(
+              ids["answered"]) and not set(ids["passed"]) & set(ids["failed"])
+          and isinstance(v.get("failures"), list) and all(isinstance(x, str) for x in v["failures"])
+          and len(v["failures"]) == len(ids["failed"]))
+    if not ok:
+        raise _Invalid("an object with every (>= 1), lists of distinct query ids asked ⊇ answered ⊇ passed, failed "
+                       "(disjoint), and failures (one string per failed check)")
+    return dict(v)
 
 
 def _diagnostics(v: Any) -> dict[str, Any]:
@@ -403,6 +446,7 @@ def parse_weights_json(data: Any, source: str = "weights.json") -> WeightsRecord
         beta=field("beta", _finite),
         diagnostics=field("diagnostics", _diagnostics),
         note=field("note", _string),
+        attention_checks=person_field("attention_checks", _nullable(_attention_checks, "an object"), None),
         **person,
     )
 

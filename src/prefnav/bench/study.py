@@ -19,11 +19,18 @@ from pathlib import Path
 
 from prefnav.bench import teachers
 from prefnav.bench.preference import _single_thread_env
-from prefnav.bench.study_arms import ARMS, PRESETS, TEACHER_ARMS, StudyBenchConfig, session_fields, true_weights
+from prefnav.bench.study_arms import (
+    ARMS,
+    PRESETS,
+    TEACHER_ARMS,
+    StudyBenchConfig,
+    seed_pool,
+    session_fields,
+    true_weights,
+)
 from prefnav.errors import UsageError
 from prefnav.features import FEATURE_NAMES
 from prefnav.fsio import atomic_write_csv, atomic_write_json
-from prefnav.generation import GenerationConfig, generate_set
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession, SessionConfig
 from prefnav.simulated_person import run_simulated
@@ -60,12 +67,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="prefnav-bench-study-") as tmp:
         for arm in cfg.arms:
-            protocol, fields = ARMS[arm]
-            if protocol not in pools:
-                gen = GenerationConfig(n=cfg.n_trajectories, protocol=protocol,
-                                       town={"town_seed": seed, "max_steps": cfg.max_steps})
-                pools[protocol] = generate_set(gen, seed=seed)
-            ts = pools[protocol]
+            ts = seed_pool(cfg, ARMS[arm][0], seed, pools)
             sc = SessionConfig(beta=cfg.beta, n_samples=cfg.n_samples, seed=seed, **session_fields(cfg, arm))
             session = PreferenceSession.create(Path(tmp) / arm, ts, sc)
             w_true = true_weights(session, ts, persona, seed)

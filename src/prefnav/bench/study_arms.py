@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prefnav.features import PERSONAS_RAW
+from prefnav.generation import GenerationConfig, generate_set
 from prefnav.simulated_person import person_w
 from prefnav.teachers import teacher
 
@@ -89,3 +90,12 @@ def true_weights(session, ts, persona: str, seed: int):
         w_true = session.gauge.expand(z) if session.d_learned < ts.d else z
         return w_true / np.linalg.norm(w_true)
     return person_w(session, PERSONAS_RAW[persona], "raw")
+
+
+def seed_pool(cfg: StudyBenchConfig, protocol: str, seed: int, pools: dict):
+    """Seed s's pool of a protocol, generated once per seed (pools caches it): town seed s, pool seed s."""
+    if protocol not in pools:
+        gen = GenerationConfig(n=cfg.n_trajectories, protocol=protocol,
+                               town={"town_seed": seed, "max_steps": cfg.max_steps})
+        pools[protocol] = generate_set(gen, seed=seed)
+    return pools[protocol]

@@ -27,10 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from prefnav.bench.preference import _single_thread_env
-from prefnav.bench.study_arms import ARMS, StudyBenchConfig, session_fields, true_weights
+from prefnav.bench.study_arms import ARMS, StudyBenchConfig, seed_pool, session_fields, true_weights
 from prefnav.errors import UsageError
 from prefnav.fsio import atomic_write_csv, atomic_write_json
-from prefnav.generation import GenerationConfig, generate_set
 from prefnav.session import PreferenceSession, SessionConfig
 from prefnav.teachers import run_teacher, teacher
 from prefnav.verdict import wrong_signed
@@ -58,12 +57,7 @@ def _one_teacher_seed(args: tuple[int, str, str, dict]) -> int:
         path = study_path(Path(out), name, arm, seed)
         if path.is_file():
             continue
-        protocol = ARMS[arm][0]
-        if protocol not in pools:
-            gen = GenerationConfig(n=cfg.n_trajectories, protocol=protocol,
-                                   town={"town_seed": seed, "max_steps": cfg.max_steps})
-            pools[protocol] = generate_set(gen, seed=seed)
-        ts = pools[protocol]
+        ts = seed_pool(cfg, ARMS[arm][0], seed, pools)
         sc = SessionConfig(beta=cfg.beta, n_samples=cfg.n_samples, seed=seed, **session_fields(cfg, arm))
         session = PreferenceSession.in_memory(ts, sc)
         w_true = true_weights(session, ts, persona, seed)

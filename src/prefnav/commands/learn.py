@@ -53,6 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--person-model", default="fixed", choices=["fixed", "inferred"],
                    help="the person's answer model: fixed (the paper's: --beta, no slips) or inferred (the "
                         "person's rationality β and lapse rate sampled with w; --beta is then unused)")
+    p.add_argument("--check-every", type=int, default=None, metavar="K",
+                   help="every K-th query is an attention check: a pair of one route's variants whose better drive "
+                        "the features' signs fix (e.g. arriving against stopping short); their answers feed the "
+                        "belief, and the verdict warns when the person fails any. 0: none. Default: 10 for a person "
+                        "in the page (--user web), 0 for a simulated user (the paper's protocol)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")
     p.add_argument("--delta", type=float, default=0.5, help="weak-comparison threshold")
     p.add_argument("--samples", type=int, default=1000, help="belief samples M")
@@ -123,7 +128,7 @@ RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "bat
                 "samples": "n_samples", "seed": "seed", "scaling": "scaling", "stop_at": "stop_at",
                 "max_appearances": "max_appearances", "decision_s": "decision_s",
                 "playback_speed": "playback_speed", "sign_prior": "prior_kappa",
-                "person_model": "person_model"}
+                "person_model": "person_model", "check_every": "check_every"}
 
 
 def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
@@ -220,6 +225,16 @@ def _warn_repeats(config, n_drives: int) -> None:
               file=sys.stderr)
 
 
+WEB_CHECK_EVERY = 10  # --check-every for a person in the page when not given
+
+
+def check_every(given: int | None, user: str) -> int:
+    """--check-every K as given, else WEB_CHECK_EVERY for a person in the page and 0 for a simulated user."""
+    if given is not None:
+        return given
+    return WEB_CHECK_EVERY if user == "web" else 0
+
+
 def _create(args: argparse.Namespace, out: Path):
     """A new study in --out from the flags; every bad flag fails before the folder is made."""
     from prefnav.session import RunFolderError, SessionConfig  # JAX: off prefnav --help
@@ -239,7 +254,7 @@ def _create(args: argparse.Namespace, out: Path):
                                batch_method=args.batch_method, beta=args.beta, weak=args.weak, delta=args.delta,
                                n_samples=args.samples, seed=args.seed, scale_features=not args.no_scaling,
                                scaling=args.scaling, prior_kappa=args.sign_prior, identify=not args.no_identify,
-                               person_model=args.person_model,
+                               person_model=args.person_model, check_every=check_every(args.check_every, user),
                                **study_limits(args))
     except ValueError as exc:
         raise CliError(str(exc)) from exc
