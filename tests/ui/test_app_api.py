@@ -469,3 +469,24 @@ def test_finish_before_the_target_is_refused_and_page_prefs_persist(study):
     assert r.status_code == 422
     assert client.post("/api/page", json={"instructions_seen": True}, headers=H).json()["instructions_seen"]
     assert client.get("/api/state").json()["instructions_seen"] is True
+
+
+def test_state_carries_the_person_model_and_attention_checks(tmp_path):
+    fixed = create_app(make_session(tmp_path / "fixed"), TOKEN)
+    with TestClient(fixed, cookies=READS) as client:
+        est = client.get("/api/state").json()["estimate"]
+        assert est["person"] is None and est["attention_checks"] is None
+    fixed.state.study.media.stop()
+
+    # before any answer the prior's β and ε: the update's compilation (~10 s) is the browser test's
+    app = create_app(make_session(tmp_path / "inferred", person_model="inferred", check_every=2), TOKEN)
+    with TestClient(app, cookies=READS) as client:
+        st = client.get("/api/state").json()
+    app.state.study.media.stop()
+    person = st["estimate"]["person"]
+    lo, hi = person["beta_90"]
+    assert np.isfinite(person["beta"]) and 0 < lo <= person["beta"] <= hi and np.isfinite(hi)
+    assert 0 <= person["lapse_90"][0] <= person["lapse"] <= person["lapse_90"][1] <= 1
+    assert person["line"].startswith("Answers were") and "β ≈" in person["line"]
+    # the synthetic set has no route groups, so no check pairs: the checks are on, none asked
+    assert st["estimate"]["attention_checks"] == {"asked": 0, "answered": 0, "passed": 0, "failed": 0}

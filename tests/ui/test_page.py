@@ -57,6 +57,7 @@ def test_phone_has_no_sideways_scroll_and_keeps_both_drives_and_answers_in_view(
         shot(page, "page-query-phone")
         page.click("#answer-a")
         wait_answered(page, 1)
+        assert page.locator("#person-line").is_hidden() and page.locator("#attention-line").is_hidden()  # fixed
         shot(page, "page-trust-phone", "#trust")
         page.close()
 
@@ -84,6 +85,27 @@ def test_laptop_feature_values_open_keep_the_answers_in_view_and_notices_off_the
             wait_answered(page, int(page.evaluate("document.body.dataset.answered")) + 1)
             wait_shown(page)
         shot(page, "page-trust-laptop", "footer")
+        page.close()
+
+
+@pytest.mark.parametrize("key", ["a", "b"])  # one of them chooses the check's worse drive: the warning
+def test_the_estimate_panel_words_the_inferred_person_model(browser, new_study, key):
+    run_dir = new_study(n_queries=3, person_model="inferred", check_every=1)  # the first query is a check
+    with serving(run_dir) as server:
+        page = open_page(browser, server.url)
+        wait_shown(page)
+        assert page.locator("#person-line").is_hidden()  # before an answer: only the prior would speak
+        page.keyboard.press(key)
+        wait_answered(page, 1)
+        line = page.locator("#person-line")
+        assert line.is_visible() and line.inner_text().startswith("Answers were") and "β ≈" in line.inner_text()
+        assert line.inner_text() == page.evaluate("window.prefnav.state.estimate.person.line")
+        checks = page.evaluate("window.prefnav.state.estimate.attention_checks")
+        assert checks["asked"] >= 1 and checks["answered"] == 1 and checks["passed"] + checks["failed"] == 1
+        attention = page.locator("#attention-line")
+        assert attention.is_visible() and attention.inner_text() == f"attention checks: {checks['passed']} of 1 passed"
+        warned = "warning" in (attention.get_attribute("class") or "")
+        assert warned == (checks["failed"] == 1)  # a failed check is shown as a warning
         page.close()
 
 

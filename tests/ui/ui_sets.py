@@ -22,6 +22,8 @@ def make_session(
     seed: int = 0,
     stop_at: float | None = None,
     instructions_seen: bool = True,
+    person_model: str = "fixed",
+    check_every: int = 0,
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
@@ -34,6 +36,8 @@ def make_session(
         weak=weak,
         n_samples=n_samples,
         seed=seed,
+        person_model=person_model,
+        check_every=check_every,
     )
     session = PreferenceSession.create(run_dir, trajset, cfg)
     if instructions_seen:  # the page's card shows before a study's first query; most tests start past it

@@ -36,7 +36,7 @@ from prefnav.store import WEIGHTS
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
 from prefnav.ui.summary import summarize
-from prefnav.verdict import SIGN_CONFIDENCE
+from prefnav.verdict import SIGN_CONFIDENCE, person_line
 
 log = logging.getLogger(__name__)
 
@@ -337,7 +337,8 @@ class Study:
             log.exception("the session gave no estimate")
             return None, None
         s = self.session
-        chart = {"names": list(est.names), "mean": [float(v) for v in est.mean], "std": [float(v) for v in est.std]}
+        chart = {"names": list(est.names), "mean": [float(v) for v in est.mean], "std": [float(v) for v in est.std],
+                 "person": _person_json(getattr(est, "person", None)), "attention_checks": self._checks_json()}
         weights, notes = [], set_meta.feature_notes(s.trajset.meta, est.names)
         for j, name in enumerate(est.names):
             p = float(est.sign_probability[j])
@@ -358,6 +359,14 @@ class Study:
             "weights": weights,
         }
         return chart, trust
+
+    def _checks_json(self) -> dict[str, int] | None:
+        """The attention checks' counts so far (None with checks off)."""
+        s = self.session
+        if not getattr(s.config, "check_every", 0):
+            return None
+        c = s.attention_checks()
+        return {"asked": len(c.asked), "answered": len(c.answered), "passed": len(c.passed), "failed": len(c.failed)}
 
     def _page_file(self) -> Path | None:
         return Path(self.run_dir) / PAGE if self.run_dir is not None else None
@@ -678,6 +687,15 @@ def _file_routes(app: FastAPI, study: Study) -> None:
         if isinstance(f, bytes):
             return Response(f, media_type=media_type, headers=headers)
         return FileResponse(f, media_type=media_type, headers=headers)
+
+
+def _person_json(person: Any) -> dict[str, Any] | None:
+    """The inferred person model's β and lapse rate (mean, 90% interval) and the verdict's sentence on them; None for
+    the fixed model."""
+    if person is None:
+        return None
+    return {"beta": float(person.beta), "beta_90": [float(v) for v in person.beta_90], "lapse": float(person.lapse),
+            "lapse_90": [float(v) for v in person.lapse_90], "line": person_line(person)}
 
 
 # ----------------------------------------------------------------------------- running it

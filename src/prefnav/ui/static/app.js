@@ -222,6 +222,19 @@ function drawChart(svg, est, nAnswered) {
   });
 }
 
+// Under the chart: the inferred person model's sentence (after the first answer: before it the prior speaks) and the
+// attention checks' count; both stay hidden for a fixed-model study without checks.
+function fillPerson(est, nAnswered) {
+  const person = est && nAnswered > 0 ? est.person : null;
+  $("#person-line").hidden = !person;
+  $("#person-line").textContent = person ? person.line : "";
+  const c = est ? est.attention_checks : null;
+  const line = $("#attention-line");
+  line.hidden = !c || !c.answered;  // none answered yet: nothing to count
+  line.textContent = c && c.answered ? `attention checks: ${c.passed} of ${c.answered} passed` : "";
+  line.classList.toggle("warning", Boolean(c && c.failed > 0));
+}
+
 // What one raw unit of each driving feature is, for the raw-weight column (a reward per that unit).
 const RAW_UNITS = {
   success: "per arrival", collision: "per crash unit (a crash is −3)", long_time: "per step-limit ending",
@@ -271,6 +284,7 @@ async function render(st) {
   showProgress(st);
   fillTrust(st);
   drawChart($("#chart"), st.estimate, st.n_answered);
+  fillPerson(st.estimate, st.n_answered);
   $("#chart-title").textContent = st.done ? "Final weights" : "What your answers say so far";
   $("#answer-same").hidden = !st.weak;
   $("#undo").disabled = !canUndo(st);
