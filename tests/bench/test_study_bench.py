@@ -69,3 +69,16 @@ def test_bench_study_unknown_teacher(tmp_path, capsys):
     assert main(["bench", "study", "--preset", "smoke", "--teachers", "oracle,sleepy", "--out",
                  str(tmp_path / "t")]) == 2
     assert "unknown teacher" in capsys.readouterr().err
+
+
+def test_bench_study_teachers_with_attention_checks(tmp_path, capsys):
+    """--check-every K puts attention checks into the person-model arms (SessionConfig.check_every); a folder made
+    with them is not resumed without them."""
+    out = tmp_path / "t"
+    argv = ["bench", "study", "--preset", "smoke", "--seeds", "1", "--first-seed", "3", "--teachers", "oracle",
+            "--arms", "inferred", "--out", str(out)]
+    assert main([*argv, "--check-every", "2"]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["overrides"]["check_every"] == 2 and config["overrides"]["n_queries"] == 6  # the preset's kept
+    capsys.readouterr()
+    assert main(argv) == 2 and "other settings" in capsys.readouterr().err

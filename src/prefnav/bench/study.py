@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "noisy_1, noisy_4, mistake, myopic, skip, equal, or noisy_B) answer instead of the softmax "
                         "person, in the arms fixed,inferred (default; the person model); all or no value: the "
                         "whole suite. Resumable: a rerun into the same --out skips the studies it holds")
+    p.add_argument("--check-every", type=int, metavar="K",
+                   help="attention checks in the `ours` arms (fixed, inferred, ...): every K-th query a pair the "
+                        "set's declared signs decide (SessionConfig.check_every; default: none)")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-study-TIMESTAMP)")
 
 
@@ -195,8 +198,9 @@ def _config(args: argparse.Namespace) -> StudyBenchConfig:
         over["arms"] = tuple(a.strip() for a in args.arms.split(",") if a.strip())
     if args.personas:
         over["personas"] = tuple(a.strip() for a in args.personas.split(",") if a.strip())
+    if getattr(args, "check_every", None) is not None:
+        over["overrides"] = {**base.overrides, "check_every": args.check_every}
     if getattr(args, "teachers", None):
-
         names = tuple(a.strip() for a in args.teachers.split(",") if a.strip())
         over["teachers"] = tuple(SUITE) if names in ((), ("all",)) else names
         over.setdefault("arms", TEACHER_ARMS)
