@@ -13,9 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from prefnav.features import fit_scaling, identity_scaling
 from prefnav.fsio import atomic_write_bytes, drop_torn_tail, read_jsonl
-from prefnav.session import PreferenceSession
+from prefnav.session import PreferenceSession, study_scaling
 from prefnav.simulated_person import METRICS_LOG, complete_rows, write_metrics
 from prefnav.store import ANSWERS, CHECKPOINTS, METRICS, POOL, QUERIES, STUDY, WEIGHTS, RunFolderError, StudyFolder
 from prefnav.weights_file import WeightsFileError, read_weights_json, weights_from_record
@@ -55,12 +54,8 @@ def problems(run: Path) -> tuple[list[str], list[str], object]:
 
 def _scale_problems(session) -> list[str]:
     """config.json's scale against the one the study's settings fit on its first pool (session.create)."""
-
-
-    n0 = session.trajset.n - sum(int(r["n_added"]) for r in session.pool_rounds)
     cfg = session.config
-    fitted = (fit_scaling(session.trajset.phi[:n0], cfg.scaling) if cfg.scale_features
-              else identity_scaling(session.trajset.d)).scale
+    fitted = study_scaling(session.trajset.phi[:session.first_pool_n], cfg).scale
     if np.allclose(session.scaling.scale, fitted, rtol=1e-9, atol=0):
         return []
     return [f"config.json: scale {np.round(session.scaling.scale, 6).tolist()} is not the one the trajectories give "

@@ -301,13 +301,18 @@ def _check_growth(n_answered: int, budget: int, min_answers: int, optimizer: str
                          f"{n_answered} given")
 
 
+def study_scaling(phi: np.ndarray, config: SessionConfig) -> FeatureScaling:
+    """The feature scaling a study with `config` fits on its first pool's features `phi` (create; check compares)."""
+    return fit_scaling(phi, config.scaling) if config.scale_features else identity_scaling(phi.shape[1])
+
+
 def _checked_scaling(trajset: TrajectorySet, config: SessionConfig) -> FeatureScaling:
     """The feature scaling a new study learns on; ValueError for a set no answer could learn from."""
     if trajset.n < 2:
         raise ValueError("a study needs at least two trajectories")
     if not np.any(np.ptp(trajset.phi, axis=0) > 0):
         raise ValueError("the trajectories do not differ in any feature: no answer could tell them apart")
-    scaling = fit_scaling(trajset.phi, config.scaling) if config.scale_features else identity_scaling(trajset.d)
+    scaling = study_scaling(trajset.phi, config)
     if not np.all(np.isfinite(scaling.scale)):
         bad = [n for n, v in zip(trajset.feature_names, scaling.scale, strict=True) if not np.isfinite(v)]
         raise ValueError(f"features {bad} have values too large to scale (their spread overflows)")
@@ -363,9 +368,9 @@ class StudyState:
         self._bcfg = config.belief_config()
         self._planner = config.planner_settings()
         # scaling and gauge belong to the study's first pool: drives added later (grow) are measured in its units
-        n0 = trajset.n - sum(int(r["n_added"]) for r in pool)
+        self.first_pool_n = trajset.n - sum(int(r["n_added"]) for r in pool)  # drives before any growth
         names = tuple(trajset.feature_names)
-        self.gauge = find_gauge(scaling.apply(trajset.phi[:n0]), names)
+        self.gauge = find_gauge(scaling.apply(trajset.phi[:self.first_pool_n]), names)
         # the belief lives on the unit sphere over the learned features (all of them without `identify`)
         self._space = LearnedSpace(self.gauge, self.gauge.keep if config.identify else np.ones(trajset.d, dtype=bool),
                                    set_meta.implied_signs(trajset.meta, trajset.feature_names), names)

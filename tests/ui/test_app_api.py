@@ -417,7 +417,7 @@ def test_trust_panel_state(study):
 
 
 def test_more_answers_extrapolates_one_minus_cosine_like_one_over_n():
-    from prefnav.ui.app import more_answers
+    from prefnav.stopping import more_answers
 
     assert more_answers(3, 0.5, 0.95, 100) is None  # too few answers to say
     assert more_answers(10, 0.9, None, 100) is None  # no stopping rule

@@ -31,7 +31,6 @@ from prefnav.errors import disk_full
 from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
 from prefnav.session import AnswerError
-from prefnav.stopping import MORE_AFTER, more_answers  # noqa: F401 (the page's names for them)
 from prefnav.store import WEIGHTS
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
