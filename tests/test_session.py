@@ -248,7 +248,8 @@ def test_the_fixed_person_model_is_unchanged(tmp_path):
     """A fixed-model study gives the answers and estimate it gave before the inferred model existed (the expectation
     was computed with that code on this kind of machine), and its checkpoints hold no β or lapse arrays."""
     ts = synthetic_set(30, 4, np.random.default_rng(0))
-    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=8, n_samples=300, seed=0))
+    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=8, n_samples=300, seed=0,
+                                                                   person_model="fixed"))
     w = np.random.default_rng(100).standard_normal(ts.d)
     run_simulated(s, SoftmaxUser(s.person_weights(unit(w))), seed=0)
     assert [(q.a, q.b, a) for q, a in s.answers] == [(12, 3, -1), (22, 17, 1), (11, 24, 1), (12, 17, 1), (29, 3, 1),
@@ -306,7 +307,15 @@ def test_person_model_config(tmp_path):
         SessionConfig(person_model="guess")
     with pytest.raises(ValueError, match="metropolis"):
         SessionConfig(belief="metropolis", person_model="inferred")
-    old = SessionConfig().to_dict()
-    del old["person_model"]  # a config.json from before the key
-    assert SessionConfig.from_dict(old).person_model == "fixed"
+    assert SessionConfig().person_model == "inferred"  # the default: the study models the person
+    ts = synthetic_set(8, 6, np.random.default_rng(0))
+    PreferenceSession.create(tmp_path / "old", ts, SessionConfig(n_queries=4, n_samples=100, person_model="fixed",
+                                                                 settle_signs=())).close()
+    cfg = json.loads((tmp_path / "old" / "config.json").read_text())
+    for key in ("person_model", "check_every", "settle_signs"):  # a config.json from before these keys
+        del cfg["session"][key]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(cfg))
+    old = PreferenceSession.open(tmp_path / "old")
+    assert (old.config.person_model, old.config.check_every, old.config.settle_signs) == ("fixed", 0, ())
+    old.close()
     assert SessionConfig(person_model="inferred").belief_config().inferred

@@ -10,7 +10,8 @@ from prefnav.learning.users import SoftmaxUser
 from prefnav.session import AnswerError, PreferenceSession, RunFolderError, SessionConfig
 from prefnav.trajectory import synthetic_set
 
-FAST = dict(n_samples=200, scale_features=False)
+# settle_signs=(): the target is the expected cosine alone (these studies' targets are reached in a few answers)
+FAST = dict(n_samples=200, scale_features=False, settle_signs=())
 
 
 @pytest.fixture

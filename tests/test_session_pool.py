@@ -11,7 +11,8 @@ from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
 from prefnav.simulated_person import run_simulated
 from prefnav.trajectory import synthetic_set
 
-FAST = dict(n_samples=200, scale_features=False)
+# settle_signs=(): the target is the expected cosine alone (these studies' targets are reached in a few answers)
+FAST = dict(n_samples=200, scale_features=False, settle_signs=())
 W = unit(np.arange(1.0, 7.0))
 
 

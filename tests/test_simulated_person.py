@@ -1,5 +1,7 @@
 """simulate: the simulated person's w*, and a metrics log made whole (one row per answer on disk)."""
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -72,3 +74,25 @@ def test_myopic_teacher_discounts_from_the_end_and_skips_reach_the_session():
                                     SessionConfig(n_queries=3, n_samples=200))
     skipped = run_teacher(s, Teacher("always-skips", skip_below=1e9), unit(np.ones(3)), 0)
     assert s.n_answered == 0 and skipped == s.n_skipped > 0
+
+
+def test_seed_studies_run_one_study_per_seed_and_resume(tmp_path):
+    from prefnav.simulated_person import seed_studies, seed_study_config
+
+    paper, default = seed_study_config("paper", 3), seed_study_config("default", 3, 20)
+    assert (paper.n_queries, paper.stop_at, paper.person_model, paper.settle_signs) == (40, None, "fixed", ())
+    assert (default.n_queries, default.stop_at, default.optimizer, default.person_model,
+            default.settle_signs) == (20, 0.95, "information_rate", "inferred", None)
+    with pytest.raises(ValueError, match="unknown study"):
+        seed_study_config("mine", 0)
+    ts = synthetic_set(10, 6, np.random.default_rng(0))
+    seen = []
+    w = seed_studies(tmp_path / "preference", ts, "paper", "navigator", [0, 1], 3,
+                     on_answer=lambda seed, row: seen.append((seed, row["n_answers"])))
+    assert seen == [(0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3)] and sorted(w) == [0, 1] and w[0] != w[1]
+    rows = list(csv.DictReader(open(tmp_path / "learned_weights.csv")))
+    assert [(r["seed"], r["n_answers"], r["stopped_because"]) for r in rows] == [("0", "3", "fixed_count"),
+                                                                                ("1", "3", "fixed_count")]
+    again = seed_studies(tmp_path / "preference", ts, "paper", "navigator", [0, 1], 3,
+                         on_answer=lambda seed, row: seen.append(seed))
+    assert again == w and len(seen) == 6  # done studies are left as they are

@@ -79,7 +79,8 @@ def test_about_n_more_answers():
 
 def test_a_session_reads_its_stopping_from_the_rule():
     ts = synthetic_set(8, 6, np.random.default_rng(0))
-    s = PreferenceSession.in_memory(ts, SessionConfig(n_queries=12, stop_at=0.3, n_samples=200, seed=1))
+    s = PreferenceSession.in_memory(ts, SessionConfig(n_queries=12, stop_at=0.3, n_samples=200, seed=1,
+                                                                  settle_signs=()))
     assert s.more_answers is None and not s.can_continue and not s.can_finish
     run_simulated(s, SoftmaxUser(unit(np.arange(1.0, 7.0))), seed=2)
     assert s.stopped_because == "target" and s.can_continue and not s.can_finish
@@ -93,3 +94,54 @@ def test_a_session_reads_its_stopping_from_the_rule():
     assert not s.done and not s.can_continue and s.can_finish
     s.finish()
     assert s.stopped_because == "person" and not s.can_finish
+
+
+# ------------------------------------------------------------------------------- the signs the target must settle
+
+
+def test_the_target_waits_for_the_signs_to_settle():
+    rule = StoppingRule(0.9, 50)
+    assert stopping.target_met(rule, 10, lambda: 0.95, lambda: True)
+    assert not stopping.target_met(rule, 10, lambda: 0.95, lambda: False)
+    assert stopping.stopped_because(rule, 10, continued=False, finished=False, expected_cosine=lambda: 0.95,
+                                    exhausted=lambda: False, signs_settled=lambda: False) is None
+    assert stopping.stopped_because(rule, 50, continued=False, finished=False, expected_cosine=lambda: 0.95,
+                                    exhausted=lambda: False, signs_settled=lambda: False) == "budget"
+
+
+def test_about_n_more_answers_counts_an_unsettled_sign():
+    # the cosine is there; a sign at 0.9 needs z to grow from Φ⁻¹(0.9) = 1.28 to Φ⁻¹(0.95) = 1.64: (1.64/1.28)² n
+    assert stopping.more_answers(10, 0.96, 0.95, 100, [0.9]) == 7
+    assert stopping.more_answers(10, 0.96, 0.95, 100, [0.1]) == 7  # the more probable sign, either way
+    assert stopping.more_answers(10, 0.96, 0.95, 100, [0.97, 0.99]) == 0  # settled
+    assert stopping.more_answers(10, 0.9, 0.95, 100, [0.97]) == 10  # the cosine's need is the larger
+    assert stopping.more_answers(10, 0.96, 0.95, 30, [0.5]) == 20  # a coin-flip sign: at most the budget left
+
+
+def test_a_study_stops_at_its_target_only_with_arriving_and_a_crash_settled():
+    ts = synthetic_set(30, 6, np.random.default_rng(3))  # the driving features' names: success, collision, ...
+    user = SoftmaxUser(unit(np.array([1.0, 0.3, 0.5, 0.6, 0.8, 0.2])))
+    fast = dict(n_queries=80, stop_at=0.6, n_samples=300, seed=4, person_model="fixed", scale_features=False)
+    cosine_only = PreferenceSession.in_memory(ts, SessionConfig(**fast, settle_signs=()))
+    run_simulated(cosine_only, user, seed=5)
+    settled = PreferenceSession.in_memory(ts, SessionConfig(**fast))
+    assert settled.settle_names == ("success", "collision")
+    run_simulated(settled, user, seed=5)
+    assert cosine_only.stopped_because == settled.stopped_because == "target"
+    assert settled.n_answered > cosine_only.n_answered  # the cosine alone stops while a sign is open
+    assert min(cosine_only.estimate().sign_probability[:2]) < 0.95  # success's or collision's sign still open
+    assert min(settled.settle_probabilities()) >= 0.95 and settled.signs_settled()
+    np.testing.assert_allclose(settled.settle_probabilities(), settled.estimate().sign_probability[:2])
+
+
+def test_settle_signs_names_the_sets_features():
+    ts = synthetic_set(8, 6, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="not features of the set"):
+        PreferenceSession.in_memory(ts, SessionConfig(settle_signs=("arrival",)))
+    with pytest.raises(ValueError, match="settle_signs"):
+        SessionConfig(settle_signs="success")
+    assert SessionConfig(settle_signs=["success"]).settle_signs == ("success",)  # a config.json's list
+    other = synthetic_set(8, 3, np.random.default_rng(0))  # f0, f1, f2: no sign to settle unless the set names one
+    assert PreferenceSession.in_memory(other, SessionConfig()).settle_names == ()
+    other.meta["settle_signs"] = ["f1"]
+    assert PreferenceSession.in_memory(other, SessionConfig()).settle_names == ("f1",)

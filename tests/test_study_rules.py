@@ -11,7 +11,8 @@ from prefnav.session import AnswerError, PreferenceSession, SessionConfig
 from prefnav.simulated_person import run_simulated
 from prefnav.trajectory import TrajectorySet, synthetic_set
 
-FAST = dict(n_samples=200, scale_features=False)
+# settle_signs=(): the target is the expected cosine alone (these studies' targets are reached in a few answers)
+FAST = dict(n_samples=200, scale_features=False, settle_signs=())
 
 
 def _strong_set(n=16, seed=0):
@@ -86,10 +87,12 @@ def test_modelled_seconds_index_matches_pair_order(tmp_path):
 
 def test_max_appearances_bounds_how_often_a_drive_is_shown(tmp_path):
     ts = synthetic_set(12, 6, np.random.default_rng(2))
-    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=12, max_appearances=2, **FAST))
+    # 10 queries: 20 of the 24 showings the bound allows, so pairs within it remain to the end (with 12, the last
+    # drives under the bound may all have been paired already, and the bound then gives way)
+    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=10, max_appearances=2, **FAST))
     run_simulated(s, SoftmaxUser(unit(np.ones(6))), seed=0)
     shown = np.bincount([i for q, _ in s.answers for i in (q.a, q.b)], minlength=12)
-    assert shown.max() <= 2 and shown.sum() == 24  # 12 queries x 2 drives, none shown a third time
+    assert shown.max() <= 2 and shown.sum() == 20  # 10 queries x 2 drives, none shown a third time
     free = PreferenceSession.create(tmp_path / "f", ts, SessionConfig(n_queries=12, **FAST))
     run_simulated(free, SoftmaxUser(unit(np.ones(6))), seed=0)
     assert np.bincount([i for q, _ in free.answers for i in (q.a, q.b)]).max() > 2  # the bound did something

@@ -56,7 +56,7 @@ def session():
 
     ts = synthetic_set(12, 6, np.random.default_rng(0))
     ts.phi[:, :4] = np.eye(4)[np.arange(12) % 4]  # every drive has exactly one ending
-    s = PreferenceSession.in_memory(ts, SessionConfig(n_queries=4, n_samples=200, seed=2))
+    s = PreferenceSession.in_memory(ts, SessionConfig(n_queries=4, n_samples=200, seed=2, person_model="fixed"))
     s.skip(s.ask().id)
     run_simulated(s, SoftmaxUser(np.array([0.5, -0.5, -0.2, -0.3, 0.5, 0.2])), seed=1)
     assert s.done and s.n_skipped == 1 and not s.gauge.trivial

@@ -43,6 +43,9 @@ PERSONAS_RAW: dict[str, np.ndarray] = {
 # The sign each weight must have for the reward to mean what the feature definitions say (every feature already
 # carries its sign: a positive collision weight penalises a crash), and what a reward with the opposite sign does.
 IMPLIED_SIGNS: dict[str, int] = {name: 1 for name in FEATURE_NAMES}
+# The weights a study's target must settle the sign of: a reward that does not reward arriving, or pays for a
+# crash, trains a policy that does neither what the person wanted nor anything safe.
+SETTLE_SIGNS: tuple[str, ...] = ("success", "collision")
 WRONG_SIGN_MEANS: dict[str, str] = {
     "success": "does not reward arriving",
     "collision": "pays for a crash",

@@ -59,6 +59,7 @@ from prefnav.store import (
 )
 from prefnav.study_log import Answer, Query, Skip
 from prefnav.trajectory import TrajectorySet
+from prefnav.verdict import SIGN_CONFIDENCE
 
 __all__ = ["AnswerError", "Estimate", "PreferenceSession", "Query", "RunFolderError", "SessionConfig"]
 
@@ -94,14 +95,22 @@ class SessionConfig:
     decision_s: float = 4.0
     identify: bool = True  # learn only the weights preferences can identify (prefnav.identify); False: all d
     prior_kappa: float = 0.0  # 0: uniform on the sphere (the paper's); > 0: × Π σ(κ s_i w_i), s: the set's signs
-    # "fixed": the person answers with `beta` and never slips (the paper's model); "inferred": the person's β and lapse
-    # rate are sampled with w (learning.person; beta is then unused). A config.json without it reads as "fixed".
-    person_model: str = "fixed"
+    # "inferred": the person's β and lapse rate are sampled with w (learning.person; beta is then unused); "fixed":
+    # the person answers with `beta` and never slips (the paper's model). A config.json without it reads as "fixed".
+    person_model: str = "inferred"
     # every K-th query is an attention check (query_planner.check_pairs: a pair the set's declared signs decide) while
     # one remains; 0: none (the default, and the paper's protocol). A config.json without it reads as 0.
     check_every: int = 0
+    # the weights whose sign the target needs settled (P >= verdict.SIGN_CONFIDENCE one way, on top of stop_at):
+    # None: the set's (set_meta.settle_signs: arriving's and a crash's for the town's features); (): none. A
+    # config.json without it reads as ().
+    settle_signs: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.settle_signs is not None:
+            if isinstance(self.settle_signs, str) or not all(isinstance(n, str) and n for n in self.settle_signs):
+                raise ValueError(f"settle_signs must be None or a list of feature names, got {self.settle_signs!r}")
+            object.__setattr__(self, "settle_signs", tuple(self.settle_signs))
         if self.n_queries < 1:
             raise ValueError("n_queries must be >= 1")
         if self.scaling not in SCALINGS:
@@ -186,6 +195,15 @@ class LearnedSpace:
             return samples
         w = self.gauge.fix(samples)
         return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+    def settle_probabilities(self, samples: np.ndarray, settle: Sequence[str]) -> np.ndarray:
+        """(k,) for each of the features `settle` names but for the reference ones (weight 0, no sign): the
+        posterior probability of its weight's more probable sign, from the belief's samples."""
+        s = self.reference_samples(samples)
+        ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(self.names), dtype=bool)
+        idx = [self.names.index(n) for n in settle if not ref[self.names.index(n)]]
+        p = np.mean(s[:, idx] > 0, axis=0)
+        return np.maximum(p, 1.0 - p)
 
     def reference_weights(self, w_scaled: np.ndarray) -> np.ndarray:
         """A w (scaled units) in the reference gauge: a unit vector with the same preferences (w if nothing to fix)."""
@@ -340,7 +358,9 @@ def _study_parts(folder: StudyFolder, cfg: dict[str, Any]
     try:
         # a study made before `identify` and `scaling` existed learned every weight on std-scaled features:
         # it resumes as it was made
-        config = SessionConfig.from_dict({"identify": False, "scaling": "std", **cfg["session"]})
+        # (and one made before the person model, attention checks and settled signs resumes with none of them)
+        config = SessionConfig.from_dict({"identify": False, "scaling": "std", "person_model": "fixed",
+                                          "check_every": 0, "settle_signs": (), **cfg["session"]})
         scale = np.asarray(cfg["scale"], np.float64)
     except (KeyError, TypeError, ValueError) as exc:
         raise RunFolderError(f"{folder.path}: cannot resume: {exc}") from exc
@@ -374,6 +394,12 @@ class StudyState:
         # the belief lives on the unit sphere over the learned features (all of them without `identify`)
         self._space = LearnedSpace(self.gauge, self.gauge.keep if config.identify else np.ones(trajset.d, dtype=bool),
                                    set_meta.implied_signs(trajset.meta, trajset.feature_names), names)
+        # the weights whose sign the target needs settled
+        self.settle_names = (config.settle_signs if config.settle_signs is not None
+                             else set_meta.settle_signs(trajset.meta, names))
+        unknown = [n for n in self.settle_names if n not in names]
+        if unknown:
+            raise ValueError(f"settle_signs names {unknown}, not features of the set ({', '.join(names)})")
         self.time_model = config.time_model()
         self._pool = list(pool)  # pool.jsonl: one record per growth of the pool
         self._set_pool(trajset)
@@ -456,13 +482,25 @@ class StudyState:
         """Why the study is over (stopping.STOP_REASONS), or None while it goes on."""
         return stopping.stopped_because(
             self.stopping_rule, self.n_answered, continued=self._log.continued, finished=self._log.finished,
-            expected_cosine=lambda: self.expected_cosine,
+            expected_cosine=lambda: self.expected_cosine, signs_settled=self.signs_settled,
             exhausted=lambda: len(query_planner.skipped_pairs(self._log.asked, self._log.skips)) >= len(self._pairs))
 
     @property
     def target_met(self) -> bool:
-        """Whether the stopping rule holds now: the expected cosine is at stop_at or above (False without one)."""
-        return stopping.target_met(self.stopping_rule, self.n_answered, lambda: self.expected_cosine)
+        """Whether the stopping rule holds now: the expected cosine is at stop_at or above and the signs to settle
+        are settled (False without stop_at)."""
+        return stopping.target_met(self.stopping_rule, self.n_answered, lambda: self.expected_cosine,
+                                   self.signs_settled)
+
+    def settle_probabilities(self, belief: BeliefState | None = None) -> np.ndarray:
+        """Per weight whose sign the target needs settled (settle_names, but a reference one), the probability of
+        its more probable sign under the belief (the current one by default)."""
+        return self._space.settle_probabilities((belief if belief is not None else self._belief).samples,
+                                                self.settle_names)
+
+    def signs_settled(self, belief: BeliefState | None = None) -> bool:
+        """Whether every sign the target needs settled is, to verdict.SIGN_CONFIDENCE."""
+        return bool(np.all(self.settle_probabilities(belief) >= SIGN_CONFIDENCE))
 
     @property
     def can_continue(self) -> bool:
@@ -477,7 +515,8 @@ class StudyState:
     @property
     def more_answers(self) -> int | None:
         """About how many more answers the target needs (stopping.more_answers; None without one or too early)."""
-        return stopping.more_answers(self.n_answered, self.expected_cosine, self.config.stop_at, self.n_queries)
+        return stopping.more_answers(self.n_answered, self.expected_cosine, self.config.stop_at, self.n_queries,
+                                     self.settle_probabilities().tolist(), SIGN_CONFIDENCE)
 
     @property
     def expected_cosine(self) -> float:
@@ -709,15 +748,17 @@ class PreferenceSession(StudyState):
             if n >= rule.budget:
                 raise RunFolderError(f"{ANSWERS}: the continue record with seq {seq} goes on after the budget of "
                                      f"{rule.budget} answers was spent")
-            ecos = float("nan")
+            ecos, settled = float("nan"), False
             if stopping.target_met(rule, n, lambda: 1.0):  # the rest of the rule holds: the belief's cosine
                 belief = self._beliefs.after(self.folder, answers,
                                              *_answer_data(self._phi_learn, self._log.asked, answers))
                 ecos = float(np.linalg.norm(self.reference_samples(belief).mean(axis=0)))
-            if not stopping.target_met(rule, n, lambda: ecos):  # noqa: B023 (called here, in this iteration)
+                settled = self.signs_settled(belief)
+            if not stopping.target_met(rule, n, lambda: ecos, lambda: settled):  # noqa: B023 (called here)
                 raise RunFolderError(f"{ANSWERS}: the continue record with seq {seq} goes on past a target the study "
                                      f"had not met (after {n} answers: expected cosine {ecos:.4f}, stop_at "
-                                     f"{rule.stop_at}, {rule.min_answers} answer(s) needed since the last growth)")
+                                     f"{rule.stop_at}, signs of {', '.join(self.settle_names) or 'none'} settled: "
+                                     f"{settled}, {rule.min_answers} answer(s) needed since the last growth)")
 
     def checkpoint_problem(self, path: str | Path) -> str | None:
         """Why the checkpoint file at `path` (checkpoints/belief-NNNNN.npz) cannot be trusted by this study: it is

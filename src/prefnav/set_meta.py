@@ -17,6 +17,8 @@ Version 2 (META_VERSION), every key optional unless said:
   reward with the other sign does, e.g. "pays for a crash"}) and `feature_notes` ({feature: one plain line on
   what the feature counts and what a positive weight does}, for the page). A set that names none gets the town's
   (prefnav.features.IMPLIED_SIGNS) for the features of the town's names, and no warning for the others.
+  `settle_signs` (list of feature names): the weights whose sign a study's target must settle (a wrong sign there
+  ruins the reward); a set that names none gets the town's (prefnav.features.SETTLE_SIGNS) among its names.
 - Provenance: `seed`, `generation` (the generation config), `resimulate` (how to replay, or null).
 
 Sets written before the schema (no `meta_version`) are brought to it by `upgrade` when a file is read: their
@@ -29,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from prefnav.features import FEATURE_NOTES, IMPLIED_SIGNS, WRONG_SIGN_MEANS
+from prefnav.features import FEATURE_NOTES, IMPLIED_SIGNS, SETTLE_SIGNS, WRONG_SIGN_MEANS
 
 META_VERSION = 2
 TOWN_SOURCES: tuple[str, ...] = ("town", "town10hd")  # embedded towns: spawn indices, replayable from the actions
@@ -46,7 +48,7 @@ LEGACY_DT_S = 0.1
 PER_TRAJECTORY: tuple[str, ...] = ("start_xy", "goal_xy", "start", "goal", "group", "episode_seed", "length")
 # what makes two sets' drives comparable in one study (TrajectorySet.concat): the same simulator, world and records
 WORLD_KEYS: tuple[str, ...] = ("source", "dt_s", "state_names", "action_names", "town_config", "carla_config", "env",
-                               "env_kwargs", "implied_signs", "wrong_sign_means")
+                               "env_kwargs", "implied_signs", "wrong_sign_means", "settle_signs")
 
 
 def upgrade(meta: Mapping[str, Any]) -> dict[str, Any]:
@@ -89,6 +91,9 @@ def validate(meta: Mapping[str, Any], n: int) -> None:
                                                                   and not isinstance(v, bool)
                                                                   for k, v in signs.items())):
         raise ValueError(f"implied_signs must map feature names to -1, 0 or 1, got {signs!r}")
+    settle = meta.get("settle_signs")
+    if settle is not None and not (isinstance(settle, list) and all(isinstance(k, str) for k in settle)):
+        raise ValueError(f"settle_signs must be a list of feature names, got {settle!r}")
     for key in ("wrong_sign_means", "feature_notes"):
         table = meta.get(key)
         if table is not None and not (isinstance(table, dict) and all(isinstance(k, str) and isinstance(v, str)
@@ -128,6 +133,12 @@ def implied_signs(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, in
     declared = meta.get("implied_signs")
     table = declared if isinstance(declared, dict) else IMPLIED_SIGNS
     return {n: int(table.get(n, 0)) for n in names}
+
+
+def settle_signs(meta: Mapping[str, Any], names: Sequence[str]) -> tuple[str, ...]:
+    """The features of `names` whose sign a study's target must settle: the set's settle_signs, else the town's."""
+    declared = meta.get("settle_signs")
+    return tuple(n for n in (declared if isinstance(declared, list) else SETTLE_SIGNS) if n in names)
 
 
 def wrong_sign_means(meta: Mapping[str, Any], names: Sequence[str]) -> dict[str, str]:

@@ -8,14 +8,15 @@ use it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from prefnav import metrics
-from prefnav.features import FeatureScaling, unit
+from prefnav.features import FEATURE_NAMES, FeatureScaling, unit
 from prefnav.fsio import append_jsonl, atomic_write_csv, read_jsonl
 from prefnav.learning.users import SoftmaxUser
 from prefnav.named_weights import person_weights
@@ -23,6 +24,7 @@ from prefnav.plotting import cosine_curves
 from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
 from prefnav.store import METRICS, STUDY
 from prefnav.trajectory import TrajectorySet
+from prefnav.weights_file import load_weights, read_weights_json
 
 UNITS = ("scaled", "raw")
 
@@ -120,8 +122,6 @@ def create_study(out: Path, trajset: TrajectorySet, config: SessionConfig, true_
 
 def open_study(out: Path) -> tuple[PreferenceSession, dict[str, Any]]:
     """The study in `out` and its study.json (RunFolderError when the file is missing, unreadable or does not fit)."""
-    import json
-
     session = PreferenceSession.open(Path(out))
     try:
         study = json.loads((Path(out) / STUDY).read_text())
@@ -172,3 +172,44 @@ def simulated_study(out: Path, trajset: TrajectorySet | None, config: SessionCon
     if not (session.done and (Path(out) / "weights.json").is_file()):
         answer_study(session, out, study, on_answer)
     return session
+
+
+# the studies a pipeline (the experiment) can run per seed: "default" is the study `prefnav learn --stop-at 0.95`
+# runs for a person (information_rate, the person model inferred, the signs of arriving and a crash settled, at most
+# `n` answers); "paper" is the paper's: mutual information, β = 1 assumed, a fixed count of `n` answers
+SEED_STUDIES: dict[str, int] = {"default": 150, "paper": 40}  # kind → its default n
+
+
+def seed_study_config(kind: str, seed: int, n: int | None = None) -> SessionConfig:
+    """The SessionConfig of a per-seed study of this kind (SEED_STUDIES) with at most (default) or exactly
+    (paper) n answers (None: the kind's default)."""
+    if kind not in SEED_STUDIES:
+        raise ValueError(f"unknown study {kind!r}; choose from {sorted(SEED_STUDIES)}")
+    n = SEED_STUDIES[kind] if n is None else n
+    if kind == "paper":
+        return SessionConfig(n_queries=n, seed=seed, person_model="fixed", settle_signs=())
+    return SessionConfig(n_queries=n, seed=seed, optimizer="information_rate", stop_at=0.95)
+
+
+def seed_studies(out: Path, trajset: TrajectorySet, kind: str, true_weights: str, seeds: Sequence[int],
+                 n: int | None = None, on_answer: Callable[[int, dict[str, Any]], None] | None = None
+                 ) -> dict[int, list[float]]:
+    """One simulated study per seed in out/seed_K (each resumed when cut off, left alone when done) on the same
+    pool, each its own seed's answers; writes out/../learned_weights.csv (per seed: the learned w_raw, its cosine
+    with w*, how the study stopped) and returns each seed's reward weights as training reads them (weights.json's
+    w_raw aligned to the driving features)."""
+    out = Path(out)
+    weights, rows = {}, []
+    for seed in seeds:
+        folder = out / f"seed_{seed}"
+        simulated_study(folder, trajset, seed_study_config(kind, seed, n), true_weights,
+                        on_answer=None if on_answer is None else lambda row, seed=seed: on_answer(seed, row))
+        w = read_weights_json(folder / "weights.json")
+        weights[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()
+        w_true = json.loads((folder / STUDY).read_text())["w_true_scaled"]
+        rows.append({"seed": seed, "cosine_with_w_true": metrics.cosine(w.w_scaled, w_true),
+                     "n_answers": w.n_answers, "stopped_because": w.stopped_because,
+                     "expected_cosine": w.expected_cosine,
+                     **{f"w_raw_{name}": v for name, v in zip(w.feature_names, w.w_raw, strict=True)}})
+    atomic_write_csv(out.parent / "learned_weights.csv", rows)
+    return weights

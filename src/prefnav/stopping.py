@@ -1,11 +1,12 @@
 """The stopping rule: when a study ends (target, budget, fixed count, the person, exhausted) and how far it has to go.
 
-The target is the posterior's own expected cosine ‖E[w]‖ reaching `stop_at`, once the study has an answer and, after
-a growth of its pool, `min_answers` answers since that growth. Without `stop_at` a study ends after exactly `budget`
-answers (`"fixed_count"`); with it the budget still ends it (`"budget"`). A person may go on past the target (a
-continue record: the target no longer ends the study, the budget still does) and then finish (`"person"`). A study
-whose every pair was skipped is `"exhausted"`. The expected cosine and exhaustion are given as callables, computed
-only when the rule needs them.
+The target is the posterior's own expected cosine ‖E[w]‖ reaching `stop_at` with the sign of every weight the study
+must settle (SessionConfig.settle_signs: by default arriving's and a crash's) fixed to SIGN_CONFIDENCE, once the study
+has an answer and, after a growth of its pool, `min_answers` answers since that growth. Without `stop_at` a study
+ends after exactly `budget` answers (`"fixed_count"`); with it the budget still ends it (`"budget"`). A person may go
+on past the target (a continue record: the target no longer ends the study, the budget still does) and then finish
+(`"person"`). A study whose every pair was skipped is `"exhausted"`. The expected cosine, the settled signs and
+exhaustion are given as callables, computed only when the rule needs them.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Any
 
 __all__ = ["MORE_AFTER", "STOP_REASONS", "StoppingRule", "can_continue", "can_finish", "finish_refusal",
@@ -48,21 +50,28 @@ class StoppingRule:
         return cls(stop_at, int(last["budget"]), int(last["min_answers"]), int(last["n_answered"]))
 
 
-def target_met(rule: StoppingRule, n_answered: int, expected_cosine: Callable[[], float]) -> bool:
-    """Whether the target holds now: an answer, min_answers since the newest growth, and ‖E[w]‖ ≥ stop_at (False
-    without stop_at; the expected cosine is computed only when the rest holds)."""
+def _always() -> bool:
+    return True
+
+
+def target_met(rule: StoppingRule, n_answered: int, expected_cosine: Callable[[], float],
+               signs_settled: Callable[[], bool] = _always) -> bool:
+    """Whether the target holds now: an answer, min_answers since the newest growth, ‖E[w]‖ ≥ stop_at and the
+    signs the study must settle settled (False without stop_at; each callable is computed only when the rest
+    holds)."""
     since = n_answered - rule.answered_before
     return (rule.stop_at is not None and n_answered > 0 and since >= rule.min_answers
-            and expected_cosine() >= rule.stop_at)
+            and expected_cosine() >= rule.stop_at and signs_settled())
 
 
 def stopped_because(rule: StoppingRule, n_answered: int, *, continued: bool, finished: bool,
-                    expected_cosine: Callable[[], float], exhausted: Callable[[], bool]) -> str | None:
+                    expected_cosine: Callable[[], float], exhausted: Callable[[], bool],
+                    signs_settled: Callable[[], bool] = _always) -> str | None:
     """Why the study is over (one of STOP_REASONS), or None while it goes on. continued / finished: whether the
     person went on past the target / ended the study; exhausted(): whether every pair was skipped."""
     if finished:
         return "person"
-    if target_met(rule, n_answered, expected_cosine) and not continued:
+    if not continued and target_met(rule, n_answered, expected_cosine, signs_settled):
         return "target"
     if n_answered >= rule.budget:
         return "fixed_count" if rule.stop_at is None else "budget"
@@ -97,13 +106,22 @@ def can_finish(continued: bool, done: bool) -> bool:
     return finish_refusal(continued, done) is None
 
 
-def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int) -> int | None:
-    """About how many more answers the stopping rule needs: with 1 − E[cos] shrinking like 1/n (a posterior whose
-    covariance shrinks like 1/n), n·(1 − e)/(1 − stop_at) answers reach it. None without a rule or before MORE_AFTER
-    answers; at most the budget left."""
+def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int,
+                 sign_probabilities: Sequence[float] = (), sign_confidence: float = 0.95) -> int | None:
+    """About how many more answers the stopping rule needs, with a posterior whose covariance shrinks like 1/n:
+    1 − E[cos] shrinks like 1/n, so n·(1 − e)/(1 − stop_at) answers reach stop_at; a weight's sign probability p
+    (of the signs to settle, the larger side) is Φ(z) with z growing like √n, so n·(z*/z)² answers reach
+    sign_confidence = Φ(z*). The larger of the two; None without a rule or before MORE_AFTER answers; at most the
+    budget left."""
     if stop_at is None or n < MORE_AFTER:
         return None
-    if expected_cosine >= stop_at:
+    need = math.ceil(n * (1.0 - expected_cosine) / (1.0 - stop_at)) if expected_cosine < stop_at else n
+    z_need = float(NormalDist().inv_cdf(sign_confidence))
+    for p in sign_probabilities:
+        p = max(p, 1.0 - p)
+        if p < sign_confidence:
+            z = float(NormalDist().inv_cdf(min(max(p, 0.5 + 1e-6), 1.0 - 1e-9)))
+            need = max(need, math.ceil(n * min((z_need / z) ** 2, 1e6)))
+    if need <= n:
         return 0
-    need = math.ceil(n * (1.0 - expected_cosine) / (1.0 - stop_at)) - n
-    return int(min(max(need, 1), budget - n))
+    return int(min(need - n, budget - n))

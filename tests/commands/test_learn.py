@@ -99,17 +99,17 @@ def test_learn_stop_at_with_information_rate_writes_the_verdict(tmp_path, capsys
 
 
 def test_learn_person_model_inferred_and_its_resume(tmp_path, capsys):
-    """--person-model inferred reaches the SessionConfig and weights.json (β, ε and their intervals); a resumed
-    study refuses another person model."""
+    """The inferred person model (the default) reaches the SessionConfig and weights.json (β, ε and their
+    intervals); a resumed study refuses another person model."""
     out = tmp_path / "run"
-    assert main(["learn", "--out", str(out), "--synthetic", "12", "--queries", "3", "--samples", "200",
-                 "--person-model", "inferred"]) == 0
+    assert main(["learn", "--out", str(out), "--synthetic", "12", "--queries", "3", "--samples", "200"]) == 0
     assert json.loads((out / "config.json").read_text())["session"]["person_model"] == "inferred"
     w = json.loads((out / "weights.json").read_text())
     assert w["person_model"] == "inferred" and w["beta"] > 0 and 0 <= w["lapse"] <= 1
     assert len(w["beta_90"]) == 2 and len(w["lapse_90"]) == 2
     fixed = tmp_path / "fixed"
-    assert main(["learn", "--out", str(fixed), "--synthetic", "12", "--queries", "2", "--samples", "200"]) == 0
+    assert main(["learn", "--out", str(fixed), "--synthetic", "12", "--queries", "2", "--samples", "200",
+                 "--person-model", "fixed"]) == 0
     capsys.readouterr()
     assert main(["learn", "--out", str(fixed), "--resume", "--person-model", "inferred"]) == 2
     assert "--person-model inferred (the study has fixed)" in capsys.readouterr().err

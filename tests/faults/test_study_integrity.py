@@ -12,7 +12,8 @@ from prefnav.learning.users import SoftmaxUser
 from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
 from prefnav.trajectory import synthetic_set
 
-FAST = dict(n_samples=200, scale_features=False)
+# settle_signs=(): the target is the expected cosine alone (these studies' targets are reached in a few answers)
+FAST = dict(n_samples=200, scale_features=False, settle_signs=())
 USER = SoftmaxUser(unit(np.arange(1.0, 7.0)))
 
 

@@ -130,7 +130,8 @@ def _study_set() -> TrajectorySet:
 def _run_person(folder, ts, pace: TimeModel | None, n: int) -> PreferenceSession:
     """A study whose person prefers feature a and answers n queries, timed at `pace` (None: untimed)."""
     s = PreferenceSession.create(folder, ts, SessionConfig(n_queries=n + 1, optimizer="information_rate",
-                                                           belief="reference", n_samples=300, scale_features=False))
+                                                           belief="reference", n_samples=300, scale_features=False,
+                                                           person_model="fixed"))
     for _ in range(n):
         q = s.ask()
         sec = None if pace is None else float(pair_seconds(ts, np.array([[q.a, q.b]]), pace)[0])

@@ -24,6 +24,7 @@ def make_session(
     instructions_seen: bool = True,
     person_model: str = "fixed",
     check_every: int = 0,
+    settle_signs: tuple[str, ...] | None = (),  # (): the target is the expected cosine alone
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
@@ -38,6 +39,7 @@ def make_session(
         seed=seed,
         person_model=person_model,
         check_every=check_every,
+        settle_signs=settle_signs,
     )
     session = PreferenceSession.create(run_dir, trajset, cfg)
     if instructions_seen:  # the page's card shows before a study's first query; most tests start past it

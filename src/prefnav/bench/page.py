@@ -42,7 +42,7 @@ def _answers(n: int, weak: bool) -> list[str]:
 def run_arm(browser: Any, run_dir: Path, trajset: Any, *, weak: bool, answers: int, seed: int) -> dict[str, Any]:
     """One study served in-process and answered by keys in a fresh page; the page's own round-trip timings."""
 
-    cfg = SessionConfig(n_queries=answers + 1, weak=weak, seed=seed)
+    cfg = SessionConfig(n_queries=answers + 1, weak=weak, seed=seed, person_model="fixed")
     session = PreferenceSession.create(run_dir, trajset, cfg)
     atomic_write_json(run_dir / "page.json", {"instructions_seen": True})
     server = start_server(session, "127.0.0.1", 0, run_dir=run_dir)

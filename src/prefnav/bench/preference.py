@@ -55,6 +55,9 @@ class PreferenceBenchConfig:
     only: tuple[str, ...] = ()  # run just these "optimizer+belief" configurations (default: all of the above)
     first_seed: int = 0  # seeds first_seed .. first_seed + seeds - 1 (disjoint runs can be pooled)
     allow_repeats: bool = False  # let the optimizer ask an answered pair again
+    # the studies' and timings' person model: "fixed" (β = beta, no lapses: the paper's, Fig. 6) or "inferred"
+    person_model: str = "fixed"
+    timing_user_beta: float | None = None  # the timed answers' person's β (None: beta)
 
     @property
     def configs(self) -> tuple[tuple[str, str], ...]:
@@ -67,6 +70,10 @@ class PreferenceBenchConfig:
             raise ValueError("seeds, queries, workers >= 1; n_trajectories >= 2; dim >= 1")
         if self.first_seed < 0 or self.n_samples < 10:
             raise ValueError("first_seed >= 0; n_samples >= 10")
+        if self.person_model not in ("fixed", "inferred"):
+            raise ValueError(f"person_model must be fixed or inferred, got {self.person_model!r}")
+        if self.timing_user_beta is not None and not self.timing_user_beta > 0:
+            raise ValueError("timing_user_beta must be > 0")
         if self.only:  # (these modules import JAX: only when there is something to check)
             self._check_only()
 
@@ -98,6 +105,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-seed", type=int, help="first seed (default 0); disjoint seed ranges can be pooled")
     p.add_argument("--n-samples", type=int, help="belief samples M used by the optimizers (default 1000)")
     p.add_argument("--allow-repeats", action="store_true", help="let the optimizer ask an answered pair again")
+    p.add_argument("--person-model", choices=("fixed", "inferred"),
+                   help="the studies' and timings' person model (default fixed: β = 1, the paper's and Fig. 6's; "
+                        "inferred: β and lapses sampled with w)")
+    p.add_argument("--timing-user-beta", type=float, metavar="B",
+                   help="the timed answers come from a softmax person with this β (default: --beta's 1)")
     p.add_argument("--pool", type=Path, nargs="+", metavar="RUN",
                    help="run nothing: pool the results.csv of earlier runs (disjoint --first-seed ranges; a seed "
                         "measured twice for a configuration counts once) into one table and Fig. 6")
@@ -125,7 +137,7 @@ def _one_seed(args: tuple[int, dict]) -> list[dict]:
         for k, (optimizer, belief) in enumerate(cfg.configs):
             sc = SessionConfig(n_queries=cfg.queries, optimizer=optimizer, belief=belief, beta=cfg.beta,
                                n_samples=cfg.n_samples, seed=seed, scale_features=False,
-                               allow_repeats=cfg.allow_repeats)
+                               allow_repeats=cfg.allow_repeats, person_model=cfg.person_model)
             session = PreferenceSession.create(Path(tmp) / f"{k}", trajset, sc)
             for i, r in enumerate(run_simulated(session, user, seed)):
                 rows.append({"seed": seed, "optimizer": optimizer, "belief": belief, "first": int(i == 0), **r})
@@ -142,7 +154,8 @@ def _timing(cfgd: dict) -> list[dict]:
 
     rng = np.random.default_rng(99)
     w_true = unit(rng.standard_normal(cfg.dim))
-    bcfg = belief_mod.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta)
+    bcfg = belief_mod.BeliefConfig(n_samples=cfg.n_samples, beta=cfg.beta, person_model=cfg.person_model)
+    user_beta = cfg.beta if cfg.timing_user_beta is None else cfg.timing_user_beta
     out = []
     first = True
     for n_traj in cfg.timing_pools:
@@ -152,13 +165,15 @@ def _timing(cfgd: dict) -> list[dict]:
         for n in cfg.timing_answers:
             idx = rng.integers(len(pairs), size=n)
             x = x_pairs[idx].astype(np.float64)
-            y = np.where(rng.random(n) < 1 / (1 + np.exp(-cfg.beta * x @ w_true)), 1.0, -1.0)
+            y = np.where(rng.random(n) < 1 / (1 + np.exp(-user_beta * x @ w_true)), 1.0, -1.0)
             data = belief_mod.make_data(x, y)
             state = belief_mod.init(cfg.dim, jax.random.key(0), bcfg)
             for rep in range(cfg.timing_repeats + 1):
                 t0 = time.process_time()
-                w_sel = acquisition.selection_samples(state.samples, len(x_pairs))
-                s = acquisition.scores("mutual_information", w_sel, x_pairs, cfg.beta, 0.0, rng)
+                c = acquisition.Candidates(state.samples, phi, pairs, x_pairs, cfg.beta if state.betas is None
+                                           else state.betas, 0.0, lapse=state.lapses)
+                w_sel, beta_sel, lapse_sel = c.selected()
+                s = acquisition.scores("mutual_information", w_sel, x_pairs, beta_sel, 0.0, rng, lapse=lapse_sel)
                 t1 = time.process_time()
                 state = belief_mod.update(state, data, jax.random.key(rep + 1), bcfg)
                 t2 = time.process_time()
@@ -181,7 +196,9 @@ def run(args: argparse.Namespace) -> int:
         return _pool(args)
     base = PRESETS[args.preset]
     over = {k: v for k, v in (("seeds", args.seeds), ("queries", args.queries), ("workers", args.workers),
-                              ("first_seed", args.first_seed), ("n_samples", args.n_samples)) if v is not None}
+                              ("first_seed", args.first_seed), ("n_samples", args.n_samples),
+                              ("person_model", args.person_model), ("timing_user_beta", args.timing_user_beta))
+            if v is not None}
     if args.configs:
         over["only"] = tuple(c.strip() for c in args.configs.split(",") if c.strip())
     if args.allow_repeats:

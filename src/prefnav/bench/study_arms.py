@@ -12,25 +12,32 @@ from prefnav.generation import GenerationConfig, generate_set
 from prefnav.simulated_person import person_w
 from prefnav.teachers import teacher
 
+# the paper's person model (β = 1, no lapses) and a target of the expected cosine alone: the study as it was before
+# the person model and settled signs (the arms below were measured with it)
+_PAPER_PERSON = {"person_model": "fixed", "settle_signs": ()}
 # arm -> (pool protocol, SessionConfig fields)
 ARMS: dict[str, tuple[str, dict]] = {
-    "paper": ("paper", {"optimizer": "mutual_information", "scaling": "std", "n_queries": 40, "identify": False}),
-    "paper_identify": ("paper", {"optimizer": "mutual_information", "scaling": "std", "n_queries": 40}),
-    "paper_max_std": ("paper", {"optimizer": "mutual_information", "scaling": "terminal_max_std", "n_queries": 40}),
-    "designed_mi40": ("designed", {"optimizer": "mutual_information", "scaling": "terminal_max_std",
-                                   "n_queries": 40}),
-    "ours": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
-                          "stop_at": 0.95}),
-    "ours_signs": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
-                                "stop_at": 0.95, "prior_kappa": 4.0}),
-    "designed_rate40": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std",
-                                     "n_queries": 40}),
-    "designed_signrate40": ("designed", {"optimizer": "sign_information_rate", "scaling": "terminal_max_std",
-                                         "n_queries": 40}),
-    # the teacher bench's arms (`--teachers`): `ours` with the paper's person model (β = 1, no lapses) and with the
-    # person's β and lapse rate inferred (learning.person)
-    "fixed": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
-                           "stop_at": 0.95}),
+    "paper": ("paper", {**_PAPER_PERSON, "optimizer": "mutual_information", "scaling": "std", "n_queries": 40,
+                        "identify": False}),
+    "paper_identify": ("paper", {**_PAPER_PERSON, "optimizer": "mutual_information", "scaling": "std",
+                                 "n_queries": 40}),
+    "paper_max_std": ("paper", {**_PAPER_PERSON, "optimizer": "mutual_information", "scaling": "terminal_max_std",
+                                "n_queries": 40}),
+    "designed_mi40": ("designed", {**_PAPER_PERSON, "optimizer": "mutual_information",
+                                   "scaling": "terminal_max_std", "n_queries": 40}),
+    "ours": ("designed", {**_PAPER_PERSON, "optimizer": "information_rate", "scaling": "terminal_max_std",
+                          "n_queries": 150, "stop_at": 0.95}),
+    "ours_signs": ("designed", {**_PAPER_PERSON, "optimizer": "information_rate", "scaling": "terminal_max_std",
+                                "n_queries": 150, "stop_at": 0.95, "prior_kappa": 4.0}),
+    "designed_rate40": ("designed", {**_PAPER_PERSON, "optimizer": "information_rate",
+                                     "scaling": "terminal_max_std", "n_queries": 40}),
+    "designed_signrate40": ("designed", {**_PAPER_PERSON, "optimizer": "sign_information_rate",
+                                         "scaling": "terminal_max_std", "n_queries": 40}),
+    # the teacher bench's arms (`--teachers`): `ours` with the paper's person model (β = 1, no lapses) and the
+    # target of the expected cosine alone, and the default study: the person's β and lapse rate inferred
+    # (learning.person) and the signs of arriving and a crash settled before the target counts
+    "fixed": ("designed", {**_PAPER_PERSON, "optimizer": "information_rate", "scaling": "terminal_max_std",
+                           "n_queries": 150, "stop_at": 0.95}),
     "inferred": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
                               "stop_at": 0.95, "person_model": "inferred"}),
 }

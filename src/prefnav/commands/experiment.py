@@ -9,11 +9,9 @@ from prefnav.commands.common import load_trajectories, parse_weights
 from prefnav.commands.simargs import add_sim_arguments, rl_env_overrides, uses_carla
 from prefnav.errors import CliError
 from prefnav.features import FEATURE_NAMES
-from prefnav.fsio import atomic_write_csv
-from prefnav.metrics import cosine
 from prefnav.rl import TOWN_PRESET_NAMES
 from prefnav.rl.executors import InProcessExecutor, RayExecutor, RaySettings
-from prefnav.weights_file import load_weights, read_weights_json
+from prefnav.weights_file import load_weights
 
 HELP = "the Tables 3-4 experiment: four policies on the same seeds and budget (resumable)"
 
@@ -30,7 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                           "simulated user (MI + NUTS) into OUT/preference/seed_K, so the seeds cover both stages")
     parser.add_argument("--true-weights", default="navigator",
                         help="with --learn-from: the simulated user's w* (see `prefnav learn --help`)")
-    parser.add_argument("--queries", type=int, default=40, help="with --learn-from: answers per study")
+    parser.add_argument("--study", default="default", choices=("default", "paper"),
+                        help="with --learn-from: each seed's study: default (the study `prefnav learn --stop-at "
+                             "0.95` runs: information_rate, the person's β and slips inferred, stopped once the "
+                             "expected cosine reaches 0.95 with the signs of arriving and a crash settled, at most "
+                             "--queries answers, default 150) or paper (mutual information, β = 1, exactly "
+                             "--queries answers, default 40)")
+    parser.add_argument("--queries", type=int, default=None,
+                        help="with --learn-from: the study's budget (default) or fixed count (paper)")
     parser.add_argument("--success-radius-m", type=float,
                         help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
@@ -110,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
         if weights is not None:
             learned, source = weights.array, weights.source
         else:  # the preference studies run here, on the driver, before the runs
-            learned, source = _learn_per_seed(args, seeds), f"{args.learn_from} (w* {args.true_weights})"
+            learned = _learn_per_seed(args, seeds)
+            source = f"{args.learn_from} (w* {args.true_weights}, {args.study} study)"
         return _experiment(args, preset, learned, source, seeds, policies, executor, hand_seeds)
 
 
@@ -156,31 +162,21 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
 
 
 def _learn_per_seed(args: argparse.Namespace, seeds: list[int]) -> dict[int, list[float]]:
-    """A simulated study per seed (resumed when cut off, skipped when done); returns each seed's w_raw and writes
-    OUT/learned_weights.csv (each seed's w_raw and its cosine with w*)."""
-    import json
-
+    """Each seed's simulated study (simulated_person.seed_studies) under a progress bar; each seed's w_raw."""
     from rich.progress import Progress
 
-    from prefnav.session import RunFolderError, SessionConfig  # JAX: off prefnav --help
-    from prefnav.simulated_person import simulated_study  # JAX: off prefnav --help
+    from prefnav.session import RunFolderError  # JAX: off prefnav --help
+    from prefnav.simulated_person import SEED_STUDIES, seed_studies  # JAX: off prefnav --help
 
+    if args.queries is not None and args.queries < 1:
+        raise CliError("--queries must be >= 1")
     trajset = load_trajectories(argparse.Namespace(trajectories=args.learn_from, synthetic=0, dim=0, seed=0))
     parse_weights(args.true_weights, trajset.feature_names, 0)  # a bad w* before any folder
-    out, rows = {}, []
+    total = args.queries or SEED_STUDIES[args.study]
     with Progress(transient=True) as bar:
-        for seed in seeds:
-            folder = Path(args.out) / "preference" / f"seed_{seed}"
-            task = bar.add_task(f"preference study, seed {seed}", total=args.queries)
-            try:
-                simulated_study(folder, trajset, SessionConfig(n_queries=args.queries, seed=seed), args.true_weights,
-                                on_answer=lambda row, task=task: bar.update(task, completed=row["n_answers"]))
-            except (RunFolderError, ValueError) as exc:
-                raise CliError(f"the preference study of seed {seed}: {exc}") from exc
-            w = read_weights_json(folder / "weights.json")
-            out[seed] = load_weights(folder / "weights.json", feature_names=FEATURE_NAMES).array.tolist()  # as train
-            w_true = json.loads((folder / "study.json").read_text())["w_true_scaled"]
-            rows.append({"seed": seed, "cosine_with_w_true": cosine(w.w_scaled, w_true),
-                         **{f"w_raw_{n}": v for n, v in zip(w.feature_names, w.w_raw, strict=True)}})
-    atomic_write_csv(Path(args.out) / "learned_weights.csv", rows)
-    return out
+        tasks = {seed: bar.add_task(f"preference study, seed {seed}", total=total) for seed in seeds}
+        try:
+            return seed_studies(Path(args.out) / "preference", trajset, args.study, args.true_weights, seeds,
+                                args.queries, lambda seed, row: bar.update(tasks[seed], completed=row["n_answers"]))
+        except (RunFolderError, ValueError) as exc:
+            raise CliError(f"a per-seed preference study: {exc}") from exc

@@ -50,14 +50,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how a round of several queries is chosen: %(choices)s")
     p.add_argument("--beta", type=float, default=1.0,
                    help="rationality of the answer model (Eq. 7) with --person-model fixed")
-    p.add_argument("--person-model", default="fixed", choices=["fixed", "inferred"],
-                   help="the person's answer model: fixed (the paper's: --beta, no slips) or inferred (the "
-                        "person's rationality β and lapse rate sampled with w; --beta is then unused)")
+    p.add_argument("--person-model", default=None, choices=["inferred", "fixed"],
+                   help="the person's answer model: inferred (the person's rationality β and lapse rate sampled "
+                        "with w; --beta is then unused) or fixed (the paper's: --beta, no slips). Default: inferred, "
+                        "or fixed with --belief metropolis (which has only the fixed model)")
     p.add_argument("--check-every", type=int, default=None, metavar="K",
                    help="every K-th query is an attention check: a pair of one route's variants whose better drive "
                         "the features' signs fix (e.g. arriving against stopping short); their answers feed the "
                         "belief, and the verdict warns when the person fails any. 0: none. Default: 10 for a person "
                         "in the page (--user web), 0 for a simulated user (the paper's protocol)")
+    p.add_argument("--settle-signs", type=settle_names, default=None, metavar="NAMES",
+                   help="comma-separated features whose weight's sign the --stop-at target also needs settled "
+                        "(posterior probability >= 0.95 one way), or none: the expected cosine alone. Default: "
+                        "the set's (for the driving features success,collision: a reward that does not reward "
+                        "arriving or pays for a crash never ends a study at its target)")
     p.add_argument("--weak", action="store_true", help="allow 'about the same' answers")
     p.add_argument("--delta", type=float, default=0.5, help="weak-comparison threshold")
     p.add_argument("--samples", type=int, default=1000, help="belief samples M")
@@ -84,6 +90,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="whether --true-weights are in scaled-feature or raw-feature units (default: raw for a "
                         "person, scaled otherwise)")
     add_web_arguments(p, prefix="web user: ")
+
+
+def person_model(args: argparse.Namespace) -> str:
+    """--person-model, or its default: inferred, but fixed for the metropolis belief."""
+    if args.person_model is not None:
+        return args.person_model
+    return "fixed" if args.belief == "metropolis" else "inferred"
+
+
+def settle_names(text: str) -> tuple[str, ...]:
+    """--settle-signs: feature names (comma-separated), or none."""
+    if text.strip().lower() == "none":
+        return ()
+    names = tuple(n.strip() for n in text.split(","))
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"a comma-separated list of feature names, or none; got {text!r}")
+    return names
 
 
 def add_study_arguments(p: argparse.ArgumentParser) -> None:
@@ -128,7 +151,7 @@ RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "bat
                 "samples": "n_samples", "seed": "seed", "scaling": "scaling", "stop_at": "stop_at",
                 "max_appearances": "max_appearances", "decision_s": "decision_s",
                 "playback_speed": "playback_speed", "sign_prior": "prior_kappa",
-                "person_model": "person_model", "check_every": "check_every"}
+                "person_model": "person_model", "check_every": "check_every", "settle_signs": "settle_signs"}
 
 
 def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
@@ -254,8 +277,8 @@ def _create(args: argparse.Namespace, out: Path):
                                batch_method=args.batch_method, beta=args.beta, weak=args.weak, delta=args.delta,
                                n_samples=args.samples, seed=args.seed, scale_features=not args.no_scaling,
                                scaling=args.scaling, prior_kappa=args.sign_prior, identify=not args.no_identify,
-                               person_model=args.person_model, check_every=check_every(args.check_every, user),
-                               **study_limits(args))
+                               person_model=person_model(args), check_every=check_every(args.check_every, user),
+                               settle_signs=args.settle_signs, **study_limits(args))
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     parse_weights(true_weights, trajset.feature_names, args.seed)  # a bad w* before the folder
