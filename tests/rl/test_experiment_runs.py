@@ -40,6 +40,12 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
         assert (out / name).is_file()
     hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())
     assert hand["weights_source"] == "hand"
+    # the reference: the modular driver on the evaluation's own draws, beside the tables
+    ref = tables["modular"]
+    assert ref == json.loads((out / "modular_reference.json").read_text())
+    assert ref["episodes"] == preset.final_eval_episodes == sum(ref["outcomes"].values())
+    assert ref["success_rate"] == ref["outcomes"].get("success", 0) / ref["episodes"]
+    assert f"success {ref['success_rate']:.2f}" in (out / "table4_evaluation.md").read_text()
     # a rerun skips finished runs: their results stay byte for byte
     before = (run_dir(out, POLICIES[0], 0) / "final.json").read_bytes()
     (run_dir(out, POLICIES[3], 0) / "final.json").unlink()  # as if cut off after its last checkpoint

@@ -7,7 +7,7 @@ import argparse
 
 from prefnav.commands.simargs import add_sim_arguments, carla_config, uses_carla
 from prefnav.errors import UsageError
-from prefnav.policies import make_policy, run_episode
+from prefnav.policies import outcome_counts
 from prefnav.sim.carla_env import CarlaEnv
 from prefnav.sim.carla_session import CarlaError
 from prefnav.sim.towns import make_town_env, town_config
@@ -83,13 +83,8 @@ def measure_carla(config, steps: int, seed: int = 0) -> tuple[float, float]:
 
 def modular_success_on(env, episodes: int, seed: int = 0) -> tuple[float, dict]:
     """Success rate and outcome counts of the modular driver over `episodes` seeded episodes of `env`."""
-    from collections import Counter
-
-    import numpy as np
-
-    policy = make_policy("modular", np.random.default_rng(seed))
-    c = Counter(run_episode(env, policy, seed=seed + ep)[2] for ep in range(episodes))
-    return c["success"] / max(episodes, 1), dict(c)
+    c = outcome_counts(env, "modular", episodes, seed)
+    return c.get("success", 0) / max(episodes, 1), c
 
 
 def modular_success(config, episodes: int, seed: int = 0, town: str = "town") -> tuple[float, dict]:

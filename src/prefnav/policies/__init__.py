@@ -54,3 +54,14 @@ def make_policy(kind: str, rng: np.random.Generator) -> Policy:
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
     return reg[kind](rng)
+
+
+def outcome_counts(env, kind: str, episodes: int, seed: int = 0) -> dict[str, int]:
+    """How often each outcome ended `episodes` episodes of a `kind` policy (its rng seeded with seed) in env, episode
+    k from reset(seed=seed + k): the draws an evaluation with the same seed makes."""
+    policy = make_policy(kind, np.random.default_rng(seed))
+    counts: dict[str, int] = {}
+    for k in range(episodes):
+        outcome = run_episode(env, policy, seed=seed + k)[2]
+        counts[outcome] = counts.get(outcome, 0) + 1
+    return counts

@@ -186,8 +186,47 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
         raise RunsFailedError(failures, len(jobs))
     torch.set_num_threads(1)
     tables = write_tables(out, by_policy, policies)
+    reference = modular_reference(out, preset)
+    if reference is not None:
+        tables["modular"] = reference
+        _append_reference(out / "table4_evaluation.md", reference)
     plot_fig8(out, by_policy, policies)
     return tables
+
+
+EMBEDDED_FACTORIES = ("prefnav.rl.envs:make_town", "prefnav.rl.envs:make_town10hd")  # the modular driver drives these
+
+
+def modular_reference(out: Path, preset: Preset) -> dict[str, Any] | None:
+    """The modular driver (the reference) on the final evaluation's episodes: the same seeded start/goal draws of
+    the same town (episode k: reset(seed = final_eval_seed + k)), its success and collision rates and outcome
+    counts; written to OUT/modular_reference.json (computed once, then read). None outside the embedded towns."""
+    from prefnav.callables import resolve
+    from prefnav.policies import outcome_counts
+
+    if preset.train.env.factory not in EMBEDDED_FACTORIES:
+        return None
+    path = Path(out) / "modular_reference.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    env = resolve(preset.train.env.factory)({**preset.town, "camera": False})
+    try:
+        counts = outcome_counts(env, "modular", preset.final_eval_episodes, preset.final_eval_seed)
+    finally:
+        env.close()
+    n = preset.final_eval_episodes
+    result = {"policy": "modular driver (reference)", "episodes": n, "seed": preset.final_eval_seed,
+              "success_rate": counts.get("success", 0) / max(n, 1),
+              "collision_rate": counts.get("collision", 0) / max(n, 1), "outcomes": counts}
+    atomic_write_json(path, result)
+    return result
+
+
+def _append_reference(table: Path, reference: Mapping[str, Any]) -> None:
+    text = table.read_text()
+    line = (f"The modular driver (planned route, path follower) on the same {reference['episodes']} evaluation "
+            f"episodes: success {reference['success_rate']:.2f}, collision {reference['collision_rate']:.2f}.\n")
+    atomic_write_bytes(table, (text + "\n" + line).encode())
 
 
 def policy_seeds(policies: Sequence[Policy], seeds: Sequence[int], hand_seeds: Sequence[int] | None = None
