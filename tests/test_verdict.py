@@ -135,3 +135,6 @@ def test_the_verdict_says_how_consistent_the_person_was():
     assert "however many answers" in random_
     slips = person_line(PersonEstimate(0.7, (0.3, 1.4), 0.15, (0.05, 0.3)))
     assert slips.startswith("Answers were not very consistent") and "about 15% of the answers look like slips" in slips
+    # a few answers: the interval spans a nearly random person and a decisive one; the verdict does not guess
+    early = person_line(PersonEstimate(1.9, (0.04, 6.7), 0.05, (0.0, 0.15)))
+    assert early.startswith("How consistent the answers are is not clear yet (β ≈ 1.9, 90% 0.04–6.7")

@@ -101,6 +101,11 @@ def _weights_section(out: Path) -> list[str]:
             if weights.human_seconds is not None:
                 lines += [f"A person's time for these answers (time model): {weights.human_seconds / 60:.1f} "
                           "min.", ""]
+        if weights.beta_90 is not None and weights.lapse is not None:  # the inferred person model
+            lo, hi = weights.beta_90
+            lines += [f"**The person, as the study saw them:** rationality β ≈ {weights.beta:.2g} (90% "
+                      f"{lo:.2g}–{hi:.2g}; the simulated user answers with β = {cfg.get('beta', 1.0):g}), lapses ≈ "
+                      f"{weights.lapse:.0%}.", ""]
         lines += [f"{weights.n_answers} answers from a simulated user whose w* is "
                   f"`{study.get('true_weights_spec', '?')}` (given in {study.get('true_units', '?')} units). "
                   "Weights on the unit sphere in scaled-feature units "

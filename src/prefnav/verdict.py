@@ -13,7 +13,9 @@ from prefnav.features import WRONG_SIGN_MEANS
 
 SIGN_CONFIDENCE = 0.95  # a weight's sign is "determined" when the posterior puts at least this on it
 RANDOM_BETA = 0.5  # the person's answers are "close to random" when β's 90% interval lies below this
-CONSISTENT_BETA = 1.0  # ... "consistent" when β's posterior mean is at least this (else "not very consistent")
+# ... "consistent" when β's posterior mean is at least CONSISTENT_BETA and its interval above RANDOM_BETA; "not very
+# consistent" when the mean is below it and the interval below twice it; else "not clear yet"
+CONSISTENT_BETA = 1.0
 SLIPS = 0.1  # a lapse rate at or above this is named as slips
 
 
@@ -100,10 +102,13 @@ def person_line(person: Any) -> str:
     if hi < RANDOM_BETA:
         return (f"Answers were close to random ({numbers}){slips}: each says little about the weights, which stay "
                 "uncertain however many answers are given.")
-    if person.beta < CONSISTENT_BETA:
+    if lo >= RANDOM_BETA and person.beta >= CONSISTENT_BETA:
+        return f"Answers were consistent ({numbers}){slips}."
+    if person.beta < CONSISTENT_BETA and hi < 2 * CONSISTENT_BETA:
         return (f"Answers were not very consistent ({numbers}){slips}: each says little, so the weights need many "
                 "answers.")
-    return f"Answers were consistent ({numbers}){slips}."
+    return (f"How consistent the answers are is not clear yet ({numbers}){slips}: too few answers to tell a "
+            "decisive person from a nearly random one.")
 
 
 def attention_line(checks: Mapping[str, Any]) -> tuple[str, str | None]:

@@ -15,6 +15,7 @@ def test_demo_smoke_runs_every_stage_and_resumes(tmp_path):
     weights = json.loads((out / "preference" / "weights.json").read_text())
     assert weights["n_answers"] <= 4 and weights["stopped_because"] in ("target", "budget")
     assert "**Verdict.**" in report and "A person's time" in report
+    assert "**The person, as the study saw them:** rationality β ≈" in report  # the inferred person model
     gen = json.loads((out / "trajectories" / "config.json").read_text())
     assert gen["protocol"] == "designed"
     assert json.loads((out / "preference" / "config.json").read_text())["session"]["optimizer"] == "information_rate"
