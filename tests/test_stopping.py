@@ -104,9 +104,9 @@ def test_the_target_waits_for_the_signs_to_settle():
     assert stopping.target_met(rule, 10, lambda: 0.95, lambda: True)
     assert not stopping.target_met(rule, 10, lambda: 0.95, lambda: False)
     assert stopping.stopped_because(rule, 10, continued=False, finished=False, expected_cosine=lambda: 0.95,
-                                    exhausted=lambda: False, signs_settled=lambda: False) is None
+                                    exhausted=lambda: False, settled=lambda: False) is None
     assert stopping.stopped_because(rule, 50, continued=False, finished=False, expected_cosine=lambda: 0.95,
-                                    exhausted=lambda: False, signs_settled=lambda: False) == "budget"
+                                    exhausted=lambda: False, settled=lambda: False) == "budget"
 
 
 def test_about_n_more_answers_counts_an_unsettled_sign():
@@ -145,3 +145,23 @@ def test_settle_signs_names_the_sets_features():
     assert PreferenceSession.in_memory(other, SessionConfig()).settle_names == ()
     other.meta["settle_signs"] = ["f1"]
     assert PreferenceSession.in_memory(other, SessionConfig()).settle_names == ("f1",)
+
+
+def test_a_cosine_floor_holds_the_target_until_a_low_cosine_is_improbable():
+    ts = synthetic_set(30, 6, np.random.default_rng(3))
+    user = SoftmaxUser(unit(np.array([1.0, 0.3, 0.5, 0.6, 0.8, 0.2])))
+    fast = dict(n_queries=120, stop_at=0.7, n_samples=300, seed=4, person_model="fixed", scale_features=False,
+                settle_signs=())
+    mean_only = PreferenceSession.in_memory(ts, SessionConfig(**fast))
+    run_simulated(mean_only, user, seed=5)
+    floored = PreferenceSession.in_memory(ts, SessionConfig(**fast, stop_floor=0.7))
+    run_simulated(floored, user, seed=5)
+    assert mean_only.floor_probability() is None
+    assert mean_only.stopped_because == floored.stopped_because == "target"
+    assert floored.n_answered > mean_only.n_answered and floored.floor_probability() >= 0.95
+    # the floor's probability is the posterior share of samples within it of the normalised mean
+    r = floored.reference_samples()
+    m = r.mean(axis=0) / np.linalg.norm(r.mean(axis=0))
+    assert floored.floor_probability() == np.mean(r @ m / np.linalg.norm(r, axis=1) >= 0.7)
+    with pytest.raises(ValueError, match="stop_floor"):
+        SessionConfig(stop_floor=1.0)

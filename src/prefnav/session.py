@@ -105,8 +105,14 @@ class SessionConfig:
     # None: the set's (set_meta.settle_signs: arriving's and a crash's for the town's features); (): none. A
     # config.json without it reads as ().
     settle_signs: tuple[str, ...] | None = None
+    # with stop_at, the target also needs P(cos(ŵ, w) >= stop_floor) >= verdict.SIGN_CONFIDENCE under the posterior
+    # (ŵ its normalised mean): a study stops when a realised cosine below the floor is improbable, not only when the
+    # mean cosine is high. None: no floor. A config.json without it reads as None.
+    stop_floor: float | None = None
 
     def __post_init__(self) -> None:
+        if self.stop_floor is not None and not 0 < self.stop_floor < 1:
+            raise ValueError(f"stop_floor must be in (0, 1), got {self.stop_floor}")
         if self.settle_signs is not None:
             if isinstance(self.settle_signs, str) or not all(isinstance(n, str) and n for n in self.settle_signs):
                 raise ValueError(f"settle_signs must be None or a list of feature names, got {self.settle_signs!r}")
@@ -360,7 +366,8 @@ def _study_parts(folder: StudyFolder, cfg: dict[str, Any]
         # it resumes as it was made
         # (and one made before the person model, attention checks and settled signs resumes with none of them)
         config = SessionConfig.from_dict({"identify": False, "scaling": "std", "person_model": "fixed",
-                                          "check_every": 0, "settle_signs": (), **cfg["session"]})
+                                          "check_every": 0, "settle_signs": (), "stop_floor": None,
+                                          **cfg["session"]})
         scale = np.asarray(cfg["scale"], np.float64)
     except (KeyError, TypeError, ValueError) as exc:
         raise RunFolderError(f"{folder.path}: cannot resume: {exc}") from exc
@@ -482,15 +489,14 @@ class StudyState:
         """Why the study is over (stopping.STOP_REASONS), or None while it goes on."""
         return stopping.stopped_because(
             self.stopping_rule, self.n_answered, continued=self._log.continued, finished=self._log.finished,
-            expected_cosine=lambda: self.expected_cosine, signs_settled=self.signs_settled,
+            expected_cosine=lambda: self.expected_cosine, settled=self.settled,
             exhausted=lambda: len(query_planner.skipped_pairs(self._log.asked, self._log.skips)) >= len(self._pairs))
 
     @property
     def target_met(self) -> bool:
         """Whether the stopping rule holds now: the expected cosine is at stop_at or above and the signs to settle
         are settled (False without stop_at)."""
-        return stopping.target_met(self.stopping_rule, self.n_answered, lambda: self.expected_cosine,
-                                   self.signs_settled)
+        return stopping.target_met(self.stopping_rule, self.n_answered, lambda: self.expected_cosine, self.settled)
 
     def settle_probabilities(self, belief: BeliefState | None = None) -> np.ndarray:
         """Per weight whose sign the target needs settled (settle_names, but a reference one), the probability of
@@ -501,6 +507,22 @@ class StudyState:
     def signs_settled(self, belief: BeliefState | None = None) -> bool:
         """Whether every sign the target needs settled is, to verdict.SIGN_CONFIDENCE."""
         return bool(np.all(self.settle_probabilities(belief) >= SIGN_CONFIDENCE))
+
+    def floor_probability(self, belief: BeliefState | None = None) -> float | None:
+        """P(cos(ŵ, w) >= stop_floor) under the belief (ŵ its normalised mean, reference gauge); None without a
+        floor."""
+        if self.config.stop_floor is None:
+            return None
+        r = self.reference_samples(belief)
+        m = r.mean(axis=0)
+        cos = r @ (m / np.linalg.norm(m)) / np.linalg.norm(r, axis=1)
+        return float(np.mean(cos >= self.config.stop_floor))
+
+    def settled(self, belief: BeliefState | None = None) -> bool:
+        """Whether the target's conditions beside the expected cosine hold: the signs to settle are settled and
+        the cosine floor (if any) is held with probability verdict.SIGN_CONFIDENCE."""
+        floor = self.floor_probability(belief)
+        return self.signs_settled(belief) and (floor is None or floor >= SIGN_CONFIDENCE)
 
     @property
     def can_continue(self) -> bool:
@@ -515,8 +537,10 @@ class StudyState:
     @property
     def more_answers(self) -> int | None:
         """About how many more answers the target needs (stopping.more_answers; None without one or too early)."""
+        floor = self.floor_probability()
         return stopping.more_answers(self.n_answered, self.expected_cosine, self.config.stop_at, self.n_queries,
-                                     self.settle_probabilities().tolist(), SIGN_CONFIDENCE)
+                                     self.settle_probabilities().tolist() + ([] if floor is None else [floor]),
+                                     SIGN_CONFIDENCE)
 
     @property
     def expected_cosine(self) -> float:
@@ -753,12 +777,13 @@ class PreferenceSession(StudyState):
                 belief = self._beliefs.after(self.folder, answers,
                                              *_answer_data(self._phi_learn, self._log.asked, answers))
                 ecos = float(np.linalg.norm(self.reference_samples(belief).mean(axis=0)))
-                settled = self.signs_settled(belief)
+                settled = self.settled(belief)
             if not stopping.target_met(rule, n, lambda: ecos, lambda: settled):  # noqa: B023 (called here)
                 raise RunFolderError(f"{ANSWERS}: the continue record with seq {seq} goes on past a target the study "
                                      f"had not met (after {n} answers: expected cosine {ecos:.4f}, stop_at "
-                                     f"{rule.stop_at}, signs of {', '.join(self.settle_names) or 'none'} settled: "
-                                     f"{settled}, {rule.min_answers} answer(s) needed since the last growth)")
+                                     f"{rule.stop_at}, signs of {', '.join(self.settle_names) or 'none'} settled "
+                                     f"and floor held: {settled}, {rule.min_answers} answer(s) needed since the "
+                                     "last growth)")
 
     def checkpoint_problem(self, path: str | Path) -> str | None:
         """Why the checkpoint file at `path` (checkpoints/belief-NNNNN.npz) cannot be trusted by this study: it is

@@ -1,8 +1,9 @@
 """The stopping rule: when a study ends (target, budget, fixed count, the person, exhausted) and how far it has to go.
 
 The target is the posterior's own expected cosine ‖E[w]‖ reaching `stop_at` with the sign of every weight the study
-must settle (SessionConfig.settle_signs: by default arriving's and a crash's) fixed to SIGN_CONFIDENCE, once the study
-has an answer and, after a growth of its pool, `min_answers` answers since that growth. Without `stop_at` a study
+must settle (SessionConfig.settle_signs: by default arriving's and a crash's) fixed to SIGN_CONFIDENCE, and with a
+cosine floor (SessionConfig.stop_floor) its posterior probability P(cos(ŵ, w) ≥ floor) at SIGN_CONFIDENCE, once the
+study has an answer and, after a growth of its pool, `min_answers` answers since that growth. Without `stop_at` a study
 ends after exactly `budget` answers (`"fixed_count"`); with it the budget still ends it (`"budget"`). A person may go
 on past the target (a continue record: the target no longer ends the study, the budget still does) and then finish
 (`"person"`). A study whose every pair was skipped is `"exhausted"`. The expected cosine, the settled signs and
@@ -55,23 +56,23 @@ def _always() -> bool:
 
 
 def target_met(rule: StoppingRule, n_answered: int, expected_cosine: Callable[[], float],
-               signs_settled: Callable[[], bool] = _always) -> bool:
+               settled: Callable[[], bool] = _always) -> bool:
     """Whether the target holds now: an answer, min_answers since the newest growth, ‖E[w]‖ ≥ stop_at and the
-    signs the study must settle settled (False without stop_at; each callable is computed only when the rest
-    holds)."""
+    rest settled (the signs the study must settle, its cosine floor) (False without stop_at; each callable is
+    computed only when the rest holds)."""
     since = n_answered - rule.answered_before
     return (rule.stop_at is not None and n_answered > 0 and since >= rule.min_answers
-            and expected_cosine() >= rule.stop_at and signs_settled())
+            and expected_cosine() >= rule.stop_at and settled())
 
 
 def stopped_because(rule: StoppingRule, n_answered: int, *, continued: bool, finished: bool,
                     expected_cosine: Callable[[], float], exhausted: Callable[[], bool],
-                    signs_settled: Callable[[], bool] = _always) -> str | None:
+                    settled: Callable[[], bool] = _always) -> str | None:
     """Why the study is over (one of STOP_REASONS), or None while it goes on. continued / finished: whether the
     person went on past the target / ended the study; exhausted(): whether every pair was skipped."""
     if finished:
         return "person"
-    if not continued and target_met(rule, n_answered, expected_cosine, signs_settled):
+    if not continued and target_met(rule, n_answered, expected_cosine, settled):
         return "target"
     if n_answered >= rule.budget:
         return "fixed_count" if rule.stop_at is None else "budget"
@@ -109,9 +110,9 @@ def can_finish(continued: bool, done: bool) -> bool:
 def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int,
                  sign_probabilities: Sequence[float] = (), sign_confidence: float = 0.95) -> int | None:
     """About how many more answers the stopping rule needs, with a posterior whose covariance shrinks like 1/n:
-    1 − E[cos] shrinks like 1/n, so n·(1 − e)/(1 − stop_at) answers reach stop_at; a weight's sign probability p
-    (of the signs to settle, the larger side) is Φ(z) with z growing like √n, so n·(z*/z)² answers reach
-    sign_confidence = Φ(z*). The larger of the two; None without a rule or before MORE_AFTER answers; at most the
+    1 − E[cos] shrinks like 1/n, so n·(1 − e)/(1 − stop_at) answers reach stop_at; a probability p that must reach
+    sign_confidence = Φ(z*) (a sign to settle, the larger side; the cosine floor's) is Φ(z) with z growing like
+    √n, so n·(z*/z)² answers reach it. The largest; None without a rule or before MORE_AFTER answers; at most the
     budget left."""
     if stop_at is None or n < MORE_AFTER:
         return None

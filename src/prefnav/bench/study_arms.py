@@ -40,8 +40,12 @@ ARMS: dict[str, tuple[str, dict]] = {
                            "n_queries": 150, "stop_at": 0.95}),
     "inferred": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
                               "stop_at": 0.95, "person_model": "inferred"}),
+    # the same with a cosine floor: the target also needs P(cos(ŵ, w) >= 0.90) >= 0.95 under the posterior
+    "inferred_floor": ("designed", {"optimizer": "information_rate", "scaling": "terminal_max_std", "n_queries": 150,
+                                    "stop_at": 0.95, "person_model": "inferred", "stop_floor": 0.90}),
 }
-OVERRIDDEN = ("ours", "ours_signs", "fixed", "inferred")  # the arms StudyBenchConfig.overrides apply to
+# the arms StudyBenchConfig.overrides apply to
+OVERRIDDEN = ("ours", "ours_signs", "fixed", "inferred", "inferred_floor")
 TEACHER_ARMS = ("fixed", "inferred")
 
 

@@ -118,6 +118,9 @@ def add_study_arguments(p: argparse.ArgumentParser) -> None:
                    help="stop once the posterior's expected cosine ||E[w]|| reaches COS (e.g. 0.95), or after "
                         "--max-queries answers")
     g.add_argument("--max-queries", type=int, default=None, help="with --stop-at: the budget (default 150)")
+    g.add_argument("--stop-floor", type=float, default=None, metavar="COS",
+                   help="with --stop-at: the target also needs the posterior probability that the cosine of the "
+                        "estimate with the person's weights is at least COS to reach 0.95 (e.g. 0.90)")
     g.add_argument("--max-appearances", type=int, default=0,
                    help="show one drive in at most this many queries while other pairs remain (0: no bound)")
     g.add_argument("--decision-s", type=float, default=4.0, help="time model: seconds to decide after watching")
@@ -135,13 +138,16 @@ def study_limits(args: argparse.Namespace) -> dict:
         raise CliError("--max-queries is the budget of --stop-at; for a fixed count use --queries")
     if args.stop_at is not None and not 0 < args.stop_at < 1:
         raise CliError(f"--stop-at must be in (0, 1), got {args.stop_at}")
+    if args.stop_floor is not None and (args.stop_at is None or not 0 < args.stop_floor < 1):
+        raise CliError(f"--stop-floor is a cosine in (0, 1) beside --stop-at, got {args.stop_floor}")
     n = args.queries if args.stop_at is None else args.max_queries
     n = (40 if args.stop_at is None else 150) if n is None else n
     if n < 1:
         raise CliError(f"the number of queries must be >= 1, got {n}")
     if n > MAX_QUERIES:
         raise CliError(f"the number of queries must be <= {MAX_QUERIES:,}, got {n:,}")
-    return {"n_queries": n, "stop_at": args.stop_at, "max_appearances": args.max_appearances,
+    return {"n_queries": n, "stop_at": args.stop_at, "stop_floor": args.stop_floor,
+            "max_appearances": args.max_appearances,
             "decision_s": args.decision_s, "playback_speed": args.playback_speed}
 
 
@@ -151,7 +157,8 @@ RESUME_FIXED = {"optimizer": "optimizer", "belief": "belief", "batch_size": "bat
                 "samples": "n_samples", "seed": "seed", "scaling": "scaling", "stop_at": "stop_at",
                 "max_appearances": "max_appearances", "decision_s": "decision_s",
                 "playback_speed": "playback_speed", "sign_prior": "prior_kappa",
-                "person_model": "person_model", "check_every": "check_every", "settle_signs": "settle_signs"}
+                "person_model": "person_model", "check_every": "check_every", "settle_signs": "settle_signs",
+                "stop_floor": "stop_floor"}
 
 
 def _refuse_changed_settings(args: argparse.Namespace, config) -> None:
