@@ -40,3 +40,27 @@ def cosine_curves(curves: dict[str, np.ndarray], path: Path, title: str = "Cosin
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def loglog_lines(x: np.ndarray, curves: dict[str, np.ndarray], path: Path, title: str, xlabel: str,
+                 ylabel: str) -> Path:
+    """curves: label -> y (same length as x), each drawn on log-log axes where it is finite and positive."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
+    x = np.asarray(x, np.float64)
+    for label, y in curves.items():
+        y = np.asarray(y, np.float64)
+        ok = np.isfinite(y) & (y > 0)
+        if ok.any():
+            ax.loglog(x[ok], y[ok], marker="o", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -13,7 +13,7 @@ from prefnav.cli import _source_help
 
 HELP = ("benchmarks: preference (Fig. 6 and timings), study (simulated studies: the paper's protocol vs designed pools "
         "and a stopping rule), sim (simulator steps per CPU-second), rl (throughput), page (the answering page's "
-        "latency)")
+        "latency), scale (query selection on pools of 50 to 100,000 drives)")
 
 BENCHES: dict[str, str] = {
     "preference": "prefnav.bench.preference",
@@ -23,6 +23,7 @@ BENCHES: dict[str, str] = {
     "page": "prefnav.bench.page",
     "route": "prefnav.bench.route",
     "loop": "prefnav.bench.loop",
+    "scale": "prefnav.bench.scale",
 }
 
 
