@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "experiment": "prefnav.commands.experiment",
     "loop": "prefnav.commands.loop",
     "check": "prefnav.commands.check",
+    "export": "prefnav.commands.export",
     "bench": "prefnav.commands.bench",
 }
 
