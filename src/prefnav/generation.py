@@ -146,13 +146,25 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
     """Roll config.n episodes (deterministic under seed) and return them as a TrajectorySet with per-step records."""
 
     config = config or GenerationConfig()
+    return generate_drives(config, seed, 0, config.n, progress)
+
+
+def generate_drives(config: GenerationConfig, seed: int, lo: int, hi: int,
+                    progress: Callable[[int, int], None] | None = None) -> TrajectorySet:
+    """Drives lo..hi−1 of generate_set(config, seed), as a set whose per-drive meta covers them alone (its other meta
+    is the whole set's): each drive depends only on its own seed and its group's route, so sets of consecutive
+    ranges joined in order (join_sets) are generate_set's. lo and hi must not split a group of route variants
+    (group_bounds)."""
+
     env, sim_meta = _make_env(config)
     accel_i = EGO_NAMES.index("accel_mps2")
     plan = plan_episodes(config)
-    kinds = [k for k, _ in plan]
-    groups = [g for _, g in plan]
+    if not 0 <= lo < hi <= config.n or lo not in group_bounds(plan) or (hi < config.n and hi not in group_bounds(plan)):
+        raise ValueError(f"drives {lo}..{hi} are not a range of whole groups of the {config.n}")
+    kinds = [k for k, _ in plan[lo:hi]]
+    groups = [g for _, g in plan[lo:hi]]
     group_pair: dict[int, dict[str, int]] = {}
-    children = np.random.SeedSequence(seed).spawn(config.n)
+    children = np.random.SeedSequence(seed).spawn(config.n)[lo:hi]
     drives = []
     try:
         for i, (kind, group, ss) in enumerate(zip(kinds, groups, children, strict=True)):
@@ -166,7 +178,7 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
                                 [float(v) for v in ep.reset_info["pos_m"]], [float(v) for v in env.goal_xy],
                                 ep_seed))
             if progress is not None:
-                progress(i + 1, config.n)
+                progress(i + 1, hi - lo)
         if config.sim == "carla":
             sim_meta["carla_map"] = str(env.carla_map.name)
     finally:
@@ -180,6 +192,31 @@ def generate_set(config: GenerationConfig | None = None, seed: int = 0,
         "resimulate": resimulate_meta(config.sim),
     }
     return drives_set(drives, kinds, meta, groups)
+
+
+def group_bounds(plan: Sequence[tuple[str, int]]) -> set[int]:
+    """The drive indices a range of drives may start at without splitting a group of route variants (whose first
+    member chooses the route)."""
+    return {i for i in range(len(plan)) if i == 0 or plan[i][1] < 0 or plan[i][1] != plan[i - 1][1]}
+
+
+def join_sets(parts: Sequence[TrajectorySet]) -> TrajectorySet:
+    """generate_drives' sets of consecutive ranges joined in order into one set: the arrays concatenated once, the
+    per-drive meta lists joined, the rest of the meta the first part's (TrajectorySet.concat's result, without
+    copying the growing set once per part)."""
+    first = parts[0]
+    meta = dict(set_meta.upgrade(first.meta))
+    for key in set_meta.PER_TRAJECTORY:
+        if key in meta:
+            meta[key] = [v for ts in parts for v in set_meta.upgrade(ts.meta)[key]]
+    lengths = np.concatenate([np.diff(ts.offsets) for ts in parts])
+    return TrajectorySet(phi=np.concatenate([ts.phi for ts in parts]), feature_names=first.feature_names,
+                         kinds=tuple(k for ts in parts for k in ts.kinds),
+                         outcomes=tuple(o for ts in parts for o in ts.outcomes),
+                         offsets=np.concatenate([[0], np.cumsum(lengths)]).astype(first.offsets.dtype),
+                         states=np.concatenate([ts.states for ts in parts]),
+                         actions=np.concatenate([ts.actions for ts in parts]),
+                         step_phi=np.concatenate([ts.step_phi for ts in parts]), meta=meta)
 
 
 ROUTE_TRIES = 100

@@ -45,12 +45,16 @@ class Gauge(NamedTuple):
         return out
 
 
+FULL_SVD_MAX = 2000  # find_gauge: a set of more drives skips the full SVD's (N, N) left factor
+
+
 def find_gauge(phi_scaled: np.ndarray, names: tuple[str, ...], rtol: float = 1e-9) -> Gauge:
     """The Gauge of a set: its centred Φ's null space and, per null direction, a dropped reference feature."""
     phi = np.asarray(phi_scaled, dtype=np.float64)
     d = phi.shape[1]
     centred = phi - phi.mean(axis=0)
-    _, s, vt = np.linalg.svd(centred, full_matrices=True)
+    # more than FULL_SVD_MAX drives (and at least d): the reduced SVD, whose vt is still (d, d)
+    _, s, vt = np.linalg.svd(centred, full_matrices=len(phi) <= max(FULL_SVD_MAX, d))
     s = np.concatenate([s, np.zeros(d - len(s))])
     rank = int(np.sum(s > rtol * max(float(s.max(initial=0.0)), 1.0)))
     null = vt[rank:].T  # (d, k)

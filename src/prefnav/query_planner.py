@@ -11,6 +11,9 @@ while one remains (`check_pairs`: pairs of one designed route group whose better
 declared signs agrees on). A round holding such a slot first draws its check pairs from the round's generator, then
 the optimizer chooses the rest among the other available pairs; the A/B flips follow in id order. A round without a
 check slot draws exactly as it does with checks off.
+
+A pool of more than `PlannerSettings.exact_below` pairs is never held as all its pairs: `plan_large_round` applies
+the same rules with the optimizer's choice made by `candidates.choose_pairs` over a fixed-size candidate set.
 """
 
 from __future__ import annotations
@@ -21,12 +24,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from prefnav.querying import acquisition, batch
+from prefnav.querying import acquisition, batch, candidates
 from prefnav.study_log import Query, Skip
 
-__all__ = ["AttentionChecks", "PlannerSettings", "Round", "appearances", "available_pairs", "check_pairs",
-           "check_results", "check_slots", "new_round", "pair_index", "plan_round", "round_rng", "round_size",
-           "shown_in_random_order", "skipped_pairs", "taken_pairs", "within_appearances"]
+__all__ = ["AttentionChecks", "PlannerSettings", "Round", "all_pairs_fit", "appearances", "available_pairs",
+           "check_pairs", "check_results", "check_slots", "new_round", "pair_index", "plan_large_round",
+           "plan_round", "round_rng", "round_size", "shown_in_random_order", "skipped_pairs", "taken_pairs",
+           "within_appearances"]
 
 Pair = tuple[int, int]
 
@@ -42,6 +46,8 @@ class PlannerSettings:
     allow_repeats: bool = False
     max_appearances: int = 0
     check_every: int = 0  # every K-th query is an attention check while check pairs remain (0: none)
+    # a pool of at most this many pairs is held as all its pairs (plan_round); a larger one is never (plan_large_round)
+    exact_below: int = candidates.EXACT_BELOW
 
     def __post_init__(self) -> None:
         if self.batch_size < 1:
@@ -52,6 +58,17 @@ class PlannerSettings:
             raise ValueError("max_appearances must be >= 0")
         if isinstance(self.check_every, bool) or not isinstance(self.check_every, int) or self.check_every < 0:
             raise ValueError(f"check_every must be a whole number >= 0, got {self.check_every!r}")
+        if isinstance(self.exact_below, bool) or not isinstance(self.exact_below, int) or self.exact_below < 0:
+            raise ValueError(f"exact_below must be a whole number >= 0, got {self.exact_below!r}")
+
+    def all_pairs_fit(self, n: int) -> bool:
+        """Whether a pool of n drives is held as all its pairs (C(n, 2) <= exact_below)."""
+        return all_pairs_fit(n, self.exact_below)
+
+
+def all_pairs_fit(n: int, exact_below: int = candidates.EXACT_BELOW) -> bool:
+    """Whether a pool of n drives is small enough to hold all its C(n, 2) pairs: at most exact_below of them."""
+    return candidates.n_pairs(n) <= exact_below
 
 
 def _low_high(q: Query) -> Pair:
@@ -210,15 +227,7 @@ def plan_round(candidates: acquisition.Candidates, optimizer: str, settings: Pla
     taken = taken_pairs(asked.values() if not settings.allow_repeats else pending, skipped)
     round_no = len(asked)
     rng = round_rng(settings.seed, round_no)
-    slots = check_slots(settings.check_every, round_no, b)
-    chosen_checks: list[Pair] = []
-    if slots and checks:
-        ever = {_low_high(q) for q in asked.values()} | skipped  # a check is never a repeat
-        left = [p for p in sorted(checks) if p not in ever]
-        if left:
-            picks = rng.choice(len(left), size=min(len(slots), len(left)), replace=False)
-            chosen_checks = [left[int(k)] for k in picks]
-    slots = slots[:len(chosen_checks)]
+    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng)
     available = available_pairs(candidates.pairs, n, taken | set(chosen_checks), skipped)
     if settings.max_appearances:
         available = within_appearances(available, candidates.pairs, appearances(asked.values(), n),
@@ -228,6 +237,58 @@ def plan_round(candidates: acquisition.Candidates, optimizer: str, settings: Pla
         chosen = acquisition.OPTIMIZERS[optimizer].choose(candidates, b - len(chosen_checks), available,
                                                           settings.batch_method, rng)
         rest = [(int(candidates.pairs[i][0]), int(candidates.pairs[i][1])) for i in chosen]
+    return _in_slots(chosen_checks, rest, slots, rng, round_no)
+
+
+def plan_large_round(phi: np.ndarray, w: np.ndarray, beta: float | np.ndarray, delta: float,
+                     lapse: np.ndarray | None, cost_fn: candidates.CostFn | None, optimizer: str,
+                     settings: PlannerSettings, asked: Mapping[int, Query], pending: Sequence[Query],
+                     skips: Sequence[Skip], b: int, checks: Mapping[Pair, int] | None = None) -> Round:
+    """plan_round for a pool too large to hold all its pairs (settings.all_pairs_fit false): the same rules — the
+    round's generator, check slots first, a pair asked (or pending, with repeats) or skipped left out, a skipped
+    one never asked again, max_appearances, one A/B flip per pair — with the optimizer's choice made by
+    candidates.choose_pairs over a fixed-size candidate set. Nothing of size C(N, 2) is built: the pairs left out
+    are sets of the pairs asked, and cost_fn ((K, 2) pairs → (K,) seconds, for the rate optimizers) is asked only
+    for the candidates. phi (N, d) the drives in learning units, w (M, d) the belief's samples, beta one number or
+    (M,), lapse None or (M,)."""
+    n = len(phi)
+    skipped = skipped_pairs(asked, skips)
+    taken = taken_pairs(asked.values() if not settings.allow_repeats else pending, skipped)
+    round_no = len(asked)
+    rng = round_rng(settings.seed, round_no)
+    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng)
+    rest: list[Pair] = []
+    if b > len(chosen_checks):
+        shown = appearances(asked.values(), n) if settings.max_appearances else None
+        chosen = candidates.choose_pairs(optimizer, w, phi, beta, delta, b - len(chosen_checks), rng, lapse=lapse,
+                                         excluded=taken | set(chosen_checks), skipped=skipped | set(chosen_checks),
+                                         cost_fn=cost_fn,
+                                         batch_method=settings.batch_method, shown=shown,
+                                         max_appearances=settings.max_appearances or None,
+                                         config=candidates.CandidateConfig(exact_below=settings.exact_below))
+        rest = [(int(i), int(j)) for i, j in chosen]
+    return _in_slots(chosen_checks, rest, slots, rng, round_no)
+
+
+def _round_checks(settings: PlannerSettings, asked: Mapping[int, Query], skipped: set[Pair], b: int,
+                  checks: Mapping[Pair, int] | None, rng: np.random.Generator) -> tuple[list[int], list[Pair]]:
+    """(the check slots that hold a check, the check pairs drawn for them): a check pair never asked or skipped,
+    drawn with the round's generator while one remains."""
+    slots = check_slots(settings.check_every, len(asked), b)
+    chosen_checks: list[Pair] = []
+    if slots and checks:
+        ever = {_low_high(q) for q in asked.values()} | skipped  # a check is never a repeat
+        left = [p for p in sorted(checks) if p not in ever]
+        if left:
+            picks = rng.choice(len(left), size=min(len(slots), len(left)), replace=False)
+            chosen_checks = [left[int(k)] for k in picks]
+    return slots[:len(chosen_checks)], chosen_checks
+
+
+def _in_slots(chosen_checks: list[Pair], rest: list[Pair], slots: list[int], rng: np.random.Generator,
+              round_no: int) -> Round:
+    """The round's queries: the checks in their slots, the optimizer's pairs in the others, each shown in a seeded
+    random order."""
     pairs: list[Pair] = []
     it_checks, it_rest = iter(chosen_checks), iter(rest)
     for k in range(len(chosen_checks) + len(rest)):

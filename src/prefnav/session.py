@@ -38,8 +38,8 @@ from prefnav.learning import belief as belief_mod
 from prefnav.learning import person as person_mod
 from prefnav.learning.belief import BeliefConfig, BeliefState, make_data
 from prefnav.query_planner import PlannerSettings
-from prefnav.querying import acquisition, batch
-from prefnav.querying.human_time import TimeModel, fit_time_model, pair_watch_seconds, seconds_of_watch
+from prefnav.querying import acquisition, batch, candidates
+from prefnav.querying.human_time import CrawlBits, TimeModel, fit_time_model, pair_watch_seconds, seconds_of_watch
 from prefnav.store import (
     ANSWERS,
     NPZ_ERRORS,
@@ -65,6 +65,9 @@ __all__ = ["AnswerError", "Estimate", "PreferenceSession", "Query", "RunFolderEr
 
 STOP_REASONS = stopping.STOP_REASONS  # why a study is over (see stopping)
 Store = StudyStore  # where a study keeps its records and checkpoints (store.StudyStore)
+
+
+REF_PAIRS = 20_000  # a large pool's typical pair: the mean watch seconds of this many pairs (fit_time_model's ref)
 
 
 class AnswerError(ValueError):
@@ -421,14 +424,43 @@ class StudyState:
         self.trajset = trajset
         self._phi_scaled = self.scaling.apply(trajset.phi)
         self._phi_learn = self._phi_scaled[:, self._space.learned]
-        self._pairs = acquisition.all_pairs(trajset.n)
-        self._pair_x = acquisition.pair_differences(self._phi_learn, self._pairs)
+        # a large pool (more than the planner's exact_below pairs) holds nothing per pair: its pairs' seconds are
+        # computed for the pairs a round scores or a log names (_watch_s), from the packed crawl masks
+        large = not self._planner.all_pairs_fit(trajset.n)
+        self._crawl = CrawlBits.of(trajset, self.time_model) if large else None
+        self._ref_watch: float | None = None  # a large pool's typical pair's watch seconds (_ref_watch_s)
+        self._pairs = None if large else acquisition.all_pairs(trajset.n)
+        self._pair_x = None if large else acquisition.pair_differences(self._phi_learn, self._pairs)
         # attention checks: the pairs the declared signs decide, {(low, high): the better drive}
         self._checks = (query_planner.check_pairs(trajset.phi, [self._space.implied[n] for n in self._space.names],
                                                   trajset.meta) if self.config.check_every else {})
-        self._pair_watch_s = pair_watch_seconds(trajset, self._pairs, self.time_model)  # simulated clip seconds
+        # simulated clip seconds per pair
+        self._pair_watch_s = None if large else pair_watch_seconds(trajset, self._pairs, self.time_model)
         # modelled human seconds per pair (the configured person)
-        self._pair_s = seconds_of_watch(self._pair_watch_s, self.time_model, len(self._pairs))
+        self._pair_s = None if large else seconds_of_watch(self._pair_watch_s, self.time_model, len(self._pairs))
+
+    def _watch_s(self, pairs: Sequence[tuple[int, int]] | np.ndarray) -> np.ndarray | None:
+        """(K,) simulated clip seconds of the (K, 2) pairs (pair_watch_seconds' numbers); None for a set without
+        per-step speeds."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if self._pairs is not None:
+            if self._pair_watch_s is None:
+                return None
+            n = self.trajset.n
+            return self._pair_watch_s[[query_planner.pair_index(int(a), int(b), n) for a, b in pairs]]
+        return None if self._crawl is None else self._crawl.watch_seconds(np.sort(pairs, axis=1), self.time_model)
+
+    def _ref_watch_s(self) -> float:
+        """The watch seconds of a typical pair of the pool, fit_time_model's reference: the mean over all pairs,
+        or for a large pool over REF_PAIRS pairs drawn with a fixed seed (a reopened study finds the same)."""
+        if self._pairs is not None:
+            watch = self._pair_watch_s
+            return float(watch.mean()) if watch is not None and len(watch) else 0.0
+        if self._ref_watch is None:
+            sample = candidates.random_pairs(self.trajset.n, REF_PAIRS, np.random.default_rng(0))
+            watch = self._watch_s(sample)
+            self._ref_watch = float(watch.mean()) if watch is not None else 0.0
+        return self._ref_watch
 
     @property
     def d_learned(self) -> int:
@@ -490,7 +522,8 @@ class StudyState:
         return stopping.stopped_because(
             self.stopping_rule, self.n_answered, continued=self._log.continued, finished=self._log.finished,
             expected_cosine=lambda: self.expected_cosine, settled=self.settled,
-            exhausted=lambda: len(query_planner.skipped_pairs(self._log.asked, self._log.skips)) >= len(self._pairs))
+            exhausted=lambda: (len(query_planner.skipped_pairs(self._log.asked, self._log.skips))
+                               >= candidates.n_pairs(self.trajset.n)))
 
     @property
     def target_met(self) -> bool:
@@ -553,28 +586,26 @@ class StudyState:
 
     def modelled_seconds(self, q: Query) -> float:
         """The time model's seconds for a person to watch and answer query q."""
+        if self._pair_s is None:  # a large pool: this pair's seconds alone
+            return float(seconds_of_watch(self._watch_s([(q.a, q.b)]), self.time_model, 1)[0])
         return float(self._pair_s[query_planner.pair_index(q.a, q.b, self.trajset.n)])
 
-    def _timed(self) -> tuple[list[int], np.ndarray]:
-        """The pair indices and measured seconds of the standing answers and skips the page timed, in log order."""
+    def _timed(self) -> tuple[list[tuple[int, int]], np.ndarray]:
+        """The pairs (a, b) and measured seconds of the standing answers and skips the page timed, in log order."""
         shown = [a for a in (*self._log.answers, *self._log.skips) if a.seconds is not None]
-        n = self.trajset.n
-        idx = [query_planner.pair_index(self._log.asked[a.query_id].a, self._log.asked[a.query_id].b, n)
-               for a in shown]
+        pairs = [(self._log.asked[a.query_id].a, self._log.asked[a.query_id].b) for a in shown]
         # to the millisecond, as answers.jsonl keeps them: a reopened study fits the same numbers
-        return idx, np.array([round(a.seconds, 3) for a in shown], dtype=np.float64)
+        return pairs, np.array([round(a.seconds, 3) for a in shown], dtype=np.float64)
 
     def time_model_fitted(self) -> TimeModel:
         """The person's own pace: the time model fitted to the seconds the page measured on their answers and skips
         (human_time.fit_time_model, shrunk toward the configured model); the configured model itself while
         nothing was measured (a simulated person, the bench). A function of the logs that stand, so a reopened
         study gives the same."""
-        idx, seconds = self._timed()
-        if not idx:
+        pairs, seconds = self._timed()
+        if not pairs:
             return self.time_model
-        watch = self._pair_watch_s
-        ref = float(watch.mean()) if watch is not None and len(watch) else 0.0
-        return fit_time_model(None if watch is None else watch[idx], seconds, self.time_model, ref)
+        return fit_time_model(self._watch_s(pairs), seconds, self.time_model, self._ref_watch_s())
 
     def _rate_pair_s(self) -> np.ndarray:
         """(Q,) the seconds information_rate divides by: the fitted person's (the configured ones, unchanged, while
@@ -583,6 +614,12 @@ class StudyState:
         if model is self.time_model:
             return self._pair_s
         return seconds_of_watch(self._pair_watch_s, model, len(self._pairs))
+
+    def _rate_cost(self) -> candidates.CostFn:
+        """A large pool's information_rate cost: (K, 2) pairs → (K,) the fitted person's seconds (_rate_pair_s for
+        the pairs a round scores)."""
+        model = self.time_model_fitted()
+        return lambda pairs: seconds_of_watch(self._watch_s(pairs), model, len(pairs))
 
     def pace_detail(self) -> dict[str, float]:
         """The fitted pace for weights.json's human_seconds_detail: {} while nothing was measured."""
@@ -860,13 +897,19 @@ class PreferenceSession(StudyState):
         """The queries of a new round (query_planner.new_round), each appended to queries.jsonl."""
         b = query_planner.round_size(self.config.batch_size, self.n_queries, self.n_answered)
         st = self._belief  # the inferred person model scores with each sample's own β and lapse rate
-        candidates = acquisition.Candidates(st.samples, self._phi_learn, self._pairs, self._pair_x,
-                                            self.config.beta if st.betas is None else st.betas, self._bcfg.delta,
-                                            self._rate_pair_s(), st.lapses)
+        beta = self.config.beta if st.betas is None else st.betas
         round_no = len(self._log.asked)
-        t = time.process_time()
-        queries, checks = query_planner.plan_round(candidates, self.optimizer, self._planner, self._log.asked,
-                                                   self.pending(), self._log.skips, b, self._checks)
+        if self._pairs is None:  # a large pool: candidates.choose_pairs, nothing per pair of the pool
+            t = time.process_time()
+            queries, checks = query_planner.plan_large_round(
+                self._phi_learn, st.samples, beta, self._bcfg.delta, st.lapses, self._rate_cost(), self.optimizer,
+                self._planner, self._log.asked, self.pending(), self._log.skips, b, self._checks)
+        else:
+            pool = acquisition.Candidates(st.samples, self._phi_learn, self._pairs, self._pair_x, beta,
+                                          self._bcfg.delta, self._rate_pair_s(), st.lapses)
+            t = time.process_time()
+            queries, checks = query_planner.plan_round(pool, self.optimizer, self._planner, self._log.asked,
+                                                       self.pending(), self._log.skips, b, self._checks)
         self.last_select_cpu_s = time.process_time() - t
         for q in queries:
             self.folder.append(QUERIES, study_log.query_record(q, round_no, q.id in checks))

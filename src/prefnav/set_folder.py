@@ -21,13 +21,20 @@ TRAJECTORIES, CONFIG, SUMMARY, PNG = "trajectories.npz", "config.json", "summary
 
 
 def write_set_folder(out: Path, config: GenerationConfig, seed: int, extra: Mapping[str, Any] | None = None,
-                     png_trajectories: int = 8, progress: Callable[[int, int], None] | None = None
-                     ) -> tuple[TrajectorySet, list[dict]]:
+                     png_trajectories: int = 8, progress: Callable[[int, int], None] | None = None,
+                     workers: int | None = None, chunk: int | None = None) -> tuple[TrajectorySet, list[dict]]:
     """Generate config's set under seed into `out` (the set last, so a folder with trajectories.npz is whole);
-    returns the set and its summary rows. `extra`: more config.json fields (e.g. the command line's)."""
+    returns the set and its summary rows. `extra`: more config.json fields (e.g. the command line's). `workers`:
+    rolled in that many processes, chunk by chunk (chunked_generation: resumable, the same set); None: in this
+    process."""
     import cv2
 
-    ts = generate_set(config, seed=seed, progress=progress)
+    if workers is None:
+        ts = generate_set(config, seed=seed, progress=progress)
+    else:
+        from prefnav.chunked_generation import CHUNK, generate_chunked
+
+        ts = generate_chunked(Path(out), config, seed, workers, CHUNK if chunk is None else chunk, progress)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = ts.meta
@@ -42,6 +49,10 @@ def write_set_folder(out: Path, config: GenerationConfig, seed: int, extra: Mapp
     if ok:
         atomic_write_bytes(out / PNG, png.tobytes())
     ts.save(out / TRAJECTORIES)
+    if workers is not None:
+        from prefnav.chunked_generation import remove_chunks
+
+        remove_chunks(out)
     return ts, rows
 
 

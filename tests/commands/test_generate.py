@@ -40,6 +40,61 @@ def test_out_is_a_file(tmp_path):
     assert main(["generate", "--out", str(f), "--preset", "smoke"]) == 2
 
 
+
+def _same_folder(a, b):
+    ta, tb = TrajectorySet.load(a / "trajectories.npz"), TrajectorySet.load(b / "trajectories.npz")
+    assert ta.fingerprint() == tb.fingerprint() and ta.meta == tb.meta
+    for name in ("phi", "offsets", "states", "actions", "step_phi"):
+        assert getattr(ta, name).tobytes() == getattr(tb, name).tobytes(), name
+    assert json.loads((a / "config.json").read_text()) == json.loads((b / "config.json").read_text())
+    assert (a / "summary.csv").read_bytes() == (b / "summary.csv").read_bytes()
+
+
+SMALL = ["--n", "14", "--max-steps", "40", "--seed", "3", "--png-trajectories", "0"]
+
+
+def test_generate_in_two_workers_makes_the_one_process_set_and_resumes_after_a_cut(tmp_path, monkeypatch):
+    from prefnav import chunked_generation
+
+    one, two, cut = tmp_path / "one", tmp_path / "two", tmp_path / "cut"
+    assert main(["generate", "--out", str(one), *SMALL]) == 0
+    assert main(["generate", "--out", str(two), *SMALL, "--workers", "2", "--chunk", "6"]) == 0
+    _same_folder(one, two)
+    assert not (two / chunked_generation.CHUNKS).exists()  # removed once the set is written
+    # a cut after the first chunk (in one process): the rerun rolls only the chunks still missing
+    rolled, real = [], chunked_generation._roll
+
+    def roll_then_cut(config, seed, lo, hi, path):
+        if rolled:
+            raise KeyboardInterrupt
+        rolled.append((lo, hi))
+        return real(config, seed, lo, hi, path)
+
+    monkeypatch.setattr(chunked_generation, "_roll", roll_then_cut)
+    assert main(["generate", "--out", str(cut), *SMALL, "--workers", "1", "--chunk", "6"]) != 0  # interrupted
+    assert not (cut / "trajectories.npz").exists()
+    assert [p.name for p in (cut / chunked_generation.CHUNKS).glob("drives-*")] == ["drives-0000000-0000006.npz"]
+    again = []
+    monkeypatch.setattr(chunked_generation, "_roll", lambda *a: again.append(a[2:4]) or real(*a))
+    assert main(["generate", "--out", str(cut), *SMALL, "--workers", "1", "--chunk", "6"]) == 0
+    assert again == [(6, 12), (12, 14)]
+    _same_folder(one, cut)
+
+
+def test_chunks_never_split_a_group_of_route_variants():
+    from prefnav.chunked_generation import chunk_ranges
+    from prefnav.generation import GenerationConfig
+
+    ranges = chunk_ranges(GenerationConfig(n=50), 4)  # 5 groups of 6 variants, then 20 drives alone
+    assert ranges[:5] == [(0, 6), (6, 12), (12, 18), (18, 24), (24, 30)] and ranges[-1][1] == 50
+    assert all(hi - lo == 4 for lo, hi in ranges[5:])
+
+
+@pytest.mark.parametrize("argv", [["--workers", "0"], ["--chunk", "6"], ["--workers", "2", "--sim", "carla"]])
+def test_bad_worker_arguments_exit_2(tmp_path, argv, capsys):
+    assert main(["generate", "--out", str(tmp_path / "x"), "--n", "4", *argv]) == 2
+    assert "error" in capsys.readouterr().err
+
 # --- --sim carla, against the fake `carla` module (tests/sim/fake_carla.py) -------------------------------------------
 
 CARLA = ["--sim", "carla", "--carla-timeout-s", "0.5"]

@@ -44,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None, help="smoke: a tiny, quick set")
     parser.add_argument("--png-trajectories", type=int, default=8, help="how many paths to draw in the PNG")
     parser.add_argument("--force", action="store_true", help="replace a trajectory set already in --out")
+    parser.add_argument("--workers", type=int, default=None, metavar="K",
+                        help="roll the drives in K processes, chunk by chunk; each chunk is kept in OUT/.chunks as "
+                             "it finishes, so the same command run again after a cut goes on where it stopped (the "
+                             "same set as one process makes; town and town10hd only)")
+    parser.add_argument("--chunk", type=int, default=None, metavar="N",
+                        help="with --workers: drives per chunk (default 600)")
     add_sim_arguments(parser)
     add_env_arguments(parser)
     parser.add_argument("--policy", action="append", default=None, metavar="SPEC",
@@ -67,6 +73,12 @@ def _resolve(args: argparse.Namespace) -> tuple[int, int]:
         raise CliError("--seed and --town-seed must be >= 0")
     if args.png_trajectories < 0:
         raise CliError("--png-trajectories must be >= 0")
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers must be at least 1, got {args.workers}")
+    if args.chunk is not None and (args.workers is None or args.chunk < 1):
+        raise CliError("--chunk needs --workers and must be at least 1")
+    if args.workers is not None and args.env is not None:
+        raise CliError("--workers rolls drives of the town or Town10HD in parallel; a --env generates in one process")
     return n, max_steps
 
 
@@ -94,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--policy, --feature-names and --env-kwargs are for a Gymnasium env: give --env")
     if args.sim != "town" and args.town_seed != 0:
         raise CliError(f"--town-seed seeds the procedural town; --sim {args.sim} has a fixed map")
+    if args.workers is not None and uses_carla(args):
+        raise CliError("--workers rolls drives of the town or Town10HD in parallel; a CARLA server generates in one "
+                       "process")
     if uses_carla(args):
         carla = carla_config(args, max_steps=max_steps, camera=False).to_dict()
         cfg = GenerationConfig(n=n, sim="carla", carla=carla, protocol=args.protocol)
@@ -109,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
         with Progress(console=console, transient=True) as bar:
             task = bar.add_task("rolling trajectories", total=n)
             ts, rows = write_set_folder(out, cfg, args.seed, extra, args.png_trajectories,
-                                        progress=lambda i, total: bar.update(task, completed=i))
+                                        progress=lambda i, total: bar.update(task, completed=i),
+                                        workers=args.workers, chunk=args.chunk)
     except (CarlaError, ImportError) as exc:  # server unreachable or failing, no `carla` client installed
         raise CliError(str(exc)) from exc
     _print_summary(console, rows, f"{n} trajectories -> {out}")

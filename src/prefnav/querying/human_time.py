@@ -88,6 +88,44 @@ def pair_watch_seconds(ts: TrajectorySet, pairs: np.ndarray, model: TimeModel = 
     return step_dt(ts) * (fast + both_slow / model.fast_forward)
 
 
+
+@dataclass(frozen=True)
+class CrawlBits:
+    """A pool's crawl masks packed 8 steps a byte, for the watch seconds of any pairs without an (N, N) product
+    (a pool too large to hold all its pairs): row i is drive i's mask, padded with crawling steps to the pool's
+    longest drive, as pair_watch_seconds pads it."""
+
+    bits: np.ndarray  # (N, ceil(t_max / 8)) uint8
+    lengths: np.ndarray  # (N,) int64 steps per drive
+    t_max: int
+    dt_s: float
+
+    @classmethod
+    def of(cls, ts: TrajectorySet, model: TimeModel) -> CrawlBits | None:
+        """The packed masks of ts's drives under model's crawl speed; None when the set has no speeds."""
+        masks = crawl_masks(ts, model)
+        if masks is None:
+            return None
+        lengths = np.array([len(m) for m in masks], dtype=np.int64)
+        t_max = int(lengths.max(initial=0))
+        bits = np.zeros((ts.n, -(-t_max // 8)), dtype=np.uint8)
+        row = np.ones(t_max, dtype=bool)
+        for i, m in enumerate(masks):
+            row[:] = True
+            row[: len(m)] = m
+            bits[i] = np.packbits(row)
+        return cls(bits, lengths, t_max, float(step_dt(ts)))
+
+    def watch_seconds(self, pairs: np.ndarray, model: TimeModel) -> np.ndarray:
+        """(K,) pair_watch_seconds of the (K, 2) pairs: the same numbers, in O(K · t_max / 8)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        a, b = pairs[:, 0], pairs[:, 1]
+        both = np.bitwise_count(self.bits[a] & self.bits[b]).sum(axis=1, dtype=np.int64)
+        span = np.maximum(self.lengths[a], self.lengths[b])
+        both_slow = both - (self.t_max - span)
+        fast = span - both_slow
+        return self.dt_s * (fast + both_slow / model.fast_forward)
+
 # the paces a fitted person may have: the page's slowest to fastest playback, and up to two minutes to decide
 PLAYBACK_BOUNDS: tuple[float, float] = (0.25, 16.0)
 DECISION_BOUNDS_S: tuple[float, float] = (0.0, 120.0)

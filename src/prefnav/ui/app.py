@@ -65,6 +65,17 @@ def reads_cookie(token: str) -> tuple[str, str]:
     return name, hmac.new(token.encode(), b"prefnav reads", hashlib.sha256).hexdigest()
 
 
+def _pending_drives(q: Any, session: Any) -> list[int]:
+    """The drives to render first: the pending query's (q), then the other pending queries' of its round."""
+    if q is None:
+        return []
+    out = [int(q.a), int(q.b)]
+    pending = getattr(session, "pending", None)
+    for p in (pending() if pending is not None else [])[1:]:
+        out += [int(p.a), int(p.b)]
+    return list(dict.fromkeys(out))
+
+
 class Guard:
     """Pure ASGI middleware in front of every route: it decides on the headers, before any of the body is read.
 
@@ -261,7 +272,7 @@ class Study:
             q = session.ask()
             if q is None:
                 self.finish_study()
-        self.media.warm([q.a, q.b] if q is not None else [])
+        self.media.warm(_pending_drives(q, session))
         if q is not None:
             t = threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True)
             _WARMING.add(t)
@@ -288,7 +299,7 @@ class Study:
             q = s.ask()
         if old is not None:
             old.stop()
-        self.media.warm([q.a, q.b] if q is not None else [])
+        self.media.warm(_pending_drives(q, s))
         return rec
 
     def _warm_belief(self) -> None:

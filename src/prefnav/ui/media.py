@@ -41,6 +41,7 @@ SPRITE_COLS = 10
 PATH_VIEW_PX = 240
 TRACK_DT_S = 0.1  # the track keeps every step, or every k-th step where steps are shorter than this
 TOWN_MIN_PX_PER_M = 4.0  # the town background's resolution (the town raster's own when finer)
+WARM_ALL_MAX = 200  # a pool of more drives renders ahead only the drives of its pending queries (MediaCache.warm)
 
 # (topdown_frames, camera_frames) of trajectory i, each (T, H, W, 3) uint8 or None; None: nothing to show.
 Renderer = Callable[[TrajectorySet, int], tuple[np.ndarray | None, np.ndarray | None] | None]
@@ -619,9 +620,11 @@ class MediaCache:
 
     # ---------------------------------------------------------------- background warming
     def warm(self, order: Iterable[int]) -> None:
-        """Render the given trajectories, then all others, in a daemon thread (queries show at once)."""
+        """Render the given trajectories, then (a pool of at most WARM_ALL_MAX drives) all others, in a daemon thread
+        (queries show at once). A larger pool renders only the given ones here; any other drive on first use."""
         first = [int(i) for i in order]
-        rest = [i for i in range(self.ts.n) if i not in first]
+        taken = set(first)
+        rest = [i for i in range(self.ts.n) if i not in taken] if self.ts.n <= WARM_ALL_MAX else []
 
         def work() -> None:
             for i in first + rest:
