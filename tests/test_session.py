@@ -263,7 +263,7 @@ def test_the_fixed_person_model_is_unchanged(tmp_path):
     rec = s.weights_json()
     assert rec["person_model"] == "fixed" and rec["beta"] == 1.0
     assert rec["beta_90"] is None and rec["lapse"] is None and rec["lapse_90"] is None
-    assert not any(ln.startswith("Answers were") for ln in rec["verdict"]["lines"])
+    assert not any(ln.startswith(("Answers were", "How consistent the answers are")) for ln in rec["verdict"]["lines"])
     s.close()
 
 
@@ -288,7 +288,8 @@ def test_an_inferred_person_model_study_checkpoints_and_reports_beta_and_lapses(
     rec = read_weights_json(path)
     assert rec.person_model == "inferred" and rec.beta == pytest.approx(est.person.beta)
     assert rec.beta_90 == pytest.approx(est.person.beta_90) and rec.lapse == pytest.approx(est.person.lapse)
-    assert any(ln.startswith("Answers were") and "β ≈" in ln for ln in rec.verdict.lines)
+    assert any(ln.startswith(("Answers were", "How consistent the answers are")) and "β ≈" in ln
+               for ln in rec.verdict.lines)
     s.close()
     again = PreferenceSession.open(tmp_path / "r")  # restored from the checkpoint
     np.testing.assert_array_equal(again.belief.betas, st.betas)

@@ -41,7 +41,7 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
     hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())
     assert hand["weights_source"] == "hand"
     # the reference: the modular driver on the evaluation's own draws, beside the tables
-    ref = tables["modular"]
+    [ref] = tables["modular"]
     assert ref == json.loads((out / "modular_reference.json").read_text())
     assert ref["episodes"] == preset.final_eval_episodes == sum(ref["outcomes"].values())
     assert ref["success_rate"] == ref["outcomes"].get("success", 0) / ref["episodes"]

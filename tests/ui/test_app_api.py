@@ -487,6 +487,6 @@ def test_state_carries_the_person_model_and_attention_checks(tmp_path):
     lo, hi = person["beta_90"]
     assert np.isfinite(person["beta"]) and 0 < lo <= person["beta"] <= hi and np.isfinite(hi)
     assert 0 <= person["lapse_90"][0] <= person["lapse"] <= person["lapse_90"][1] <= 1
-    assert person["line"].startswith("Answers were") and "β ≈" in person["line"]
+    assert person["line"].startswith(("Answers were", "How consistent the answers are")) and "β ≈" in person["line"]
     # the synthetic set has no route groups, so no check pairs: the checks are on, none asked
     assert st["estimate"]["attention_checks"] == {"asked": 0, "answered": 0, "passed": 0, "failed": 0}

@@ -98,7 +98,8 @@ def test_the_estimate_panel_words_the_inferred_person_model(browser, new_study, 
         page.keyboard.press(key)
         wait_answered(page, 1)
         line = page.locator("#person-line")
-        assert line.is_visible() and line.inner_text().startswith("Answers were") and "β ≈" in line.inner_text()
+        assert line.is_visible() and line.inner_text().startswith(("Answers were", "How consistent the answers are"))
+        assert "β ≈" in line.inner_text()
         assert line.inner_text() == page.evaluate("window.prefnav.state.estimate.person.line")
         checks = page.evaluate("window.prefnav.state.estimate.attention_checks")
         assert checks["asked"] >= 1 and checks["answered"] == 1 and checks["passed"] + checks["failed"] == 1

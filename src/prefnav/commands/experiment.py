@@ -157,8 +157,7 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
         for row in tables[name]:
             console.print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
                                            for k, v in row.items() if not k.endswith("_std")))
-    ref = tables.get("modular")
-    if ref is not None:
+    for ref in tables.get("modular", ()):
         console.print(f"modular driver (reference), the same {ref['episodes']} episodes: success "
                       f"{ref['success_rate']:.2f}, collision {ref['collision_rate']:.2f}")
     console.print(f"wrote {args.out}/table3_training.md, table4_evaluation.md, fig8.png")

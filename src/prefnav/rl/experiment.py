@@ -188,7 +188,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     tables = write_tables(out, by_policy, policies)
     reference = modular_reference(out, preset)
     if reference is not None:
-        tables["modular"] = reference
+        tables["modular"] = [reference]  # one row, as the tables are rows
         _append_reference(out / "table4_evaluation.md", reference)
     plot_fig8(out, by_policy, policies)
     return tables
