@@ -82,3 +82,18 @@ def test_bench_study_teachers_with_attention_checks(tmp_path, capsys):
     assert config["overrides"]["check_every"] == 2 and config["overrides"]["n_queries"] == 6  # the preset's kept
     capsys.readouterr()
     assert main(argv) == 2 and "other settings" in capsys.readouterr().err
+
+
+def test_about_n_more_is_checked_against_the_answers_actually_given():
+    from prefnav.bench.teachers import more_answers_check
+
+    stops = [{"teacher": "t", "arm": "a", "seed": 0, "stopped_because": "target", "n_answers": 30},
+             {"teacher": "t", "arm": "a", "seed": 1, "stopped_because": "budget", "n_answers": 150}]
+    answers = [{"teacher": "t", "arm": "a", "seed": 0, "n_answers": 10, "more_answers": 10.0},  # 20 came: ×2
+               {"teacher": "t", "arm": "a", "seed": 0, "n_answers": 20, "more_answers": 40.0},  # 10 came: ×0.25
+               {"teacher": "t", "arm": "a", "seed": 0, "n_answers": 25, "more_answers": 5.0},  # 5 came: ×1
+               {"teacher": "t", "arm": "a", "seed": 0, "n_answers": 30, "more_answers": 0.0},  # the stop: no claim
+               {"teacher": "t", "arm": "a", "seed": 1, "n_answers": 10, "more_answers": 10.0}]  # budget: no count
+    median, within, n = more_answers_check(stops, answers)
+    assert (median, within, n) == (1.0, 2 / 3, 3)
+    assert more_answers_check(stops[1:], answers)[2] == 0

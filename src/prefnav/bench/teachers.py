@@ -76,9 +76,11 @@ def _study(session, t, w_true, seed: int, tags: dict) -> dict:
     def on_answer(n: int) -> None:
         est = session.estimate()
         p = est.person
+        more = session.more_answers  # what the page tells the person: "about N more answers"
         answers.append({**tags, "n_answers": n, "expected_cosine": est.expected_cosine,
                         "cosine": float(est.mean @ w_ref), "human_s": session.human_seconds()["total_s"],
-                        "beta": p.beta if p else float("nan"), "lapse": p.lapse if p else float("nan")})
+                        "beta": p.beta if p else float("nan"), "lapse": p.lapse if p else float("nan"),
+                        "more_answers": float("nan") if more is None else float(more)})
 
     skipped = run_teacher(session, t, w_true, seed, on_answer)
     est = session.estimate()
@@ -133,8 +135,24 @@ def _fit_shares(rows: list[dict], true_beta: float | None, true_lapse: float | N
     return beta_ok, lapse_ok
 
 
-def summarize(stops: list[dict], teachers: tuple[str, ...], arms: tuple[str, ...]) -> list[dict]:
-    """One row per teacher × arm from the studies' stop rows."""
+def more_answers_check(stops: list[dict], answers: list[dict]) -> tuple[float, float, int]:
+    """How the page's "about N more answers" (N > 0) held in the studies that stopped at their target: the median
+    of (answers actually given after it) / N, the share within a factor 2, and how many such claims there were
+    (nan, nan, 0 without any; a study ended by its budget has no actual count to compare)."""
+    n_stop = {(r["teacher"], r["arm"], r["seed"]): r["n_answers"] for r in stops if r["stopped_because"] == "target"}
+    ratios = [(n_stop[k] - a["n_answers"]) / a["more_answers"] for a in answers
+              if (k := (a["teacher"], a["arm"], a["seed"])) in n_stop
+              and math.isfinite(a.get("more_answers", float("nan"))) and a["more_answers"] > 0]
+    if not ratios:
+        return float("nan"), float("nan"), 0
+    r = np.array(ratios)
+    return float(np.median(r)), float(np.mean((r >= 0.5) & (r <= 2.0))), len(r)
+
+
+def summarize(stops: list[dict], teachers: tuple[str, ...], arms: tuple[str, ...],
+              answers: list[dict] | None = None) -> list[dict]:
+    """One row per teacher × arm from the studies' stop rows (and with their answer rows, how the "about N more
+    answers" claims held: more_answers_check)."""
 
     out = []
     for name in teachers:
@@ -159,6 +177,9 @@ def summarize(stops: list[dict], teachers: tuple[str, ...], arms: tuple[str, ...
                 "lapse_fitted": _median(sel, "lapse"), f"lapse_at_{FIT_AT}": _median(sel, f"lapse_at_{FIT_AT}"),
                 "lapse_true": _num(t.model_lapse),
                 f"beta_within_1.5x_at_{FIT_AT}": beta_ok, f"lapse_within_0.05_at_{FIT_AT}": lapse_ok,
+                **dict(zip(("more_answers_ratio", "more_answers_within_2x", "more_answers_claims"),
+                           more_answers_check(sel, [a for a in answers or () if a["teacher"] == name
+                                                    and a["arm"] == arm]), strict=True)),
             })
     return out
 
@@ -221,7 +242,7 @@ def run(cfg, out: Path, preset: str, console) -> int:
         atomic_write_csv(out / "studies.csv", stops)
     if answers:
         atomic_write_csv(out / "answers.csv", answers)
-    summary = summarize(stops, cfg.teachers, cfg.arms)
+    summary = summarize(stops, cfg.teachers, cfg.arms, answers)
     if summary:
         atomic_write_csv(out / "summary.csv", summary)
     atomic_write_json(out / "summary.json", {"rows": summary, "studies_run": n_run, "wall_s": wall,
