@@ -205,12 +205,16 @@ class LearnedSpace:
         w = self.gauge.fix(samples)
         return w / np.linalg.norm(w, axis=1, keepdims=True)
 
+    @property
+    def reference(self) -> np.ndarray:
+        """(d,) bool: the reference features (weight 0 in the reference gauge, no sign); none for a trivial gauge."""
+        return ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(self.names), dtype=bool)
+
     def settle_probabilities(self, samples: np.ndarray, settle: Sequence[str]) -> np.ndarray:
         """(k,) for each of the features `settle` names but for the reference ones (weight 0, no sign): the
         posterior probability of its weight's more probable sign, from the belief's samples."""
         s = self.reference_samples(samples)
-        ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(self.names), dtype=bool)
-        idx = [self.names.index(n) for n in settle if not ref[self.names.index(n)]]
+        idx = [self.names.index(n) for n in settle if not self.reference[self.names.index(n)]]
         p = np.mean(s[:, idx] > 0, axis=0)
         return np.maximum(p, 1.0 - p)
 
@@ -229,7 +233,7 @@ class LearnedSpace:
         s = self.reference_samples(samples)
         m = s.mean(axis=0)
         mean = m / np.linalg.norm(m)
-        ref = ~self.gauge.keep if not self.gauge.trivial else np.zeros(len(self.names), dtype=bool)
+        ref = self.reference
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
         implied = np.array([self.implied[name] for name in self.names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
@@ -418,6 +422,7 @@ class StudyState:
         self._beliefs = BeliefHistory(self.d_learned, config.seed, self._bcfg, self._space.sign)
         self._belief: BeliefState = self._beliefs.prior()
         self._ecos: tuple[BeliefState, float] | None = None  # expected_cosine of the belief it was computed for
+        self._settled: tuple[BeliefState, bool] | None = None  # settled() of the belief it was computed for
 
     def _set_pool(self, trajset: TrajectorySet) -> None:
         """The drives queries are drawn from, and everything computed per drive or pair."""
@@ -553,9 +558,15 @@ class StudyState:
 
     def settled(self, belief: BeliefState | None = None) -> bool:
         """Whether the target's conditions beside the expected cosine hold: the signs to settle are settled and
-        the cosine floor (if any) is held with probability verdict.SIGN_CONFIDENCE."""
-        floor = self.floor_probability(belief)
-        return self.signs_settled(belief) and (floor is None or floor >= SIGN_CONFIDENCE)
+        the cosine floor (if any) is held with probability verdict.SIGN_CONFIDENCE. Computed once per belief (done,
+        ask and the page's state all read it through the stopping rule)."""
+        belief = belief if belief is not None else self._belief
+        cached = self._settled
+        if cached is None or cached[0] is not belief:
+            floor = self.floor_probability(belief)
+            cached = self._settled = (belief, self.signs_settled(belief)
+                                      and (floor is None or floor >= SIGN_CONFIDENCE))
+        return cached[1]
 
     @property
     def can_continue(self) -> bool:
