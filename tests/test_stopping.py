@@ -1,7 +1,5 @@
 """The stopping rule: target, budget / fixed count, going on and finishing, exhaustion, and "about N more"."""
 
-import math
-
 import numpy as np
 import pytest
 
@@ -167,30 +165,3 @@ def test_a_cosine_floor_holds_the_target_until_a_low_cosine_is_improbable():
     assert floored.floor_probability() == np.mean(r @ m / np.linalg.norm(r, axis=1) >= 0.7)
     with pytest.raises(ValueError, match="stop_floor"):
         SessionConfig(stop_floor=1.0)
-
-
-def test_about_n_more_follows_how_fast_the_studys_own_belief_narrows():
-    # 1 − e went 0.2 → 0.05 from 10 to 20 answers: α = 2; reaching 1 − 0.95 = 0.05 ... it is there; to 0.97: 0.03
-    assert stopping.shrink_exponent(20, 0.95, (10, 0.8)) == pytest.approx(2.0)
-    assert stopping.more_answers(20, 0.95, 0.97, 500, earlier=(10, 0.8)) == math.ceil(20 * (0.05 / 0.03) ** 0.5) - 20
-    assert stopping.more_answers(20, 0.95, 0.97, 500) == math.ceil(20 * 0.05 / 0.03) - 20  # α = 1 without history
-    # a belief that did not narrow: the slowest exponent believed, not a negative one
-    assert stopping.shrink_exponent(20, 0.8, (10, 0.9)) == stopping.SHRINK_RANGE[0]
-    assert stopping.shrink_exponent(20, 0.9999, (10, 0.5)) == stopping.SHRINK_RANGE[1]
-    assert stopping.shrink_exponent(20, 0.9, None) == stopping.shrink_exponent(20, 0.9, (20, 0.5)) == 1.0
-
-
-def test_a_session_reads_its_earlier_cosine_from_its_checkpoint(tmp_path):
-    ts = synthetic_set(12, 6, np.random.default_rng(0))
-    s = PreferenceSession.create(tmp_path / "r", ts, SessionConfig(n_queries=30, stop_at=0.99, n_samples=200,
-                                                                   settle_signs=(), person_model="fixed"))
-    user = SoftmaxUser(unit(np.arange(1.0, 7.0)))
-    phi = s.scaling.apply(ts.phi)
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        q = s.ask()
-        s.tell(q.id, user.answer(phi[q.a] - phi[q.b], rng))
-    k, e_k = s._earlier_cosine()
-    assert k == 5 and e_k == pytest.approx(float(np.linalg.norm(s.reference_samples(s.belief_after(5)).mean(axis=0))))
-    assert s.more_answers == stopping.more_answers(10, s.expected_cosine, 0.99, 30, (), 0.95, (5, e_k))
-    s.close()

@@ -423,7 +423,6 @@ class StudyState:
         self._belief: BeliefState = self._beliefs.prior()
         self._ecos: tuple[BeliefState, float] | None = None  # expected_cosine of the belief it was computed for
         self._settled: tuple[BeliefState, bool] | None = None  # settled() of the belief it was computed for
-        self._earlier: tuple[BeliefState, tuple[int, float] | None] | None = None  # _earlier_cosine() likewise
 
     def _set_pool(self, trajset: TrajectorySet) -> None:
         """The drives queries are drawn from, and everything computed per drive or pair."""
@@ -582,25 +581,10 @@ class StudyState:
     @property
     def more_answers(self) -> int | None:
         """About how many more answers the target needs (stopping.more_answers; None without one or too early)."""
-        if self.config.stop_at is None or self.n_answered < stopping.MORE_AFTER:
-            return None
         floor = self.floor_probability()
         return stopping.more_answers(self.n_answered, self.expected_cosine, self.config.stop_at, self.n_queries,
                                      self.settle_probabilities().tolist() + ([] if floor is None else [floor]),
-                                     SIGN_CONFIDENCE, self._earlier_cosine())
-
-    def _earlier_cosine(self) -> tuple[int, float] | None:
-        """(k, the expected cosine after the first k = n // 2 answers), from that answer's checkpoint when the study
-        has it (nothing is recomputed: None without one): how fast the belief has been narrowing, for more_answers.
-        Once per belief."""
-        cached = self._earlier
-        if cached is None or cached[0] is not self._belief:
-            k = self.n_answered // 2
-            state = (self.folder.load_belief(k, _tag(self._log.answers[:k]), self._beliefs.like) if k > 0
-                     else None)
-            value = None if state is None else (k, float(np.linalg.norm(self.reference_samples(state).mean(axis=0))))
-            cached = self._earlier = (self._belief, value)
-        return cached[1]
+                                     SIGN_CONFIDENCE)
 
     @property
     def expected_cosine(self) -> float:

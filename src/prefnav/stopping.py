@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from statistics import NormalDist
 from typing import Any
 
-__all__ = ["MORE_AFTER", "SHRINK_RANGE", "STOP_REASONS", "StoppingRule", "can_continue", "can_finish", "finish_refusal",
-           "go_on_refusal", "more_answers", "shrink_exponent", "stopped_because", "target_met"]
+__all__ = ["MORE_AFTER", "STOP_REASONS", "StoppingRule", "can_continue", "can_finish", "finish_refusal",
+           "go_on_refusal", "more_answers", "stopped_because", "target_met"]
 
 # target: the expected cosine reached stop_at; budget / fixed_count: n_queries answers; person: the person finished
 # after choosing to go on past the target; exhausted: every pair was skipped
@@ -107,34 +107,16 @@ def can_finish(continued: bool, done: bool) -> bool:
     return finish_refusal(continued, done) is None
 
 
-SHRINK_RANGE = (0.5, 4.0)  # the exponents 1 − E[cos] ∝ n^−α that more_answers believes of a study's own history
-
-
-def shrink_exponent(n: int, expected_cosine: float, earlier: tuple[int, float] | None) -> float:
-    """α in 1 − E[cos] ∝ n^−α, from the expected cosine now and after an earlier count of answers (k, e_k), k < n,
-    clipped to SHRINK_RANGE: 1 for a posterior whose covariance shrinks like 1/n (the default without `earlier`),
-    more for a decisive person whose answers cut the belief faster, the lower bound where it did not shrink."""
-    if earlier is None or not 0 < earlier[0] < n or not max(earlier[1], expected_cosine) < 1.0:
-        return 1.0
-    k, e_k = earlier
-    alpha = math.log((1.0 - e_k) / (1.0 - expected_cosine)) / math.log(n / k)
-    return min(max(alpha, SHRINK_RANGE[0]), SHRINK_RANGE[1])
-
-
 def more_answers(n: int, expected_cosine: float, stop_at: float | None, budget: int,
-                 sign_probabilities: Sequence[float] = (), sign_confidence: float = 0.95,
-                 earlier: tuple[int, float] | None = None) -> int | None:
-    """About how many more answers the stopping rule needs. 1 − E[cos] shrinks like n^−α (α = shrink_exponent of
-    the study's own history `earlier` = (k, E[cos] after k answers), 1 without it: a posterior whose covariance
-    shrinks like 1/n), so n·((1 − e)/(1 − stop_at))^(1/α) answers reach stop_at; a probability p that must reach
+                 sign_probabilities: Sequence[float] = (), sign_confidence: float = 0.95) -> int | None:
+    """About how many more answers the stopping rule needs, with a posterior whose covariance shrinks like 1/n:
+    1 − E[cos] shrinks like 1/n, so n·(1 − e)/(1 − stop_at) answers reach stop_at; a probability p that must reach
     sign_confidence = Φ(z*) (a sign to settle, the larger side; the cosine floor's) is Φ(z) with z growing like
     √n, so n·(z*/z)² answers reach it. The largest; None without a rule or before MORE_AFTER answers; at most the
     budget left."""
     if stop_at is None or n < MORE_AFTER:
         return None
-    alpha = shrink_exponent(n, expected_cosine, earlier)
-    need = (math.ceil(n * ((1.0 - expected_cosine) / (1.0 - stop_at)) ** (1.0 / alpha))
-            if expected_cosine < stop_at else n)
+    need = math.ceil(n * (1.0 - expected_cosine) / (1.0 - stop_at)) if expected_cosine < stop_at else n
     z_need = float(NormalDist().inv_cdf(sign_confidence))
     for p in sign_probabilities:
         p = max(p, 1.0 - p)
