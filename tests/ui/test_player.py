@@ -175,7 +175,19 @@ def test_the_shorter_drive_shows_its_end_while_the_longer_plays_on(browser, tmp_
         q = page.evaluate("prefnav.state.query")
         short = "a" if q["a"] == 0 else "b"
         long_ = "b" if short == "a" else "a"
-        assert page.locator(f"#traj-{short} .end-label").is_hidden()
+        # every frame until the short drive ends, its end label stays hidden (read in the page, in the same frame
+        # as the player's state: a loaded machine may have played the whole short drive before a first check here)
+        early = page.evaluate("""(side) => new Promise(resolve => {
+            const label = document.querySelector(`#traj-${side} .end-label`);
+            let shown = 0;
+            const tick = () => {
+                if (prefnav.player.panels.find(p => p.side === side).ended) { resolve(shown); return; }
+                if (label.checkVisibility()) shown += 1;
+                requestAnimationFrame(tick);
+            };
+            tick();
+        })""", short)
+        assert early == 0
         page.wait_for_function("prefnav.player.panels.some(p => p.ended)", timeout=10_000)
         first = {p["side"]: p for p in panels(page)}
         label = page.locator(f"#traj-{short} .end-label").inner_text()
