@@ -16,6 +16,16 @@ def _plt():
     return plt
 
 
+def _saved(plt, fig, path: Path) -> Path:
+    """Lay the figure out, write it to path (its folder made) and close it."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def cosine_curves(curves: dict[str, np.ndarray], path: Path, title: str = "Cosine similarity to w*",
                   ylabel: str = "cos(mean w, w*)") -> Path:
     """curves: label -> (seeds, queries) array; draws mean ± standard error per query."""
@@ -34,12 +44,7 @@ def cosine_curves(curves: dict[str, np.ndarray], path: Path, title: str = "Cosin
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _saved(plt, fig, path)
 
 
 def loglog_lines(x: np.ndarray, curves: dict[str, np.ndarray], path: Path, title: str, xlabel: str,
@@ -58,9 +63,4 @@ def loglog_lines(x: np.ndarray, curves: dict[str, np.ndarray], path: Path, title
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="upper left")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _saved(plt, fig, path)

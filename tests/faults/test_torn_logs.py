@@ -21,11 +21,16 @@ def learned(tmp_path_factory):
     return out
 
 
+def _copy(folder, tmp_path):
+    """A copy of a finished run folder for one test to change (its writer lock left behind)."""
+    out = tmp_path / folder.name
+    shutil.copytree(folder, out, ignore=shutil.ignore_patterns(".lock"))
+    return out
+
+
 @pytest.fixture
 def study(learned, tmp_path):
-    out = tmp_path / "S"
-    shutil.copytree(learned, out, ignore=shutil.ignore_patterns(".lock"))
-    return out
+    return _copy(learned, tmp_path)
 
 
 def test_an_append_cuts_a_torn_last_line_first(tmp_path):
@@ -99,9 +104,7 @@ def finished_loop(tmp_path_factory):
 
 @pytest.fixture
 def loop(finished_loop, tmp_path):
-    out = tmp_path / "L"
-    shutil.copytree(finished_loop, out, ignore=shutil.ignore_patterns(".lock"))
-    return out
+    return _copy(finished_loop, tmp_path)
 
 
 def test_a_torn_rounds_line_is_cut_before_the_round_is_recorded_again(loop):
