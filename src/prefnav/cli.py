@@ -29,6 +29,8 @@ COMMANDS: dict[str, str] = {
     "loop": "prefnav.commands.loop",
     "check": "prefnav.commands.check",
     "export": "prefnav.commands.export",
+    "invite": "prefnav.commands.invite",
+    "status": "prefnav.commands.status",
     "bench": "prefnav.commands.bench",
 }
 

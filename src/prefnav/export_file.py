@@ -244,6 +244,8 @@ def log_records(rows: Sequence[Mapping[str, Any]]) -> tuple[list[dict[str, Any]]
                 q["round"] = row["round"]
             if row["check"]:
                 q["check"] = True
+            if row["participant"] != SOLE_PARTICIPANT:  # asked to the participant who closed it
+                q["participant"] = row["participant"]
             if row["asked_time"] is not None:
                 q["time"] = row["asked_time"]
             queries.setdefault(row["query_id"], q)

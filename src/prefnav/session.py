@@ -21,10 +21,11 @@ from __future__ import annotations
 import dataclasses
 import time
 import weakref
-from collections.abc import Callable, Mapping, Sequence
+import zlib
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
+from types import EllipsisType, MappingProxyType
 from typing import Any, NamedTuple
 
 import jax
@@ -237,7 +238,9 @@ class LearnedSpace:
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
         implied = np.array([self.implied[name] for name in self.names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
-        person = None if betas is None or lapses is None else person_mod.estimate(betas, lapses)
+        # one person's β and ε (several people's are each their own: PreferenceSession.participant_persons)
+        person = (None if betas is None or lapses is None or np.ndim(betas) != 1
+                  else person_mod.estimate(betas, lapses))
         return Estimate(self.names, mean, s.std(axis=0), scaling.to_raw(mean), n_answers, float(np.linalg.norm(m)),
                         sign_p, implied_p, person)
 
@@ -263,18 +266,17 @@ class BeliefHistory:
             self._like = self.prior()
         return self._like
 
-    def update(self, store: Store, state: BeliefState, answers: Sequence[Answer], x: np.ndarray, y: np.ndarray
-               ) -> BeliefState:
-        """The belief after `answers` (x, y: their data) from `state`, the one before the last of them."""
+    def update(self, store: Store, state: BeliefState, answers: Sequence[Answer], data: AnswerData) -> BeliefState:
+        """The belief after `answers` (data: theirs) from `state`, the one before the last of them."""
         t = time.process_time()
-        state = belief_mod.update(state, make_data(x, y, self.d, self.sign),
+        state = belief_mod.update(state, make_data(data.x, data.y, self.d, self.sign, data.person, data.n_people),
                                   jax.random.fold_in(self.key, answers[-1].seq), self.config)
         self.last_update_cpu_s = time.process_time() - t
         store.save_belief(state, _tag(answers))
         return state
 
-    def after(self, store: Store, answers: Sequence[Answer], x: np.ndarray, y: np.ndarray) -> BeliefState:
-        """The belief after `answers` (x, y: their data): the newest checkpoint k whose tag matches the first k, then
+    def after(self, store: Store, answers: Sequence[Answer], data: AnswerData) -> BeliefState:
+        """The belief after `answers` (data: theirs): the newest checkpoint k whose tag matches the first k, then
         the updates after it. A torn or foreign checkpoint is never trusted."""
         k = len(answers)
         state = None
@@ -286,7 +288,7 @@ class BeliefHistory:
         if state is None:
             state = self.prior()
         for j in range(k + 1, len(answers) + 1):
-            state = self.update(store, state, answers[:j], x[:j], y[:j])
+            state = self.update(store, state, answers[:j], data.first(j))
         return state
 
     def warm_up(self, n: int) -> None:
@@ -315,12 +317,40 @@ def _tag(answers: Sequence[Answer]) -> str:
     return history_tag([(a.query_id, a.answer) for a in answers])
 
 
-def _answer_data(phi: np.ndarray, asked: Mapping[int, Query], answers: Sequence[Answer]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y) of the answers: per answer its pair's feature difference φ_a − φ_b (phi: per drive) and the answer."""
-    a = np.array([asked[r.query_id].a for r in answers], int)
-    b = np.array([asked[r.query_id].b for r in answers], int)
-    return phi[a] - phi[b], np.array([r.answer for r in answers], np.float64)
+class AnswerData(NamedTuple):
+    """What the belief learns from answers: per answer its pair's feature difference φ_a − φ_b and the answer, and
+    who gave it (an index into `people`, the participants in the order of their first standing answer; None when
+    one person gave them all)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    person: np.ndarray | None = None
+    people: tuple[str | None, ...] = (None,)
+
+    @property
+    def n_people(self) -> int:
+        return len(self.people)
+
+    def first(self, j: int) -> AnswerData:
+        """The data of the first j answers (the people among them only)."""
+        if self.person is None:
+            return AnswerData(self.x[:j], self.y[:j])
+        idx = self.person[:j]
+        n = int(idx.max()) + 1 if j else 1  # first-appearance order: the first j name people 0..n−1
+        return AnswerData(self.x[:j], self.y[:j], idx if n > 1 else None, self.people[:n])
+
+
+def _answer_data(phi: np.ndarray, log: study_log.StudyLog, answers: Sequence[Answer]) -> AnswerData:
+    """The AnswerData of the answers (phi: per drive, in learning units)."""
+    a = np.array([log.asked[r.query_id].a for r in answers], int)
+    b = np.array([log.asked[r.query_id].b for r in answers], int)
+    who = [log.asked_to.get(r.query_id) for r in answers]
+    people = tuple(dict.fromkeys(who)) or (None,)
+    x, y = phi[a] - phi[b], np.array([r.answer for r in answers], np.float64)
+    if len(people) == 1:
+        return AnswerData(x, y, None, people)
+    order = {p: i for i, p in enumerate(people)}
+    return AnswerData(x, y, np.array([order[p] for p in who], np.int32), people)
 
 
 def _check_growth(n_answered: int, budget: int, min_answers: int, optimizer: str | None) -> None:
@@ -423,6 +453,7 @@ class StudyState:
         self._belief: BeliefState = self._beliefs.prior()
         self._ecos: tuple[BeliefState, float] | None = None  # expected_cosine of the belief it was computed for
         self._settled: tuple[BeliefState, bool] | None = None  # settled() of the belief it was computed for
+        self._rows: tuple[Any, list[dict[str, Any]]] | None = None  # participant_rows and what they were made of
 
     def _set_pool(self, trajset: TrajectorySet) -> None:
         """The drives queries are drawn from, and everything computed per drive or pair."""
@@ -649,6 +680,37 @@ class StudyState:
                 "n_skipped": len(self._log.skips)}
 
     @property
+    def answers_seq(self) -> int:
+        """The next answers.jsonl sequence number: it changes with every record (a cache key for what the logs say)."""
+        return self._log.seq
+
+    def answered_by(self) -> list[str | None]:
+        """Who gave each standing answer, in order (None: the one person of a study without participants)."""
+        return [self._log.asked_to.get(a.query_id) for a in self._log.answers]
+
+    def asked_to_names(self) -> list[str]:
+        """Everyone a query was asked to, in the order of their first query."""
+        return list(dict.fromkeys(self._log.asked_to.values()))
+
+    def asked_to_ids(self, participant: str | None) -> list[int]:
+        """The ids of the queries asked to `participant`."""
+        return [qid for qid in self._log.asked if self._log.asked_to.get(qid) == participant]
+
+    def shown_by(self, participant: str | None) -> list[Answer | Skip]:
+        """`participant`'s standing answers and skips, in log order."""
+        return sorted((a for a in (*self._log.answers, *self._log.skips)
+                       if self._log.asked_to.get(a.query_id) == participant), key=lambda a: a.seq)
+
+    @property
+    def belief_config(self) -> BeliefConfig:
+        return self._bcfg
+
+    @property
+    def learned_mask(self) -> np.ndarray:
+        """(d,) bool: the features the belief samples (learning units: answer_data's x columns)."""
+        return self._space.learned.copy()
+
+    @property
     def queries(self) -> tuple[Query, ...]:
         """Every query asked, in the order asked (answered, skipped or pending)."""
         return tuple(self._log.asked.values())
@@ -657,8 +719,9 @@ class StudyState:
     def answers(self) -> list[tuple[Query, int]]:
         return [(self._log.asked[a.query_id], a.answer) for a in self._log.answers]
 
-    def pending(self) -> list[Query]:
-        return study_log.pending(self._log)
+    def pending(self, participant: str | None | EllipsisType = None) -> list[Query]:
+        """`participant`'s pending queries (None: the one person of a study without participants; ...: everyone's)."""
+        return study_log.pending(self._log, participant)
 
     def allowed_answers(self) -> tuple[int, ...]:
         return (1, -1, 0) if self.config.weak else (1, -1)
@@ -822,8 +885,7 @@ class PreferenceSession(StudyState):
                                      f"{rule.budget} answers was spent")
             ecos, settled = float("nan"), False
             if stopping.target_met(rule, n, lambda: 1.0):  # the rest of the rule holds: the belief's cosine
-                belief = self._beliefs.after(self.folder, answers,
-                                             *_answer_data(self._phi_learn, self._log.asked, answers))
+                belief = self._beliefs.after(self.folder, answers, _answer_data(self._phi_learn, self._log, answers))
                 ecos = float(np.linalg.norm(self.reference_samples(belief).mean(axis=0)))
                 settled = self.settled(belief)
             if not stopping.target_met(rule, n, lambda: ecos, lambda: settled):  # noqa: B023 (called here)
@@ -861,7 +923,7 @@ class PreferenceSession(StudyState):
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= n <= self.n_answered:
             raise ValueError(f"n must be an answer count in 0..{self.n_answered}, got {n!r}")
         answers = self._log.answers[:n]
-        return self._beliefs.after(self.folder, answers, *_answer_data(self._phi_learn, self._log.asked, answers))
+        return self._beliefs.after(self.folder, answers, _answer_data(self._phi_learn, self._log, answers))
 
     def warm_up(self) -> None:
         """Compile the belief update (every path it may take) for the next answer, so that answer is fast.
@@ -895,113 +957,178 @@ class PreferenceSession(StudyState):
         self._log = study_log.grown(self._log)
         return dict(rec)
 
-    def ask(self) -> Query | None:
-        """The next query to answer (the same one until it is answered); None when the study is done."""
+    def ask(self, participant: str | None = None) -> Query | None:
+        """The next query for `participant` to answer (the same one until it is answered; None: the one person of a
+        study without participants); None when the study is done. Each participant has their own pending queries;
+        a new round is chosen from the pooled belief with that person's own β and lapse rate, among the pairs no one
+        has pending (query_planner: a pair asked is not asked again while others remain)."""
         if self.done:
             return None
-        pending = self.pending()
+        pending = self.pending(participant)
         if not pending:
-            pending = self._new_round()
+            pending = self._new_round(participant)
         return pending[0]
 
-    def _new_round(self) -> list[Query]:
-        """The queries of a new round (query_planner.new_round), each appended to queries.jsonl."""
+    def person_model_of(self, participant: str | None, belief: BeliefState | None = None
+                        ) -> tuple[float | np.ndarray, np.ndarray | None]:
+        """(β, ε) the query scores use for `participant`: the fixed model's β and no lapses, or per belief sample
+        the person's own β and ε (a participant with no standing answer yet: draws from the person prior, the same
+        for the same name and seed)."""
+        st = belief if belief is not None else self._belief
+        if st.betas is None:
+            return self.config.beta, st.lapses
+        people = self.people
+        if np.ndim(st.betas) == 1:  # one person in the belief: theirs, or before any answer the prior's
+            if not people or people == (participant,):
+                return st.betas, st.lapses
+        elif participant in people:
+            k = people.index(participant)
+            return st.betas[:, k], st.lapses[:, k]
+        key = jax.random.fold_in(jax.random.key(self.config.seed), zlib.crc32((participant or "").encode()) >> 1)
+        extra = person_mod.draw_extra(key, len(st.samples), self._bcfg)
+        return np.exp(extra[:, 0]), 1.0 / (1.0 + np.exp(-extra[:, 1]))
+
+    @property
+    def people(self) -> tuple[str | None, ...]:
+        """Who gave the standing answers, in the order of their first one (the belief's person index); () before
+        any."""
+        return tuple(dict.fromkeys(self._log.asked_to.get(a.query_id) for a in self._log.answers))
+
+    def _new_round(self, participant: str | None = None) -> list[Query]:
+        """The queries of a new round for `participant` (query_planner.new_round), each appended to queries.jsonl."""
         b = query_planner.round_size(self.config.batch_size, self.n_queries, self.n_answered)
         st = self._belief  # the inferred person model scores with each sample's own β and lapse rate
-        beta = self.config.beta if st.betas is None else st.betas
+        beta, lapses = self.person_model_of(participant, st)
         round_no = len(self._log.asked)
         if self._pairs is None:  # a large pool: candidates.choose_pairs, nothing per pair of the pool
             t = time.process_time()
             queries, checks = query_planner.plan_large_round(
-                self._phi_learn, st.samples, beta, self._bcfg.delta, st.lapses, self._rate_cost(), self.optimizer,
-                self._planner, self._log.asked, self.pending(), self._log.skips, b, self._checks)
+                self._phi_learn, st.samples, beta, self._bcfg.delta, lapses, self._rate_cost(), self.optimizer,
+                self._planner, self._log.asked, self.pending(...), self._log.skips, b, self._checks)
         else:
             pool = acquisition.Candidates(st.samples, self._phi_learn, self._pairs, self._pair_x, beta,
-                                          self._bcfg.delta, self._rate_pair_s(), st.lapses)
+                                          self._bcfg.delta, self._rate_pair_s(), lapses)
             t = time.process_time()
             queries, checks = query_planner.plan_round(pool, self.optimizer, self._planner, self._log.asked,
-                                                       self.pending(), self._log.skips, b, self._checks)
+                                                       self.pending(...), self._log.skips, b, self._checks)
         self.last_select_cpu_s = time.process_time() - t
         for q in queries:
-            self.folder.append(QUERIES, study_log.query_record(q, round_no, q.id in checks))
-            self._log = study_log.with_query(self._log, q, q.id in checks)
+            self.folder.append(QUERIES, study_log.query_record(q, round_no, q.id in checks, participant))
+            self._log = study_log.with_query(self._log, q, q.id in checks, participant)
         return queries
 
-    def _check_pending(self, query_id: Any, seconds: Any) -> Query:
-        """The pending query query_id names; AnswerError if it is not one (nothing written)."""
+    def _check_pending(self, query_id: Any, seconds: Any, participant: str | None) -> Query:
+        """The pending query query_id names, asked to `participant`; AnswerError if it is not one (nothing
+        written)."""
         refusal = study_log.pending_refusal(self._log, query_id, seconds)
         if refusal is not None:
             raise AnswerError(refusal)
         if self.done:
             raise AnswerError("the study is complete")
+        owner = self._log.asked_to.get(int(query_id))
+        if owner != participant:
+            raise AnswerError(f"query {query_id} was asked to {owner or 'the study’s one person'}, not to "
+                              f"{participant or 'the study’s one person'}")
         return self._log.asked[int(query_id)]
 
-    def tell(self, query_id: int, answer: int, seconds: float | None = None) -> None:
-        """Record an answer to a pending query and update the belief. AnswerError (nothing written) if invalid.
+    def tell(self, query_id: int, answer: int, seconds: float | None = None, participant: str | None = None) -> None:
+        """Record `participant`'s answer to their pending query and update the belief. AnswerError (nothing written)
+        if invalid.
 
         `seconds`: how long the person took on this query, as measured by the page (stored beside the answer)."""
         if isinstance(answer, bool) or not isinstance(answer, int | np.integer) or answer not in self.allowed_answers():
             raise AnswerError(f"answer must be one of {self.allowed_answers()} (+1: A, -1: B"
                               f"{', 0: about the same' if self.config.weak else ''}), got {answer!r}")
-        q = self._check_pending(query_id, seconds)
+        q = self._check_pending(query_id, seconds, participant)
         rec = Answer(q.id, int(answer), self._log.seq, None if seconds is None else float(seconds))
-        self.folder.append(ANSWERS, study_log.answer_record(rec, q))
+        self.folder.append(ANSWERS, study_log.answer_record(rec, q, participant))
         self._log = study_log.answered(self._log, rec)
         answers = self._log.answers
         self._belief = self._beliefs.update(self.folder, self._belief, answers,
-                                            *_answer_data(self._phi_learn, self._log.asked, answers))
+                                            _answer_data(self._phi_learn, self._log, answers))
 
-    def skip(self, query_id: int, seconds: float | None = None) -> None:
+    def skip(self, query_id: int, seconds: float | None = None, participant: str | None = None) -> None:
         """"Can't tell": record that the pending query was shown and not answered. Its pair is never asked again and
         the belief learns nothing from it; it does not count toward n_queries. AnswerError (nothing written) if
-        query_id is not pending."""
-        q = self._check_pending(query_id, seconds)
+        query_id is not `participant`'s pending query."""
+        q = self._check_pending(query_id, seconds, participant)
         rec = Skip(q.id, self._log.seq, None if seconds is None else float(seconds))
-        self.folder.append(ANSWERS, study_log.skip_record(rec, q))
+        self.folder.append(ANSWERS, study_log.skip_record(rec, q, participant))
         self._log = study_log.skipped(self._log, rec)
 
-    def undo(self) -> Query:
-        """Retract the last answer or skip (an undo record is appended); its query is pending again, and a study the
-        person finished reopens."""
-        last = study_log.last_taken(self._log)
+    def undo(self, participant: str | None = None) -> Query:
+        """Retract `participant`'s last answer or skip (an undo record is appended); its query is pending again, and
+        a study the person finished reopens."""
+        last = study_log.last_taken(self._log, participant)
         if last is None:
             raise AnswerError("there is no answer to undo")
-        self.folder.append(ANSWERS, study_log.undo_record(self._log.seq, last.query_id))
+        self.folder.append(ANSWERS, study_log.undo_record(self._log.seq, last.query_id, participant))
         n_before = self.n_answered
-        self._log = study_log.undone(self._log, self._log.seq)
+        self._log = study_log.undone(self._log, self._log.seq, participant)
         if self.n_answered != n_before:
             self._belief = self.belief_after(self.n_answered)
         return self._log.asked[last.query_id]
 
-    def go_on(self) -> None:
-        """The stopping target is met but the person wants to answer more: the target no longer ends the study (the
-        budget still does; `finish` ends it when the person says). AnswerError unless the study stopped at its
-        target."""
+    def go_on(self, participant: str | None = None) -> None:
+        """The stopping target is met but the person (participant) wants to answer more: the target no longer ends
+        the study (the budget still does; `finish` ends it when the person says). AnswerError unless the study
+        stopped at its target."""
         refusal = stopping.go_on_refusal(self.stopping_rule, self.stopped_because, self.n_answered)
         if refusal is not None:
             raise AnswerError(refusal)
-        self.folder.append(ANSWERS, study_log.study_record("continue", self._log.seq, self.n_answered))
+        self.folder.append(ANSWERS, study_log.study_record("continue", self._log.seq, self.n_answered, participant))
         self._log = study_log.gone_on(self._log, self._log.seq)
 
-    def finish(self) -> None:
-        """The person ends a study that went on past its target (stopped_because "person")."""
+    def finish(self, participant: str | None = None) -> None:
+        """The person (participant) ends a study that went on past its target (stopped_because "person")."""
         refusal = stopping.finish_refusal(self._log.continued, self.done)
         if refusal is not None:
             raise AnswerError(refusal)
-        self.folder.append(ANSWERS, study_log.study_record("finish", self._log.seq, self.n_answered))
+        self.folder.append(ANSWERS, study_log.study_record("finish", self._log.seq, self.n_answered, participant))
         self._log = study_log.person_finished(self._log, self._log.seq)
 
-    def estimate(self, n: int | None = None) -> Estimate:
+    def estimate(self, n: int | None = None, exclude: Collection[str] = ()) -> Estimate:
         """The posterior (after the first n answers; default all) in the reference gauge: a reference feature's
-        weight is 0 and its sign probabilities nan."""
+        weight is 0 and its sign probabilities nan. `exclude`: the pooled posterior without these participants'
+        answers (computed, not saved: their answers stay in the logs and in the study's own belief)."""
+        if exclude:
+            if n is not None:
+                raise ValueError("estimate: give n or exclude, not both")
+            belief, answers = self.belief_without(exclude)
+            return self._space.estimate(belief.samples, self.scaling, len(answers), belief.betas, belief.lapses)
         belief = self._belief if n is None or n == self.n_answered else self.belief_after(n)
         return self._space.estimate(belief.samples, self.scaling, self.n_answered if n is None else n,
                                     belief.betas, belief.lapses)
 
-    def weights_json(self) -> dict[str, Any]:
-        """The study's weights.json record (weights_file: its schema, writer and reader)."""
-        est = self.estimate()
-        return weights_file.weights_json(
+    def belief_without(self, exclude: Collection[str]) -> tuple[BeliefState, tuple[Answer, ...]]:
+        """The pooled belief after the standing answers of everyone but the `exclude`d participants, and those
+        answers (a matching checkpoint is used; nothing is saved)."""
+        answers = tuple(a for a in self._log.answers if self._log.asked_to.get(a.query_id) not in set(exclude))
+        return self._beliefs.after(_ReadOnly(self.folder), answers, _answer_data(self._phi_learn, self._log, answers)
+                                   ), answers
+
+    def answer_data(self, participant: str | None | EllipsisType = ...) -> AnswerData:
+        """The standing answers' AnswerData: everyone's, or one participant's (x in learning units)."""
+        answers = [a for a in self._log.answers
+                   if participant is ... or self._log.asked_to.get(a.query_id) == participant]
+        return _answer_data(self._phi_learn, self._log, answers)
+
+    def weights_json(self, exclude: Collection[str] = (), registry: Any = None) -> dict[str, Any]:
+        """The study's weights.json record (weights_file: its schema, writer and reader). A study of several people
+        adds its participants (study_status.participant_rows; registry: participants.Registry, by default the run
+        folder's) and the verdict's line on them; `exclude`: the pooled weights without these participants."""
+        est = self.estimate(exclude=exclude) if exclude else self.estimate()
+        rows = None
+        if self._log.asked_to:
+            from prefnav import participants, study_status
+
+            if registry is None:
+                registry = participants.read(self.run_dir) if self.run_dir is not None else participants.Registry()
+            key = (self._log.seq, registry, tuple(sorted(exclude)))
+            if self._rows is None or self._rows[0] != key:
+                self._rows = (key, study_status.participant_rows(self, registry, exclude))
+            rows = self._rows[1]
+        record = weights_file.weights_json(
             est, scale=self.scaling.scale, scaling=self.config.scaling if self.config.scale_features else "none",
             n_skipped=self.n_skipped, n_trajectories=self.trajset.n, pool_rounds=len(self._pool), complete=self.done,
             continued_past_target=self.continued, stopped_because=self.stopped_because, stop_at=self.config.stop_at,
@@ -1009,7 +1136,18 @@ class PreferenceSession(StudyState):
             human_seconds={**self.human_seconds(), **self.pace_detail()},
             wrong_sign_means=set_meta.wrong_sign_means(self.trajset.meta, est.names), belief=self.config.belief,
             optimizer=self.optimizer, beta=self.config.beta, diagnostics=self._belief.diagnostics._asdict(),
-            person_model=self.config.person_model, attention_checks=self._attention_record())
+            person_model=self.config.person_model, attention_checks=self._attention_record(),
+            participants=None if rows is None else [{k: r[k] for k in weights_file.PARTICIPANT_KEYS} for r in rows])
+        if rows is not None:
+            from prefnav.study_status import summary_line
+
+            line = summary_line(rows)
+            record["verdict"]["lines"].append(line)
+            if line.startswith("Warning"):
+                record["verdict"]["warnings"].append(line)
+            if any("differs" in r["flags"] and not r["excluded"] for r in rows):  # the pooled reward is a compromise
+                record["verdict"]["trustworthy"] = False
+        return record
 
     def write_weights(self, path: str | Path | None = None) -> Path:
         if path is None and self.folder.path is None:

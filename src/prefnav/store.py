@@ -20,7 +20,7 @@ import numpy as np
 
 from prefnav.errors import RunFolderError  # raised here; store's name for it too
 from prefnav.fsio import append_jsonl, atomic_write_bytes, atomic_write_json, drop_torn_tail, read_jsonl
-from prefnav.learning.types import BeliefState, Diagnostics
+from prefnav.learning.types import BeliefState, Diagnostics, people_of
 from prefnav.trajectory import TrajectorySet
 
 CONFIG = "config.json"
@@ -193,7 +193,8 @@ class StudyFolder:
         """Write a checkpoint, best-effort: it only saves recomputation, so a failed write (disk full, checkpoints/
         not a folder) is logged and leaves no temporary file. True when written."""
         buf = io.BytesIO()
-        # the inferred person model's per-sample β and ε, after the fixed model's arrays (whose files stay as they were)
+        # the inferred person model's per-sample β and ε ((M,), or (M, P) for several people), after the fixed model's
+        # arrays (whose files stay as they were)
         person = {k: v for k, v in (("betas", state.betas), ("lapses", state.lapses)) if v is not None}
         np.savez(buf, samples=state.samples, z=state.z, positions=state.positions,
                  step_size=np.float64(state.step_size), inv_mass=state.inv_mass, n_data=np.int64(state.n_data),
@@ -249,22 +250,40 @@ def read_belief(path: Path) -> tuple[BeliefState, str]:
 def belief_misfit(state: BeliefState, n: int, like: BeliefState) -> str | None:
     """Why a checkpoint's belief (after n answers) is not one of the study whose belief `like` is (its prior): an
     array of another shape or not of finite numbers, a person model's arrays it lacks or has, or another n; None
-    when it fits."""
+    when it fits. A belief of the inferred person model may hold another number of people than `like` (P ≥ 2 people
+    who answered): then its arrays must have like's shapes with 2P person coordinates, betas and lapses (M, P)."""
     if state.n_data != n:
         return f"it holds the belief after {state.n_data} answers, not {n}"
+    shapes = _people_shapes(like, people_of(state)) if state.betas is not None and like.betas is not None else {}
     for name in ("samples", "z", "positions", "inv_mass", "betas", "lapses"):
         got, want = getattr(state, name), getattr(like, name)
         if (got is None) != (want is None):
             return f"{name} is {'missing' if got is None else 'there'}, which does not fit this study's person model"
         if want is None:
             continue
-        if np.shape(got) != np.shape(want):
-            return f"{name} has shape {np.shape(got)}, this study's is {np.shape(want)}"
+        shape = shapes.get(name, np.shape(want))
+        if np.shape(got) != shape:
+            return f"{name} has shape {np.shape(got)}, this study's is {shape}"
         if got.dtype.kind != "f" or not np.all(np.isfinite(got)):
             return f"{name} is not an array of finite numbers"
     if not np.isfinite(state.step_size):
         return "its step size is not a finite number"
     return None
+
+
+def _people_shapes(like: BeliefState, n_people: int) -> dict[str, tuple[int, ...]]:
+    """The shapes of an inferred-model belief of n_people people in the study whose belief `like` is: like's own
+    when it has as many people; else its draws and chains with d + 2·n_people coordinates (none when `like`'s do not
+    tell d)."""
+    if n_people == people_of(like):
+        return {}
+    m, d = np.shape(like.samples)
+    if np.shape(like.z)[1] != d + 2 * people_of(like):  # (u, log β_p, logit ε_p): 2 coordinates per person
+        return {}
+    dim = d + 2 * n_people
+    per = (m,) if n_people == 1 else (m, n_people)
+    return {"z": (m, dim), "positions": (np.shape(like.positions)[0], dim), "inv_mass": (dim, dim), "betas": per,
+            "lapses": per}
 
 
 class MemoryFolder:

@@ -16,7 +16,7 @@ import tempfile
 import time
 from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from pathlib import Path
-from types import MappingProxyType
+from types import EllipsisType, MappingProxyType
 from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
@@ -38,9 +38,10 @@ from prefnav.trajectory import TrajectorySet
 
 __all__ = [
     "Answer", "Query", "Skip", "StudyLog", "answer_record", "answered", "closed_ids", "drop_torn_tails", "gone_on",
-    "grown", "grown_pool", "growth_record", "last_taken", "pending", "pending_refusal", "person_finished",
-    "query_record", "read_logs", "refuse_occupied", "replay_answer", "replay_checks", "replay_queries", "skip_record",
-    "skipped", "staged", "study_record", "torn_bytes", "undo_record", "undone", "with_query",
+    "grown", "grown_pool", "growth_record", "last_taken", "participant_of", "pending", "pending_refusal",
+    "person_finished", "query_record", "read_logs", "refuse_occupied", "replay_answer", "replay_asked_to",
+    "replay_checks", "replay_queries", "skip_record", "skipped", "staged", "study_record", "torn_bytes", "undo_record",
+    "undone", "with_query",
 ]
 
 Folder = StudyStore  # where a study keeps its records and checkpoints (store.StudyStore)
@@ -79,6 +80,9 @@ class StudyLog(NamedTuple):
     # every continue record: its seq and the answers that stood then (the target it went past is checked on them)
     continues: tuple[tuple[int, tuple[Answer, ...]], ...] = ()
     checks: frozenset[int] = frozenset()  # the ids of the queries asked as attention checks (queries.jsonl "check")
+    # the participant each query was asked to, by id (queries.jsonl "participant"); a query of a study of one person
+    # names nobody and is not in it
+    asked_to: Mapping[int, str] = MappingProxyType({})
 
 
 def _is_int(v: Any) -> bool:
@@ -95,15 +99,25 @@ def closed_ids(log: StudyLog) -> set[int]:
     return {a.query_id for a in log.answers} | {k.query_id for k in log.skips}
 
 
-def pending(log: StudyLog) -> list[Query]:
-    """The queries asked and neither answered nor skipped, by id."""
+def participant_of(log: StudyLog, query_id: int) -> str | None:
+    """Who query_id was asked to (None: the one person of a study without participants)."""
+    return log.asked_to.get(query_id)
+
+
+def pending(log: StudyLog, participant: str | None | EllipsisType = ...) -> list[Query]:
+    """The queries asked and neither answered nor skipped, by id: everyone's, or (given) one participant's."""
     closed = closed_ids(log)
-    return [q for qid, q in sorted(log.asked.items()) if qid not in closed]
+    return [q for qid, q in sorted(log.asked.items())
+            if qid not in closed and (participant is ... or log.asked_to.get(qid) == participant)]
 
 
-def last_taken(log: StudyLog) -> Answer | Skip | None:
-    """The newest answer or skip (what undo takes back)."""
-    cands = log.answers[-1:] + log.skips[-1:]
+def last_taken(log: StudyLog, participant: str | None | EllipsisType = ...) -> Answer | Skip | None:
+    """The newest answer or skip (what undo takes back): anyone's, or (given) one participant's."""
+    if participant is ...:
+        cands = log.answers[-1:] + log.skips[-1:]
+    else:
+        mine = [a for a in (*log.answers, *log.skips) if log.asked_to.get(a.query_id) == participant]
+        cands = tuple(mine)
     return max(cands, key=lambda x: x.seq) if cands else None
 
 
@@ -125,9 +139,12 @@ def pending_refusal(log: StudyLog, query_id: Any, seconds: Any) -> str | None:
 
 
 # ------------------------------------------------------------------------------------------- a log after one record
-def with_query(log: StudyLog, q: Query, check: bool = False) -> StudyLog:
-    """The log after query q was asked (check: as an attention check)."""
+def with_query(log: StudyLog, q: Query, check: bool = False, participant: str | None = None) -> StudyLog:
+    """The log after query q was asked (check: as an attention check; participant: to whom, None in a study of one
+    person)."""
     log = log._replace(asked=MappingProxyType({**log.asked, q.id: q}))
+    if participant is not None:
+        log = log._replace(asked_to=MappingProxyType({**log.asked_to, q.id: participant}))
     return log._replace(checks=log.checks | {q.id}) if check else log
 
 
@@ -140,15 +157,16 @@ def skipped(log: StudyLog, rec: Skip) -> StudyLog:
 
 
 def _taken_back(log: StudyLog, last: Answer | Skip) -> StudyLog:
-    """Without its newest answer or skip `last`; a study the person finished reopens."""
+    """Without the answer or skip `last`; a study the person finished reopens."""
     if isinstance(last, Answer):
-        return log._replace(answers=log.answers[:-1], finished=False)
-    return log._replace(skips=log.skips[:-1], finished=False)
+        return log._replace(answers=tuple(a for a in log.answers if a is not last), finished=False)
+    return log._replace(skips=tuple(k for k in log.skips if k is not last), finished=False)
 
 
-def undone(log: StudyLog, seq: int) -> StudyLog:
-    """The log after an undo record with sequence number seq (the newest answer or skip taken back)."""
-    last = last_taken(log)
+def undone(log: StudyLog, seq: int, participant: str | None | EllipsisType = ...) -> StudyLog:
+    """The log after an undo record with sequence number seq: the newest answer or skip (of `participant`, given)
+    taken back."""
+    last = last_taken(log, participant)
     if last is None:
         raise ValueError("there is no answer to undo")
     return _taken_back(log, last)._replace(seq=seq + 1)
@@ -170,43 +188,52 @@ def grown(log: StudyLog) -> StudyLog:
 
 
 # --------------------------------------------------------------------------------------------- the records appended
-def query_record(q: Query, round_no: int, check: bool = False) -> dict[str, Any]:
+def _named(record: dict[str, Any], participant: str | None) -> dict[str, Any]:
+    """The record with its participant (a study of one person names none: its records are as they always were)."""
+    if participant is not None:
+        record["participant"] = participant
+    return record
+
+
+def query_record(q: Query, round_no: int, check: bool = False, participant: str | None = None) -> dict[str, Any]:
     """queries.jsonl: one asked query (round_no: how many queries were asked before its round); `"check": true` only
-    for an attention check (query_planner), so a study without them writes what it always wrote."""
+    for an attention check (query_planner), so a study without them writes what it always wrote; `participant`: to
+    whom it was asked (a study of several people)."""
     record: dict[str, Any] = {"id": q.id, "a": q.a, "b": q.b, "round": round_no}
     if check:
         record["check"] = True
+    _named(record, participant)
     record["time"] = time.time()
     return record
 
 
-def answer_record(rec: Answer, q: Query) -> dict[str, Any]:
-    """answers.jsonl: an answer to q (seconds only when measured, to the millisecond)."""
+def answer_record(rec: Answer, q: Query, participant: str | None = None) -> dict[str, Any]:
+    """answers.jsonl: an answer to q (seconds only when measured, to the millisecond) by q's participant."""
     record = {"type": "answer", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "answer": rec.answer,
               "time": time.time()}
     if rec.seconds is not None:
         record["seconds"] = round(rec.seconds, 3)
-    return record
+    return _named(record, participant)
 
 
-def skip_record(rec: Skip, q: Query) -> dict[str, Any]:
+def skip_record(rec: Skip, q: Query, participant: str | None = None) -> dict[str, Any]:
     """answers.jsonl: q was shown and not answered ("can't tell")."""
     record = {"type": "skip", "seq": rec.seq, "query_id": q.id, "a": q.a, "b": q.b, "time": time.time()}
     if rec.seconds is not None:
         record["seconds"] = round(rec.seconds, 3)
-    return record
+    return _named(record, participant)
 
 
-def undo_record(seq: int, query_id: int) -> dict[str, Any]:
-    """answers.jsonl: the newest answer or skip (to query_id) is taken back."""
-    return {"type": "undo", "seq": seq, "query_id": query_id, "time": time.time()}
+def undo_record(seq: int, query_id: int, participant: str | None = None) -> dict[str, Any]:
+    """answers.jsonl: the newest answer or skip (to query_id; of its participant) is taken back."""
+    return _named({"type": "undo", "seq": seq, "query_id": query_id, "time": time.time()}, participant)
 
 
-def study_record(kind: str, seq: int, n_answered: int) -> dict[str, Any]:
-    """answers.jsonl: the person goes on past the target ("continue") or ends the study ("finish")."""
+def study_record(kind: str, seq: int, n_answered: int, participant: str | None = None) -> dict[str, Any]:
+    """answers.jsonl: the person (participant) goes on past the target ("continue") or ends the study ("finish")."""
     if kind not in ("continue", "finish"):
         raise ValueError(f"a study record is 'continue' or 'finish', not {kind!r}")
-    return {"type": kind, "seq": seq, "n_answered": n_answered, "time": time.time()}
+    return _named({"type": kind, "seq": seq, "n_answered": n_answered, "time": time.time()}, participant)
 
 
 def growth_record(round_no: int, drives: TrajectorySet | None, *, n_before: int, budget: int, min_answers: int,
@@ -258,6 +285,21 @@ def replay_checks(records: Iterable[dict[str, Any]]) -> frozenset[int]:
     return frozenset(rec["id"] for rec in records if rec.get("check") is True)
 
 
+def replay_asked_to(records: Iterable[dict[str, Any]]) -> dict[int, str]:
+    """Who each of queries.jsonl's queries (records replay_queries accepted) was asked to, where it names someone;
+    RunFolderError for a name prefnav does not give."""
+    from prefnav.participants import check_name
+
+    out = {}
+    for rec in records:
+        if "participant" in rec:
+            try:
+                out[rec["id"]] = check_name(rec["participant"])
+            except ValueError as exc:
+                raise RunFolderError(f"{QUERIES}: bad record {rec}: {exc}") from None
+    return out
+
+
 def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], has_target: bool) -> StudyLog:
     """The log after one answers.jsonl record; a record the session could not have written is a RunFolderError.
 
@@ -268,6 +310,12 @@ def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], 
     if not _is_int(seq) or seq != log.seq:  # the session numbers its records 0, 1, 2, ...
         raise RunFolderError(f"{ANSWERS}: record {rec} has no sequence number after {log.seq - 1} (it must be "
                              f"{log.seq})")
+    who = rec.get("participant")
+    if kind not in ("continue", "finish") and who != log.asked_to.get(qid):  # a query's records are its participant's
+        raise RunFolderError(f"{ANSWERS}: record {rec} names participant {who!r}, but query {qid} was asked to "
+                             f"{log.asked_to.get(qid)!r}")
+    if who is not None and not isinstance(who, str):
+        raise RunFolderError(f"{ANSWERS}: record {rec}: participant must be a name")
     after_growth = seq >= log.grown_at  # a growth after a continue or finish reopened the study
     if kind in ("answer", "skip"):
         q = log.asked[qid]
@@ -294,11 +342,11 @@ def replay_answer(log: StudyLog, rec: dict[str, Any], allowed: Collection[int], 
         if _bad_seconds(sec):
             raise RunFolderError(f"{ANSWERS}: record {rec}: seconds must be a number >= 0")
         return skipped(log, Skip(qid, seq, None if sec is None else float(sec)))
-    if kind == "undo":
-        last = last_taken(log)
+    if kind == "undo":  # a participant takes back their own newest answer or skip
+        last = last_taken(log, who)
         if last is None or last.query_id != qid:
             raise RunFolderError(f"{ANSWERS}: undo {rec} does not match the last answer")
-        return undone(log, seq)
+        return undone(log, seq, who)
     n_answered = rec.get("n_answered")
     if kind == "continue":  # written only at the target: the session checks it on the belief after the replay
         if (not has_target or not _is_int(n_answered) or n_answered != len(log.answers)
@@ -325,7 +373,8 @@ def read_logs(folder: Folder, start: StudyLog, n_drives: int, allowed: Collectio
     the budget in force is spent)."""
     queries, q_good = folder.events(QUERIES)
     answers, a_good = folder.events(ANSWERS)
-    log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)), checks=replay_checks(queries))
+    log = start._replace(asked=MappingProxyType(replay_queries(queries, n_drives)), checks=replay_checks(queries),
+                         asked_to=MappingProxyType(replay_asked_to(queries)))
     if pool:
         log = log._replace(grown_at=0)  # each growth is replayed in its place below
     budget, source, k = n_queries, f"{CONFIG} (session.n_queries)", 0

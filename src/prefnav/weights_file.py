@@ -59,6 +59,10 @@ FIELDS: dict[str, str] = {
                         "signs decide, query_planner.check_pairs): every (K), the query ids asked, answered, passed "
                         "and failed, and one phrase per failure; null with checks off, absent in a file from before "
                         "them",
+    "participants": "a study of several people: one object per participant (name, n_answered, beta, beta_90, lapse, "
+                    "lapse_90, agreement with the pooled reward, flags, excluded: whether the pooled weights above "
+                    "leave their answers out); the person fields above are then null (each person has their own). "
+                    "Absent for a study of one person",
     "diagnostics": "the last belief update's method, ess, rhat, divergences, acceptance, grad_evals, fallback",
     "note": "how w_scaled and w_raw relate (NOTE)",
 }
@@ -114,6 +118,7 @@ class WeightsRecord:
     lapse: float | None = None
     lapse_90: tuple[float, float] | None = None
     attention_checks: dict[str, Any] | None = None
+    participants: tuple[dict[str, Any], ...] | None = None
 
 
 def _probabilities(p: Any) -> list[float | None]:
@@ -125,15 +130,18 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
                  stop_at: float | None, reference_features: Sequence[str], human_seconds: Mapping[str, float | int],
                  wrong_sign_means: Mapping[str, str], belief: str, optimizer: str, beta: float,
                  diagnostics: Mapping[str, Any], person_model: str = "fixed",
-                 attention_checks: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                 attention_checks: Mapping[str, Any] | None = None,
+                 participants: Sequence[Mapping[str, Any]] | None = None) -> dict[str, Any]:
     """The weights.json record of a study whose estimate is `est` (a session.Estimate), in FIELDS' order: the
     study's facts as given, the verdict computed from `est` (wrong_sign_means: the set's, set_meta). With
     person_model "inferred", beta is est.person's posterior mean and the person's intervals and lapse rate follow;
-    attention_checks (the session's, or None with checks off) is written as given and read by the verdict."""
-    person = getattr(est, "person", None) if person_model == "inferred" else None
-    if person_model == "inferred" and person is None:
+    attention_checks (the session's, or None with checks off) is written as given and read by the verdict;
+    participants (a study of several people: study_status.participant_rows) is written as given, and the person
+    fields are then null."""
+    person = getattr(est, "person", None) if person_model == "inferred" and participants is None else None
+    if person_model == "inferred" and person is None and participants is None:
         raise ValueError("person_model 'inferred' needs an estimate with the person's β and lapse rate (est.person)")
-    return {
+    record = {
         "schema_version": SCHEMA_VERSION,
         "feature_names": list(est.names),
         "w_scaled": np.asarray(est.mean).tolist(),
@@ -168,6 +176,10 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
         "diagnostics": dict(diagnostics),
         "note": NOTE,
     }
+    if participants is not None:
+        record = {k: v for k, v in record.items() if k not in ("diagnostics", "note")}
+        record.update(participants=[dict(p) for p in participants], diagnostics=dict(diagnostics), note=NOTE)
+    return record
 
 
 def write_weights_json(path: str | Path, record: Mapping[str, Any]) -> Path:
@@ -371,6 +383,26 @@ def _attention_checks(v: Any) -> dict[str, Any]:
     return dict(v)
 
 
+PARTICIPANT_KEYS: tuple[str, ...] = ("name", "n_answered", "beta", "beta_90", "lapse", "lapse_90", "agreement",
+                                     "flags", "excluded")
+
+
+def _participants(v: Any) -> tuple[dict[str, Any], ...]:
+    def one(p: Any) -> bool:
+        return (isinstance(p, dict) and all(k in p for k in PARTICIPANT_KEYS) and isinstance(p["name"], str)
+                and bool(p["name"]) and _is_int(p["n_answered"]) and p["n_answered"] >= 0
+                and all(p[k] is None or _is_number(p[k]) for k in ("beta", "lapse"))
+                and all(p[k] is None or (isinstance(p[k], list) and len(p[k]) == 2 and all(map(_is_number, p[k])))
+                        for k in ("beta_90", "lapse_90"))
+                and isinstance(p["agreement"], dict) and isinstance(p["flags"], list)
+                and all(f in ("random", "differs") for f in p["flags"]) and isinstance(p["excluded"], bool))
+
+    if not isinstance(v, list) or not all(one(p) for p in v) or len({p["name"] for p in v}) != len(v):
+        raise _Invalid(f"a list of objects with {', '.join(PARTICIPANT_KEYS)} (distinct names; flags among random, "
+                       "differs)")
+    return tuple(dict(p) for p in v)
+
+
 def _diagnostics(v: Any) -> dict[str, Any]:
     ok = (isinstance(v, dict) and all(k in v for k in DIAGNOSTICS_KEYS) and isinstance(v["method"], str)
           and all(_is_number(v[k]) for k in ("ess", "rhat", "acceptance"))
@@ -413,7 +445,11 @@ def parse_weights_json(data: Any, source: str = "weights.json") -> WeightsRecord
               "lapse": person_field("lapse", _nullable(_probability, "a probability"), None),
               "lapse_90": person_field("lapse_90", _nullable(_interval(False), "[low, high]"), None)}
     given = [k for k in PERSON_FIELDS[1:] if person[k] is not None]
-    if person_model == "inferred" and len(given) < len(PERSON_FIELDS) - 1:
+    several = person_field("participants", _participants, None)
+    if several is not None and given:
+        raise WeightsFileError(f"{source}: a study of several people has each one's β and lapse rate under "
+                               f"participants, but {', '.join(given)} are given (must be null)")
+    if person_model == "inferred" and several is None and len(given) < len(PERSON_FIELDS) - 1:
         raise WeightsFileError(f"{source}: person_model is inferred but "
                                f"{', '.join(k for k in PERSON_FIELDS[1:] if k not in given)} are null or missing")
     if person_model == "fixed" and given:
@@ -447,6 +483,7 @@ def parse_weights_json(data: Any, source: str = "weights.json") -> WeightsRecord
         diagnostics=field("diagnostics", _diagnostics),
         note=field("note", _string),
         attention_checks=person_field("attention_checks", _nullable(_attention_checks, "an object"), None),
+        participants=several,
         **person,
     )
 

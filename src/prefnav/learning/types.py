@@ -1,4 +1,5 @@
-"""The belief's shared types: padded preference data, sampler state and diagnostics, BeliefConfig, Sampler."""
+"""The belief's shared types: padded preference data (optionally each answer's person of several), sampler state
+and diagnostics, BeliefConfig, Sampler."""
 
 from __future__ import annotations
 
@@ -24,6 +25,10 @@ class PreferenceData(NamedTuple):
     mask: np.ndarray  # (capacity,) bool
     n: int
     sign: np.ndarray | None = None  # (d,) float32: the sign each weight is expected to have (0: none), for the prior
+    # several people sharing w (learning.person): who gave each answer, 0..n_people − 1 (0 in the padding); None for
+    # one person (n_people == 1), whose data and jitted calls are those of a study without people
+    person: np.ndarray | None = None  # (capacity,) int32
+    n_people: int = 1
 
     @property
     def d(self) -> int:
@@ -38,7 +43,12 @@ def capacity_for(n: int) -> int:
     return cap
 
 
-def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None, sign: np.ndarray | None = None) -> PreferenceData:
+def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None, sign: np.ndarray | None = None,
+              person: np.ndarray | None = None, n_people: int | None = None) -> PreferenceData:
+    """Padded data of n answers x (n, d), y (n,). `person` (n,) ints in 0..n_people − 1: who gave each answer, for a
+    belief of several people (none: everyone is person 0); n_people defaults to max(person) + 1 and may be more (people
+    who have not answered yet). With one person `person` is stored as None. ValueError for an index out of range or a
+    length that is not n."""
     x = np.asarray(x, dtype=np.float32).reshape(-1, d if d is not None else np.shape(x)[-1])
     y = np.asarray(y, dtype=np.float32).reshape(-1)
     n = x.shape[0]
@@ -48,7 +58,40 @@ def make_data(x: np.ndarray, y: np.ndarray, d: int | None = None, sign: np.ndarr
     mask = np.zeros(cap, bool)
     xp[:n], yp[:n], mask[:n] = x, y, True
     sign = np.zeros(x.shape[1], np.float32) if sign is None else np.asarray(sign, np.float32).reshape(x.shape[1])
-    return PreferenceData(xp, yp, mask, n, sign)
+    who, n_people = _people(person, n, n_people)
+    if n_people == 1:
+        return PreferenceData(xp, yp, mask, n, sign)
+    pp = np.zeros(cap, np.int32)
+    pp[:n] = who
+    return PreferenceData(xp, yp, mask, n, sign, pp, n_people)
+
+
+def _people(person: np.ndarray | None, n: int, n_people: int | None) -> tuple[np.ndarray, int]:
+    """The checked person index (n,) int32 and the number of people."""
+    if person is None:
+        who = np.zeros(n, np.int32)
+    else:
+        raw = np.asarray(person)
+        if raw.ndim != 1 or raw.shape[0] != n:
+            raise ValueError(f"person must give one index per answer: {n} answers, person has shape {raw.shape}")
+        if raw.size and not (np.issubdtype(raw.dtype, np.integer) or np.all(raw == np.round(raw))):
+            raise ValueError("person must hold integer indices")
+        who = raw.astype(np.int64)
+        if who.size and who.min() < 0:
+            raise ValueError(f"person indices must be >= 0, got {int(who.min())}")
+    top = int(who.max()) + 1 if who.size else 1
+    if n_people is None:
+        n_people = top
+    if int(n_people) != n_people or n_people < 1:
+        raise ValueError(f"n_people must be an integer >= 1, got {n_people}")
+    if top > n_people:
+        raise ValueError(f"person index {top - 1} is out of range for {n_people} people")
+    return who.astype(np.int32), int(n_people)
+
+
+def person_index(data: PreferenceData) -> np.ndarray:
+    """Who gave each (padded) answer: data.person, or zeros for one person's data."""
+    return np.zeros(data.x.shape[0], np.int32) if data.person is None else np.asarray(data.person, np.int32)
 
 
 def signs_of(data: PreferenceData) -> np.ndarray:
@@ -75,9 +118,17 @@ class BeliefState(NamedTuple):
     diagnostics: Diagnostics
     n_data: int
     # person_model "inferred" only (None for the fixed model): per sample, the person's rationality β and lapse rate
-    # ε of the same joint draw as samples[m]; z then holds (u, log β, logit ε) per draw (learning.person)
-    betas: np.ndarray | None = None  # (M,)
-    lapses: np.ndarray | None = None  # (M,)
+    # ε of the same joint draw as samples[m]; z then holds (u, log β, logit ε) per draw (learning.person). With P ≥ 2
+    # people sharing w, one column per person: betas and lapses (M, P), z (M, d + 2P) = (u, log β_1..P, logit ε_1..P)
+    # and positions and inv_mass to match (people_of)
+    betas: np.ndarray | None = None  # (M,), or (M, P) for P ≥ 2 people
+    lapses: np.ndarray | None = None  # (M,), or (M, P) for P ≥ 2 people
+
+
+def people_of(state: BeliefState) -> int:
+    """The number of people whose β and ε a belief holds: 1 for one person's (M,) arrays or the fixed model (None)."""
+    betas = state.betas
+    return 1 if betas is None or np.ndim(betas) < 2 else int(np.shape(betas)[1])
 
 
 @dataclass(frozen=True)
@@ -152,11 +203,13 @@ class Sampler(Protocol):
     """What a belief sampler provides (the modules nuts, metropolis and reference are the implementations)."""
 
     def init(self, d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None) -> BeliefState:
-        """The prior as this sampler's state (its number of draws and chains)."""
+        """The prior as this sampler's state (its number of draws and chains). The samplers of the inferred person
+        model (nuts, reference) also take n_people: a trailing argument, default 1, given only for several people."""
         ...
 
     def update(self, state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
-        """The posterior given all of `data`, warm-started from `state`."""
+        """The posterior given all of `data`, warm-started from `state` (of as many people as data.n_people, or not:
+        nuts widens or cuts a state of the inferred model to the data's people)."""
         ...
 
     def warm_up(self, data: PreferenceData, config: BeliefConfig) -> None:

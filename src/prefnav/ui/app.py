@@ -21,17 +21,17 @@ from urllib.parse import parse_qs
 
 from fastapi import Depends, FastAPI, Header, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from starlette.requests import cookie_parser
 
-from prefnav import set_meta
+from prefnav import participants, set_meta, study_status
 from prefnav.errors import disk_full
 from prefnav.fsio import append_jsonl, atomic_write_json
 from prefnav.querying.human_time import TimeModel
 from prefnav.session import AnswerError
-from prefnav.store import WEIGHTS
+from prefnav.store import WEIGHTS, RunFolderError
 from prefnav.ui import LOOPBACK_NAMES
 from prefnav.ui.media import MediaCache
 from prefnav.ui.summary import summarize
@@ -57,21 +57,26 @@ NO_TOKEN = "missing or wrong session token: open the address that `prefnav serve
 WRONG_HOST = "unexpected Host header: open the address that `prefnav serve` printed"
 
 
-def reads_cookie(token: str) -> tuple[str, str]:
+def reads_cookie(token: str, participant: str = "") -> tuple[str, str]:
     """The cookie that lets the page's own reads through (its scripts, images, fetches): name and value, both derived
-    from the token. A browser sends a host's cookies to every port of it, so the cookie is never the token itself and
-    opens reads only; the name differs per token, so two studies served on one host keep apart."""
+    from the study's token (and, for a participant's page, their name). A browser sends a host's cookies to every
+    port of it, so the cookie is never a token itself and opens reads only; the name differs per study token, so two
+    studies served on one host keep apart."""
     name = "prefnav-" + hashlib.sha256(b"prefnav reads cookie\0" + token.encode()).hexdigest()[:12]
-    return name, hmac.new(token.encode(), b"prefnav reads", hashlib.sha256).hexdigest()
+    what = b"prefnav reads" + (b"\0" + participant.encode() if participant else b"")
+    return name, hmac.new(token.encode(), what, hashlib.sha256).hexdigest()
 
 
-def _pending_drives(q: Any, session: Any) -> list[int]:
-    """The drives to render first: the pending query's (q), then the other pending queries' of its round."""
+WHO = "prefnav_who"  # the request's scope["state"] key: "" for the study's own token, else a participant's name
+
+
+def _pending_drives(q: Any, session: Any, participant: str | None = None) -> list[int]:
+    """The drives to render first: the pending query's (q), then the participant's other pending queries'."""
     if q is None:
         return []
     out = [int(q.a), int(q.b)]
     pending = getattr(session, "pending", None)
-    for p in (pending() if pending is not None else [])[1:]:
+    for p in (pending(participant) if pending is not None else [])[1:]:
         out += [int(p.a), int(p.b)]
     return list(dict.fromkeys(out))
 
@@ -86,14 +91,16 @@ class Guard:
     and handed on."""
 
     def __init__(self, app: Any, token: str, allowed_hosts: frozenset[str] | None = None,
-                 max_body: int = MAX_BODY):
+                 max_body: int = MAX_BODY, participants: Callable[[], Any] | None = None):
         self.app = app
         self.token = token.encode()
+        self.study_token = token
         self.allowed_hosts = allowed_hosts
         self.max_body = int(max_body)
+        # participants(): the study's participants.Registry now (a study of several people), or None
+        self.participants = participants
         name, value = reads_cookie(token)
         self.cookie_name, self.cookie_value = name, value.encode()
-        self.set_cookie = f"{name}={value}; Path=/; HttpOnly; SameSite=Strict".encode()
 
     async def __call__(self, scope: dict[str, Any], receive: Callable[..., Any], send: Callable[..., Any]) -> None:
         if scope["type"] == "lifespan":
@@ -111,15 +118,20 @@ class Guard:
             await _refuse(send, 403, WRONG_HOST)
             return
         via_url = False
-        if not self._has_token(headers.get(b"x-prefnav-token", [])):
+        who = self._who(headers.get(b"x-prefnav-token", []))
+        if who is None:
             if scope.get("method") not in ("GET", "HEAD"):
                 await _refuse(send, 403, NO_TOKEN)
                 return
             query = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [])
-            via_url = self._has_token([query[-1].encode()] if query else [])
-            if not via_url and not self._has_cookie(headers.get(b"cookie", [])):
+            who = self._who([query[-1].encode()] if query else [])
+            via_url = who is not None
+            if who is None:
+                who = self._cookie_who(headers.get(b"cookie", []))
+            if who is None:
                 await _refuse(send, 403, NO_TOKEN)
                 return
+        scope = {**scope, "state": {**scope.get("state", {}), WHO: who}}
         lengths = headers.get(b"content-length", [])
         try:
             announced = max((int(v) for v in lengths), default=0)
@@ -150,18 +162,40 @@ class Guard:
 
         async def send_with_cookie(message: dict[str, Any]) -> None:
             if message["type"] == "http.response.start":
-                message = {**message, "headers": [*message.get("headers", []), (b"set-cookie", self.set_cookie)]}
+                name, value = reads_cookie(self.study_token, who)
+                cookie = f"{name}={value}; Path=/; HttpOnly; SameSite=Strict".encode()
+                message = {**message, "headers": [*message.get("headers", []), (b"set-cookie", cookie)]}
             await send(message)
 
         await self.app(scope, replay, send_with_cookie if via_url else send)
 
-    def _has_token(self, given: list[bytes]) -> bool:
-        return len(given) == 1 and hmac.compare_digest(given[0], self.token)
+    def _registry(self) -> Any:
+        return self.participants() if self.participants is not None else None
 
-    def _has_cookie(self, cookie_headers: list[bytes]) -> bool:
+    def _who(self, given: list[bytes]) -> str | None:
+        """Whose token this is: "" for the study's own, a participant's name for theirs (an active one), else None."""
+        if len(given) != 1:
+            return None
+        if hmac.compare_digest(given[0], self.token):
+            return ""
+        registry = self._registry()
+        found = registry.by_token(given[0].decode("latin-1")) if registry is not None else None
+        return found.name if found is not None else None
+
+    def _cookie_who(self, cookie_headers: list[bytes]) -> str | None:
+        """Whose reads cookie this is ("" for the study's own), or None."""
         cookies = cookie_parser(b"; ".join(cookie_headers).decode("latin-1"))
         value = cookies.get(self.cookie_name)
-        return value is not None and hmac.compare_digest(value.encode("latin-1", "replace"), self.cookie_value)
+        if value is None:
+            return None
+        got = value.encode("latin-1", "replace")
+        if hmac.compare_digest(got, self.cookie_value):
+            return ""
+        registry = self._registry()
+        for p in registry.active if registry is not None else ():
+            if hmac.compare_digest(got, reads_cookie(self.study_token, p.name)[1].encode()):
+                return p.name
+        return None
 
     def _too_large(self) -> str:
         return f"request body over {self.max_body} bytes: refused unread; nothing changed"
@@ -244,6 +278,9 @@ class TimingBody(BaseModel):
 
 
 STALE = "This tab is out of date — it now shows the current question (nothing was changed)."
+RESEARCHER_ONLY = ("this is the researcher's link: participants answer at their own links (`prefnav invite`); the "
+                   "researcher's page is at /researcher")
+PARTICIPANTS_ONLY = "the researcher's page needs the study's own link (the one `prefnav serve` printed for you)"
 CLOSED = "The study was finished and the server is stopping: nothing was changed. Run `prefnav serve` to reopen it."
 PAGE = "page.json"  # what the page remembers for a study
 
@@ -267,16 +304,65 @@ class Study:
         self._summaries: dict[int, dict[str, Any]] = {}
         self.notice: dict[str, Any] | None = None  # what a closed loop is doing, for the page (None: no loop)
         self.finished = threading.Event()  # the study is complete (weights.json written)
-        self.closed = threading.Event()  # the person pressed Finish: the server may stop
+        self.closed = threading.Event()  # the person pressed Finish: the server may stop (a study of one person)
+        self._registry: tuple[Any, participants.Registry] | None = None  # (file's stat key, its registry)
+        self._status: tuple[Any, dict[str, Any]] | None = None  # the researcher's status and what it was made of
         with self.lock:
-            q = session.ask()
-            if q is None:
+            q = None if self.several else session.ask()  # a participant's first query is chosen when they come
+            if session.done:
                 self.finish_study()
         self.media.warm(_pending_drives(q, session))
-        if q is not None:
+        if not session.done:
             t = threading.Thread(target=self._warm_belief, name="prefnav-warm-belief", daemon=True)
             _WARMING.add(t)
             t.start()
+
+    def registry(self) -> participants.Registry:
+        """The study's participants as participants.json says now (read again when the file changed: `prefnav
+        invite` and `--revoke` work on a running server). A file that cannot be trusted any more lets no one in."""
+        if self.run_dir is None:
+            return participants.Registry()
+        try:
+            st = (self.run_dir / participants.PARTICIPANTS).stat()
+            key = (st.st_ino, st.st_mtime_ns, st.st_size, st.st_mode)
+        except FileNotFoundError:
+            key = None
+        cached = self._registry
+        if cached is None or cached[0] != key:
+            try:
+                reg = participants.read(self.run_dir)
+            except RunFolderError as exc:
+                log.error("%s; no participant can answer until it is fixed", exc)
+                reg = participants.Registry(tuple(p._replace(revoked=p.revoked or 0.0)
+                                                  for p in (cached[1].participants if cached else ())))
+            cached = self._registry = (key, reg)
+        return cached[1]
+
+    @property
+    def several(self) -> bool:
+        """Whether this is a study of several people (anyone was ever invited)."""
+        return bool(self.registry().participants)
+
+    def participant_of(self, who: str) -> str | None:
+        """The participant a request's identity (Guard: "" for the study's own token) answers as: None for the one
+        person of a study without participants; 403 for the researcher's link in a study of several people."""
+        if not self.several:
+            if who:  # a participant's token in a study whose file was emptied
+                raise HTTPException(403, NO_TOKEN)
+            return None
+        if not who:
+            raise HTTPException(403, RESEARCHER_ONLY)
+        return who
+
+    def status(self) -> dict[str, Any]:
+        """The researcher's view (study_status.status): every participant's progress, pace, consistency and
+        agreement, and the pooled verdict; recomputed when an answer or the registry changed."""
+        reg = self.registry()
+        with self.lock:
+            key = (self.session.answers_seq, reg)
+            if self._status is None or self._status[0] != key:
+                self._status = (key, study_status.status(self.session, reg))
+            return self._status[1]
 
     def set_notice(self, text: str, busy: bool, over: bool = False) -> None:
         """What the loop driving this study does now (`busy`: working, e.g. training); until `over`, a done page
@@ -296,7 +382,7 @@ class Study:
             if drives is not None:
                 old, self.media = self.media, MediaCache(s.trajset, self._media_dir, time_model=self.time_model)
             self.finished.clear()
-            q = s.ask()
+            q = None if self.several else s.ask()
         if old is not None:
             old.stop()
         self.media.warm(_pending_drives(q, s))
@@ -378,22 +464,25 @@ class Study:
         c = s.attention_checks()
         return {"asked": len(c.asked), "answered": len(c.answered), "passed": len(c.passed), "failed": len(c.failed)}
 
-    def _page_file(self) -> Path | None:
-        return Path(self.run_dir) / PAGE if self.run_dir is not None else None
+    def _page_file(self, participant: str | None = None) -> Path | None:
+        """page.json, or a participant's page-NAME.json."""
+        if self.run_dir is None:
+            return None
+        return Path(self.run_dir) / (PAGE if participant is None else f"page-{participant}.json")
 
-    def page_prefs(self) -> dict[str, Any]:
-        path = self._page_file()
+    def page_prefs(self, participant: str | None = None) -> dict[str, Any]:
+        path = self._page_file(participant)
         try:
             d = json.loads(path.read_text()) if path is not None else {}
         except (OSError, ValueError):
             d = {}
         return {"instructions_seen": bool(d.get("instructions_seen", False)) if isinstance(d, dict) else False}
 
-    def set_page_prefs(self, body: PageBody) -> None:
-        path = self._page_file()
+    def set_page_prefs(self, body: PageBody, participant: str | None = None) -> None:
+        path = self._page_file(participant)
         if path is not None:
             with self.lock:
-                atomic_write_json(path, {**self.page_prefs(), **body.model_dump()})
+                atomic_write_json(path, {**self.page_prefs(participant), **body.model_dump()})
 
     def _stopping(self) -> dict[str, Any]:
         """When the study stops: stop_at (None: after n_queries), why it stopped, and the expected cosine now."""
@@ -405,12 +494,12 @@ class Study:
             "expected_cosine": round(float(s.expected_cosine), 4),
         }
 
-    def state(self) -> dict[str, Any]:
-        """Everything the page shows now (session calls under the lock; media outside it)."""
-        prefs = self.page_prefs()
+    def state(self, participant: str | None = None) -> dict[str, Any]:
+        """Everything `participant`'s page shows now (session calls under the lock; media outside it)."""
+        prefs = self.page_prefs(participant)
         with self.lock:
             s = self.session
-            q = s.ask()
+            q = s.ask(participant)
             chart, trust = self._estimate()
             closed = self.closed.is_set()
             out: dict[str, Any] = {
@@ -435,7 +524,10 @@ class Study:
                 "town": self.media.town_info(),
                 "query": None,
                 "notice": dict(self.notice) if self.notice is not None else None,
+                "participant": participant,
             }
+            if participant is not None:  # their own count beside the study's
+                out["n_answered_by_you"] = sum(1 for w in s.answered_by() if w == participant)
             if q is not None:
                 out["query"] = {"id": int(q.id), "a": int(q.a), "b": int(q.b),
                                 "modelled_seconds": round(float(s.modelled_seconds(q)), 2)}
@@ -455,16 +547,16 @@ class Study:
                      duration_s=m.get("duration_s", 0.0), crawl_s=m.get("crawl_s", []), views=views)
         return {"index": i, "summary": self.summary(i), "media": media}
 
-    def answer(self, body: AnswerBody) -> None:
+    def answer(self, body: AnswerBody, participant: str | None = None) -> None:
         with self.lock:
             s = self.session
             if body.answer == 0 and not s.config.weak:
                 raise HTTPException(
                     422, "'about the same' (0) is not allowed in this study: answer +1 (A) or -1 (B)"
                 )
-            self._check_pending(body.query_id)
+            self._check_pending(body.query_id, participant)
             try:
-                s.tell(body.query_id, body.answer, seconds=body.seconds)
+                s.tell(body.query_id, body.answer, seconds=body.seconds, participant=participant)
             except AnswerError as exc:
                 raise HTTPException(409, f"answer refused: {exc}") from exc
             if s.done:
@@ -472,13 +564,15 @@ class Study:
             else:
                 self.finished.clear()
         took = "" if body.seconds is None else f" after {body.seconds:.1f} s"
-        log.info("query %d answered %+d%s", body.query_id, body.answer, took)
+        log.info("query %d answered %+d%s%s", body.query_id, body.answer, took,
+                 f" by {participant}" if participant else "")
 
-    def _check_pending(self, query_id: int | None) -> None:
-        """409 with a message for people unless query_id is the pending query (call under the lock)."""
+    def _check_pending(self, query_id: int | None, participant: str | None = None) -> None:
+        """409 with a message for people unless query_id is the participant's pending query (call under the
+        lock)."""
         if self.closed.is_set():
             raise HTTPException(409, CLOSED)
-        q = self.session.ask()
+        q = self.session.ask(participant)
         if q is None and query_id is not None:
             raise HTTPException(409, "The study is already complete — this tab was out of date; it now shows the "
                                      "weights (nothing was changed).")
@@ -486,62 +580,65 @@ class Study:
             log.info("refused a request for query %s: the pending query is %s", query_id, None if q is None else q.id)
             raise HTTPException(409, STALE)
 
-    def skip(self, body: SkipBody) -> None:
+    def skip(self, body: SkipBody, participant: str | None = None) -> None:
         with self.lock:
             s = self.session
-            self._check_pending(body.query_id)
+            self._check_pending(body.query_id, participant)
             try:
-                s.skip(body.query_id, seconds=body.seconds)
+                s.skip(body.query_id, seconds=body.seconds, participant=participant)
             except AnswerError as exc:
                 raise HTTPException(409, f"skip refused: {exc}") from exc
             if s.done:
                 self.finish_study()
         log.info("query %d skipped (can't tell)", body.query_id)
 
-    def go_on(self, body: StudyBody) -> None:
+    def go_on(self, body: StudyBody, participant: str | None = None) -> None:
         """The person answers on past the stopping target."""
 
         with self.lock:
-            self._check_pending(body.query_id)
+            self._check_pending(body.query_id, participant)
             try:
-                self.session.go_on()
+                self.session.go_on(participant)
             except AnswerError as exc:
                 raise HTTPException(409, f"Cannot go on: {exc}.") from exc
             self.finished.clear()
             self._rewrite_weights()  # no longer complete
         log.info("going on past the stopping target")
 
-    def finish(self, body: StudyBody) -> None:
-        """Finish: end a study that went on past its target, or close a complete one; the server may then stop."""
+    def finish(self, body: StudyBody, participant: str | None = None) -> None:
+        """Finish: end a study that went on past its target, or close a complete one; the server may then stop (a
+        study of several people is served until the researcher stops it)."""
 
         with self.lock:
             s = self.session
-            self._check_pending(body.query_id)
+            self._check_pending(body.query_id, participant)
             if not s.done:
                 try:
-                    s.finish()
+                    s.finish(participant)
                 except AnswerError as exc:
                     raise HTTPException(409, "Finishing is possible once the stopping rule holds; to pause, just "
                                              "close the tab — the study resumes where you left off.") from exc
                 self.finish_study()
-            self.closed.set()
+            if participant is None:
+                self.closed.set()
         log.info("finished: %d answers", self.session.n_answered)
 
-    def undo(self, body: UndoBody) -> None:
+    def undo(self, body: UndoBody, participant: str | None = None) -> None:
         with self.lock:
-            self._check_pending(body.query_id)
+            self._check_pending(body.query_id, participant)
             try:
-                self.session.undo()  # AnswerError when there is nothing to undo
+                self.session.undo(participant)  # AnswerError when there is nothing to undo
             except AnswerError as exc:
                 raise HTTPException(409, f"Undo refused: {exc}.") from exc
             self.finished.clear()
             self._rewrite_weights()
         log.info("undid the answer before query %s", body.query_id)
 
-    def timing(self, body: TimingBody) -> None:
+    def timing(self, body: TimingBody, participant: str | None = None) -> None:
         log.info("query %d: answer-to-next-query %.0f ms", body.query_id, body.roundtrip_ms)
         if self.run_dir is not None:
-            append_jsonl(Path(self.run_dir) / "ui_timings.jsonl", {**body.model_dump(), "t": time.time()})
+            extra = {"participant": participant} if participant is not None else {}
+            append_jsonl(Path(self.run_dir) / "ui_timings.jsonl", {**body.model_dump(), **extra, "t": time.time()})
 
 
 def create_app(session: Any, token: str, run_dir: Path | None = None,
@@ -557,20 +654,24 @@ def create_app(session: Any, token: str, run_dir: Path | None = None,
     study = Study(session, token, run_dir)
     app = FastAPI(title="prefnav", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.study = study
-    app.add_middleware(Guard, token=token, allowed_hosts=allowed_hosts)
+    app.add_middleware(Guard, token=token, allowed_hosts=allowed_hosts, participants=study.registry)
     _malformed_requests(app)
     _disk_full_errors(app)
-    _study_routes(app, study, _token_check(token))
+    _study_routes(app, study, _token_check(study))
     _file_routes(app, study)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return app
 
 
-def _token_check(token: str) -> Callable[..., None]:
-    """The dependency every state-changing route has (besides the Guard): `token` in X-Prefnav-Token (constant-time
-    compare), else 403."""
+def _token_check(study: Study) -> Callable[..., None]:
+    """The dependency every state-changing route has (besides the Guard): in X-Prefnav-Token the study's token, or an
+    active participant's (constant-time compares), else 403."""
     def require_token(x_prefnav_token: str | None = Header(default=None)) -> None:
-        if x_prefnav_token is None or not secrets.compare_digest(x_prefnav_token.encode(), token.encode()):
+        if x_prefnav_token is None:
+            raise HTTPException(403, NO_TOKEN)
+        if secrets.compare_digest(x_prefnav_token.encode(), study.token.encode()):
+            return
+        if study.registry().by_token(x_prefnav_token) is None:
             raise HTTPException(403, NO_TOKEN)
 
     return require_token
@@ -606,49 +707,74 @@ def _disk_full_errors(app: FastAPI) -> None:
 
 
 def _study_routes(app: FastAPI, study: Study, require_token: Callable[..., None]) -> None:
-    """The page, its state and the study's writes (answer, undo, skip, continue, finish, page, timing)."""
+    """The page, its state and the study's writes (answer, undo, skip, continue, finish, page, timing), each as the
+    participant whose token the request carries (Guard); the researcher's page and its status."""
+    def participant(request: Request) -> str | None:
+        return study.participant_of(request.state.prefnav_who)
+
     @app.get("/", include_in_schema=False)
-    def index() -> FileResponse:
+    def index(request: Request) -> Response:
+        if not request.state.prefnav_who and study.several:  # the researcher's link: their page
+            query = request.url.query
+            return RedirectResponse(f"researcher{'?' + query if query else ''}", status_code=303)
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
 
     @app.get("/api/state")
-    def get_state() -> dict[str, Any]:
-        return study.state()
+    def get_state(request: Request) -> dict[str, Any]:
+        return study.state(participant(request))
 
     @app.post("/api/answer", dependencies=[Depends(require_token)])
-    def post_answer(body: AnswerBody) -> dict[str, Any]:
-        study.answer(body)
-        return study.state()
+    def post_answer(body: AnswerBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.answer(body, who)
+        return study.state(who)
 
     @app.post("/api/undo", dependencies=[Depends(require_token)])
-    def post_undo(body: UndoBody) -> dict[str, Any]:
-        study.undo(body)
-        return study.state()
+    def post_undo(body: UndoBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.undo(body, who)
+        return study.state(who)
 
     @app.post("/api/skip", dependencies=[Depends(require_token)])
-    def post_skip(body: SkipBody) -> dict[str, Any]:
-        study.skip(body)
-        return study.state()
+    def post_skip(body: SkipBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.skip(body, who)
+        return study.state(who)
 
     @app.post("/api/continue", dependencies=[Depends(require_token)])
-    def post_continue(body: StudyBody) -> dict[str, Any]:
-        study.go_on(body)
-        return study.state()
+    def post_continue(body: StudyBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.go_on(body, who)
+        return study.state(who)
 
     @app.post("/api/finish", dependencies=[Depends(require_token)])
-    def post_finish(body: StudyBody) -> dict[str, Any]:
-        study.finish(body)
-        return study.state()
+    def post_finish(body: StudyBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.finish(body, who)
+        return study.state(who)
 
     @app.post("/api/page", dependencies=[Depends(require_token)])
-    def post_page(body: PageBody) -> dict[str, Any]:
-        study.set_page_prefs(body)
-        return study.page_prefs()
+    def post_page(body: PageBody, request: Request) -> dict[str, Any]:
+        who = participant(request)
+        study.set_page_prefs(body, who)
+        return study.page_prefs(who)
 
     @app.post("/api/timing", dependencies=[Depends(require_token)])
-    def post_timing(body: TimingBody) -> dict[str, bool]:
-        study.timing(body)
+    def post_timing(body: TimingBody, request: Request) -> dict[str, bool]:
+        study.timing(body, participant(request))
         return {"ok": True}
+
+    def researcher(request: Request) -> None:
+        if request.state.prefnav_who:
+            raise HTTPException(403, PARTICIPANTS_ONLY)
+
+    @app.get("/researcher", include_in_schema=False, dependencies=[Depends(researcher)])
+    def researcher_page() -> FileResponse:
+        return FileResponse(STATIC / "researcher.html", headers={"Cache-Control": "no-store"})
+
+    @app.get("/api/researcher", dependencies=[Depends(researcher)])
+    def get_status() -> dict[str, Any]:
+        return study.status()
 
 
 def _file_routes(app: FastAPI, study: Study) -> None:

@@ -20,7 +20,8 @@ const prefnav = (window.prefnav = {
 const SLOW_MS = 300;  // a write that takes longer shows the busy indicator
 
 async function api(path, body) {
-  const opts = body === undefined ? { cache: "no-store" } : {
+  // the token goes with every request: in a study of several people it says whose page this is
+  const opts = body === undefined ? { cache: "no-store", headers: { "X-Prefnav-Token": TOKEN } } : {
     method: "POST",
     headers: { "Content-Type": "application/json", "X-Prefnav-Token": TOKEN },
     body: JSON.stringify(body),
