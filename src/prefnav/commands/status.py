@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from prefnav.errors import CliError
@@ -54,14 +55,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(st, indent=1))
         return 0
-    console = Console()
+    console = Console() if sys.stdout.isatty() else Console(width=160)  # a file or pipe: the table unwrapped
     left = f"{st['n_answered']} of {st['n_queries']} answers"
     state = f"complete ({st['stopped_because']})" if st["done"] else (
         f"about {st['more_answers']} more to the target" if st["more_answers"] is not None else "in progress")
-    console.print(f"{args.run}: {left}, {state}; expected cosine {st['expected_cosine']:.3f}", highlight=False)
+    print(f"{args.run}: {left}, {state}; expected cosine {st['expected_cosine']:.3f}")
     pooled = ", ".join(f"{n} {m:+.2f}" for n, m in zip(st["pooled"]["names"], st["pooled"]["mean"], strict=True))
     without = f" without {', '.join(st['excluded'])}" if st["excluded"] else ""
-    console.print(f"pooled reward{without} ({st['n_pooled']} answers): {pooled}", highlight=False)
+    print(f"pooled reward{without} ({st['n_pooled']} answers): {pooled}")
     if st["participants"]:
         t = Table()
         for col in ("participant", "answers", "skips", "median s", "β (90%)", "lapses", "P(shares)", "cos (90%)",
