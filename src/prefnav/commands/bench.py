@@ -24,6 +24,7 @@ BENCHES: dict[str, str] = {
     "route": "prefnav.bench.route",
     "loop": "prefnav.bench.loop",
     "scale": "prefnav.bench.scale",
+    "people": "prefnav.bench.people",
 }
 
 

@@ -23,6 +23,41 @@ def add_web_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
     add_allowed_host_argument(p, prefix)
 
 
+def add_participants_argument(p: argparse.ArgumentParser) -> None:
+    """--participants NAME[,NAME...]: a study of several people (serve, learn --user web)."""
+    p.add_argument("--participants", metavar="NAME[,NAME...]", default="",
+                   help="a study of several people: invite these participants (each gets a link of their own, "
+                        "printed here; more with `prefnav invite RUN NAME` while it runs); the study's own link "
+                        "becomes the researcher's page")
+
+
+def invited(run_dir: Path, names_text: str):
+    """Invite --participants' names (CliError for a bad one) and return the study's participants.Registry."""
+    from prefnav import participants
+    from prefnav.store import RunFolderError
+
+    try:
+        names = participants.names_of(names_text)
+        if names:
+            participants.invite(run_dir, names)
+        return participants.read(run_dir)
+    except (ValueError, RunFolderError) as exc:
+        raise CliError(f"--participants: {exc}") from exc
+
+
+def print_links(server, run_dir: Path, registry) -> None:
+    """The researcher's page and each active participant's own link (a study of several people)."""
+    from prefnav import participants
+
+    base = server.url.split("?", 1)[0]
+    print(f"The researcher's page (yours; do not share it):\n  {base}researcher?token={server.token}")
+    print("Each participant's own link (send each person theirs):")
+    for p in registry.active:
+        print(f"  {p.name}: {participants.link(server.url, p)}")
+    print(f"Invite more while it runs: prefnav invite {run_dir} NAME; follow it: prefnav status {run_dir}. "
+          "Ctrl-C stops serving (the answers are saved).", flush=True)
+
+
 def add_allowed_host_argument(p: argparse.ArgumentParser, prefix: str = "") -> None:
     """--allowed-host NAME (repeatable): a Host name the page may be reached by besides this machine's own."""
     p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",

@@ -9,10 +9,13 @@ from pathlib import Path
 
 from prefnav.cli import RegistryChoices
 from prefnav.commands.common import (
+    add_participants_argument,
     add_web_arguments,
+    invited,
     load_trajectories,
     log_to,
     parse_weights,
+    print_links,
     print_next,
     print_verdict,
     say_dropped,
@@ -90,6 +93,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="whether --true-weights are in scaled-feature or raw-feature units (default: raw for a "
                         "person, scaled otherwise)")
     add_web_arguments(p, prefix="web user: ")
+    add_participants_argument(p)
 
 
 def person_model(args: argparse.Namespace) -> str:
@@ -267,6 +271,7 @@ def check_every(given: int | None, user: str) -> int:
 
 def _create(args: argparse.Namespace, out: Path):
     """A new study in --out from the flags; every bad flag fails before the folder is made."""
+    from prefnav import participants
     from prefnav.session import RunFolderError, SessionConfig  # JAX: off prefnav --help
     from prefnav.simulated_person import create_study  # JAX: off prefnav --help
 
@@ -276,6 +281,10 @@ def _create(args: argparse.Namespace, out: Path):
         check_port(args.port)
         check_allowed_hosts(args.allowed_host)
         check_host(args.host, args.port)  # a host no socket can bind fails before the study folder is made
+        try:
+            participants.names_of(args.participants)  # a bad name, too
+        except ValueError as exc:
+            raise CliError(f"--participants: {exc}") from exc
         if args.trajectories is None:
             raise CliError("a person needs real drives to compare: give --trajectories (a `prefnav generate` "
                            "folder); synthetic features have no drives to show")
@@ -303,16 +312,21 @@ def _create(args: argparse.Namespace, out: Path):
 def _serve(args: argparse.Namespace, session, out: Path, console) -> None:
     """A person answers in the page until they press Finish (Ctrl-C: how to resume)."""
 
+    registry = invited(out, args.participants)  # before the page: its first query is then a participant's
     try:
         server = serve_study(session, args.host, args.port, out, new_token=args.new_token,
                              allowed_hosts=args.allowed_host,
                              say=lambda line: console.print(line, highlight=False, markup=False))
     except CliError as exc:
         raise CliError(f"{exc}; the study is saved in {out}, serve it with `prefnav serve --session {out}`") from exc
-    print(f"answer the queries at {server.url}", flush=True)
-    console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
+    several = bool(registry.participants)
+    if several:
+        print_links(server, out, registry)
+    else:
+        print(f"answer the queries at {server.url}", flush=True)
+        console.print("the page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving")
     try:
-        server.wait(until_closed=True)
+        server.wait(until_closed=not several)
     except KeyboardInterrupt:  # plain print: the command must not be wrapped, so it can be copied
         print(f"interrupted: {session.n_answered} answers are saved in {out}; resume with\n"
               f"  prefnav serve --session {out}", file=sys.stderr)

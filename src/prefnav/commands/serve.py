@@ -6,7 +6,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from prefnav.commands.common import add_web_arguments, print_next, print_verdict, say_dropped
+from prefnav.commands.common import (
+    add_participants_argument,
+    add_web_arguments,
+    invited,
+    print_links,
+    print_next,
+    print_verdict,
+    say_dropped,
+)
 from prefnav.errors import CliError
 from prefnav.ui.serving import check_allowed_hosts, check_port, serve_study
 
@@ -24,20 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="RUN_DIR",
         help="run folder of the study (made by `prefnav learn`), resumed where it stopped",
     )
-    parser.add_argument(
-        "--participants",
-        metavar="NAME[,NAME...]",
-        default="",
-        help="a study of several people: invite these participants (each gets a link of their own, printed here; "
-             "more with `prefnav invite RUN NAME` while it runs); the study's own link becomes the researcher's page",
-    )
+    add_participants_argument(parser)
     add_web_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from prefnav import participants
     from prefnav.session import PreferenceSession, RunFolderError  # JAX: off prefnav --help
 
     check_port(args.port)
@@ -46,29 +47,21 @@ def run(args: argparse.Namespace) -> int:
     if not run_dir.is_dir():
         raise CliError(f"no run folder at {run_dir}; create one with `prefnav learn --user web` first")
     try:
-        names = participants.names_of(args.participants)
-    except ValueError as exc:
-        raise CliError(f"--participants: {exc}") from exc
-    try:
         session = PreferenceSession.open(run_dir)
-        if names:
-            participants.invite(run_dir, names)
-        registry = participants.read(run_dir)
     except RunFolderError as exc:
         raise CliError(str(exc)) from exc
+    try:
+        registry = invited(run_dir, args.participants)
+    except CliError:
+        session.close()
+        raise
     say_dropped(session, run_dir, lambda line: print(line, file=sys.stderr))
     server = serve_study(session, args.host, args.port, run_dir, new_token=args.new_token,
                          allowed_hosts=args.allowed_host, say=lambda line: print(line, file=sys.stderr))
     print(f"prefnav serve: {run_dir} ({_state(session)})")
     several = bool(registry.participants)
     if several:
-        base = server.url.split("?", 1)[0]
-        print(f"The researcher's page (yours; do not share it):\n  {base}researcher?token={server.token}")
-        print("Each participant's own link (send each person theirs):")
-        for p in registry.active:
-            print(f"  {p.name}: {participants.link(server.url, p)}")
-        print(f"Invite more while it runs: prefnav invite {run_dir} NAME; follow it: prefnav status {run_dir}. "
-              "Ctrl-C stops serving (the answers are saved).", flush=True)
+        print_links(server, run_dir, registry)
     else:
         print(f"Open this address to answer the queries:\n  {server.url}", flush=True)
         print("The page says when the answers suffice; press Finish there (or Ctrl-C here) to stop serving.",
