@@ -10,17 +10,17 @@ The answer model is learning.person's: P(y | w, β, ε) = ε/K + (1 − ε) · P
 weak model of likelihood.answer_logprobs (δ > 0), reimplemented here in numpy.
 
 Evidence. Each engaged model's marginal likelihood p(y | model) = E_prior[p(y | θ)] is estimated by importance
-sampling (logsumexp of the log weights − log N), with θ = (u, log β, logit ε) for "own" (w = u/‖u‖, u ~ N(0, I): w
-uniform on the sphere) and θ = (log β, logit ε) for "shared", whose draws each take a pooled sample (the pooled
-samples cycled in a random order, so each is used about equally often). Plain prior draws fail once the person's
-posterior is a small part of the prior (d = 8 and 150 answers: a Kish ESS of 1–3 of 10⁶ prior draws), so the
-proposal adapts, population Monte Carlo style: a quarter of the draws come from the prior, then two rounds of an
-eighth each from a Student-t (ν = 5) fitted to all the weighted draws so far (its covariance shrunk toward a
-tenth of the prior's variances when the round's ESS is small), each mixed with the prior (DEFENSIVE of the draws) so
-that no weight can exceed 1/DEFENSIVE times a prior draw's. The last half of the draws, from the last such mixture,
-give the estimate, the own model's posterior summaries (cosine, sign_match, self-normalised) and `ess`. Every stage's
-estimate is unbiased for p(y | model) whatever its proposal; the adaptation only lowers the variance. The tests
-check the estimates against deterministic quadrature for d = 2.
+sampling (logsumexp of the log weights − log N), over θ = (u, log β, logit ε) for "own" (w = u/‖u‖, uniform on the
+sphere: _Prior) and θ = (log β, logit ε) for "shared", whose draws each take a pooled sample (the pooled samples
+cycled in a random order, so each is used about equally often). Plain prior draws fail once the person's posterior
+is a small part of the prior (d = 8 and 150 answers: a Kish ESS of 1–3 of 10⁶ prior draws), so the proposal adapts,
+population Monte Carlo style: a quarter of the n_draws come from the prior, then two rounds of an eighth each and a
+last half from a Student-t (ν = NU) fitted to all the weighted draws so far (its covariance shrunk toward a tenth of
+the prior's variances while their ESS is small), mixed with the prior (DEFENSIVE of the draws) so that no weight
+exceeds 1/DEFENSIVE times a prior draw's. The last half gives the estimate, the own model's posterior summaries
+(cosine, cosine_90, sign_match: self-normalised) and `ess`. Each stage's estimate is unbiased for p(y | model)
+whatever its proposal; the adaptation only lowers the variance (d = 8, 150 answers, n_draws = 50 000: ESS in the
+hundreds to thousands, log evidence repeatable to ~0.1). The tests check the estimates against quadrature (d = 2).
 
 The posterior model probabilities are PRIOR_ODDS × evidence, normalised in log space; `flags` names a person whose
 probability of "random" or "own" reaches FLAG_AT.
@@ -50,7 +50,11 @@ import numpy as np
 
 # Prior model probabilities. Most participants of a study share the task's reward (that is why it is pooled), so
 # "shared" gets 0.8; a taste of one's own and inattentive answering are the exceptions, 0.1 each. To be flagged at
-# FLAG_AT = 0.9 a person's answers must then favour "own" (or "random") over "shared" by a Bayes factor of about 72.
+# FLAG_AT = 0.9 a person's answers must then favour "own" (or "random") over "shared" by a Bayes factor of about 72:
+# a flag is a strong statement, and a participant is not dropped or split off on a few unlucky answers. The price is
+# power (tests/learning/test_agreement.py, d = 4, random pairs of scaled features): a person with their own w at β = 2
+# is flagged after 30 answers in 3 of 4 cases; a coin flipper is more likely random than shared after 20 answers but
+# is flagged only after ~60–100 (their answers are also those of an inattentive person with β near BETA_FLOOR).
 PRIOR_ODDS = {"shared": 0.8, "own": 0.1, "random": 0.1}
 FLAG_AT = 0.9  # posterior probability of "random" / "own" at which `flags` names the person
 BETA_FLOOR = 0.5  # the engaged models' smallest rationality (see the module docstring)
@@ -118,23 +122,16 @@ def _loglik(w: np.ndarray, beta: np.ndarray, lapse: np.ndarray, x: np.ndarray, y
     return out
 
 
-def draw_person(rng: np.random.Generator, size: int, beta_prior=(0.0, 1.5), lapse_prior=(1.0, 19.0),
-                beta_floor: float = BETA_FLOOR) -> tuple[np.ndarray, np.ndarray]:
-    """(β (size,), ε (size,)) prior draws: log β ~ Normal(beta_prior) conditioned on β ≥ beta_floor (by rejection),
-    ε ~ Beta(lapse_prior), clipped to [1e-12, 1 − 1e-12]."""
-    s, t = _Prior(0, beta_prior, lapse_prior, beta_floor).draw(rng, size).T
-    return np.exp(s), _sigmoid(t)
-
-
 class _Prior:
     """The engaged models' prior on θ = (u, s = log β, t = logit ε), w = u/‖u‖ (k coordinates; none for "shared"):
     draws and the normalised log density, so that importance weights estimate the evidence.
 
-    u is w times an auxiliary radius r ~ χ_(k+2) independent of it (density ∝ ‖u‖² e^(−‖u‖²/2)): w is uniform on
-    the sphere and the likelihood ignores r, so any radius law gives the same evidence. This one makes the posterior
-    of u a thick shell, zero at the origin, that a Student-t fits: with u ~ N(0, I) (the sampler's parametrisation)
-    the posterior's density is highest at the apex u = 0 of its cone, where a t centred on the cone has little
-    mass, and a few draws there take all the weight."""
+    u is w times an auxiliary radius r ~ χ_(k+2j) independent of it, j = RADIAL (density ∝ ‖u‖^(2j) e^(−‖u‖²/2)):
+    w is uniform on the sphere and the likelihood ignores r, so any radius law gives the same evidence. This one
+    makes the posterior of u a thick shell, zero at the origin, that a Student-t fits: with u ~ N(0, I) (j = 0, the
+    sampler's parametrisation) the posterior's density is highest at the apex u = 0 of its cone, where a t centred
+    on the cone has little mass, and a few draws there take all the weight (j = 2 gave the steadiest ESS of j ≤ 3
+    on the tests' simulated people)."""
 
     def __init__(self, k: int, beta_prior, lapse_prior, beta_floor: float):
         self.k = k
@@ -193,7 +190,8 @@ def _normalised(logw: np.ndarray) -> tuple[np.ndarray, float]:
 
 class _StudentT:
     """A multivariate Student-t (ν = NU) fitted to weighted points, its covariance shrunk toward diag(shrink_to)
-    by DIM + 2 pseudo-points (so that a fit to a handful of effective points is a broad search around them)."""
+    with the weight of dim + 2 points (so that a fit to a handful of effective points is a broad search around
+    them)."""
 
     def __init__(self, v: np.ndarray, logw: np.ndarray, shrink_to: np.ndarray):
         w, ess = _normalised(logw)
@@ -273,8 +271,11 @@ def person_evidence(x: np.ndarray, y: np.ndarray, pooled: np.ndarray, rng: np.ra
     if pooled.ndim != 2 or pooled.shape[0] == 0:
         raise ValueError(f"pooled must be (M, d) samples, got shape {pooled.shape}")
     d = pooled.shape[1]
-    x = np.asarray(x, np.float64).reshape(-1, d)
+    x = np.asarray(x, np.float64)
+    x = x.reshape(0, d) if x.size == 0 else x
     y = np.asarray(y, np.float64).reshape(-1)
+    if x.ndim != 2 or x.shape[1] != d:
+        raise ValueError(f"x must be (n, {d}) differences like the pooled samples, got shape {x.shape}")
     if x.shape[0] != y.shape[0]:
         raise ValueError(f"{x.shape[0]} differences but {y.shape[0]} answers")
     if not (delta >= 0 and np.isfinite(delta)):
@@ -284,8 +285,8 @@ def person_evidence(x: np.ndarray, y: np.ndarray, pooled: np.ndarray, rng: np.ra
         raise ValueError(f"answers must be in {allowed} (0 needs delta > 0)")
     if set(prior_odds) != set(MODELS) or min(prior_odds.values()) < 0 or sum(prior_odds.values()) <= 0:
         raise ValueError(f"prior_odds needs non-negative weights for {MODELS}, got {prior_odds}")
-    if n_draws < 1:
-        raise ValueError("n_draws must be >= 1")
+    if n_draws < 100:
+        raise ValueError(f"n_draws must be >= 100, got {n_draws}")
     settle = [int(i) for i in settle]
     if any(not -d <= i < d for i in settle):
         raise ValueError(f"settle {settle} has a coordinate outside 0..{d - 1}")
