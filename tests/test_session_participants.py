@@ -11,6 +11,7 @@ import pytest
 from prefnav import participants
 from prefnav.export_file import read_export, rebuild_study, study_rows, write_export
 from prefnav.features import unit
+from prefnav.generation import GenerationConfig, generate_set
 from prefnav.learning.users import SoftmaxUser
 from prefnav.session import AnswerError, PreferenceSession, RunFolderError, SessionConfig
 from prefnav.trajectory import synthetic_set
@@ -173,3 +174,15 @@ def test_the_export_rebuilds_the_same_pooled_estimate(study, tmp_path):
     assert rebuilt.people == s.people and rebuilt.n_answered == 8
     np.testing.assert_allclose(rebuilt.estimate().mean, mean, atol=1e-6)
     rebuilt.close()
+
+
+def test_each_participants_own_every_kth_query_is_an_attention_check(tmp_path):
+    ts = generate_set(GenerationConfig(n=14, protocol="designed", town={"max_steps": 150}), seed=3)
+    s = PreferenceSession.in_memory(ts, _config(n_queries=12, check_every=2, belief="reference", n_samples=150))
+    for _ in range(2):
+        for name in NAMES:
+            q = s.ask(name)
+            s.tell(q.id, 1, participant=name)
+    checks = set(s.attention_checks().asked)
+    per_person = {n: [qid in checks for qid in s.asked_to_ids(n)] for n in NAMES}
+    assert per_person == {n: [False, True] for n in NAMES}  # round robin: each person's second, not every 2nd id

@@ -217,17 +217,19 @@ def new_round(candidates: acquisition.Candidates, optimizer: str, settings: Plan
 
 def plan_round(candidates: acquisition.Candidates, optimizer: str, settings: PlannerSettings,
                asked: Mapping[int, Query], pending: Sequence[Query], skips: Sequence[Skip], b: int,
-               checks: Mapping[Pair, int] | None = None) -> Round:
+               checks: Mapping[Pair, int] | None = None, own_asked: int | None = None) -> Round:
     """The b queries of the next round (ids following the asked ones), chosen by `optimizer` among the available
     pairs of candidates.pairs (all_pairs of the pool's n drives), and which of them are attention checks: with
     settings.check_every, each check slot (check_slots) holds a check pair (`checks`, check_pairs) never asked
-    before, drawn with the round's generator, while one remains. Nothing is written."""
+    before, drawn with the round's generator, while one remains; `own_asked` (a study of several people): how many
+    queries the participant it is for was asked before, whose own every K-th query is then the check. Nothing is
+    written."""
     n = len(candidates.phi)
     skipped = skipped_pairs(asked, skips)  # never asked again, repeats or not
     taken = taken_pairs(asked.values() if not settings.allow_repeats else pending, skipped)
     round_no = len(asked)
     rng = round_rng(settings.seed, round_no)
-    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng)
+    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng, own_asked)
     available = available_pairs(candidates.pairs, n, taken | set(chosen_checks), skipped)
     if settings.max_appearances:
         available = within_appearances(available, candidates.pairs, appearances(asked.values(), n),
@@ -243,7 +245,8 @@ def plan_round(candidates: acquisition.Candidates, optimizer: str, settings: Pla
 def plan_large_round(phi: np.ndarray, w: np.ndarray, beta: float | np.ndarray, delta: float,
                      lapse: np.ndarray | None, cost_fn: candidates.CostFn | None, optimizer: str,
                      settings: PlannerSettings, asked: Mapping[int, Query], pending: Sequence[Query],
-                     skips: Sequence[Skip], b: int, checks: Mapping[Pair, int] | None = None) -> Round:
+                     skips: Sequence[Skip], b: int, checks: Mapping[Pair, int] | None = None,
+                     own_asked: int | None = None) -> Round:
     """plan_round for a pool too large to hold all its pairs (settings.all_pairs_fit false): the same rules — the
     round's generator, check slots first, a pair asked (or pending, with repeats) or skipped left out, a skipped
     one never asked again, max_appearances, one A/B flip per pair — with the optimizer's choice made by
@@ -256,7 +259,7 @@ def plan_large_round(phi: np.ndarray, w: np.ndarray, beta: float | np.ndarray, d
     taken = taken_pairs(asked.values() if not settings.allow_repeats else pending, skipped)
     round_no = len(asked)
     rng = round_rng(settings.seed, round_no)
-    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng)
+    slots, chosen_checks = _round_checks(settings, asked, skipped, b, checks, rng, own_asked)
     rest: list[Pair] = []
     if b > len(chosen_checks):
         shown = appearances(asked.values(), n) if settings.max_appearances else None
@@ -271,10 +274,12 @@ def plan_large_round(phi: np.ndarray, w: np.ndarray, beta: float | np.ndarray, d
 
 
 def _round_checks(settings: PlannerSettings, asked: Mapping[int, Query], skipped: set[Pair], b: int,
-                  checks: Mapping[Pair, int] | None, rng: np.random.Generator) -> tuple[list[int], list[Pair]]:
+                  checks: Mapping[Pair, int] | None, rng: np.random.Generator, own_asked: int | None = None
+                  ) -> tuple[list[int], list[Pair]]:
     """(the check slots that hold a check, the check pairs drawn for them): a check pair never asked or skipped,
-    drawn with the round's generator while one remains."""
-    slots = check_slots(settings.check_every, len(asked), b)
+    drawn with the round's generator while one remains. The slots count the study's queries, or with `own_asked`
+    the participant's own."""
+    slots = check_slots(settings.check_every, len(asked) if own_asked is None else own_asked, b)
     chosen_checks: list[Pair] = []
     if slots and checks:
         ever = {_low_high(q) for q in asked.values()} | skipped  # a check is never a repeat

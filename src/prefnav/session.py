@@ -1000,17 +1000,18 @@ class PreferenceSession(StudyState):
         st = self._belief  # the inferred person model scores with each sample's own β and lapse rate
         beta, lapses = self.person_model_of(participant, st)
         round_no = len(self._log.asked)
+        own = None if participant is None else len(self.asked_to_ids(participant))  # their own every K-th: a check
         if self._pairs is None:  # a large pool: candidates.choose_pairs, nothing per pair of the pool
             t = time.process_time()
             queries, checks = query_planner.plan_large_round(
                 self._phi_learn, st.samples, beta, self._bcfg.delta, lapses, self._rate_cost(), self.optimizer,
-                self._planner, self._log.asked, self.pending(...), self._log.skips, b, self._checks)
+                self._planner, self._log.asked, self.pending(...), self._log.skips, b, self._checks, own)
         else:
             pool = acquisition.Candidates(st.samples, self._phi_learn, self._pairs, self._pair_x, beta,
                                           self._bcfg.delta, self._rate_pair_s(), lapses)
             t = time.process_time()
             queries, checks = query_planner.plan_round(pool, self.optimizer, self._planner, self._log.asked,
-                                                       self.pending(...), self._log.skips, b, self._checks)
+                                                       self.pending(...), self._log.skips, b, self._checks, own)
         self.last_select_cpu_s = time.process_time() - t
         for q in queries:
             self.folder.append(QUERIES, study_log.query_record(q, round_no, q.id in checks, participant))

@@ -38,6 +38,28 @@ def _person(session: Any, belief: Any, people: tuple[str | None, ...], name: str
     return person_mod.estimate(belief.betas[:, k], belief.lapses[:, k])
 
 
+def without_person(belief: Any, k: int | None, x: np.ndarray, y: np.ndarray, delta: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """(M, d) draws of the pooled posterior of w without person k's answers (x, y), by importance weights
+    1 / L_k(w, β_k, ε_k) on the joint draws (truncated at √M times their mean, Ionides 2008) and systematic
+    resampling: each person is compared with what the others' answers say, not with a reward their own answers
+    pulled toward them. With the fixed person model or no answers, the pooled draws themselves."""
+    w = np.asarray(belief.samples, np.float64)
+    if k is None or not len(y) or belief.betas is None:
+        return w
+    betas = belief.betas if np.ndim(belief.betas) == 1 else belief.betas[:, k]
+    lapses = belief.lapses if np.ndim(belief.lapses) == 1 else belief.lapses[:, k]
+    n_kinds = 3.0 if delta > 0 else 2.0
+    p = lapses[:, None] / n_kinds + (1 - lapses[:, None]) * agreement.answer_prob(betas[:, None] * (w @ x.T), y,
+                                                                                   delta)
+    logw = -np.log(p).sum(axis=1)
+    wt = np.exp(logw - logw.max())
+    wt = np.minimum(wt, wt.mean() * np.sqrt(len(wt)))
+    cdf = np.cumsum(wt / wt.sum())
+    idx = np.searchsorted(cdf, (rng.random() + np.arange(len(w))) / len(w))
+    return w[np.minimum(idx, len(w) - 1)]
+
+
 def _evidence_json(ev: agreement.PersonEvidence) -> dict[str, Any]:
     def num(v: float) -> float | None:
         return None if not np.isfinite(v) else round(float(v), 4)
@@ -52,7 +74,6 @@ def participant_rows(session: Any, registry: participants_mod.Registry, exclude:
     """One record per participant (invited ones in the order invited, then anyone else the logs name): answers,
     skips, seconds, attention checks, fitted β and ε, agreement with the pooled reward (without `exclude`), flags."""
     belief = session.belief_without(exclude)[0] if exclude else session.belief
-    pooled = np.asarray(belief.samples, np.float64)
     people = tuple(dict.fromkeys(w for w in session.answered_by() if w not in set(exclude))) if exclude \
         else session.people
     named = list(registry.names) + [w for w in session.asked_to_names() if w not in registry.names]
@@ -68,8 +89,10 @@ def participant_rows(session: Any, registry: participants_mod.Registry, exclude:
         rng = np.random.default_rng([SEED, place])
         kw = dict(delta=delta, settle=settle, beta_prior=(prior.beta_prior_mean, prior.beta_prior_sd),
                   lapse_prior=(prior.lapse_prior_a, prior.lapse_prior_b))
-        ev = agreement.person_evidence(data.x, data.y, pooled, rng, **kw)
-        recent = (agreement.person_evidence(data.x[-RECENT:], data.y[-RECENT:], pooled, rng, **kw)
+        k = people.index(name) if name in people and np.ndim(belief.betas) == 2 else None
+        others = without_person(belief, k, data.x, data.y, delta, rng)
+        ev = agreement.person_evidence(data.x, data.y, others, rng, **kw)
+        recent = (agreement.person_evidence(data.x[-RECENT:], data.y[-RECENT:], others, rng, **kw)
                   if len(data.y) > RECENT else ev)
         flags = list(agreement.flags(ev))
         if "random" not in flags and "random" in agreement.flags(recent):

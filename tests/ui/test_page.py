@@ -158,9 +158,9 @@ def test_a_slow_answer_shows_the_busy_indicator(browser, new_study):
         study = server.app.state.study
         answer = study.answer
 
-        def slow_answer(body):
+        def slow_answer(body, participant=None):
             time.sleep(0.8)
-            return answer(body)
+            return answer(body, participant)
 
         study.answer = slow_answer
         page = open_page(browser, server.url)

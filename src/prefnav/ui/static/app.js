@@ -92,6 +92,11 @@ function plural(n, word) { return `${n} ${n === 1 ? word : `${word.replace(/y$/,
 function cosineText(st) { return `expected cosine ${fmt(st.expected_cosine, 2)} of target ${st.stop_at}`; }
 
 function progressText(st) {
+  if (st.participant) {  // a study of several people: this person's own count beside the study's
+    const own = `You answered ${plural(st.n_answered_by_you, "query")}`;
+    if (!st.done) return `${own} · the study has ${st.n_answered} of ${st.stop_at == null ? "" : "up to "}${st.n_queries}`;
+    return `${own} · the study is complete${stoppedEarly(st) ? ": the weights are determined" : ""}`;
+  }
   const i = Math.min(st.n_answered + 1, st.n_queries);
   if (!st.done) return st.stop_at == null ? `Query ${i} of ${st.n_queries}` : `Query ${i} of up to ${st.n_queries}`;
   if (stoppedEarly(st)) return `Done after ${plural(st.n_answered, "query")}: the weights are determined`;
@@ -402,7 +407,7 @@ async function answer(value) {
     console.log(`prefnav: query ${qid} answered; next query shown after ${ms.toFixed(1)} ms`);
     const choice = value === 1 ? "A" : value === -1 ? "B" : value === 0 ? "about the same" : "can't tell";
     say(skip ? "Skipped: that pair will not be asked again. Press U to undo." :
-      `Recorded “${choice}” for query ${st.n_answered + 1}. Press U to undo.`, "info");
+      `Recorded “${choice}” for ${st.participant ? "your " : ""}query ${(st.participant ? st.n_answered_by_you : st.n_answered) + 1}. Press U to undo.`, "info");
     api("api/timing", { query_id: qid, roundtrip_ms: ms, decision_ms: decision }).catch(() => {});
   } catch (e) {
     say(`The server did not answer (${e.message}); your answer may not be recorded. Reload the page.`, "error");
