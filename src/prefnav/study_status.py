@@ -64,7 +64,9 @@ def _evidence_json(ev: agreement.PersonEvidence) -> dict[str, Any]:
     def num(v: float) -> float | None:
         return None if not np.isfinite(v) else round(float(v), 4)
 
-    return {"n": ev.n, "p_shared": num(ev.p_shared), "p_own": num(ev.p_own), "p_random": num(ev.p_random),
+    return {"n": ev.n, "log_shared": num(ev.log_shared), "log_own": num(ev.log_own),
+            "log_random": num(ev.log_random), "p_shared": num(ev.p_shared), "p_own": num(ev.p_own),
+            "p_random": num(ev.p_random),
             "cosine": num(ev.cosine), "cosine_90": [num(v) for v in ev.cosine_90], "sign_match": num(ev.sign_match),
             "ess": num(ev.ess)}
 

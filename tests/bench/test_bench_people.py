@@ -21,7 +21,12 @@ def test_bench_people_tiny(tmp_path, capsys):
         assert all(isinstance(r["flags"], list) for r in rec["final"])
     mixed = json.loads(study_path(out, "mixed", 0).read_text())
     assert mixed["stop"]["other_persona"] not in ("", mixed["stop"]["persona"])
-    assert {h["participant"] for h in mixed["history"]} <= {"p4", "p5"} and mixed["history"]  # p5 from the 2nd
+    watched = [h for h in mixed["history"] if not h.get("checkpoint")]
+    assert {h["participant"] for h in watched} <= {"p4", "p5"} and watched  # p5 from the 2nd
+    # at the checkpoint (2 answers each) everyone's flags and evidences are read
+    at = [h for h in mixed["history"] if h.get("checkpoint")]
+    assert sorted(h["participant"] for h in at) == ["p1", "p2", "p3", "p4", "p5"]
+    assert all(h["n_own"] == 2 and {"log_shared", "log_own", "log_random"} <= set(h) for h in at)
     summary = json.loads((out / "summary.json").read_text())
     rows = {r["scenario"]: r for r in summary["rows"]}
     assert set(rows) == {"pooled", "mixed"} and all(r["studies"] == 1 for r in rows.values())

@@ -71,6 +71,8 @@ class PeopleBenchConfig:
     honest_answers: int = 10  # p4's consistent answers before the coin flips (mixed)
     random_within: int = 10  # p4 should be flagged within this many coin flips
     differs_from: int = 5  # p5's answer count from which they are checked for "differs"
+    check_every: int = 10  # each participant's own every K-th query an attention check (a web study's default)
+    checkpoints: tuple[int, ...] = (10, 20)  # own answer counts at which everyone's flags are also read
     workers: int = 2
 
     def __post_init__(self) -> None:
@@ -91,13 +93,14 @@ class PeopleBenchConfig:
         """The `inferred` arm's SessionConfig fields without a stopping target: every participant answers
         answers_each times."""
         fields = {k: v for k, v in ARMS[ARM][1].items() if k not in ("stop_at", "stop_floor")}
-        return {**fields, "n_queries": len(PEOPLE) * self.answers_each}
+        return {**fields, "n_queries": len(PEOPLE) * self.answers_each, "check_every": self.check_every}
 
 
 PRESETS = {
     "default": PeopleBenchConfig(),
     "tiny": PeopleBenchConfig(seeds=1, answers_each=4, n_trajectories=14, max_steps=150, n_samples=64,
-                              honest_answers=2, random_within=2, differs_from=2, workers=1),
+                              honest_answers=2, random_within=2, differs_from=2, check_every=2, checkpoints=(2,),
+                              workers=1),
 }
 
 
@@ -174,10 +177,14 @@ class _Person:
 
 
 def _row_record(r: dict) -> dict:
-    a = r["agreement"]
+    """What a study keeps of a participant's row: flags, fit, and the evidences (so other prior odds can be
+    applied afterwards)."""
+    a, rec = r["agreement"], r["recent"]
     return {"name": r["name"], "n_answered": r["n_answered"], "flags": list(r["flags"]), "beta": r["beta"],
             "lapse": r["lapse"], "p_shared": a["p_shared"], "p_own": a["p_own"], "p_random": a["p_random"],
-            "cosine": a["cosine"], "recent_p_random": r["recent"]["p_random"]}
+            "cosine": a["cosine"], "recent_p_random": rec["p_random"],
+            **{f"{k}": a[k] for k in ("log_shared", "log_own", "log_random")},
+            **{f"recent_{k}": rec[k] for k in ("n", "log_shared", "log_own", "log_random")}}
 
 
 def _study(cfg: PeopleBenchConfig, scenario: str, seed: int) -> dict:
@@ -218,6 +225,14 @@ def _study(cfg: PeopleBenchConfig, scenario: str, seed: int) -> dict:
                 break
             session.tell(q.id, people[name].answer(q, seed), participant=name)
             n_own = people[name].n
+            if name == PEOPLE[-1] and n_own in cfg.checkpoints:  # everyone has n_own answers: read all flags
+                t = time.perf_counter()
+                for row in participant_rows(session, registry):
+                    history.append({"participant": row["name"], "n_own": n_own, "n_answers": session.n_answered,
+                                    "checkpoint": True,
+                                    **{k: v for k, v in _row_record(row).items() if k != "name"}})
+                rows_s += time.perf_counter() - t
+                rows_calls += 1
             if name in watch and math.isnan(first[name]) and n_own >= watch[name][1]:
                 t = time.perf_counter()
                 rows = participant_rows(session, registry)
@@ -242,6 +257,9 @@ def _study(cfg: PeopleBenchConfig, scenario: str, seed: int) -> dict:
             "expected_cosine": float(est.expected_cosine), "cosine": float(est.mean @ w_ref),
             "consistent": len(consistent),
             "false_flags": sum(bool(by_name[p]["flags"]) for p in consistent if p in by_name),
+            "false_flags_ever": sum(bool(by_name[p]["flags"]) or any(h["flags"] for h in history
+                                                                     if h.get("checkpoint") and h["participant"] == p)
+                                    for p in consistent if p in by_name),
             "p4_random_at": first.get("p4", float("nan")), "p5_differs_at": first.get("p5", float("nan")),
             "p4_random_end": int("random" in by_name.get("p4", {}).get("flags", ())) if scenario == "mixed" else 0,
             "p5_differs_end": int("differs" in by_name.get("p5", {}).get("flags", ())) if scenario == "mixed" else 0,
@@ -292,6 +310,7 @@ def summarize(stops: list[dict], cfg: PeopleBenchConfig) -> list[dict]:
                "mean_cosine": float(real.mean()), "calibration": float(pred.mean() - real.mean()),
                "consistent_flagged": n_false, "consistent_total": n_cons,
                "consistent_flagged_share": n_false / n_cons if n_cons else float("nan"),
+               "consistent_flagged_ever": sum(r.get("false_flags_ever", 0) for r in sel),
                "median_study_s": _median(r["wall_s"] for r in sel),
                "median_rows_s": _median(r["rows_s"] for r in sel)}
         if scenario == "mixed":
