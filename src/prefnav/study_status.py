@@ -3,9 +3,10 @@ with the pooled reward, who is flagged, and the pooled verdict (the researcher's
 weights.json's participants section).
 
 Agreement is a model comparison per participant (learning.agreement): do their answers follow the pooled reward
-(with their own β and lapse rate), a reward of their own, or coin flips? A participant is flagged "random" when the
-coin flips win on all their answers or on their newest RECENT ones (someone who stopped paying attention), and
-"differs" when a reward of their own wins. The pooled reward may be recomputed without anyone (`exclude`).
+(without their own answers, with their own β and lapse rate), a reward of their own, or coin flips? A participant
+is flagged when the pooled reward is the less probable explanation (agreement.flags): "random" when coin flips
+explain them at least as well as a reward of their own, or their newest RECENT answers lean to coin flips (someone
+who stopped paying attention), else "differs". The pooled reward may be recomputed without anyone (`exclude`).
 """
 
 from __future__ import annotations
@@ -96,9 +97,7 @@ def participant_rows(session: Any, registry: participants_mod.Registry, exclude:
         ev = agreement.person_evidence(data.x, data.y, others, rng, **kw)
         recent = (agreement.person_evidence(data.x[-RECENT:], data.y[-RECENT:], others, rng, **kw)
                   if len(data.y) > RECENT else ev)
-        flags = list(agreement.flags(ev))
-        if "random" not in flags and "random" in agreement.flags(recent):
-            flags.append("random")
+        flags = list(agreement.flags(ev, recent if len(data.y) > RECENT else None))
         mine = session.shown_by(name)
         seconds = [a.seconds for a in mine if a.seconds is not None]
         person = _person(session, belief, people, name)

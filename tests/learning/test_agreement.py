@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from prefnav.learning import agreement
-from prefnav.learning.agreement import FLAG_AT, PRIOR_ODDS, PersonEvidence, flags, person_evidence
+from prefnav.learning.agreement import FLAG_AT, FLAG_BELOW, PRIOR_ODDS, PersonEvidence, flags, person_evidence
 
 D = 4
 SCALE = 1.5  # differences of scaled features: each feature has sd 1, a difference of two about √2
@@ -155,7 +155,7 @@ def test_a_person_who_shares_the_reward_is_not_flagged(beta):
 
 def test_a_person_with_their_own_reward_is_flagged_as_differing():
     evs = [_study(seed, 30, "differs") for seed in SEEDS]
-    assert sum(flags(ev) == ("differs",) for ev in evs) >= 12  # seen: 15 of 20
+    assert sum(flags(ev) == ("differs",) for ev in evs) >= 17  # seen: 20 of 20
     assert sum(ev.p_own > ev.p_shared for ev in evs) >= 18  # seen: 20
     assert all(flags(ev) != ("random",) for ev in evs)
     assert np.median([ev.cosine for ev in evs]) < 0  # the truth: about −0.5
@@ -163,21 +163,25 @@ def test_a_person_with_their_own_reward_is_flagged_as_differing():
 
 
 def test_a_coin_flipping_person_is_flagged_as_random():
-    # 20 coin flips favour "random" over "shared", but cannot reach FLAG_AT against prior odds of 0.1 : 0.8 (a
-    # Bayes factor of ~72 is needed; 20 answers give ~e^3.8 at best against a β ≥ BETA_FLOOR person); 100 do
+    # 20 coin flips: the pooled reward is the less probable explanation and coin flips the likelier alternative in
+    # most seeds (a posterior of 0.9 for coin flips alone would need a Bayes factor of ~72 against prior odds of
+    # 0.1 : 0.8, which 20 answers give only rarely against a β ≥ BETA_FLOOR person); 100 do
     short = [_study(seed, 20, "random") for seed in SEEDS]
     assert sum(ev.p_random > ev.p_shared for ev in short) >= 15  # seen: 18
-    assert sum(flags(ev) == ("differs",) for ev in short) <= 2
+    assert sum(flags(ev) == ("random",) for ev in short) >= 12  # seen: 15 (and 3 "differs")
     long = [_study(seed, 100, "random", n_draws=10_000) for seed in SEEDS]
-    assert sum(flags(ev) == ("random",) for ev in long) >= 12  # seen: 16 (and 12 of 20 after 60 answers)
-    assert all(flags(ev) != ("differs",) for ev in long)
+    assert sum(flags(ev) == ("random",) for ev in long) >= 15  # seen: 19
+    assert sum(flags(ev) == ("differs",) for ev in long) <= 3  # seen: 1
 
 
 def test_without_the_beta_floor_coin_flips_pass_as_shared():
-    # why BETA_FLOOR: with the full β prior "shared" at β ≈ 0 is a coin flip too, and 100 flips never reach the flag
-    # (seen: 0 of 20 flagged, "shared" still the likelier in half the seeds)
+    # why BETA_FLOOR: with the full β prior "shared" at β ≈ 0 is a coin flip too: after 100 flips the pooled reward
+    # stays the likelier explanation in most seeds (seen: p_shared ≥ 0.5 in 4 of 8, flagged 3 of 8; with the
+    # floor 7 of 8)
     evs = [_study(seed, 100, "random", n_draws=5000, beta_floor=0.0) for seed in range(8)]
-    assert not any(flags(ev) == ("random",) for ev in evs)
+    floored = [_study(seed, 100, "random", n_draws=5000) for seed in range(8)]
+    assert sum(flags(ev) == ("random",) for ev in evs) < sum(flags(ev) == ("random",) for ev in floored)
+    assert np.median([ev.p_shared for ev in evs]) > 5 * np.median([ev.p_shared for ev in floored])
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -234,6 +238,11 @@ def test_flags():
 
     assert flags(ev(0.05, 0.02, 0.93)) == ("random",)
     assert flags(ev(0.05, 0.93, 0.02)) == ("differs",)
+    assert flags(ev(0.4, 0.35, 0.25)) == ("differs",)  # the pooled reward is the less probable explanation
+    assert flags(ev(0.4, 0.25, 0.35)) == ("random",)
+    assert flags(ev(0.4, 0.35, 0.25), ev(0.3, 0.1, 0.6)) == ("random",)  # the newest answers lean to coin flips
     assert flags(ev(0.5, 0.3, 0.2)) == ()
-    assert flags(ev(0.5, 0.3, 0.2), threshold=0.3) == ("differs",)
-    assert FLAG_AT == 0.9 and sum(PRIOR_ODDS.values()) == pytest.approx(1.0)
+    assert flags(ev(0.8, 0.1, 0.1), ev(0.05, 0.03, 0.92)) == ("random",)  # attention that lapsed lately
+    assert flags(ev(0.8, 0.1, 0.1), ev(0.3, 0.2, 0.5)) == ()
+    assert flags(ev(0.5, 0.3, 0.2), below=0.6) == ("differs",)
+    assert FLAG_AT == 0.9 and FLAG_BELOW == 0.5 and sum(PRIOR_ODDS.values()) == pytest.approx(1.0)

@@ -56,7 +56,8 @@ import numpy as np
 # is flagged after 30 answers in 3 of 4 cases; a coin flipper is more likely random than shared after 20 answers but
 # is flagged only after ~60–100 (their answers are also those of an inattentive person with β near BETA_FLOOR).
 PRIOR_ODDS = {"shared": 0.8, "own": 0.1, "random": 0.1}
-FLAG_AT = 0.9  # posterior probability of "random" / "own" at which `flags` names the person
+FLAG_BELOW = 0.5  # `flags`: the pooled reward is less probable than the alternatives together
+FLAG_AT = 0.9  # `flags`: the newest answers' posterior probability of coin flips that names the person "random"
 BETA_FLOOR = 0.5  # the engaged models' smallest rationality (see the module docstring)
 INTERVAL = (0.05, 0.95)  # cosine_90's quantiles
 MAX_FLOATS = 4_000_000  # chunk × n of one block of the likelihood
@@ -341,11 +342,19 @@ def person_evidence(x: np.ndarray, y: np.ndarray, pooled: np.ndarray, rng: np.ra
                           p["random"], cosine, cosine_90, sign_match, ess)
 
 
-def flags(ev: PersonEvidence, threshold: float = FLAG_AT) -> tuple[str, ...]:
-    """("random",) when the person's probability of answering at random reaches threshold, ("differs",) when that
-    of a w of their own does, else ()."""
-    if ev.p_random >= threshold:
+def flags(ev: PersonEvidence, recent: PersonEvidence | None = None, below: float = FLAG_BELOW,
+          threshold: float = FLAG_AT) -> tuple[str, ...]:
+    """Who the person's answers say they are, from their evidence `ev` (all their answers) and `recent` (their
+    newest ones alone, or None):
+    - ("random",) or ("differs",) when the pooled reward explains their answers less well than the other two
+      together (p_shared < below): "random" when coin flips explain them at least as well as a reward of their own,
+      or the newest answers lean to coin flips (recent p_random ≥ 0.5), else "differs";
+    - ("random",) also when the newest answers alone reach p_random ≥ threshold (attention that lapsed lately);
+    - else ()."""
+    lately = recent is not None and recent.n > 0
+    if ev.n and ev.p_shared < below:
+        random = ev.p_random >= ev.p_own or (lately and recent.p_random >= 0.5)
+        return ("random",) if random else ("differs",)
+    if lately and recent.p_random >= threshold:
         return ("random",)
-    if ev.p_own >= threshold:
-        return ("differs",)
     return ()
