@@ -293,6 +293,18 @@ def _median(v) -> float:
     return float(np.median(v)) if len(v) else float("nan")
 
 
+def _flagged_by_beta(sel: list[dict], scenario: str) -> dict:
+    """The consistent participants flagged at the end, split by rationality: β < 1 (β = 0.3 answers the typical
+    pair with P ≈ 0.57, close to coin flips) and β ≥ 1."""
+    betas = dict(zip(PEOPLE, POOLED_BETAS if scenario == "pooled" else MIXED_BETAS, strict=True))
+    out = {}
+    for label, keep in (("beta_below_1", lambda b: b < 1), ("beta_1_up", lambda b: b >= 1)):
+        who = [p for p in CONSISTENT[scenario] if keep(betas[p])]
+        out[f"consistent_{label}_flagged"] = sum(bool(r.get(f"flags_{p}")) for r in sel for p in who)
+        out[f"consistent_{label}_total"] = len(who) * len(sel)
+    return out
+
+
 def summarize(stops: list[dict], cfg: PeopleBenchConfig) -> list[dict]:
     """One row per scenario from the studies' stop rows."""
     within = cfg.honest_answers + cfg.random_within
@@ -311,6 +323,7 @@ def summarize(stops: list[dict], cfg: PeopleBenchConfig) -> list[dict]:
                "consistent_flagged": n_false, "consistent_total": n_cons,
                "consistent_flagged_share": n_false / n_cons if n_cons else float("nan"),
                "consistent_flagged_ever": sum(r.get("false_flags_ever", 0) for r in sel),
+               **_flagged_by_beta(sel, scenario),
                "median_study_s": _median(r["wall_s"] for r in sel),
                "median_rows_s": _median(r["rows_s"] for r in sel)}
         if scenario == "mixed":
@@ -406,13 +419,16 @@ def print_table(console, cfg: PeopleBenchConfig, summary: list[dict]) -> None:
                     f"{cfg.first_seed + cfg.seeds - 1} (pooled: all share w*, β = {POOLED_BETAS}; mixed: p1–p3 "
                     f"share w*, p4 random after {cfg.honest_answers} answers, p5 another persona's w*)")
     cols = ("scenario", "studies", "cosine (median) [≥ 0.95]", "exp − real [|·| ≤ 0.03]",
-            "consistent flagged [≤ 5%]", f"p4 random ≤ {within} answers [all]", "p4 answers to flag (median)",
+            "consistent flagged [≤ 5%]", "of them β < 1 / β ≥ 1", f"p4 random ≤ {within} answers [all]",
+            "p4 answers to flag (median)",
             "p5 differs by the end [all]", "p5 answers to flag (median)", "cos(w*, p5's w*)", "s / study")
     for c in cols:
         t.add_column(c, justify="left" if c == "scenario" else "right")
     for s in summary:
         t.add_row(s["scenario"], str(s["studies"]), f(s["median_cosine"], ".3f"), f(s["calibration"], "+.3f"),
                   f"{f(s['consistent_flagged_share'], '.0%')} ({s['consistent_flagged']}/{s['consistent_total']})",
+                  f"{s['consistent_beta_below_1_flagged']}/{s['consistent_beta_below_1_total']} · "
+                  f"{s['consistent_beta_1_up_flagged']}/{s['consistent_beta_1_up_total']}",
                   f(s.get("p4_random_within"), ".0%"), f(s.get("p4_median_answers_to_flag"), ".0f"),
                   f(s.get("p5_differs_ever"), ".0%"), f(s.get("p5_median_answers_to_flag"), ".0f"),
                   f(s.get("median_persona_cosine"), ".3f"), f(s["median_study_s"], ".0f"))
