@@ -139,6 +139,9 @@ def test_weights_json_has_the_participants_and_reads_back(study):
     assert [p["name"] for p in rec["participants"]] == list(NAMES)
     assert rec["beta_90"] is None and rec["lapse"] is None  # each person's are under participants
     assert any("participants" in line for line in rec["verdict"]["lines"])
+    own = rec["participants"][0]
+    assert len(own["w_own_scaled"]) == len(own["w_own_raw"]) == 6  # each person's own reward beside the pooled one
+    assert abs(np.linalg.norm(own["w_own_scaled"]) - 1) < 1e-5
     back = parse_weights_json(json.loads(json.dumps(rec)))
     assert back.participants[0]["name"] == "ana" and back.participants[0]["n_answered"] == 1
     s.write_weights()

@@ -513,6 +513,13 @@ class StudyState:
         there is nothing to fix)."""
         return self._space.reference_weights(w_scaled)
 
+    def learned_to_weights(self, w_learned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A unit w over the learned features (answer_data's units) as (w_scaled in the reference gauge over all d
+        features, w_raw): what weights.json writes."""
+        w = self._space.reference_samples(np.asarray(w_learned, np.float64).reshape(1, -1))[0]
+        w = w / np.linalg.norm(w)
+        return w, self.scaling.to_raw(w)
+
     def person_weights(self, w_scaled: np.ndarray) -> np.ndarray:
         """The w a simulated person of this study answers with: the same preferences as w_scaled, with β = 1 in
         the weights this session learns (the reference gauge with `identify`, w_scaled itself without)."""
@@ -1138,7 +1145,8 @@ class PreferenceSession(StudyState):
             wrong_sign_means=set_meta.wrong_sign_means(self.trajset.meta, est.names), belief=self.config.belief,
             optimizer=self.optimizer, beta=self.config.beta, diagnostics=self._belief.diagnostics._asdict(),
             person_model=self.config.person_model, attention_checks=self._attention_record(),
-            participants=None if rows is None else [{k: r[k] for k in weights_file.PARTICIPANT_KEYS} for r in rows])
+            participants=None if rows is None else [{k: r[k] for k in (*weights_file.PARTICIPANT_KEYS, "w_own_scaled",
+                                                                         "w_own_raw")} for r in rows])
         if rows is not None:
             from prefnav.study_status import summary_line
 

@@ -101,6 +101,7 @@ def participant_rows(session: Any, registry: participants_mod.Registry, exclude:
         mine = session.shown_by(name)
         seconds = [a.seconds for a in mine if a.seconds is not None]
         person = _person(session, belief, people, name)
+        own = session.learned_to_weights(ev.own_mean) if ev.own_mean is not None else None
         row: dict[str, Any] = {
             "name": name, "active": p.active if p is not None else False,
             "invited": p.invited if p is not None else None, "revoked": p.revoked if p is not None else None,
@@ -114,6 +115,9 @@ def participant_rows(session: Any, registry: participants_mod.Registry, exclude:
             "lapse": None if person is None else round(person.lapse, 4),
             "lapse_90": None if person is None else [round(v, 4) for v in person.lapse_90],
             "agreement": _evidence_json(ev), "recent": _evidence_json(recent),
+            # their own reward: the "own" model's posterior mean direction (one w per person beside the pooled one)
+            "w_own_scaled": None if own is None else [round(float(v), 6) for v in own[0]],
+            "w_own_raw": None if own is None else [float(v) for v in own[1]],
             "flags": sorted(set(flags)),
         }
         if checks is not None:

@@ -61,7 +61,8 @@ FIELDS: dict[str, str] = {
                         "them",
     "participants": "a study of several people: one object per participant (name, n_answered, beta, beta_90, lapse, "
                     "lapse_90, agreement with the pooled reward, flags, excluded: whether the pooled weights above "
-                    "leave their answers out); the person fields above are then null (each person has their own). "
+                    "leave their answers out; w_own_scaled, w_own_raw: their own reward, learned from their answers "
+                    "alone); the person fields above are then null (each person has their own). "
                     "Absent for a study of one person",
     "diagnostics": "the last belief update's method, ess, rhat, divergences, acceptance, grad_evals, fallback",
     "note": "how w_scaled and w_raw relate (NOTE)",

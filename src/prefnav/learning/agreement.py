@@ -81,6 +81,7 @@ class PersonEvidence(NamedTuple):
     cosine_90: tuple[float, float]  # its 90% interval
     sign_match: float  # P(sign w_own_i == sign pooled mean_i for every i in settle) under the "own" posterior
     ess: float  # Kish effective sample size of the own model's importance sample
+    own_mean: np.ndarray | None = None  # (d,) their own w: the "own" posterior's mean direction (None: no answers)
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -338,8 +339,11 @@ def person_evidence(x: np.ndarray, y: np.ndarray, pooled: np.ndarray, rng: np.ra
             sign_match = float(np.sum(norm_w * match) / np.sum(norm_w))
         else:
             sign_match = float("nan")
+    wt = np.exp(logw - np.max(logw))
+    own_mean = (wt[:, None] * w).sum(axis=0)
+    own_mean = own_mean / max(float(np.linalg.norm(own_mean)), 1e-300)
     return PersonEvidence(n, float(log_shared), float(log_own), float(log_random), p["shared"], p["own"],
-                          p["random"], cosine, cosine_90, sign_match, ess)
+                          p["random"], cosine, cosine_90, sign_match, ess, own_mean)
 
 
 def flags(ev: PersonEvidence, recent: PersonEvidence | None = None, below: float = FLAG_BELOW,
