@@ -10,6 +10,7 @@ from prefnav.features import FEATURE_NAMES, HAND_DESIGNED_WEIGHTS, PAPER_LEARNED
 from prefnav.named_weights import PRESETS
 from prefnav.weights_file import (
     FIELDS,
+    OPTIONAL_FIELDS,
     SCHEMA_VERSION,
     RewardWeights,
     WeightsFileError,
@@ -66,7 +67,7 @@ def session():
 def test_the_builder_gives_the_sessions_record_with_its_version_first(session):
     est, facts = _builder_args(session)
     built = weights_json(est, **facts)
-    assert list(built) == list(session.weights_json()) == list(FIELDS)  # key order included
+    assert list(built) == list(session.weights_json()) == [f for f in FIELDS if f not in OPTIONAL_FIELDS]  # in order
     assert list(built)[0] == "schema_version" and built["schema_version"] == SCHEMA_VERSION
     assert json.dumps(built) == json.dumps(session.weights_json())  # values (NaN too), order
     assert None in built["sign_probability"] and built["reference_features"]  # the reference feature's

@@ -59,14 +59,16 @@ FIELDS: dict[str, str] = {
                         "signs decide, query_planner.check_pairs): every (K), the query ids asked, answered, passed "
                         "and failed, and one phrase per failure; null with checks off, absent in a file from before "
                         "them",
+    "diagnostics": "the last belief update's method, ess, rhat, divergences, acceptance, grad_evals, fallback",
+    "note": "how w_scaled and w_raw relate (NOTE)",
     "participants": "a study of several people: one object per participant (name, n_answered, beta, beta_90, lapse, "
                     "lapse_90, agreement with the pooled reward, flags, excluded: whether the pooled weights above "
                     "leave their answers out; w_own_scaled, w_own_raw: their own reward, learned from their answers "
                     "alone); the person fields above are then null (each person has their own). "
                     "Absent for a study of one person",
-    "diagnostics": "the last belief update's method, ess, rhat, divergences, acceptance, grad_evals, fallback",
-    "note": "how w_scaled and w_raw relate (NOTE)",
 }
+# fields only some records have (a study of several people)
+OPTIONAL_FIELDS: tuple[str, ...] = ("participants",)
 # the fields of the first weights.json: every version has them; a version-0 file may lack the others
 ORIGINAL_FIELDS: tuple[str, ...] = ("feature_names", "w_scaled", "w_scaled_std", "w_raw", "scale", "n_answers",
                                     "complete", "belief", "optimizer", "beta", "diagnostics", "note")
@@ -178,8 +180,7 @@ def weights_json(est: Any, *, scale: Sequence[float], scaling: str, n_skipped: i
         "note": NOTE,
     }
     if participants is not None:
-        record = {k: v for k, v in record.items() if k not in ("diagnostics", "note")}
-        record.update(participants=[dict(p) for p in participants], diagnostics=dict(diagnostics), note=NOTE)
+        record["participants"] = [dict(p) for p in participants]
     return record
 
 

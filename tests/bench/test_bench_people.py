@@ -13,7 +13,7 @@ def test_bench_people_tiny(tmp_path, capsys):
     argv = ["bench", "people", "--preset", "tiny", "--workers", "1", "--out", str(out)]
     assert main(argv) == 0
     text = capsys.readouterr().out
-    assert "consistent flagged" in text and "2 studies run" in text
+    assert "consistent" in text and "p4 random" in " ".join(text.split()) and "2 studies run" in text
     for scenario in ("pooled", "mixed"):
         rec = json.loads(study_path(out, scenario, 0).read_text())
         assert [r["name"] for r in rec["final"]] == list(PEOPLE)
