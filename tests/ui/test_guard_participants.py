@@ -74,3 +74,17 @@ def test_a_participants_file_others_may_read_lets_no_participant_in(study):
     os.chmod(run / participants.PARTICIPANTS, 0o644)
     assert client.get("/api/state", headers=_h(ana)).status_code == 403
     assert client.get("/api/researcher", headers=_h(TOKEN)).status_code == 200  # the researcher still sees the study
+
+
+def test_the_researchers_status_is_recomputed_at_most_every_few_seconds(study, monkeypatch):
+    from prefnav.ui import app as app_mod
+
+    client, _, ana, _ = study
+    assert client.get("/api/researcher", headers=_h(TOKEN)).json()["n_answered"] == 0
+    qid = client.get("/api/state", headers=_h(ana)).json()["query"]["id"]
+    assert client.post("/api/answer", json={"query_id": qid, "answer": 1}, headers=_h(ana)).status_code == 200
+    st = client.get("/api/researcher", headers=_h(TOKEN)).json()
+    assert st["n_answered"] == 0 and st["up_to_date"] is False  # within STATUS_EVERY_S: the one before
+    monkeypatch.setattr(app_mod, "STATUS_EVERY_S", 0.0)
+    st = client.get("/api/researcher", headers=_h(TOKEN)).json()
+    assert st["n_answered"] == 1 and st["up_to_date"] is True

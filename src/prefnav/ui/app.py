@@ -283,6 +283,7 @@ RESEARCHER_ONLY = ("this is the researcher's link: participants answer at their 
 PARTICIPANTS_ONLY = "the researcher's page needs the study's own link (the one `prefnav serve` printed for you)"
 CLOSED = "The study was finished and the server is stopping: nothing was changed. Run `prefnav serve` to reopen it."
 PAGE = "page.json"  # what the page remembers for a study
+STATUS_EVERY_S = 5.0  # the researcher's status is recomputed at most this often
 
 
 class Study:
@@ -306,7 +307,8 @@ class Study:
         self.finished = threading.Event()  # the study is complete (weights.json written)
         self.closed = threading.Event()  # the person pressed Finish: the server may stop (a study of one person)
         self._registry: tuple[Any, participants.Registry] | None = None  # (file's stat key, its registry)
-        self._status: tuple[Any, dict[str, Any]] | None = None  # the researcher's status and what it was made of
+        # the researcher's status: what it was made of, the status, when (time.monotonic)
+        self._status: tuple[Any, dict[str, Any], float] | None = None
         with self.lock:
             q = None if self.several else session.ask()  # a participant's first query is chosen when they come
             if session.done:
@@ -356,13 +358,16 @@ class Study:
 
     def status(self) -> dict[str, Any]:
         """The researcher's view (study_status.status): every participant's progress, pace, consistency and
-        agreement, and the pooled verdict; recomputed when an answer or the registry changed."""
+        agreement, and the pooled verdict; recomputed when an answer or the registry changed, at most every
+        STATUS_EVERY_S seconds (it takes a second or more under the session's lock, which answers wait for)."""
         reg = self.registry()
         with self.lock:
             key = (self.session.answers_seq, reg)
-            if self._status is None or self._status[0] != key:
-                self._status = (key, study_status.status(self.session, reg))
-            return self._status[1]
+            cached = self._status
+            fresh = cached is not None and time.monotonic() - cached[2] < STATUS_EVERY_S
+            if cached is None or (cached[0] != key and not fresh):
+                cached = self._status = (key, study_status.status(self.session, reg), time.monotonic())
+            return {**cached[1], "up_to_date": cached[0] == key}
 
     def set_notice(self, text: str, busy: bool, over: bool = False) -> None:
         """What the loop driving this study does now (`busy`: working, e.g. training); until `over`, a done page

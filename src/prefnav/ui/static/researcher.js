@@ -40,7 +40,8 @@ function render(s) {
       cell(p.active ? "active" : "revoked"));
     body.append(tr);
   }
-  $("#updated").textContent = `Updated ${new Date().toLocaleTimeString()}.`;
+  $("#updated").textContent = `Updated ${new Date().toLocaleTimeString()}` +
+    (s.up_to_date ? "." : "; newer answers are being counted.");
 }
 
 async function refresh() {
