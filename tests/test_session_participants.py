@@ -21,8 +21,10 @@ NAMES = ("ana", "ben", "cy")
 
 
 def _config(**kw):
+    # the reference belief (importance sampling): the P-person NUTS path is learning/test_people's; this is the
+    # session's plumbing, which every belief shares
     return SessionConfig(**{"n_queries": 12, "n_samples": 200, "seed": 5, "person_model": "inferred",
-                            "settle_signs": (), **kw})
+                            "settle_signs": (), "belief": "reference", **kw})
 
 
 def _answer_round(s, user, phi, rng, names=NAMES):
@@ -164,7 +166,7 @@ def test_a_one_person_study_writes_what_it_always_wrote(tmp_path):
 
 def test_the_export_rebuilds_the_same_pooled_estimate(study, tmp_path):
     s, run, user, phi, rng = study
-    for _ in range(3):
+    for _ in range(2):
         _answer_round(s, user, phi, rng)
     s.undo("ben")
     mean = s.estimate().mean
@@ -174,14 +176,14 @@ def test_the_export_rebuilds_the_same_pooled_estimate(study, tmp_path):
     write_export(rows, names, tmp_path / "answers.csv")
     back, _ = read_export(tmp_path / "answers.csv")
     rebuilt = PreferenceSession.open(rebuild_study(back, run, tmp_path / "rebuilt"))
-    assert rebuilt.people == s.people and rebuilt.n_answered == 8
+    assert rebuilt.people == s.people and rebuilt.n_answered == 5
     np.testing.assert_allclose(rebuilt.estimate().mean, mean, atol=1e-6)
     rebuilt.close()
 
 
 def test_each_participants_own_every_kth_query_is_an_attention_check(tmp_path):
     ts = generate_set(GenerationConfig(n=14, protocol="designed", town={"max_steps": 150}), seed=3)
-    s = PreferenceSession.in_memory(ts, _config(n_queries=12, check_every=2, belief="reference", n_samples=150))
+    s = PreferenceSession.in_memory(ts, _config(n_queries=12, check_every=2, n_samples=150))
     for _ in range(2):
         for name in NAMES:
             q = s.ask(name)

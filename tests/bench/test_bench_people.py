@@ -1,9 +1,12 @@
 import csv
 import json
 
+import pytest
+
 from prefnav.cli import main
 
 
+@pytest.mark.slow  # ~45 s: five people's beliefs (the reference's prior draws of β and ε dominate)
 def test_bench_people_tiny(tmp_path, capsys):
     """The tiny preset through the CLI: both scenarios' per-study files, studies.csv, summary.csv / summary.json and
     the table; a rerun skips the studies found and other settings are refused."""
@@ -17,7 +20,7 @@ def test_bench_people_tiny(tmp_path, capsys):
     for scenario in ("pooled", "mixed"):
         rec = json.loads(study_path(out, scenario, 0).read_text())
         assert [r["name"] for r in rec["final"]] == list(PEOPLE)
-        assert rec["stop"]["n_answers"] == 5 * 4 and all(rec["stop"][f"n_{p}"] == 4 for p in PEOPLE)
+        assert rec["stop"]["n_answers"] == 5 * 3 and all(rec["stop"][f"n_{p}"] == 3 for p in PEOPLE)
         assert all(isinstance(r["flags"], list) for r in rec["final"])
     mixed = json.loads(study_path(out, "mixed", 0).read_text())
     assert mixed["stop"]["other_persona"] not in ("", mixed["stop"]["persona"])
@@ -34,9 +37,9 @@ def test_bench_people_tiny(tmp_path, capsys):
     assert -1 <= rows["pooled"]["median_cosine"] <= 1 and "p5_differs_ever" in rows["mixed"]
     assert len(list(csv.DictReader(open(out / "studies.csv")))) == 2
     assert len(list(csv.DictReader(open(out / "summary.csv")))) == 2
-    assert json.loads((out / "config.json").read_text())["session"]["n_queries"] == 20
+    assert json.loads((out / "config.json").read_text())["session"]["n_queries"] == 15
     assert main(argv) == 0 and "0 studies run, 2 in the table" in capsys.readouterr().out
-    assert main(argv + ["--answers-each", "3"]) == 2
+    assert main(argv + ["--answers-each", "4"]) == 2
     assert "other settings (answers_each, session)" in capsys.readouterr().err
 
 

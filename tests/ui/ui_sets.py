@@ -25,13 +25,14 @@ def make_session(
     person_model: str = "fixed",
     check_every: int = 0,
     settle_signs: tuple[str, ...] | None = (),  # (): the target is the expected cosine alone
+    belief: str = "nuts",
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
         n_queries=n_queries,
         stop_at=stop_at,
         optimizer="mutual_information",
-        belief="nuts",
+        belief=belief,
         batch_size=1,
         beta=1.0,
         weak=weak,

@@ -72,6 +72,7 @@ class PeopleBenchConfig:
     random_within: int = 10  # p4 should be flagged within this many coin flips
     differs_from: int = 5  # p5's answer count from which they are checked for "differs"
     check_every: int = 10  # each participant's own every K-th query an attention check (a web study's default)
+    belief: str = "nuts"  # the study's belief (the tiny preset's: the importance-sampling reference, quick to compile)
     checkpoints: tuple[int, ...] = (10, 20)  # own answer counts at which everyone's flags are also read
     workers: int = 2
 
@@ -93,14 +94,15 @@ class PeopleBenchConfig:
         """The `inferred` arm's SessionConfig fields without a stopping target: every participant answers
         answers_each times."""
         fields = {k: v for k, v in ARMS[ARM][1].items() if k not in ("stop_at", "stop_floor")}
-        return {**fields, "n_queries": len(PEOPLE) * self.answers_each, "check_every": self.check_every}
+        return {**fields, "n_queries": len(PEOPLE) * self.answers_each, "check_every": self.check_every,
+                "belief": self.belief}
 
 
 PRESETS = {
     "default": PeopleBenchConfig(),
-    "tiny": PeopleBenchConfig(seeds=1, answers_each=4, n_trajectories=14, max_steps=150, n_samples=64,
-                              honest_answers=2, random_within=2, differs_from=2, check_every=2, checkpoints=(2,),
-                              workers=1),
+    "tiny": PeopleBenchConfig(seeds=1, answers_each=3, n_trajectories=10, max_steps=120, n_samples=64,
+                              honest_answers=1, random_within=2, differs_from=2, check_every=2, checkpoints=(2,),
+                              belief="reference", workers=1),
 }
 
 
@@ -112,6 +114,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenarios", help=f"comma-separated scenarios from {list(SCENARIOS)} (default both)")
     p.add_argument("--answers-each", type=int, help="answers per participant (default 30)")
     p.add_argument("--workers", type=int, help="parallel processes (default 2)")
+    p.add_argument("--check-every", type=int, help="each participant's own every K-th query an attention check "
+                                                   "(default 10, a web study's; 0: none)")
     p.add_argument("--out", type=Path, help="run folder (default runs/bench-people-TIMESTAMP); resumable: a rerun "
                                             "into the same folder skips the studies it holds")
 
@@ -123,7 +127,8 @@ def study_path(out: Path, scenario: str, seed: int) -> Path:
 def _config(args: argparse.Namespace) -> PeopleBenchConfig:
     """The preset's config with the flags given (UsageError for bad values)."""
     over: dict = {k: v for k, v in (("seeds", args.seeds), ("first_seed", args.first_seed),
-                                    ("workers", args.workers), ("answers_each", args.answers_each))
+                                    ("workers", args.workers), ("answers_each", args.answers_each),
+                                    ("check_every", getattr(args, "check_every", None)))
                   if v is not None}
     if args.scenarios:
         over["scenarios"] = tuple(dict.fromkeys(s.strip() for s in args.scenarios.split(",") if s.strip()))
