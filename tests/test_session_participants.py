@@ -191,3 +191,13 @@ def test_each_participants_own_every_kth_query_is_an_attention_check(tmp_path):
     checks = set(s.attention_checks().asked)
     per_person = {n: [qid in checks for qid in s.asked_to_ids(n)] for n in NAMES}
     assert per_person == {n: [False, True] for n in NAMES}  # round robin: each person's second, not every 2nd id
+
+
+def test_weights_json_names_the_participants_from_the_logs_when_their_file_cannot_be_trusted(study):
+    import os
+
+    s, run, user, phi, rng = study
+    _answer_round(s, user, phi, rng)
+    os.chmod(run / participants.PARTICIPANTS, 0o644)  # readable by others: its tokens are no secret
+    rows = s.weights_json()["participants"]
+    assert [p["name"] for p in rows] == list(NAMES) and all(p["n_answered"] == 1 for p in rows)

@@ -1131,7 +1131,11 @@ class PreferenceSession(StudyState):
             from prefnav import participants, study_status
 
             if registry is None:
-                registry = participants.read(self.run_dir) if self.run_dir is not None else participants.Registry()
+                try:
+                    registry = (participants.read(self.run_dir) if self.run_dir is not None
+                                else participants.Registry())
+                except RunFolderError:  # a participants file that cannot be trusted: the names the logs give
+                    registry = participants.Registry()
             key = (self._log.seq, registry, tuple(sorted(exclude)))
             if self._rows is None or self._rows[0] != key:
                 self._rows = (key, study_status.participant_rows(self, registry, exclude))
