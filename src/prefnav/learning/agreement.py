@@ -22,8 +22,9 @@ exceeds 1/DEFENSIVE times a prior draw's. The last half gives the estimate, the 
 whatever its proposal; the adaptation only lowers the variance (d = 8, 150 answers, n_draws = 50 000: ESS in the
 hundreds to thousands, log evidence repeatable to ~0.1). The tests check the estimates against quadrature (d = 2).
 
-The posterior model probabilities are PRIOR_ODDS × evidence, normalised in log space; `flags` names a person whose
-probability of "random" or "own" reaches FLAG_AT.
+The posterior model probabilities are PRIOR_ODDS × evidence, normalised in log space; `flags` names a person for
+whom the pooled reward is the less probable explanation (p_shared < FLAG_BELOW), as "random" or "differs" by the
+likelier alternative, and as "random" one whose newest answers alone reach p_random ≥ FLAG_AT.
 
 The engaged models' β prior and the floor. The random model is nested in the other two: β → 0 makes any w a coin
 flip. With the study's β prior (log β ~ Normal(0, 1.5): P(β < 0.2) ≈ 0.14) the engaged models keep enough mass at
@@ -49,12 +50,12 @@ from typing import NamedTuple
 import numpy as np
 
 # Prior model probabilities. Most participants of a study share the task's reward (that is why it is pooled), so
-# "shared" gets 0.8; a taste of one's own and inattentive answering are the exceptions, 0.1 each. To be flagged at
-# FLAG_AT = 0.9 a person's answers must then favour "own" (or "random") over "shared" by a Bayes factor of about 72:
-# a flag is a strong statement, and a participant is not dropped or split off on a few unlucky answers. The price is
-# power (tests/learning/test_agreement.py, d = 4, random pairs of scaled features): a person with their own w at β = 2
-# is flagged after 30 answers in 3 of 4 cases; a coin flipper is more likely random than shared after 20 answers but
-# is flagged only after ~60–100 (their answers are also those of an inattentive person with β near BETA_FLOOR).
+# "shared" gets 0.8; a taste of one's own and inattentive answering are the exceptions, 0.1 each. To be flagged
+# (p_shared < FLAG_BELOW = 0.5) the mean evidence of the two alternatives must then exceed that of "shared" four
+# times (one alternative alone: eight times): a participant is not flagged on a few unlucky answers. In
+# tests/learning/test_agreement.py (d = 4, random pairs of scaled features) a person with their own w at β = 2 is
+# flagged after 30 answers in 20 of 20 cases, a coin flipper after 20 answers in 15 of 20, a person who shares the
+# reward at β = 1 or 2 in none; bench people measures the same in simulated studies.
 PRIOR_ODDS = {"shared": 0.8, "own": 0.1, "random": 0.1}
 FLAG_BELOW = 0.5  # `flags`: the pooled reward is less probable than the alternatives together
 FLAG_AT = 0.9  # `flags`: the newest answers' posterior probability of coin flips that names the person "random"
