@@ -238,7 +238,7 @@ class LearnedSpace:
         sign_p = np.where(ref, np.nan, np.mean(np.sign(s) == np.sign(mean), axis=0))
         implied = np.array([self.implied[name] for name in self.names], dtype=np.float64)
         implied_p = np.where((implied != 0) & ~ref, np.mean(s * implied > 0, axis=0), np.nan)
-        # one person's β and ε (several people's are each their own: PreferenceSession.participant_persons)
+        # one person's β and ε (several people's are each their own: study_status.participant_rows)
         person = (None if betas is None or lapses is None or np.ndim(betas) != 1
                   else person_mod.estimate(betas, lapses))
         return Estimate(self.names, mean, s.std(axis=0), scaling.to_raw(mean), n_answers, float(np.linalg.norm(m)),
@@ -999,7 +999,7 @@ class PreferenceSession(StudyState):
     def people(self) -> tuple[str | None, ...]:
         """Who gave the standing answers, in the order of their first one (the belief's person index); () before
         any."""
-        return tuple(dict.fromkeys(self._log.asked_to.get(a.query_id) for a in self._log.answers))
+        return tuple(dict.fromkeys(self.answered_by()))
 
     def _new_round(self, participant: str | None = None) -> list[Query]:
         """The queries of a new round for `participant` (query_planner.new_round), each appended to queries.jsonl."""

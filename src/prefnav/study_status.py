@@ -50,10 +50,7 @@ def without_person(belief: Any, k: int | None, x: np.ndarray, y: np.ndarray, del
         return w
     betas = belief.betas if np.ndim(belief.betas) == 1 else belief.betas[:, k]
     lapses = belief.lapses if np.ndim(belief.lapses) == 1 else belief.lapses[:, k]
-    n_kinds = 3.0 if delta > 0 else 2.0
-    p = lapses[:, None] / n_kinds + (1 - lapses[:, None]) * agreement.answer_prob(betas[:, None] * (w @ x.T), y,
-                                                                                   delta)
-    logw = -np.log(p).sum(axis=1)
+    logw = -agreement.loglik_per_draw(w, betas, lapses, x, y, delta)
     wt = np.exp(logw - logw.max())
     wt = np.minimum(wt, wt.mean() * np.sqrt(len(wt)))
     cdf = np.cumsum(wt / wt.sum())

@@ -347,24 +347,11 @@ def summarize(stops: list[dict], cfg: PeopleBenchConfig) -> list[dict]:
     return out
 
 
-def _check_folder(out: Path, record: dict) -> None:
-    """A rerun into a folder with another bench's (or other settings') config.json is refused (UsageError)."""
-    path = out / "config.json"
-    if not path.is_file():
-        return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"{path} is unreadable ({exc}): choose a new --out") from exc
-    diff = sorted(k for k in set(old) | set(record) if k not in RESUMABLE and old.get(k) != record.get(k))
-    if diff:
-        raise UsageError(f"{out} holds a run with other settings ({', '.join(diff)}): choose a new --out or the "
-                         "same settings")
-
-
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress
+
+    from prefnav.bench.teachers import check_folder  # JAX (the session): off `prefnav bench --help`
 
     cfg = _config(args)
     out = args.out or Path("runs") / time.strftime("bench-people-%Y%m%d-%H%M%S")
@@ -372,7 +359,7 @@ def run(args: argparse.Namespace) -> int:
     record = json.loads(json.dumps({"bench": "people", "preset": args.preset, **asdict(cfg),
                                     "session": cfg.session_fields(), "pooled_betas": POOLED_BETAS,
                                     "mixed_betas": MIXED_BETAS}))
-    _check_folder(out, record)
+    check_folder(out, record, RESUMABLE, "people bench")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", record)
     seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)

@@ -184,8 +184,10 @@ def summarize(stops: list[dict], teachers: tuple[str, ...], arms: tuple[str, ...
     return out
 
 
-def _check_folder(out: Path, record: dict) -> None:
-    """A rerun into a folder with another teacher bench's settings is refused (UsageError)."""
+def check_folder(out: Path, record: dict, resumable: tuple[str, ...] = RESUMABLE, what: str = "teacher bench"
+                 ) -> None:
+    """A rerun into a folder whose config.json differs from `record` in a setting other than the `resumable` ones
+    (those that only say which studies to run) is refused (UsageError); `what` names the bench in the message."""
     path = out / "config.json"
     if not path.is_file():
         return
@@ -193,10 +195,10 @@ def _check_folder(out: Path, record: dict) -> None:
         old = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise UsageError(f"{path} is unreadable ({exc}): choose a new --out") from exc
-    diff = sorted(k for k in set(old) | set(record) if k not in RESUMABLE and old.get(k) != record.get(k))
+    diff = sorted(k for k in set(old) | set(record) if k not in resumable and old.get(k) != record.get(k))
     if diff:
-        raise UsageError(f"{out} holds a teacher bench with other settings ({', '.join(diff)}): choose a new --out "
-                         "or the same settings")
+        raise UsageError(f"{out} holds a {what} with other settings ({', '.join(diff)}): choose a new --out or the "
+                         "same settings")
 
 
 def run(cfg, out: Path, preset: str, console) -> int:
@@ -209,7 +211,7 @@ def run(cfg, out: Path, preset: str, console) -> int:
     record = {"bench": "study-teachers", "preset": preset, **asdict(cfg),
               "arm_definitions": {a: ARMS[a] for a in cfg.arms}}
     record = json.loads(json.dumps(record))  # tuples as lists, as read back
-    _check_folder(out, record)
+    check_folder(out, record)
     atomic_write_json(out / "config.json", record)
     seeds = range(cfg.first_seed, cfg.first_seed + cfg.seeds)
     units = [(s, name, str(out), asdict(cfg)) for s in seeds for name in cfg.teachers

@@ -107,8 +107,8 @@ def answer_prob(r: np.ndarray, y: np.ndarray, delta: float) -> np.ndarray:
     return np.where(y == 0, _sigmoid(delta - r) * _sigmoid(delta + r) * -np.expm1(-2.0 * delta), signed)
 
 
-def _loglik(w: np.ndarray, beta: np.ndarray, lapse: np.ndarray, x: np.ndarray, y: np.ndarray, delta: float,
-            pair: np.ndarray | None = None) -> np.ndarray:
+def loglik_per_draw(w: np.ndarray, beta: np.ndarray, lapse: np.ndarray, x: np.ndarray, y: np.ndarray, delta: float,
+                    pair: np.ndarray | None = None) -> np.ndarray:
     """Σ_i log P(y_i | w, β, ε) per draw, P = ε/K + (1 − ε) · P_β, chunked so that chunk × n stays ≤ MAX_FLOATS.
     w (N, d), or (M, d) with pair (N,) the row of w for each draw; beta, lapse (N,). P ≥ ε/K > 0, so the sum is
     finite; computed in probability space (a log per answer) because numpy's logaddexp is several times slower."""
@@ -310,14 +310,14 @@ def person_evidence(x: np.ndarray, y: np.ndarray, pooled: np.ndarray, rng: np.ra
     def loglik_shared(theta):
         pair = order[(used[0] + np.arange(theta.shape[0])) % order.size]
         used[0] += theta.shape[0]
-        return _loglik(pooled, *person(theta, 0), x, y, delta, pair)
+        return loglik_per_draw(pooled, *person(theta, 0), x, y, delta, pair)
 
     log_shared, _, _ = _evidence(_Prior(0, beta_prior, lapse_prior, beta_floor), loglik_shared, rng, n_draws)
 
     # own: θ = (u, log β, logit ε), w = u/‖u‖ uniform on the sphere under the prior
     def loglik_own(theta):
         u = theta[:, :d]
-        return _loglik(u / np.linalg.norm(u, axis=1, keepdims=True), *person(theta, d), x, y, delta)
+        return loglik_per_draw(u / np.linalg.norm(u, axis=1, keepdims=True), *person(theta, d), x, y, delta)
 
     log_own, theta, logw = _evidence(own_prior, loglik_own, rng, n_draws)
     w = theta[:, :d] / np.linalg.norm(theta[:, :d], axis=1, keepdims=True)
