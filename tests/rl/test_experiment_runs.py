@@ -36,7 +36,7 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
     ev = json.loads((run_dir(out, POLICIES[0], 0) / "eval_final.json").read_text())
     assert ev["paper_radius"]["success_radius_m"] == 0.5 and 0 <= ev["paper_radius"]["success_rate"] <= 1
     assert "success_rate_r0.5m" in tables["table4"][0]
-    for name in ("table3_training.csv", "table3_training.md", "table4_evaluation.csv", "fig8.png"):
+    for name in ("table3_training.csv", "table3_training.md", "table4_evaluation.csv", "table4_endings.md", "fig8.png"):
         assert (out / name).is_file()
     hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())
     assert hand["weights_source"] == "hand"
@@ -97,3 +97,38 @@ def test_hand_weight_policies_can_run_on_fewer_seeds(tmp_path):
     assert rows["SAC + APRL"]["seeds"] == 3 and rows["SAC + APRL"]["success_rate"] == 0.5
     assert rows["SAC (hand weights)"]["seeds"] == 1 and rows["SAC (hand weights)"]["success_rate"] == 0.0
     assert "SAC (hand weights): 1" in (tmp_path / "table4_evaluation.md").read_text()
+
+
+def test_table4_reports_collisions_the_worst_seed_and_where_episodes_ended(tmp_path):
+    import csv
+    import json
+
+    from prefnav.rl.experiment import POLICIES, run_dir, write_tables
+
+    def episode(outcome, kind, dist_m):
+        return {"outcome": outcome, "success": outcome == "success", "collision": outcome == "collision",
+                "ending": {"road_kind": kind, "dist_to_goal_m": dist_m, "route_progress": 0.5, "wrong_way": False}}
+
+    for policy in POLICIES:
+        for seed, (sr, cr) in enumerate(((0.5, 0.5), (1.0, 0.0))):
+            folder = run_dir(tmp_path, policy, seed)
+            folder.mkdir(parents=True)
+            final = {"mean_length": 10.0, "mean_reward": 1.0, "success_rate": sr}
+            episodes = ([episode("success", "straight", 0.3)] * 1 + [episode("collision", "junction", 40.0 + seed)]
+                        if seed == 0 else [episode("success", "curve", 0.4)] * 2)
+            (folder / "final.json").write_text(json.dumps({"final": final}))
+            (folder / "eval_final.json").write_text(json.dumps({**final, "response_time": 1e-3, "collision_rate": cr,
+                                                               "episodes": episodes}))
+    tables = write_tables(tmp_path, [0, 1])
+    row = tables["table4"][0]
+    assert row["collision_rate"] == 0.25 and row["success_rate_min"] == 0.5
+    assert "lowest seed" in (tmp_path / "table4_evaluation.md").read_text()
+    ends = {r["ending"]: r for r in tables["endings"] if r["policy"] == POLICIES[0].label}
+    assert ends["success"]["n"] == 3 and ends["success"]["road_kinds"] == {"curve": 2, "straight": 1}
+    assert ends["collision"]["n"] == 1 and ends["collision"]["share"] == 0.25
+    assert ends["collision"]["median_dist_to_goal_m"] == 40.0
+    with open(tmp_path / "table4_endings.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * len(POLICIES) and rows[1]["ending"] == "collision" and rows[1]["ended_junction"] == "1"
+    md = (tmp_path / "table4_endings.md").read_text()
+    assert f"| {POLICIES[0].label} | collision | 1 | 0.25 | 40.0 | 0.50 | 1 | 0 | 0 | 0 | 0 |" in md

@@ -160,7 +160,8 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     for ref in tables.get("modular", ()):
         console.print(f"modular driver (reference), the same {ref['episodes']} episodes: success "
                       f"{ref['success_rate']:.2f}, collision {ref['collision_rate']:.2f}")
-    console.print(f"wrote {args.out}/table3_training.md, table4_evaluation.md, fig8.png")
+    endings = ", table4_endings.md" if tables.get("endings") else ""
+    console.print(f"wrote {args.out}/table3_training.md, table4_evaluation.md{endings}, fig8.png")
     return 0
 
 

@@ -20,13 +20,14 @@ import numpy as np
 from prefnav.features import HAND_DESIGNED_WEIGHTS
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.rl.envs import make_env
-from prefnav.rl.evaluate import evaluate_model
+from prefnav.rl.evaluate import evaluate_model, summarize_endings
 from prefnav.rl.executors import Executor, InProcessExecutor
 from prefnav.rl.presets import Preset
 from prefnav.rl.run_folder import read_run
 from prefnav.rl.train import train
 from prefnav.rl.train_config import TrainConfig
 from prefnav.rl.vae_run import vae_run
+from prefnav.sim.roads import ROAD_KINDS
 
 PAPER_SUCCESS_RADIUS_M = 0.5  # the paper's goal radius; a preset with another one is also judged by this
 
@@ -170,7 +171,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     executor = executor or InProcessExecutor()
     fn = partial(run_job, progress=progress) if executor.in_process else run_job
     outcomes = []
-    for outcome in executor.map(fn, jobs, started=lambda job: log(_started(job))):
+    for outcome in executor.map(fn, jobs, started=lambda job: log(_started(job, queued=not executor.in_process))):
         outcomes.append(outcome)
         job = outcome.job
         if not outcome.ok:
@@ -243,9 +244,12 @@ def _seeds_of(seeds: Sequence[int] | Mapping[str, Sequence[int]], policy: Policy
     return seeds[policy.key] if isinstance(seeds, Mapping) else seeds
 
 
-def _started(job: RunJob) -> str:
+def _started(job: RunJob, queued: bool = False) -> str:
+    """The log line as a job starts, or (`queued`: Ray) as it is submitted, to start when a worker is free."""
     state = job.state()
-    return f"{job.policy.label} seed {job.seed}: " + ("done, skipped" if state == "done" else state)
+    if state == "done":
+        return f"{job.policy.label} seed {job.seed}: done, skipped"
+    return f"{job.policy.label} seed {job.seed}: " + (f"submitted ({state} when a worker is free)" if queued else state)
 
 
 def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
@@ -293,9 +297,10 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
 
 def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
                  policies: Sequence[Policy] = POLICIES) -> dict[str, list[dict[str, Any]]]:
-    """Table 3 (training: the last-100-episode window at the end) and Table 4 (best model, evaluation); `seeds`
-    for every policy, or per policy key."""
-    t3, t4 = [], []
+    """Table 3 (training: the last-100-episode window at the end), Table 4 (best model, evaluation: mean ± std over
+    seeds, the collision rate where recorded and the lowest seed's success) and where the evaluation episodes ended
+    (table4_endings: per policy, its seeds' episodes together); `seeds` for every policy, or per policy key."""
+    t3, t4, endings = [], [], []
     for policy in policies:
         seeds_p = _seeds_of(seeds, policy)
         finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds_p]
@@ -306,6 +311,9 @@ def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
         row4: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds_p)}
         for key in ("mean_length", "mean_reward", "success_rate", "response_time"):
             row4[key], row4[f"{key}_std"] = _mean_std([e[key] for e in evals])
+        if all("collision_rate" in e for e in evals):
+            row4["collision_rate"], row4["collision_rate_std"] = _mean_std([e["collision_rate"] for e in evals])
+        row4["success_rate_min"] = float(min(e["success_rate"] for e in evals))  # the worst seed
         if all("unbounded" in e for e in evals):
             row4["success_rate_unbounded"], row4["success_rate_unbounded_std"] = _mean_std(
                 [e["unbounded"]["success_rate"] for e in evals])
@@ -314,10 +322,41 @@ def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
                 [e["paper_radius"]["success_rate"] for e in evals])
         t3.append(row3)
         t4.append(row4)
+        episodes = [ep for e in evals for ep in e.get("episodes", ())]
+        if episodes:
+            endings.extend({"policy": policy.label, "seeds": len(seeds_p), "ending": ending, **row}
+                           for ending, row in summarize_endings(episodes).items())
     for stem, rows, title in (("table3_training", t3, "Table 3: training (last 100 episodes; success over all)"),
                               ("table4_evaluation", t4, "Table 4: evaluation of the best model")):
         _write_table(out / stem, rows, title)
-    return {"table3": t3, "table4": t4}
+    if endings:
+        _write_endings(out / "table4_endings", endings)
+    return {"table3": t3, "table4": t4, "endings": endings}
+
+
+def _write_endings(stem: Path, rows: list[dict[str, Any]]) -> None:
+    """Per policy and ending (its seeds' evaluation episodes together): the count and share, the medians of the
+    distance to the goal and of the route driven, where on the road the episodes ended, and how many faced against
+    their lane."""
+    flat = [{k: v for k, v in r.items() if k != "road_kinds"}
+            | {f"ended_{kind}": r.get("road_kinds", {}).get(kind, 0) for kind in ROAD_KINDS} for r in rows]
+    columns = list(dict.fromkeys(k for r in flat for k in r))  # an ending with no `ending` records lacks some
+    atomic_write_csv(stem.with_suffix(".csv"), flat, columns, lineterminator="\n")
+
+    def num(row: dict[str, Any], key: str, fmt: str) -> str:
+        return format(row[key], fmt) if key in row else "-"
+
+    lines = ["# Where the evaluation episodes ended", "",
+             "| policy | ending | n | share | median distance to goal (m) | median route done | "
+             + " | ".join(kind.replace("_", " ") for kind in ROAD_KINDS) + " | facing against its lane |",
+             "|---" * (6 + len(ROAD_KINDS) + 1) + "|"]
+    for r in rows:
+        kinds = r.get("road_kinds", {})
+        lines.append(f"| {r['policy']} | {r['ending'] or 'none'} | {r['n']} | {r['share']:.2f} | "
+                     f"{num(r, 'median_dist_to_goal_m', '.1f')} | {num(r, 'median_route_progress', '.2f')} | "
+                     + " | ".join(str(kinds.get(kind, 0)) for kind in ROAD_KINDS) + f" | {num(r, 'wrong_way', 'd')} |")
+    lines.append("\nEach policy's seeds' evaluation episodes together; the road kind is where each episode ended.\n")
+    atomic_write_bytes(stem.with_suffix(".md"), "\n".join(lines).encode())
 
 
 def _write_table(stem: Path, rows: list[dict[str, Any]], title: str) -> None:
@@ -325,12 +364,13 @@ def _write_table(stem: Path, rows: list[dict[str, Any]], title: str) -> None:
     metrics = [k for k in rows[0] if k not in ("policy", "seeds") and not k.endswith("_std")]
     lines = [f"# {title}", "", "| policy | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
     for r in rows:
-        cells = [f"{r[m]:.4g} ± {r[m + '_std']:.2g}" for m in metrics]
+        cells = [f"{r[m]:.4g} ± {r[m + '_std']:.2g}" if m + "_std" in r else f"{r[m]:.4g}" for m in metrics]
         lines.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
     counts = sorted({r["seeds"] for r in rows})
     over = f"{counts[0]} seeds" if len(counts) == 1 else "each policy's seeds (" + ", ".join(
         f"{r['policy']}: {r['seeds']}" for r in rows) + ")"
-    lines.append(f"\nMean ± std over {over}. mean_reward is in each policy's own reward units.\n")
+    lowest = " success_rate_min is the lowest seed's success." if any("success_rate_min" in r for r in rows) else ""
+    lines.append(f"\nMean ± std over {over}. mean_reward is in each policy's own reward units.{lowest}\n")
     atomic_write_bytes(stem.with_suffix(".md"), "\n".join(lines).encode())
 
 
