@@ -28,12 +28,14 @@ from pathlib import Path
 from prefnav.rl.presets import get_preset
 
 
-def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None):
-    """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains."""
+def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ranges: int | None = None):
+    """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains (`ranges`:
+    that many range beams in the state instead of the preset's)."""
     preset = get_preset("cpu-town10hd")
     agent = replace(preset.train.agent, algo=algo, seed=seed, steps=preset.train.agent.steps if steps is None
                     else steps)
-    return replace(preset.train, agent=agent, env=replace(preset.train.env, town=dict(preset.town)))
+    env = replace(preset.train.env, town=dict(preset.town))
+    return replace(preset.train, agent=agent, env=env if ranges is None else replace(env, ranges=ranges))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,10 +45,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--algo", default="sac", choices=("sac", "drlndt"))
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--steps", type=int, default=None, help="default: the preset's")
+    p.add_argument("--ranges", type=int, default=None, help="range beams in the state (default: the preset's)")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
     args = p.parse_args(argv)
+    if args.ranges is not None and args.ranges < 0:
+        p.error("--ranges must be >= 0")
 
-    config = pilot_config(args.algo, args.seed, args.steps)
+    config = pilot_config(args.algo, args.seed, args.steps, args.ranges)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=1))
         return 0

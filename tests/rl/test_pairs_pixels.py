@@ -80,3 +80,42 @@ def test_cpu_preset_bounds_training_and_reports_unbounded_eval():
     spec = cfg.env_spec(tuple(PAPER_LEARNED_WEIGHTS))
     assert spec.env.max_route_m == 70.0 and spec.env.pixels == 12 and spec.env.vae_path is None
     assert cfg.agent.seed == 1 and cfg.env.town["success_radius_m"] == 2.0
+
+
+def test_range_beams_join_the_state_before_the_ego_vector(small_town):
+    from prefnav.rl.models import goal_layout
+    from prefnav.rl.relabel import goal_inputs
+    from prefnav.sim.ranges import RANGE_MAX_M, beam_angles, free_ranges_m
+
+    w = tuple(PAPER_LEARNED_WEIGHTS)
+    plain = make_env(EnvSpec(EnvConfig(town=small_town, pixels=6), w_raw=w))
+    spec = EnvSpec(EnvConfig(town=small_town, pixels=6, ranges=7), w_raw=w)
+    env = make_env(spec)
+    obs, _ = env.reset(seed=2)
+    ref, _ = plain.reset(seed=2)
+    assert obs.shape == (36 + 7 + 8,) and env.observation_space.shape == obs.shape
+    np.testing.assert_array_equal(obs[:36], ref[:36])  # the camera grid first, the ego vector still last
+    np.testing.assert_array_equal(obs[-8:], ref[-8:])
+    base = env.unwrapped
+    x, y, yaw, _ = base.car_state
+    want = free_ranges_m(base.town.blocked, base.town.mpp, x, y, yaw, beam_angles(7)) / RANGE_MAX_M
+    np.testing.assert_allclose(obs[36:43], want, rtol=1e-6)
+    assert np.all((obs[36:43] >= 0) & (obs[36:43] <= 1)) and obs[36:43].min() < 1  # a kerb is in sight
+    obs, *_ = env.step(np.array([0.0, 1.0], dtype=np.float32))
+    layout = goal_layout(spec, env.observation_space)  # goal relabelling still finds the goal inputs
+    pose = np.array(base.car_state[:3])
+    np.testing.assert_allclose(obs[list(layout.columns)], goal_inputs(pose, np.array(base.goal_xy), layout),
+                               atol=1e-5)
+
+
+def test_range_beams_need_a_drive_env_with_a_map():
+    import gymnasium as gym
+
+    from prefnav.rl.wrappers import RangeObservation
+
+    with pytest.raises(ValueError, match="ranges"):
+        EnvConfig(ranges=-1)
+    with pytest.raises(ValueError, match="ranges"):
+        EnvConfig(kind="gym", factory="gymnasium.envs.classic_control:PendulumEnv", ranges=3)
+    with pytest.raises(ValueError, match="drivable map"):
+        RangeObservation(gym.make("Pendulum-v1"), 3, n_ego=1)

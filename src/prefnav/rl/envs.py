@@ -25,6 +25,7 @@ from prefnav.rl.wrappers import (
     LinearReward,
     PixelEncoder,
     PoseInfo,
+    RangeObservation,
     StateObservation,
     ThrottleRange,
 )
@@ -90,6 +91,7 @@ class EnvConfig:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     vae_path: str | None = None
     pixels: int = 0  # > 0 (and no VAE): the camera as a pixels x pixels grayscale grid (PixelEncoder)
+    ranges: int = 0  # > 0: that many range beams over the half plane ahead join the state (RangeObservation)
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
@@ -104,8 +106,11 @@ class EnvConfig:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
         if self.pixels < 0 or (self.pixels and self.vae_path is not None):
             raise ValueError("pixels must be >= 0 and cannot be combined with a VAE")
+        if self.ranges < 0:
+            raise ValueError(f"ranges must be >= 0, got {self.ranges}")
         if self.kind == "gym":
             drive_only = {"town": bool(self.town), "vae_path": self.vae_path is not None, "pixels": self.pixels > 0,
+                          "ranges": self.ranges > 0,
                           "max_route_m": self.max_route_m is not None, "min_route_m": self.min_route_m != 0.0,
                           "min_throttle": self.min_throttle != -1.0, "curriculum": self.curriculum is not None}
             used = [k for k, v in drive_only.items() if v]
@@ -217,7 +222,10 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None, training: bool = False)
         torch.set_num_threads(1)
         encoder = FrozenEncoder(load_vae(cfg.vae_path)[0])
         latent_dim = encoder.latent_dim
-    env = StateObservation(env, ego_names(env), encoder, latent_dim)
+    names = ego_names(env)
+    env = StateObservation(env, names, encoder, latent_dim)
+    if cfg.ranges > 0:
+        env = RangeObservation(env, cfg.ranges, len(names))
     return LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale, spec.feature_names, FEATURE_NAMES)
 
 

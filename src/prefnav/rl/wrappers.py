@@ -12,6 +12,7 @@ from gymnasium import spaces
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.features import FeatureReader, episode_outcome
 from prefnav.policies.modular import lane_path, route_edges
+from prefnav.sim.ranges import RANGE_MAX_M, beam_angles, free_ranges_m
 
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
 EGO_SCALE: dict[str, float] = {
@@ -101,6 +102,31 @@ class StateObservation(gym.ObservationWrapper):
             return ego
         z = np.asarray(self.encoder(observation["camera"]), dtype=np.float32).reshape(-1)
         return np.concatenate([z, ego])
+
+
+class RangeObservation(gym.ObservationWrapper):
+    """[latent, ego] → [latent, ranges / max_m, ego]: `n_beams` free distances from the car to the nearest
+    non-drivable pixel over the half plane ahead (sim.ranges), on an embedded town's map. The ego vector stays last,
+    where goal relabelling finds it."""
+
+    def __init__(self, env: gym.Env, n_beams: int, n_ego: int, max_m: float = RANGE_MAX_M):
+        super().__init__(env)
+        town = getattr(env.unwrapped, "town", None)
+        if getattr(town, "blocked", None) is None:
+            raise ValueError(f"range beams need an embedded town's drivable map; {type(env.unwrapped).__name__} has "
+                             "none (use the camera on CARLA)")
+        (d,) = env.observation_space.shape
+        if not 0 < n_ego <= d:
+            raise ValueError(f"n_ego must be in 1 .. {d}, got {n_ego}")
+        self.blocked, self.mpp = town.blocked, float(town.mpp)
+        self.angles, self.max_m, self.n_ego = beam_angles(n_beams), float(max_m), int(n_ego)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(d + n_beams,), dtype=np.float32)
+
+    def observation(self, observation):
+        x, y, yaw, _ = self.env.unwrapped.car_state
+        r = free_ranges_m(self.blocked, self.mpp, float(x), float(y), float(yaw), self.angles, self.max_m)
+        obs = np.asarray(observation, dtype=np.float32)
+        return np.concatenate([obs[:-self.n_ego], (r / self.max_m).astype(np.float32), obs[-self.n_ego:]])
 
 
 class HistoryObservation(gym.Wrapper):
