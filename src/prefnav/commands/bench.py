@@ -13,7 +13,8 @@ from prefnav.cli import _source_help
 
 HELP = ("benchmarks: preference (Fig. 6 and timings), study (simulated studies: the paper's protocol vs designed pools "
         "and a stopping rule), sim (simulator steps per CPU-second), rl (throughput), page (the answering page's "
-        "latency), scale (query selection on pools of 50 to 100,000 drives)")
+        "latency), scale (query selection on pools of 50 to 100,000 drives), state (what a state sees of the free "
+        "space)")
 
 BENCHES: dict[str, str] = {
     "preference": "prefnav.bench.preference",
@@ -25,6 +26,7 @@ BENCHES: dict[str, str] = {
     "loop": "prefnav.bench.loop",
     "scale": "prefnav.bench.scale",
     "people": "prefnav.bench.people",
+    "state": "prefnav.bench.state",
 }
 
 
