@@ -14,6 +14,13 @@ def test_experiment_command_smoke(tmp_path, capsys):
     assert (out / "fig8.png").stat().st_size > 10_000
     assert (out / "vae" / "vae.pt").is_file()
     assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "0", "--out", str(out)]) == 2
+    capsys.readouterr()
+    before = sorted(p.name for p in (out / "runs" / "sac_aprl" / "seed_0").iterdir())
+    # the same folder under a changed preset (another goal radius) is refused before any run starts
+    assert main(["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "1", "--success-radius-m", "1.0",
+                 "--out", str(out)]) == 2
+    assert "another train config than the smoke preset" in capsys.readouterr().err
+    assert sorted(p.name for p in (out / "runs" / "sac_aprl" / "seed_0").iterdir()) == before
 
 
 @pytest.mark.slow  # ≈ 40 s: two seeds each learn a study and train; the smoke test below covers the command

@@ -99,14 +99,20 @@ class RunJob:
         return "done" if (folder / "final.json").exists() else (
             "resuming" if (folder / "config.json").exists() else "training")
 
-    def check_weights(self) -> None:
-        """StaleRunError when the folder holds a run trained with other weights."""
+    def check_folder(self) -> None:
+        """StaleRunError when the folder holds a run trained with other weights, or with another train config than
+        the preset gives it now (a changed preset: only the step budget may differ)."""
         config = Path(self.folder) / "config.json"
         if config.exists():
-            trained = json.loads(config.read_text()).get("w_raw")
+            record = json.loads(config.read_text())
+            trained = record.get("w_raw")
             if trained is None or not np.allclose(trained, self.w_raw, rtol=1e-12, atol=0):
                 raise StaleRunError(f"{self.folder} was trained with w_raw {trained}, not {list(self.w_raw)}: use "
                                     "another --out, or remove that run folder to train it again")
+            if not TrainConfig.from_dict(record["train"]).same_run(self.config):
+                raise StaleRunError(f"{self.folder} was trained with another train config than the "
+                                    f"{self.preset.name} preset gives it now: use another --out, or remove that run "
+                                    "folder to train it again")
 
 
 def run_job(job: RunJob, progress: Callable[[int, int], None] | None = None) -> str:
@@ -167,7 +173,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
             jobs.append(RunJob(policy, int(seed), str(run_dir(out, policy, seed)),
                                preset.train_config(policy, int(seed), vae_path), tuple(w), source, preset))
     for job in jobs:
-        job.check_weights()
+        job.check_folder()
     executor = executor or InProcessExecutor()
     fn = partial(run_job, progress=progress) if executor.in_process else run_job
     outcomes = []
