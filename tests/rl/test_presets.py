@@ -70,6 +70,9 @@ def test_the_town10hd_preset_runs_on_town10hd_with_the_whole_draw_at_half_a_metr
         base = env.unwrapped
         assert type(base).__name__ == "Town10HDEnv"
         assert base.config.max_steps == 1000 and base.config.success_radius_m == 0.5
+        from prefnav.sim.episode import EGO_NAMES
+
+        assert env.observation_space.shape == (12 * 12 + 9 + len(EGO_NAMES),)  # the grid, 9 range beams, the ego
     finally:
         env.close()
     tiny = with_overrides(config, agent={"steps": 200, "learning_starts": 50, "buffer_size": 1_000},

@@ -111,14 +111,16 @@ PRESETS: dict[str, Preset] = {
     # apart; modular routes p10 / p50 / p90 = 200 / 437 / 689 m, the longest 1,207 m) at 0.5 m, 1,000 steps (the
     # modular driver arrives in 98.1% of 1,000 pairs within 1,000 steps; at cpu-town's 500 the long routes are
     # cut). State, actions, reward scale, relabelling and backend as cpu-town; the curriculum starts at 120 m
-    # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. A pilot (SAC, seed 11, 400,000
-    # steps, 30 min on the shared cores) reached the 0.5 m stage at 92,000 steps and 0.78 success / 0.20
-    # collision on 50 fresh episodes with its best model; most of its collisions were in junctions.
+    # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. The state adds 9 range beams over the
+    # half plane ahead (sim.ranges): the camera grid misses the kerbs beside the car (`prefnav bench state`: R²
+    # 0.33 to the sides, 4.9 m off at junctions; with the beams 0.82 and 1.9 m), and most crashes without them
+    # were in junctions. On one paired seed (SAC, the same learned weights) periodic evaluation reached 0.8-0.95
+    # success with the beams from 160,000 steps against 0.4-0.7 without.
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
             _CPU_TOWN.train, agent={"steps": 400_000, "buffer_size": 200_000},
-            env={"factory": TOWN10HD_FACTORY, "curriculum": CurriculumConfig(stages=(
+            env={"factory": TOWN10HD_FACTORY, "ranges": 9, "curriculum": CurriculumConfig(stages=(
                 Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))},
             eval={"eval_freq": 20_000, "checkpoint_freq": 20_000}),
         town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)}),
