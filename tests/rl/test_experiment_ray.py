@@ -93,13 +93,12 @@ def test_ray_gives_the_in_process_tables_and_resumes_an_interrupted_run(ray_clus
 
 def test_a_failing_run_is_reported_and_the_other_completes(ray_cluster, smoke, tmp_path):
     preset, out = replace(smoke, vae=None), tmp_path / "exp"
-    bad = run_dir(out, POLICIES[1], 0)  # a folder of another run with the right weights: train() refuses it
-    bad.mkdir(parents=True)
-    base = preset.train_config(POLICIES[1], 0, None)
-    other = replace(base, agent=replace(base.agent, batch_size=16)).to_dict()
-    bad.joinpath("config.json").write_text(json.dumps({"train": other, "w_raw": HAND_DESIGNED_WEIGHTS.tolist(),
+    bad = run_dir(out, POLICIES[1], 0)  # a run warm-started elsewhere, with the run's config and weights: the
+    bad.mkdir(parents=True)  # experiment's folder check lets it through, and train() in the task refuses it
+    bad.joinpath("config.json").write_text(json.dumps({"train": preset.train_config(POLICIES[1], 0, None).to_dict(),
+                                                       "w_raw": HAND_DESIGNED_WEIGHTS.tolist(),
                                                        "feature_names": list(FEATURE_NAMES),
-                                                       "weights_source": "hand"}))
+                                                       "weights_source": "hand", "warm_start": "elsewhere"}))
     with pytest.raises(RunsFailedError) as err:
         run_experiment(preset, PAPER_LEARNED_WEIGHTS, "paper", [0], out, policies=POLICIES, executor=ray_cluster)
     (failure,) = err.value.failures

@@ -10,7 +10,7 @@ from __future__ import annotations
 import io
 import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -109,10 +109,17 @@ class RunJob:
             if trained is None or not np.allclose(trained, self.w_raw, rtol=1e-12, atol=0):
                 raise StaleRunError(f"{self.folder} was trained with w_raw {trained}, not {list(self.w_raw)}: use "
                                     "another --out, or remove that run folder to train it again")
-            if not TrainConfig.from_dict(record["train"]).same_run(self.config):
+            if not _where_vae_aside(TrainConfig.from_dict(record["train"])).same_run(_where_vae_aside(self.config)):
                 raise StaleRunError(f"{self.folder} was trained with another train config than the "
                                     f"{self.preset.name} preset gives it now: use another --out, or remove that run "
                                     "folder to train it again")
+
+
+def _where_vae_aside(config: TrainConfig) -> TrainConfig:
+    """The config with only whether it has a VAE, not where: the experiment's VAE lies in its own folder, so a folder
+    copied or moved elsewhere still holds the same runs."""
+    env = config.env
+    return replace(config, env=replace(env, vae_path=None if env.vae_path is None else "vae"))
 
 
 def run_job(job: RunJob, progress: Callable[[int, int], None] | None = None) -> str:
