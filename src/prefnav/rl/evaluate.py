@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -185,15 +185,17 @@ def summarize_endings(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str,
     return table
 
 
+def ending_cell(row: Mapping[str, Any], key: str, fmt: str) -> str:
+    """One figure of a `summarize_endings` row, formatted, or "-" where the row has none."""
+    return format(row[key], fmt) if key in row else "-"
+
+
 def endings_table(endings: dict[str, dict[str, Any]]) -> list[str]:
     """`summarize_endings` as text lines: per outcome its count and share, the medians of the distance to the goal,
     the share of the straight-line way covered, the fraction of the route driven and the distance off the route at
     the end, the mean route length, the road kinds where the episodes ended and how many ended facing against their
     lane."""
-
-    def num(row: dict[str, Any], key: str, fmt: str) -> str:
-        return format(row[key], fmt) if key in row else "-"
-
+    num = ending_cell
     lines = [f"{'ending':<10} {'n':>4} {'share':>6} {'to goal m':>9} {'way done':>8} {'route done':>10} "
              f"{'off route m':>11} {'route m':>8}  "
              + " ".join(f"{k:>11}" for k in ROAD_KINDS) + f" {'wrong way':>9}"]

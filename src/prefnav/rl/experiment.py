@@ -20,7 +20,7 @@ import numpy as np
 from prefnav.features import HAND_DESIGNED_WEIGHTS
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
 from prefnav.rl.envs import make_env
-from prefnav.rl.evaluate import evaluate_model, summarize_endings
+from prefnav.rl.evaluate import ending_cell, evaluate_model, summarize_endings
 from prefnav.rl.executors import Executor, InProcessExecutor
 from prefnav.rl.presets import Preset
 from prefnav.rl.run_folder import read_run
@@ -355,10 +355,7 @@ def _write_endings(stem: Path, rows: list[dict[str, Any]]) -> None:
             | {f"ended_{kind}": r.get("road_kinds", {}).get(kind, 0) for kind in ROAD_KINDS} for r in rows]
     columns = list(dict.fromkeys(k for r in flat for k in r))  # an ending with no `ending` records lacks some
     atomic_write_csv(stem.with_suffix(".csv"), flat, columns, lineterminator="\n")
-
-    def num(row: dict[str, Any], key: str, fmt: str) -> str:
-        return format(row[key], fmt) if key in row else "-"
-
+    num = ending_cell
     lines = ["# Where the evaluation episodes ended", "",
              "| policy | ending | n | share | median distance to goal (m) | median route done | "
              + " | ".join(kind.replace("_", " ") for kind in ROAD_KINDS) + " | facing against its lane |",

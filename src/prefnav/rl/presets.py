@@ -114,8 +114,9 @@ PRESETS: dict[str, Preset] = {
     # (only 202 pairs are <= 70 m) and moves through the draw's quartiles. The state adds 9 range beams over the
     # half plane ahead (sim.ranges): the camera grid misses the kerbs beside the car (`prefnav bench state`: R²
     # 0.33 to the sides, 4.9 m off at junctions; with the beams 0.82 and 1.9 m), and most crashes without them
-    # were in junctions. On one paired seed (SAC, the same learned weights) periodic evaluation reached 0.8-0.95
-    # success with the beams from 160,000 steps against 0.4-0.7 without.
+    # were in junctions. On one paired seed (the same learned weights) SAC + APRL went from 0.84 / 0.14 success /
+    # collision on 50 fresh episodes to 0.92 / 0.06 with the beams; DRLNDT + APRL did not gain (0.90 / 0.08 to
+    # 0.78 / 0.22).
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
