@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "vae": "prefnav.commands.vae",
     "train": "prefnav.commands.train",
     "evaluate": "prefnav.commands.evaluate",
+    "select": "prefnav.commands.select",
     "experiment": "prefnav.commands.experiment",
     "loop": "prefnav.commands.loop",
     "check": "prefnav.commands.check",

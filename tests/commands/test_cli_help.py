@@ -44,7 +44,7 @@ def test_each_command_has_one_help_its_modules_in_the_order_of_commands():
     import importlib
 
     assert list(_subparsers()) == list(cli.COMMANDS) == ["demo", "generate", "learn", "serve", "vae", "train",
-                                                          "evaluate", "experiment", "loop", "check", "export",
+                                                          "evaluate", "select", "experiment", "loop", "check", "export",
                                                           "invite", "status", "bench"]
     for name, module in cli.COMMANDS.items():
         # a command whose import fails (a missing extra) is still listed with its HELP, read from its source

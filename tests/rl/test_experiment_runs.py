@@ -36,6 +36,8 @@ def test_smoke_experiment_resumes_and_writes_tables(tmp_path):
     ev = json.loads((run_dir(out, POLICIES[0], 0) / "eval_final.json").read_text())
     assert ev["paper_radius"]["success_radius_m"] == 0.5 and 0 <= ev["paper_radius"]["success_rate"] <= 1
     assert "success_rate_r0.5m" in tables["table4"][0]
+    chosen = json.loads((run_dir(out, POLICIES[0], 0) / "selection.json").read_text())
+    assert ev["model_chosen_on"] == f"validation: 1 episodes from seed 20000, {chosen['chosen']}, step {chosen['step']}"
     for name in ("table3_training.csv", "table3_training.md", "table4_evaluation.csv", "table4_endings.md", "fig8.png"):
         assert (out / name).is_file()
     hand = json.loads((run_dir(out, POLICIES[1], 0) / "config.json").read_text())

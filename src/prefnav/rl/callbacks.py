@@ -195,7 +195,8 @@ class EpisodeMetrics(RowCallback):
 
 
 class PeriodicEval(Periodic, RowCallback):
-    """Every `eval_freq` steps: deterministic episodes on fixed seeds (eval.csv/jsonl); keeps best_model.zip.
+    """Every `eval_freq` steps: deterministic episodes on fixed seeds (eval.csv/jsonl); keeps best_model.zip and,
+    with `keep` > 0, the `keep` best-scoring snapshots as candidates/step_N.zip (for rl.select's validation choice).
 
     `eval_env` None (a one-world simulator, see EnvConfig.one_world): no evaluation during training; the run
     evaluates once after it, with the training env closed."""
@@ -203,11 +204,13 @@ class PeriodicEval(Periodic, RowCallback):
     key, stem, names, prefix = "eval", "eval", EVAL_FIELDS, "eval"
 
     def __init__(self, out: Path, eval_env, eval_freq: int, n_episodes: int, seed: int, reward_scale: float,
-                 save: Callable[[Any, Path], None]):
+                 save: Callable[[Any, Path], None], keep: int = 0):
         super().__init__(freq=eval_freq, out=out)
         self.eval_env, self.n_episodes, self.seed, self.reward_scale = eval_env, n_episodes, seed, reward_scale
-        self.save = save
+        self.save, self.keep = save, keep
         self.best_reward = -np.inf
+        self.kept: list[tuple[float, int]] = []  # (mean_reward, step) of the snapshots in candidates/, best first
+        self.displaced: list[int] = []  # steps of snapshots pushed out of `kept` since the last checkpoint
 
     def fire(self) -> None:
         if self.eval_env is not None:
@@ -220,15 +223,47 @@ class PeriodicEval(Periodic, RowCallback):
             self.best_reward = row["mean_reward"]
             row["best"] = True
             self.save(self.model, self.out / "best_model.zip")
+        self._keep(float(row["mean_reward"]), row["timestep"])
         self.write(row)
         return row
 
+    def _keep(self, reward: float, step: int) -> None:
+        """The snapshot at `step` into candidates/ when it is among the `keep` best so far. The one it displaces
+        is removed at the next checkpoint (state_dict), so that a resume from an earlier one still finds it."""
+        if self.keep < 1:
+            return
+        ranked = sorted([c for c in self.kept if c[1] != step] + [(reward, step)], key=lambda c: (-c[0], -c[1]))
+        if (reward, step) in ranked[:self.keep]:
+            self.save(self.model, candidate_path(self.out, step))
+        self.kept = ranked[:self.keep]
+        self.displaced += [s for _, s in ranked[self.keep:] if s != step]
+
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "next_eval": self.next_at, "best_reward": float(self.best_reward)}
+        """For a checkpoint, which from now on is where a resume starts: the displaced snapshots go."""
+        for step in self.displaced:
+            candidate_path(self.out, step).unlink(missing_ok=True)
+        self.displaced = []
+        return {**super().state_dict(), "next_eval": self.next_at, "best_reward": float(self.best_reward),
+                "kept": [[r, s] for r, s in self.kept]}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """The checkpoint's state. Snapshots saved after the checkpoint (by steps that will be trained again) are
+        removed; one the state names but the folder lost (a stop between removing it and switching checkpoints)
+        is forgotten."""
         super().load_state_dict(state)
         self.next_at, self.best_reward = int(state["next_eval"]), float(state["best_reward"])
+        kept = [(float(r), int(s)) for r, s in state.get("kept", [])]
+        self.kept = [(r, s) for r, s in kept if candidate_path(self.out, s).is_file()]
+        self.displaced = []
+        names = {candidate_path(self.out, s).name for _, s in self.kept}
+        for path in (Path(self.out) / "candidates").glob("step_*.zip"):
+            if path.name not in names:
+                path.unlink()
+
+
+def candidate_path(out: Path, step: int) -> Path:
+    """Where a run keeps its snapshot at `step` for the validation choice."""
+    return Path(out) / "candidates" / f"step_{int(step):010d}.zip"
 
 
 class Checkpointer(Periodic):

@@ -24,6 +24,7 @@ from prefnav.rl.evaluate import ending_cell, evaluate_model, summarize_endings
 from prefnav.rl.executors import Executor, InProcessExecutor
 from prefnav.rl.presets import Preset
 from prefnav.rl.run_folder import read_run
+from prefnav.rl.select import read_selection
 from prefnav.rl.train import train
 from prefnav.rl.train_config import TrainConfig
 from prefnav.rl.vae_run import vae_run
@@ -275,7 +276,8 @@ def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
 
 
 def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
-    """Evaluate the run's best model on the preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
+    """Evaluate the run's best model (chosen by its periodic evaluation, or on validation episodes: rl.select) on the
+    preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
 
     trained = read_run(folder)
     spec = trained.spec
@@ -299,6 +301,10 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
         # the same policy and draws, judged by the paper's 0.5 m goal radius
         result["paper_radius"] = {"success_radius_m": PAPER_SUCCESS_RADIUS_M,
                                   **headline(run(spec.with_town(success_radius_m=PAPER_SUCCESS_RADIUS_M)))}
+    selection = read_selection(folder)
+    result["model_chosen_on"] = ("periodic evaluation" if selection is None else
+                                 f"validation: {selection['episodes']} episodes from seed {selection['seed']}, "
+                                 f"{selection['chosen']}, step {selection['step']}")
     atomic_write_json(folder / "eval_final.json", result)
     return result
 

@@ -114,5 +114,6 @@ def save_model(model, path: Path) -> None:
     """model.save to path through a temporary name (a reader never sees half a zip)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    path.parent.mkdir(parents=True, exist_ok=True)
     model.save(tmp)
     os.replace(tmp, path)

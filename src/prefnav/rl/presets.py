@@ -11,7 +11,7 @@ from prefnav.rl.curriculum import CurriculumConfig, Stage
 from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.envs import EnvConfig
 from prefnav.rl.run_folder import read_run
-from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig, with_overrides
+from prefnav.rl.train_config import AgentConfig, EvalConfig, TrainConfig, seed_ranges_overlap, with_overrides
 from prefnav.rl.vae import VaeConfig
 from prefnav.sim.carla_env import CarlaConfig
 from prefnav.sim.towns import config_keys
@@ -41,6 +41,14 @@ class Preset:
             raise ValueError("need final_eval_episodes >= 1 and videos >= 0")
         if self.videos > self.final_eval_episodes:
             raise ValueError(f"videos ({self.videos}) cannot exceed final_eval_episodes")
+        final, ev = (self.final_eval_seed, self.final_eval_episodes), self.train.eval
+        chosen_on = [("periodic evaluation", (ev.eval_seed, ev.eval_episodes))]
+        if ev.select_episodes:
+            chosen_on.append(("validation", (ev.select_seed, ev.select_episodes)))
+        for what, seeds in chosen_on:
+            if seed_ranges_overlap(final, seeds):
+                raise ValueError(f"the final evaluation's episodes (seeds {final[0]} + 0..{final[1] - 1}) overlap "
+                                 f"the {what}'s ({seeds[0]} + 0..{seeds[1] - 1}) that chose the model")
 
     def train_config(self, policy: PolicyWithAlgo, seed: int, vae_path: str | None) -> TrainConfig:
         """The TrainConfig of one (policy, seed) run of the experiment, in the preset's town."""
@@ -80,7 +88,7 @@ PRESETS: dict[str, Preset] = {
         train=TrainConfig(
             agent=AgentConfig(steps=300, learning_starts=100, batch_size=32, buffer_size=2_000, net_arch=(32, 32),
                               transformer=TransformerConfig(history_len=4, n_heads=2, head_dim=8, mlp_dim=16)),
-            eval=EvalConfig(eval_freq=150, eval_episodes=1, checkpoint_freq=150)),
+            eval=EvalConfig(eval_freq=150, eval_episodes=1, checkpoint_freq=150, keep_candidates=1, select_episodes=1)),
         vae=VaeConfig(image_size=32, latent_dim=8, n_frames=64, batch_size=16, epochs=1),
         final_eval_episodes=2, videos=0, town={"blocks": (2, 2), "camera_hw": (32, 32), "max_steps": 60},
     ),

@@ -8,8 +8,10 @@ reward recomputed from the buffer's φ_t (goal-relabelling buffers keep them), f
 
 The run folder holds config.json, metrics.csv/jsonl (one row per finished training episode: mean_length and
 mean_reward over the last 100 episodes, success_rate over all so far), eval.csv/jsonl (periodic evaluation on
-fixed seeded start/goal draws), best_model.zip (best evaluation reward), tb/ (TensorBoard), checkpoints/
-(model + replay buffer + callback state, switched atomically through latest.json) and final.json when done.
+fixed seeded start/goal draws), best_model.zip (best evaluation reward; with EvalConfig.select_episodes, the
+model rl.select chose on validation episodes among candidates/ and final_model.zip, see selection.csv), tb/
+(TensorBoard), checkpoints/ (model + replay buffer + callback state, switched atomically through latest.json) and
+final.json when done.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from prefnav.rl.callbacks import (
 from prefnav.rl.envs import EnvSpec, make_env, make_vec_env
 from prefnav.rl.models import build_model, goal_layout, load_model, save_model
 from prefnav.rl.run_folder import latest_checkpoint, named_weights, read_run, run_record
+from prefnav.rl.select import select_model
 from prefnav.rl.train_config import TrainConfig
 from prefnav.weights_file import RewardWeights
 
@@ -131,7 +134,8 @@ def setup(config: TrainConfig, spec: EnvSpec, out: Path) -> Run:
     eval_env = None if one_world else make_env(spec)
     ev, scale = config.eval, config.agent.reward_scale
     metrics = EpisodeMetrics(out, scale, ev.metrics_window)
-    evaluator = PeriodicEval(out, eval_env, ev.eval_freq, ev.eval_episodes, ev.eval_seed, scale, save=save_model)
+    evaluator = PeriodicEval(out, eval_env, ev.eval_freq, ev.eval_episodes, ev.eval_seed, scale, save=save_model,
+                             keep=ev.keep_candidates)
     stateful: list = [metrics, evaluator]
     curriculum = None
     if config.env.curriculum is not None:
@@ -216,7 +220,8 @@ def learn(run: Run, remaining: int, extra_callbacks: Sequence[BaseCallback],
 
 def finish(run: Run, remaining: int, wall_s: float) -> TrainResult:
     """Evaluate and checkpoint at the last step (on a one-world simulator: the only evaluation), save
-    final_model.zip and final.json."""
+    final_model.zip, choose best_model.zip on validation episodes when the config asks (rl.select), and write
+    final.json."""
     model = run.model
     if run.one_world:
         run.env.close()
@@ -227,6 +232,9 @@ def finish(run: Run, remaining: int, wall_s: float) -> TrainResult:
             run.evaluator.evaluate()
         run.checkpointer.save()
     save_model(model, run.out / "final_model.zip")
+    if run.config.eval.select_episodes:  # before final.json: a run stopped while choosing chooses again on resume
+        ev = run.config.eval
+        select_model(run.out, ev.select_episodes, ev.select_seed, int(model.num_timesteps), env=run.eval_env)
     done_steps = int(model.num_timesteps) - run.resumed_from
     result = TrainResult(out=str(run.out), num_timesteps=int(model.num_timesteps), wall_s=round(wall_s, 3),
                          steps_per_s=round(done_steps / wall_s, 2) if wall_s > 0 else 0.0,

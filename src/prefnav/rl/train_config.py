@@ -101,11 +101,24 @@ class EvalConfig:
     eval_episodes: int = 5
     eval_seed: int = 10_000  # evaluation episode k starts from reset(seed=eval_seed + k)
     checkpoint_freq: int = 5_000
+    keep_candidates: int = 0  # the periodic evaluations' best snapshots kept in candidates/ for the validation choice
+    select_episodes: int = 0  # > 0: after training, best_model.zip is chosen on this many validation episodes
+    select_seed: int = 20_000  # validation episode k starts from reset(seed=select_seed + k)
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name != "eval_seed" and getattr(self, f.name) < 1:
-                raise ValueError(f"{f.name} must be >= 1, got {getattr(self, f.name)}")
+            least = 0 if f.name in ("keep_candidates", "select_episodes") else 1
+            if f.name not in ("eval_seed", "select_seed") and getattr(self, f.name) < least:
+                raise ValueError(f"{f.name} must be >= {least}, got {getattr(self, f.name)}")
+        if self.select_episodes and seed_ranges_overlap((self.eval_seed, self.eval_episodes),
+                                                        (self.select_seed, self.select_episodes)):
+            raise ValueError(f"the validation episodes (seeds {self.select_seed} + 0..{self.select_episodes - 1}) "
+                             f"overlap the periodic evaluation's ({self.eval_seed} + 0..{self.eval_episodes - 1})")
+
+
+def seed_ranges_overlap(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Whether the episode seeds first + 0..n-1 of two (first, n) ranges share one."""
+    return a[0] < b[0] + b[1] and b[0] < a[0] + a[1]
 
 
 PARTS: dict[str, type] = {"agent": AgentConfig, "env": EnvConfig, "eval": EvalConfig}
