@@ -28,12 +28,17 @@ from pathlib import Path
 from prefnav.rl.presets import get_preset
 
 
-def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ranges: int | None = None):
+def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ranges: int | None = None,
+                 transformer: tuple[int, int, int] | None = None):
     """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains (`ranges`:
-    that many range beams in the state instead of the preset's)."""
+    that many range beams in the state instead of the preset's; `transformer`: DRLNDT's (n_heads, head_dim,
+    mlp_dim) instead of the preset's)."""
     preset = get_preset("cpu-town10hd")
     agent = replace(preset.train.agent, algo=algo, seed=seed, steps=preset.train.agent.steps if steps is None
                     else steps)
+    if transformer is not None:
+        heads, head_dim, mlp = transformer
+        agent = replace(agent, transformer=replace(agent.transformer, n_heads=heads, head_dim=head_dim, mlp_dim=mlp))
     env = replace(preset.train.env, town=dict(preset.town))
     return replace(preset.train, agent=agent, env=env if ranges is None else replace(env, ranges=ranges))
 
@@ -46,12 +51,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--steps", type=int, default=None, help="default: the preset's")
     p.add_argument("--ranges", type=int, default=None, help="range beams in the state (default: the preset's)")
+    p.add_argument("--transformer", help="DRLNDT's HEADS,HEAD_DIM,MLP_DIM (default: the preset's, 2,16,64)")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
     args = p.parse_args(argv)
     if args.ranges is not None and args.ranges < 0:
         p.error("--ranges must be >= 0")
+    transformer = None
+    if args.transformer is not None:
+        try:
+            transformer = tuple(int(x) for x in args.transformer.split(","))
+        except ValueError:
+            p.error(f"--transformer: three integers HEADS,HEAD_DIM,MLP_DIM, got {args.transformer!r}")
+        if len(transformer) != 3 or min(transformer) < 1:
+            p.error(f"--transformer: three integers >= 1, got {args.transformer!r}")
 
-    config = pilot_config(args.algo, args.seed, args.steps, args.ranges)
+    config = pilot_config(args.algo, args.seed, args.steps, args.ranges, transformer)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=1))
         return 0
