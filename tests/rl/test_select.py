@@ -126,3 +126,18 @@ def test_the_kept_snapshots_are_the_best_so_far_and_a_resume_drops_later_ones(tm
     candidate_path(tmp_path, 40).unlink()  # lost between removing and switching checkpoints
     ev.load_state_dict({**state, "kept": [[3.0, 20], [2.5, 40]]})
     assert ev.kept == [(3.0, 20)]
+
+
+def test_a_run_stopped_while_choosing_chooses_again_and_keeps_its_periodic_best(tmp_path, tiny_config):
+    config = with_overrides(tiny_config, eval={"eval_freq": 40, "checkpoint_freq": 80, "select_episodes": 2})
+    out = tmp_path / "run"
+    train(config, PAPER_LEARNED_WEIGHTS, out)
+    first = read_selection(out)
+    periodic_best = (out / first["candidates"][0]["model"]).read_bytes()
+    (out / "final.json").unlink()  # as if stopped after installing the choice, before final.json
+    (out / "selection.json").unlink()
+    train(config, PAPER_LEARNED_WEIGHTS, out, resume=True)
+    again = read_selection(out)
+    assert [r["model"] for r in again["candidates"]] == [r["model"] for r in first["candidates"]]
+    assert (out / again["candidates"][0]["model"]).read_bytes() == periodic_best
+    assert [r["mean_reward"] for r in again["candidates"]] == [r["mean_reward"] for r in first["candidates"]]

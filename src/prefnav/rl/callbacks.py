@@ -255,6 +255,8 @@ class PeriodicEval(Periodic, RowCallback):
         kept = [(float(r), int(s)) for r, s in state.get("kept", [])]
         self.kept = [(r, s) for r, s in kept if candidate_path(self.out, s).is_file()]
         self.displaced = []
+        if self.keep < 1:  # candidates/ is rl.select's copy of the periodic best, if anything
+            return
         names = {candidate_path(self.out, s).name for _, s in self.kept}
         for path in (Path(self.out) / "candidates").glob("step_*.zip"):
             if path.name not in names:
