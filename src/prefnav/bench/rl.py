@@ -14,7 +14,7 @@ from prefnav.rl.envs import make_vec_env
 from prefnav.rl.evaluate import response_time
 from prefnav.rl.experiment import POLICIES
 from prefnav.rl.models import build_model
-from prefnav.rl.presets import get_preset
+from prefnav.rl.presets import PRESETS, get_preset
 from prefnav.rl.train_config import BACKENDS
 from prefnav.rl.vae import ConvVAE, FrozenEncoder, save_vae
 from prefnav.sim.env import EGO_NAMES
@@ -33,13 +33,27 @@ SIZES = {
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", default="paper", choices=("paper", "smoke"),
                         help="network sizes for response time; smoke also shortens the throughput runs")
-    parser.add_argument("--throughput-preset", default=None, choices=("smoke", "cpu", "paper"),
-                        help="training sizes for throughput (default: cpu, or smoke with --preset smoke)")
+    parser.add_argument("--throughput-preset", default=None,
+                        choices=sorted(PRESETS),
+                        help="training sizes and env for throughput (default: cpu, or smoke with --preset smoke)")
+    parser.add_argument("--transformer", type=transformer_size, metavar="HEADS,HEAD_DIM,MLP_DIM",
+                        help="also time DRLNDT with this transformer instead of the preset's, and the ratio")
     parser.add_argument("--steps", type=int, help="env steps per timed throughput run (default 500; smoke 60)")
     parser.add_argument("--repeats", type=int, help="timed runs per algorithm and backend, median reported "
                                                     "(default 5; smoke 1)")
     parser.add_argument("--decisions", type=int, default=300, help="timed model.predict calls")
     parser.add_argument("--out", help="write the results here as JSON")
+
+
+def transformer_size(text: str) -> tuple[int, int, int]:
+    """HEADS,HEAD_DIM,MLP_DIM as three integers >= 1 (argparse type)."""
+    try:
+        size = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        size = ()
+    if len(size) != 3 or min(size) < 1:
+        raise argparse.ArgumentTypeError(f"three integers >= 1, HEADS,HEAD_DIM,MLP_DIM, got {text!r}")
+    return size  # type: ignore[return-value]
 
 
 def _spaces_env(obs_shape: tuple[int, ...]):
@@ -98,13 +112,15 @@ def encode_time(image_size: int, latent_dim: int, n: int = 50) -> float:
     return float(np.median(times))
 
 
-def throughput(preset_name: str, steps: int, repeats: int, folder) -> dict[str, Any]:
-    """Env steps per CPU-second with updates for SAC and DRLNDT on both backends, at a preset's sizes and state.
+def throughput(preset_name: str, steps: int, repeats: int, folder,
+               transformer: tuple[int, int, int] | None = None) -> dict[str, Any]:
+    """Env steps per CPU-second with updates for SAC and DRLNDT on both backends, at a preset's sizes and state
+    (`transformer`: also DRLNDT with that (n_heads, head_dim, mlp_dim), as `drlndt_wide`).
 
-    One model per (algorithm, backend), all in this process: each first learns past learning_starts (100 steps of
-    random actions, then updates: the JIT compiles there), then the four take turns, `repeats` times, learning
+    One model per (network, backend), all in this process: each first learns past learning_starts (100 steps of
+    random actions, then updates: the JIT compiles there), then they take turns, `repeats` times, learning
     `steps` more steps (time.process_time, so another job on the machine does not count). The median run is
-    reported, with the ratio sbx / sb3 per algorithm."""
+    reported, with the ratio sbx / sb3 per network and, with `transformer`, drlndt_wide / drlndt per backend."""
     import time
     from dataclasses import replace
     from pathlib import Path
@@ -116,16 +132,22 @@ def throughput(preset_name: str, steps: int, repeats: int, folder) -> dict[str, 
     if preset.vae is not None:
         vae_path = Path(folder) / "vae.pt"
         save_vae(vae_path, ConvVAE(preset.vae.image_size, preset.vae.latent_dim), preset.vae)
+    networks = [("sac", POLICIES[2], None), ("drlndt", POLICIES[0], None)]
+    if transformer is not None:
+        networks.append(("drlndt_wide", POLICIES[0], transformer))
     runs: dict[tuple[str, str], tuple[Any, Any]] = {}
     try:
-        for policy in (POLICIES[2], POLICIES[0]):  # SAC, DRLNDT
+        for name, policy, size in networks:
             for backend in BACKENDS:
                 config = preset.train_config(policy, 0, str(vae_path) if vae_path else None)
                 agent = replace(config.agent, backend=backend, learning_starts=min(100, steps))
+                if size is not None:
+                    agent = replace(agent, transformer=replace(agent.transformer, n_heads=size[0], head_dim=size[1],
+                                                               mlp_dim=size[2]))
                 env = make_vec_env(replace(config, agent=agent).env_spec(PAPER_LEARNED_WEIGHTS), 1)
                 model = build_model(agent, env)
                 model.learn(agent.learning_starts + max(10, steps // 10))  # warm-up: buffer, first updates, JIT
-                runs[policy.algo, backend] = model, env
+                runs[name, backend] = model, env
         rates: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
         for _ in range(repeats):
             for key, (model, _) in runs.items():
@@ -139,8 +161,13 @@ def throughput(preset_name: str, steps: int, repeats: int, folder) -> dict[str, 
     for (algo, backend), values in rates.items():
         out[f"{algo}_{backend}_steps_per_cpu_s"] = round(float(np.median(values)), 1)
         out[f"{algo}_{backend}_steps_per_cpu_s_runs"] = [round(v, 1) for v in values]
-    for algo in ("sac", "drlndt"):
-        out[f"{algo}_sbx_over_sb3"] = round(out[f"{algo}_sbx_steps_per_cpu_s"] / out[f"{algo}_sb3_steps_per_cpu_s"], 2)
+    for name, _, _ in networks:
+        out[f"{name}_sbx_over_sb3"] = round(out[f"{name}_sbx_steps_per_cpu_s"] / out[f"{name}_sb3_steps_per_cpu_s"], 2)
+    if transformer is not None:
+        out["drlndt_wide_transformer"] = list(transformer)
+        for backend in BACKENDS:
+            out[f"drlndt_wide_over_drlndt_{backend}"] = round(out[f"drlndt_wide_{backend}_steps_per_cpu_s"]
+                                                              / out[f"drlndt_{backend}_steps_per_cpu_s"], 2)
     return out
 
 
@@ -165,16 +192,22 @@ def run(args: argparse.Namespace) -> int:
               "vae_encode_s": encode_time(640 if not smoke else 32, latent, n=10 if not smoke else 3)}
     with tempfile.TemporaryDirectory() as tmp:
         result.update({"throughput_preset": tp_preset, "throughput_steps": steps, "throughput_repeats": repeats,
-                       **throughput(tp_preset, steps, repeats, tmp)})
+                       **throughput(tp_preset, steps, repeats, tmp, args.transformer)})
     print(f"response_time (median per decision, 1 thread): SAC {result['sac_response_time_s'] * 1e3:.3f} ms, "
           f"DRLNDT {result['drlndt_response_time_s'] * 1e3:.3f} ms at {args.preset} size "
           f"(targets 1 ms and 5 ms at paper size)")
     print(f"VAE encode of one {'640x640' if not smoke else '32x32'} frame: {result['vae_encode_s'] * 1e3:.2f} ms")
     print(f"training throughput, env steps per CPU-second with updates ({tp_preset} preset, median of {repeats} x "
           f"{steps} steps, one thread):")
-    for algo, label in (("sac", "SAC"), ("drlndt", "DRLNDT")):
+    rows = [("sac", "SAC"), ("drlndt", "DRLNDT")]
+    if args.transformer is not None:
+        rows.append(("drlndt_wide", "DRLNDT " + "x".join(map(str, args.transformer))))
+    for algo, label in rows:
         print(f"  {label:6s}  sb3 {result[f'{algo}_sb3_steps_per_cpu_s']:7.1f}  sbx "
               f"{result[f'{algo}_sbx_steps_per_cpu_s']:7.1f}  sbx/sb3 {result[f'{algo}_sbx_over_sb3']:.2f}x")
+    if args.transformer is not None:
+        print("  the wider DRLNDT against the preset's: " + ", ".join(
+            f"{b} {result[f'drlndt_wide_over_drlndt_{b}']:.2f}x" for b in BACKENDS))
     if args.out:
         atomic_write_json(args.out, result)
     print(json.dumps(result, sort_keys=True))
