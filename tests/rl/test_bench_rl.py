@@ -18,8 +18,9 @@ def test_bench_rl_smoke(tmp_path, capsys):
 
 def test_bench_rl_times_a_wider_drlndt_beside_the_presets(tmp_path, capsys):
     out = tmp_path / "bench.json"
+    # cpu-town: the training sizes of a preset that relabels goals (its models need the state's goal layout)
     assert main(["bench", "rl", "--preset", "smoke", "--decisions", "5", "--steps", "20", "--transformer", "2,16,32",
-                 "--out", str(out)]) == 0
+                 "--throughput-preset", "cpu-town", "--repeats", "1", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "DRLNDT 2x16x32" in printed and "the wider DRLNDT against the preset's" in printed
     result = json.loads(out.read_text())

@@ -13,7 +13,7 @@ from prefnav.rl.drlndt import TransformerConfig
 from prefnav.rl.envs import make_vec_env
 from prefnav.rl.evaluate import response_time
 from prefnav.rl.experiment import POLICIES
-from prefnav.rl.models import build_model
+from prefnav.rl.models import build_model, goal_layout
 from prefnav.rl.presets import PRESETS, get_preset
 from prefnav.rl.train_config import BACKENDS
 from prefnav.rl.vae import ConvVAE, FrozenEncoder, save_vae
@@ -144,8 +144,10 @@ def throughput(preset_name: str, steps: int, repeats: int, folder,
                 if size is not None:
                     agent = replace(agent, transformer=replace(agent.transformer, n_heads=size[0], head_dim=size[1],
                                                                mlp_dim=size[2]))
-                env = make_vec_env(replace(config, agent=agent).env_spec(PAPER_LEARNED_WEIGHTS), 1)
-                model = build_model(agent, env)
+                spec = replace(config, agent=agent).env_spec(PAPER_LEARNED_WEIGHTS)
+                env = make_vec_env(spec, 1)
+                model = build_model(agent, env, goal_layout=goal_layout(spec, env.observation_space)
+                                    if agent.relabel else None)
                 model.learn(agent.learning_starts + max(10, steps // 10))  # warm-up: buffer, first updates, JIT
                 runs[name, backend] = model, env
         rates: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
