@@ -29,17 +29,20 @@ from prefnav.rl.presets import get_preset
 
 
 def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ranges: int | None = None,
-                 transformer: tuple[int, int, int] | None = None, select: tuple[int, int] | None = None):
+                 transformer: tuple[int, int, int] | None = None, select: tuple[int, int] | None = None,
+                 skip_newest_frame: bool = False):
     """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains (`ranges`:
     that many range beams in the state instead of the preset's; `transformer`: DRLNDT's (n_heads, head_dim,
     mlp_dim) instead of the preset's; `select`: (keep_candidates, select_episodes), the model chosen on validation
-    episodes, rl.select)."""
+    episodes, rl.select; `skip_newest_frame`: DRLNDT's SAC networks also read the newest frame)."""
     preset = get_preset("cpu-town10hd")
     agent = replace(preset.train.agent, algo=algo, seed=seed, steps=preset.train.agent.steps if steps is None
                     else steps)
     if transformer is not None:
         heads, head_dim, mlp = transformer
         agent = replace(agent, transformer=replace(agent.transformer, n_heads=heads, head_dim=head_dim, mlp_dim=mlp))
+    if skip_newest_frame:
+        agent = replace(agent, transformer=replace(agent.transformer, skip_newest_frame=True))
     env = replace(preset.train.env, town=dict(preset.town))
     ev = preset.train.eval if select is None else replace(preset.train.eval, keep_candidates=select[0],
                                                           select_episodes=select[1])
@@ -55,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None, help="default: the preset's")
     p.add_argument("--ranges", type=int, default=None, help="range beams in the state (default: the preset's)")
     p.add_argument("--transformer", help="DRLNDT's HEADS,HEAD_DIM,MLP_DIM (default: the preset's, 2,16,64)")
+    p.add_argument("--skip-newest-frame", action="store_true",
+                   help="DRLNDT: the newest frame beside the transformer's features, into the SAC networks")
     p.add_argument("--select", help="KEEP,EPISODES: keep the KEEP best periodic snapshots and choose best_model.zip "
                    "among them and the final model on EPISODES validation episodes (default: the preset's choice)")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
@@ -79,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         if len(select) != 2 or min(select) < 0:
             p.error(f"--select: two integers >= 0, got {args.select!r}")
 
-    config = pilot_config(args.algo, args.seed, args.steps, args.ranges, transformer, select)
+    config = pilot_config(args.algo, args.seed, args.steps, args.ranges, transformer, select, args.skip_newest_frame)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=1))
         return 0

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 SIZES = {"mlp": None, "t2x16": (2, 16, 64), "t2x32": (2, 32, 128), "t2x64": (2, 64, 256)}  # (heads, head_dim, mlp)
+# NAME+skip: the transformer's features and the newest frame's state, side by side, into the MLP
 
 
 def collect(teacher, spec, history_len: int, episodes: int, seed: int):
@@ -50,7 +51,7 @@ def collect(teacher, spec, history_len: int, episodes: int, seed: int):
     return np.asarray(windows, np.float32), np.asarray(labels, np.float32), np.asarray(episode), d_state
 
 
-def imitator(size, d_state: int, net_arch=(256, 256)):
+def imitator(size, d_state: int, net_arch=(256, 256), skip: bool = False):
     import flax.linen as nn
     import jax.numpy as jnp
 
@@ -64,6 +65,8 @@ def imitator(size, d_state: int, net_arch=(256, 256)):
             else:
                 heads, head_dim, mlp = size
                 x = HistoryTransformer(heads, head_dim, mlp)(window)
+                if skip:
+                    x = jnp.concatenate([x, window[:, -1, :d_state]], axis=-1)
             for width in net_arch:
                 x = nn.relu(nn.Dense(width)(x))
             return jnp.tanh(nn.Dense(2)(x))
@@ -135,7 +138,8 @@ def main() -> int:
     p.add_argument("--drive-episodes", type=int, default=50)
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sizes", default=",".join(SIZES))
+    p.add_argument("--sizes", default=",".join(SIZES), help="comma-separated: mlp, t2x16, t2x32, t2x64, each "
+                   "transformer also as NAME+skip")
     args = p.parse_args()
 
     import jax
@@ -157,10 +161,11 @@ def main() -> int:
                                              spec, args.history_len, args.drive_episodes, 20_000)}]
     print(f"{len(labels)} labelled steps from {args.episodes} episodes; teacher: {rows[0]}", flush=True)
     for name in args.sizes.split(","):
-        model = imitator(SIZES[name], d_state)
+        size = SIZES[name.removesuffix("+skip")]
+        model = imitator(size, d_state, skip=name.endswith("+skip") and size is not None)
         params, train_mse, test_mse = fit(model, windows, labels, train_idx, test_idx, args.seed, args.epochs)
         apply = jax.jit(model.apply)
-        row = {"imitator": name, "size": SIZES[name], "train_mse": train_mse, "held_out_mse": test_mse,
+        row = {"imitator": name, "size": size, "train_mse": train_mse, "held_out_mse": test_mse,
                **drive(lambda w, a=apply, q=params: np.asarray(a(q, w[None]))[0], spec, args.history_len,
                        args.drive_episodes, 20_000)}
         rows.append(row)

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -38,3 +40,36 @@ def test_config_validation():
     assert TransformerConfig(n_heads=6, head_dim=64).d_model == 384
     with pytest.raises(ValueError, match="history_len"):
         TransformerConfig(history_len=0)
+
+
+@pytest.mark.parametrize("backend", ["sb3", "sbx"])
+def test_the_newest_frame_beside_the_features_reaches_actor_and_critic(tiny_config, backend):
+    import jax
+
+    from prefnav.features import PAPER_LEARNED_WEIGHTS
+    from prefnav.rl.envs import make_vec_env
+    from prefnav.rl.models import build_model
+    from prefnav.rl.train_config import with_overrides
+
+    inputs = {}
+    for skip in (False, True):
+        config = with_overrides(tiny_config, agent={"algo": "drlndt", "backend": backend, "transformer": replace(
+            tiny_config.agent.transformer, skip_newest_frame=skip)})
+        env = make_vec_env(config.env_spec(PAPER_LEARNED_WEIGHTS), 1)
+        try:
+            model = build_model(config.agent, env)
+            d_frame = env.observation_space.shape[1]
+            if backend == "sb3":
+                inputs[skip] = (model.actor.latent_pi[0].in_features, model.critic.qf0[0].in_features - 2)
+            else:
+                actor = model.policy.actor_state.params["params"]["SquashedGaussianActor_0"]["Dense_0"]["kernel"]
+                critic = model.policy.qf_state.params["params"]["VectorCritic_0"]
+                # the twin Q-networks' first kernel (n_critics, features + action, width), first in key order
+                first = [leaf.shape for leaf in jax.tree_util.tree_leaves(critic) if leaf.ndim == 3][0]
+                inputs[skip] = (actor.shape[0], first[1] - 2)
+        finally:
+            env.close()
+    d_model = tiny_config.agent.transformer.d_model
+    assert inputs[False] == (d_model, d_model) and inputs[True] == (d_model + d_frame - 1,) * 2
+    with pytest.raises(ValueError, match="skip_newest_frame must be true or false"):
+        TransformerConfig(skip_newest_frame="yes")

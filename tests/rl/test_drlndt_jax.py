@@ -39,19 +39,23 @@ def flax_params(net: HistoryTransformer, n_heads: int, head_dim: int) -> dict:
     return {"params": params}
 
 
-@pytest.mark.parametrize("n_layers", [1, 2])
-def test_flax_transformer_equals_the_torch_one(n_layers):
+@pytest.mark.parametrize("n_layers,skip", [(1, False), (2, False), (1, True)])
+def test_flax_transformer_equals_the_torch_one(n_layers, skip):
     torch.manual_seed(0)
     n, d_frame, heads, head_dim, mlp = 6, 5, 2, 4, 8
     net = HistoryTransformer(spaces.Box(-np.inf, np.inf, shape=(n, d_frame), dtype=np.float32), n_heads=heads,
-                             head_dim=head_dim, mlp_dim=mlp, n_layers=n_layers).eval()
+                             head_dim=head_dim, mlp_dim=mlp, n_layers=n_layers, skip_newest_frame=skip).eval()
     obs = torch.randn(3, n, d_frame)
     obs[..., -1] = 1.0
     obs[:, :2, -1] = 0.0  # two padding frames
     obs[1, :5, -1] = 0.0  # only the newest frame is real
-    flax_net = drlndt_jax.HistoryTransformer(heads, head_dim, mlp, n_layers)
+    flax_net = drlndt_jax.HistoryTransformer(heads, head_dim, mlp, n_layers, skip)
     got = jax.jit(flax_net.apply)(flax_params(net, heads, head_dim), jnp.asarray(obs.numpy()))
     np.testing.assert_allclose(np.asarray(got), _np(net(obs)), rtol=1e-5, atol=1e-5)
+    d_model = heads * head_dim
+    assert net.features_dim == got.shape[1] == d_model + (d_frame - 1 if skip else 0)
+    if skip:  # the newest frame, without its valid flag, after the features
+        np.testing.assert_array_equal(np.asarray(got)[:, d_model:], obs[:, -1, :-1].numpy())
 
 
 def test_actor_and_critic_read_the_window_and_dropout_is_refused():

@@ -1,7 +1,8 @@
 """DRLNDT's state encoder: a transformer over the last n frames [latent, ego, previous action], as an SB3 extractor.
 
-The features are the transformer's output at the newest frame. Padding frames (valid = 0, before the episode
-start) are masked out of attention. The final layer computes attention for the newest frame only (its query),
+The features are the transformer's output at the newest frame (with `skip_newest_frame`, followed by the newest
+frame itself, so the SAC networks also read the current state unprojected). Padding frames (valid = 0, before the
+episode start) are masked out of attention. The final layer computes attention for the newest frame only (its query),
 which gives the same features as a full encoder layer read at that position at a fraction of the cost.
 """
 
@@ -25,6 +26,7 @@ class TransformerConfig:
     mlp_dim: int = 128
     n_layers: int = 1
     dropout: float = 0.0
+    skip_newest_frame: bool = False  # not in the paper: the newest frame beside the features
 
     def __post_init__(self) -> None:
         for name in ("history_len", "n_heads", "head_dim", "mlp_dim", "n_layers"):
@@ -32,6 +34,8 @@ class TransformerConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.dropout < 1:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if not isinstance(self.skip_newest_frame, bool):
+            raise ValueError(f"skip_newest_frame must be true or false, got {self.skip_newest_frame!r}")
 
     @property
     def d_model(self) -> int:
@@ -58,13 +62,15 @@ class Block(nn.Module):
 
 
 class HistoryTransformer(BaseFeaturesExtractor):
-    """(B, n, d_frame) window → (B, d_model) features of the newest frame."""
+    """(B, n, d_frame) window → (B, d_model) features of the newest frame; with `skip_newest_frame`,
+    (B, d_model + d_frame - 1): the features, then the newest frame without its valid flag."""
 
     def __init__(self, observation_space: spaces.Box, n_heads: int = 2, head_dim: int = 32, mlp_dim: int = 128,
-                 n_layers: int = 1, dropout: float = 0.0):
+                 n_layers: int = 1, dropout: float = 0.0, skip_newest_frame: bool = False):
         n, d_frame = observation_space.shape
         d_model = n_heads * head_dim
-        super().__init__(observation_space, features_dim=d_model)
+        super().__init__(observation_space, features_dim=d_model + (d_frame - 1 if skip_newest_frame else 0))
+        self.skip_newest_frame = skip_newest_frame
         self.embed = nn.Linear(d_frame - 1, d_model)
         self.pos = nn.Parameter(torch.zeros(1, n, d_model))
         nn.init.normal_(self.pos, std=0.02)
@@ -79,7 +85,8 @@ class HistoryTransformer(BaseFeaturesExtractor):
         x = self.embed(frames) + self.pos
         for block in self.blocks:
             x = block(x, pad)
-        return self.norm(x[:, -1])
+        features = self.norm(x[:, -1])
+        return torch.cat([features, frames[:, -1]], dim=-1) if self.skip_newest_frame else features
 
 
 def policy_kwargs(config: TransformerConfig, net_arch: list[int]) -> dict:
@@ -88,6 +95,6 @@ def policy_kwargs(config: TransformerConfig, net_arch: list[int]) -> dict:
         "features_extractor_class": HistoryTransformer,
         "features_extractor_kwargs": {"n_heads": config.n_heads, "head_dim": config.head_dim,
                                       "mlp_dim": config.mlp_dim, "n_layers": config.n_layers,
-                                      "dropout": config.dropout},
+                                      "dropout": config.dropout, "skip_newest_frame": config.skip_newest_frame},
         "net_arch": list(net_arch),
     }

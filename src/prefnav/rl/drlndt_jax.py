@@ -43,12 +43,14 @@ class Block(nn.Module):
 
 
 class HistoryTransformer(nn.Module):
-    """(B, n, d_frame) window [state, previous action, valid] → (B, d_model) features of the newest frame."""
+    """(B, n, d_frame) window [state, previous action, valid] → (B, d_model) features of the newest frame; with
+    `skip_newest_frame`, followed by the newest frame without its valid flag."""
 
     n_heads: int = 2
     head_dim: int = 32
     mlp_dim: int = 128
     n_layers: int = 1
+    skip_newest_frame: bool = False
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray) -> jnp.ndarray:
@@ -59,7 +61,8 @@ class HistoryTransformer(nn.Module):
         x = nn.Dense(d_model)(frames) + pos
         for k in range(self.n_layers):
             x = Block(d_model, self.n_heads, self.mlp_dim, last_only=k == self.n_layers - 1)(x, valid)
-        return nn.LayerNorm(epsilon=LAYER_NORM_EPS)(x[:, -1])
+        features = nn.LayerNorm(epsilon=LAYER_NORM_EPS)(x[:, -1])
+        return jnp.concatenate([features, frames[:, -1]], axis=-1) if self.skip_newest_frame else features
 
 
 class HistoryActor(nn.Module):
@@ -71,11 +74,13 @@ class HistoryActor(nn.Module):
     head_dim: int = 32
     mlp_dim: int = 128
     n_layers: int = 1
+    skip_newest_frame: bool = False
     activation_fn: Callable[[jnp.ndarray], jnp.ndarray] = nn.relu
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray):
-        features = HistoryTransformer(self.n_heads, self.head_dim, self.mlp_dim, self.n_layers)(observations)
+        features = HistoryTransformer(self.n_heads, self.head_dim, self.mlp_dim, self.n_layers,
+                                      self.skip_newest_frame)(observations)
         return SquashedGaussianActor(net_arch=self.net_arch, action_dim=self.action_dim,
                                      activation_fn=self.activation_fn)(features)
 
@@ -91,11 +96,13 @@ class HistoryCritic(nn.Module):
     head_dim: int = 32
     mlp_dim: int = 128
     n_layers: int = 1
+    skip_newest_frame: bool = False
     activation_fn: Callable[[jnp.ndarray], jnp.ndarray] = nn.relu
 
     @nn.compact
     def __call__(self, observations: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
-        features = HistoryTransformer(self.n_heads, self.head_dim, self.mlp_dim, self.n_layers)(observations)
+        features = HistoryTransformer(self.n_heads, self.head_dim, self.mlp_dim, self.n_layers,
+                                      self.skip_newest_frame)(observations)
         return VectorCritic(net_arch=self.net_arch, n_critics=self.n_critics, dropout_rate=self.dropout_rate,
                             use_layer_norm=self.use_layer_norm, activation_fn=self.activation_fn)(features, actions)
 
@@ -114,4 +121,5 @@ def policy_kwargs(config: TransformerConfig, net_arch: list[int]) -> dict[str, A
     if config.dropout:
         raise ValueError("the sbx DRLNDT has no dropout: use dropout 0 or the sb3 backend")
     return {"net_arch": list(net_arch), "transformer": {"n_heads": config.n_heads, "head_dim": config.head_dim,
-                                                        "mlp_dim": config.mlp_dim, "n_layers": config.n_layers}}
+                                                        "mlp_dim": config.mlp_dim, "n_layers": config.n_layers,
+                                                        "skip_newest_frame": config.skip_newest_frame}}
