@@ -25,6 +25,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from prefnav.commands.common import int_tuple
 from prefnav.rl.presets import get_preset
 
 
@@ -57,34 +58,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--steps", type=int, default=None, help="default: the preset's")
     p.add_argument("--ranges", type=int, default=None, help="range beams in the state (default: the preset's)")
-    p.add_argument("--transformer", help="DRLNDT's HEADS,HEAD_DIM,MLP_DIM (default: the preset's, 2,16,64)")
+    p.add_argument("--transformer", type=int_tuple("HEADS,HEAD_DIM,MLP_DIM", 1),
+                   help="DRLNDT's HEADS,HEAD_DIM,MLP_DIM (default: the preset's, 2,16,64)")
     p.add_argument("--skip-newest-frame", action="store_true",
                    help="DRLNDT: the newest frame beside the transformer's features, into the SAC networks")
-    p.add_argument("--select", help="KEEP,EPISODES: keep the KEEP best periodic snapshots and choose best_model.zip "
+    p.add_argument("--select", type=int_tuple("KEEP,EPISODES", 0),
+                   help="KEEP,EPISODES: keep the KEEP best periodic snapshots and choose best_model.zip "
                    "among them and the final model on EPISODES validation episodes (default: the preset's choice)")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
     args = p.parse_args(argv)
     if args.ranges is not None and args.ranges < 0:
         p.error("--ranges must be >= 0")
-    transformer = None
-    if args.transformer is not None:
-        try:
-            transformer = tuple(int(x) for x in args.transformer.split(","))
-        except ValueError:
-            p.error(f"--transformer: three integers HEADS,HEAD_DIM,MLP_DIM, got {args.transformer!r}")
-        if len(transformer) != 3 or min(transformer) < 1:
-            p.error(f"--transformer: three integers >= 1, got {args.transformer!r}")
 
-    select = None
-    if args.select is not None:
-        try:
-            select = tuple(int(x) for x in args.select.split(","))
-        except ValueError:
-            p.error(f"--select: two integers KEEP,EPISODES, got {args.select!r}")
-        if len(select) != 2 or min(select) < 0:
-            p.error(f"--select: two integers >= 0, got {args.select!r}")
-
-    config = pilot_config(args.algo, args.seed, args.steps, args.ranges, transformer, select, args.skip_newest_frame)
+    config = pilot_config(args.algo, args.seed, args.steps, args.ranges, args.transformer, args.select,
+                          args.skip_newest_frame)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=1))
         return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from prefnav.commands.common import int_tuple
 from prefnav.features import PAPER_LEARNED_WEIGHTS
 from prefnav.fsio import atomic_write_json
 from prefnav.rl import drlndt
@@ -36,24 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--throughput-preset", default=None,
                         choices=sorted(PRESETS),
                         help="training sizes and env for throughput (default: cpu, or smoke with --preset smoke)")
-    parser.add_argument("--transformer", type=transformer_size, metavar="HEADS,HEAD_DIM,MLP_DIM",
+    parser.add_argument("--transformer", type=int_tuple("HEADS,HEAD_DIM,MLP_DIM", 1),
+                        metavar="HEADS,HEAD_DIM,MLP_DIM",
                         help="also time DRLNDT with this transformer instead of the preset's, and the ratio")
     parser.add_argument("--steps", type=int, help="env steps per timed throughput run (default 500; smoke 60)")
     parser.add_argument("--repeats", type=int, help="timed runs per algorithm and backend, median reported "
                                                     "(default 5; smoke 1)")
     parser.add_argument("--decisions", type=int, default=300, help="timed model.predict calls")
     parser.add_argument("--out", help="write the results here as JSON")
-
-
-def transformer_size(text: str) -> tuple[int, int, int]:
-    """HEADS,HEAD_DIM,MLP_DIM as three integers >= 1 (argparse type)."""
-    try:
-        size = tuple(int(x) for x in text.split(","))
-    except ValueError:
-        size = ()
-    if len(size) != 3 or min(size) < 1:
-        raise argparse.ArgumentTypeError(f"three integers >= 1, HEADS,HEAD_DIM,MLP_DIM, got {text!r}")
-    return size  # type: ignore[return-value]
 
 
 def _spaces_env(obs_shape: tuple[int, ...]):

@@ -23,6 +23,23 @@ def add_web_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
     add_allowed_host_argument(p, prefix)
 
 
+def int_tuple(names: str, least: int):
+    """An argparse type: the comma-separated integers NAMES (e.g. "HEADS,HEAD_DIM,MLP_DIM"), each >= `least`."""
+    n = len(names.split(","))
+    count = ("one", "two", "three", "four", "five")[n - 1] if n <= 5 else str(n)
+
+    def parse(text: str) -> tuple[int, ...]:
+        try:
+            values = tuple(int(x) for x in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != n or min(values) < least:
+            raise argparse.ArgumentTypeError(f"{count} integers >= {least}, {names}, got {text!r}")
+        return values
+
+    return parse
+
+
 def add_participants_argument(p: argparse.ArgumentParser) -> None:
     """--participants NAME[,NAME...]: a study of several people (serve, learn --user web)."""
     p.add_argument("--participants", metavar="NAME[,NAME...]", default="",

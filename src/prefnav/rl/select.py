@@ -10,15 +10,13 @@ mean reward under the run's reward (its learned weights), not a task figure such
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from prefnav.fsio import atomic_write_csv, atomic_write_json, read_jsonl
+from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json, read_jsonl
 from prefnav.rl.callbacks import candidate_path
 from prefnav.rl.envs import make_env
 from prefnav.rl.evaluate import run_episodes, summarize
@@ -111,9 +109,7 @@ def select_model(folder: Path, episodes: int, seed: int, final_step: int, *, env
 
 def install(source: Path, target: Path) -> None:
     """A copy of `source` at `target`, switched in atomically."""
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
+    atomic_write_bytes(target, Path(source).read_bytes())
 
 
 def read_selection(folder: Path) -> dict[str, Any] | None:
