@@ -188,10 +188,22 @@ def test_the_shorter_drive_shows_its_end_while_the_longer_plays_on(browser, tmp_
             tick();
         })""", short)
         assert early == 0
-        page.wait_for_function("prefnav.player.panels.some(p => p.ended)", timeout=10_000)
-        first = {p["side"]: p for p in panels(page)}
-        label = page.locator(f"#traj-{short} .end-label").inner_text()
-        long_label_hidden = page.locator(f"#traj-{long_} .end-label").is_hidden()
+        # the first frame with an ended drive: both labels and both panels read in that frame (a stalled page
+        # may play on for seconds between two round trips)
+        seen = page.evaluate("""([short, long_]) => new Promise(resolve => {
+            const tick = () => {
+                const ps = prefnav.player.panels;
+                if (!ps.some(p => p.ended)) { requestAnimationFrame(tick); return; }
+                resolve({
+                    label: document.querySelector(`#traj-${short} .end-label`).innerText,
+                    long_label_hidden: !document.querySelector(`#traj-${long_} .end-label`).checkVisibility(),
+                    panels: ps.map(({side, t, ended, pose}) => ({side, t, ended, pose})),
+                });
+            };
+            tick();
+        })""", [short, long_])
+        first = {p["side"]: p for p in seen["panels"]}
+        label, long_label_hidden = seen["label"], seen["long_label_hidden"]
         later = {p["side"]: p for p in panels(page)}
         for _ in range(100):  # until the long drive has played 0.4 s more (however fast a loaded machine plays)
             if later[long_]["t"] > first[long_]["t"] + 0.4:

@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.features import FeatureReader, episode_outcome
-from prefnav.policies.modular import lane_path, route_edges
+from prefnav.rl.routes import route_lengths
 from prefnav.sim.ranges import RANGE_MAX_M, beam_angles, free_ranges_m
 
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
@@ -164,40 +164,6 @@ class HistoryObservation(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         a = np.clip(np.asarray(action, dtype=np.float32), self.action_space.low, self.action_space.high)
         return self._push(obs, a), reward, terminated, truncated, info
-
-
-_ROUTE_LENGTHS: dict[tuple, np.ndarray] = {}
-
-
-def route_lengths(town) -> np.ndarray:
-    """(n, n) lane-path length in metres from spawn i to spawn j without U-turns (the modular driver's route);
-    inf where no route exists and on the diagonal. Computed once per town and process (read-only)."""
-    key = (town.spec, bool(getattr(town, "directed", False)), town.n_spawn, tuple(town.extent_m))
-    if key not in _ROUTE_LENGTHS:
-        lengths = _route_lengths(town)
-        lengths.setflags(write=False)
-        _ROUTE_LENGTHS[key] = lengths
-    return _ROUTE_LENGTHS[key]
-
-
-def _route_lengths(town) -> np.ndarray:
-    n = town.n_spawn
-    out = np.full((n, n), np.inf)
-    for i in range(n):
-        for j in range(n):
-            if i == j:
-                continue
-            same_lane = (town.spawn_edge[i] == town.spawn_edge[j] and town.spawn_forward[i] == town.spawn_forward[j])
-            ahead = (town.spawn_s_m[j] - town.spawn_s_m[i]) * (1.0 if town.spawn_forward[i] else -1.0)
-            if same_lane and ahead > 0:
-                out[i, j] = float(ahead)
-                continue
-            edges = route_edges(town, i, j)
-            if edges is None:
-                continue
-            path = lane_path(town, i, edges, goal=j, extend_m=0.0)
-            out[i, j] = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-    return out
 
 
 class BoundedPairs(gym.Wrapper):
