@@ -16,7 +16,7 @@ from prefnav.session import PreferenceSession, RunFolderError, SessionConfig
 from prefnav.study_log import Query
 from prefnav.weights_file import WeightsFileError, parse_weights_json, read_weights_json
 
-FAST = dict(n_samples=150, belief="reference")
+FAST = dict(n_samples=150, belief="reference", ref_proposals=20_000)
 W_SIGNED = np.ones(6)  # a reward with every declared sign (+1 on each feature): it agrees with every check pair
 
 

@@ -163,6 +163,14 @@ def test_config_rejects_unknown_keys_and_values():
         SessionConfig(optimizer="bald")
     with pytest.raises(ValueError, match="batch"):
         SessionConfig(batch_size=0)
+    with pytest.raises(ValueError, match="ref_proposals must be >= 1"):
+        SessionConfig(belief="reference", ref_proposals=0)
+
+
+def test_the_reference_beliefs_proposals_are_the_configs_and_an_older_config_has_the_default():
+    assert SessionConfig(belief="reference", ref_proposals=5_000).belief_config().ref_proposals == 5_000
+    older = SessionConfig.from_dict({k: v for k, v in SessionConfig().to_dict().items() if k != "ref_proposals"})
+    assert older.ref_proposals == 200_000 == older.belief_config().ref_proposals
 
 
 @pytest.mark.parametrize("optimizer,batch_method", [("volume_removal", "greedy"), ("thompson", "greedy"),

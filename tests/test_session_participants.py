@@ -24,7 +24,7 @@ def _config(**kw):
     # the reference belief (importance sampling): the P-person NUTS path is learning/test_people's; this is the
     # session's plumbing, which every belief shares
     return SessionConfig(**{"n_queries": 12, "n_samples": 200, "seed": 5, "person_model": "inferred",
-                            "settle_signs": (), "belief": "reference", **kw})
+                            "settle_signs": (), "belief": "reference", "ref_proposals": 20_000, **kw})
 
 
 def _answer_round(s, user, phi, rng, names=NAMES):

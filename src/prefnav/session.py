@@ -113,6 +113,9 @@ class SessionConfig:
     # (ŵ its normalised mean): a study stops when a realised cosine below the floor is improbable, not only when the
     # mean cosine is high. None: no floor. A config.json without it reads as None.
     stop_floor: float | None = None
+    # the reference belief's importance-sampling proposals (belief "reference"): fewer run faster and weigh the
+    # posterior more coarsely. A config.json without it reads as 200,000.
+    ref_proposals: int = 200_000
 
     def __post_init__(self) -> None:
         if self.stop_floor is not None and not 0 < self.stop_floor < 1:
@@ -139,7 +142,7 @@ class SessionConfig:
             raise ValueError("batch_size must be >= 1")
         if self.weak and not self.delta > 0:
             raise ValueError("weak comparisons need delta > 0")
-        self.belief_config()  # validates belief, beta, n_samples, person_model
+        self.belief_config()  # validates belief, beta, n_samples, person_model, ref_proposals
 
     def planner_settings(self) -> PlannerSettings:
         """How this study chooses its queries (query_planner)."""
@@ -152,7 +155,8 @@ class SessionConfig:
 
     def belief_config(self) -> BeliefConfig:
         return BeliefConfig(method=self.belief, beta=self.beta, delta=self.delta if self.weak else 0.0,
-                            n_samples=self.n_samples, prior_kappa=self.prior_kappa, person_model=self.person_model)
+                            n_samples=self.n_samples, prior_kappa=self.prior_kappa, person_model=self.person_model,
+                            ref_proposals=self.ref_proposals)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -315,7 +315,7 @@ def tiny_disk(tmp_path):
 
 def test_a_full_disk_refuses_answers_it_cannot_record_and_keeps_every_one_it_did(tiny_disk):
     ts = synthetic_set(30, 6, np.random.default_rng(0))
-    s = PreferenceSession.create(tiny_disk / "run", ts, SessionConfig(n_queries=500, n_samples=1000,
+    s = PreferenceSession.create(tiny_disk / "run", ts, SessionConfig(n_queries=500, n_samples=200,
                                                                       scale_features=False))
     user = SoftmaxUser(unit(np.arange(1.0, 7.0)))
     phi = s.scaling.apply(ts.phi)

@@ -37,7 +37,8 @@ def _open(context, url: str, errors: list[str]):
 
 def test_three_participants_answer_at_once_and_the_researcher_sees_them(browser, tmp_path):
     run = tmp_path / "run"
-    session = make_session(run, n_queries=9, person_model="inferred", belief="reference")
+    session = make_session(run, n_queries=9, person_model="inferred", belief="reference",
+                           ref_proposals=20_000)
     people = participants.invite(run, list(NAMES))
     server = start_server(session, token=TOKEN, run_dir=run)
     base = f"http://127.0.0.1:{server.port}"

@@ -31,7 +31,8 @@ def _study(tmp_path, betas, each, random_after, pollers):
     """betas: each participant's; the last answers at random after random_after answers; each: answers per
     participant; pollers: requests each participant's page keeps polling with while the person answers."""
     run = tmp_path / "run"
-    session = make_session(run, n_queries=len(betas) * each, person_model="inferred", belief="reference")
+    session = make_session(run, n_queries=len(betas) * each, person_model="inferred", belief="reference",
+                           ref_proposals=20_000)
     people = participants.invite(run, [f"p{i + 1}" for i in range(len(betas))])
     phi = session.scaling.apply(session.trajset.phi)
     w = np.arange(1.0, 7.0) / np.linalg.norm(np.arange(1.0, 7.0))

@@ -26,6 +26,7 @@ def make_session(
     check_every: int = 0,
     settle_signs: tuple[str, ...] | None = (),  # (): the target is the expected cosine alone
     belief: str = "nuts",
+    ref_proposals: int = 200_000,
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(
@@ -41,6 +42,7 @@ def make_session(
         person_model=person_model,
         check_every=check_every,
         settle_signs=settle_signs,
+        ref_proposals=ref_proposals,
     )
     session = PreferenceSession.create(run_dir, trajset, cfg)
     if instructions_seen:  # the page's card shows before a study's first query; most tests start past it
