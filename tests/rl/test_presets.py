@@ -76,7 +76,10 @@ def test_the_town10hd_preset_runs_on_town10hd_with_the_whole_draw_at_half_a_metr
     finally:
         env.close()
     tiny = with_overrides(config, agent={"steps": 200, "learning_starts": 50, "buffer_size": 1_000},
-                          eval={"eval_freq": 100, "eval_episodes": 1, "checkpoint_freq": 100})
+                          eval={"eval_freq": 100, "eval_episodes": 1, "checkpoint_freq": 100, "select_episodes": 1})
     tiny = replace(tiny, env=replace(tiny.env, town={**tiny.env.town, "max_steps": 50}))
     result = train(tiny, load_weights("navigator"), tmp_path / "run")
     assert result.num_timesteps == 200 and (tmp_path / "run" / "final.json").is_file()
+    # the model is chosen on validation episodes among the kept snapshots and the final model
+    assert config.eval.keep_candidates == 3 and config.eval.select_episodes == 50
+    assert (tmp_path / "run" / "selection.json").is_file()

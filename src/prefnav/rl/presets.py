@@ -124,14 +124,17 @@ PRESETS: dict[str, Preset] = {
     # 0.33 to the sides, 4.9 m off at junctions; with the beams 0.82 and 1.9 m), and most crashes without them
     # were in junctions. On one paired seed (the same learned weights) SAC + APRL went from 0.84 / 0.14 success /
     # collision on 50 fresh episodes to 0.92 / 0.06 with the beams; DRLNDT + APRL did not gain (0.90 / 0.08 to
-    # 0.78 / 0.22).
+    # 0.78 / 0.22). The model is chosen on 50 validation episodes among the 3 best periodic snapshots and the final
+    # model (rl.select): the periodic best is the maximum of many noisy estimates on the same 20 episodes, and on
+    # three seeds' runs DRLNDT + APRL went from 0.70 mean test success with it to 0.82 with the validation choice
+    # (SAC + APRL kept its periodic best on all three).
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
             _CPU_TOWN.train, agent={"steps": 400_000, "buffer_size": 200_000},
             env={"factory": TOWN10HD_FACTORY, "ranges": 9, "curriculum": CurriculumConfig(stages=(
                 Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))},
-            eval={"eval_freq": 20_000, "checkpoint_freq": 20_000}),
+            eval={"eval_freq": 20_000, "checkpoint_freq": 20_000, "keep_candidates": 3, "select_episodes": 50}),
         town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)}),
     "paper": Preset(
         name="paper",
