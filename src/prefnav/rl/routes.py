@@ -24,8 +24,8 @@ from prefnav.policies.modular import lane_path, route_edges
 from prefnav.sim import map_files
 
 FORMAT_VERSION = 1
-# Bump when the route search (policies.modular's route_edges / lane_path) or `_compute` changes what it gives:
-# every shipped table's fingerprint then differs and the tables are computed until they are rebuilt.
+# Bump when the route search (policies.modular's route_edges / lane_path) or compute_route_lengths changes what
+# it gives: every shipped table's fingerprint then differs and the tables are computed until they are rebuilt.
 ROUTES_VERSION = 1
 
 __all__ = ["RoutesFileError", "compute_route_lengths", "read_routes", "route_lengths", "shipped_route_lengths",
