@@ -115,7 +115,7 @@ class SessionConfig:
     stop_floor: float | None = None
     # the reference belief's importance-sampling proposals (belief "reference"): fewer run faster and weigh the
     # posterior more coarsely. A config.json without it reads as 200,000.
-    ref_proposals: int = 200_000
+    ref_proposals: int = BeliefConfig.ref_proposals
 
     def __post_init__(self) -> None:
         if self.stop_floor is not None and not 0 < self.stop_floor < 1:

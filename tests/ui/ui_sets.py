@@ -26,7 +26,7 @@ def make_session(
     check_every: int = 0,
     settle_signs: tuple[str, ...] | None = (),  # (): the target is the expected cosine alone
     belief: str = "nuts",
-    ref_proposals: int = 200_000,
+    ref_proposals: int = SessionConfig.ref_proposals,
 ) -> PreferenceSession:
     trajset = trajset if trajset is not None else synthetic_set(12, 6, np.random.default_rng(seed))
     cfg = SessionConfig(

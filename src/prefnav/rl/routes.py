@@ -130,7 +130,7 @@ def route_lengths(town) -> np.ndarray:
     key = town_fingerprint(town)
     if key not in _ROUTE_LENGTHS:
         lengths = shipped_route_lengths(town)
-        lengths = compute_route_lengths(town) if lengths is None else lengths.copy()
+        lengths = compute_route_lengths(town) if lengths is None else lengths  # a fresh array either way
         lengths.setflags(write=False)
         _ROUTE_LENGTHS[key] = lengths
     return _ROUTE_LENGTHS[key]
