@@ -31,11 +31,12 @@ from prefnav.rl.presets import get_preset
 
 def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ranges: int | None = None,
                  transformer: tuple[int, int, int] | None = None, select: tuple[int, int] | None = None,
-                 skip_newest_frame: bool = False):
+                 skip_newest_frame: bool = False, route_ahead_m: tuple[float, ...] | None = None):
     """One run of the cpu-town10hd preset (rl.presets) with its town: the TrainConfig the pilot trains (`ranges`:
     that many range beams in the state instead of the preset's; `transformer`: DRLNDT's (n_heads, head_dim,
     mlp_dim) instead of the preset's; `select`: (keep_candidates, select_episodes), the model chosen on validation
-    episodes, rl.select; `skip_newest_frame`: DRLNDT's SAC networks also read the newest frame)."""
+    episodes, rl.select; `skip_newest_frame`: DRLNDT's SAC networks also read the newest frame; `route_ahead_m`:
+    route guidance at these distances in the state, rl.route_guidance)."""
     preset = get_preset("cpu-town10hd")
     agent = replace(preset.train.agent, algo=algo, seed=seed, steps=preset.train.agent.steps if steps is None
                     else steps)
@@ -47,7 +48,20 @@ def pilot_config(algo: str = "sac", seed: int = 11, steps: int | None = None, ra
     env = replace(preset.train.env, town=dict(preset.town))
     ev = preset.train.eval if select is None else replace(preset.train.eval, keep_candidates=select[0],
                                                           select_episodes=select[1])
-    return replace(preset.train, agent=agent, env=env if ranges is None else replace(env, ranges=ranges), eval=ev)
+    if ranges is not None:
+        env = replace(env, ranges=ranges)
+    if route_ahead_m is not None:
+        env = replace(env, route_ahead_m=route_ahead_m)
+    return replace(preset.train, agent=agent, env=env, eval=ev)
+
+
+def _distances(text: str) -> tuple[float, ...]:
+    from prefnav.rl.route_guidance import check_ahead_m
+
+    try:
+        return check_ahead_m(float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,13 +79,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--select", type=int_tuple("KEEP,EPISODES", 0),
                    help="KEEP,EPISODES: keep the KEEP best periodic snapshots and choose best_model.zip "
                    "among them and the final model on EPISODES validation episodes (default: the preset's choice)")
+    p.add_argument("--route-ahead-m", type=_distances, default=None,
+                   help="D1,D2,...: route guidance in the state, the route's points this many metres ahead")
     p.add_argument("--print-config", action="store_true", help="print the TrainConfig as JSON and exit")
     args = p.parse_args(argv)
     if args.ranges is not None and args.ranges < 0:
         p.error("--ranges must be >= 0")
 
     config = pilot_config(args.algo, args.seed, args.steps, args.ranges, args.transformer, args.select,
-                          args.skip_newest_frame)
+                          args.skip_newest_frame, args.route_ahead_m)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=1))
         return 0

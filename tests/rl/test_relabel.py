@@ -94,7 +94,8 @@ def test_buffers_store_episodes_and_relabel_with_future_goals_of_the_same_episod
     assert np.all(buf.ep_len[:n, 0] == n) and np.array_equal(buf.ep_t[:n, 0], np.arange(n))
     after = np.array([(*i["pos_m"], i["yaw_rad"]) for i in infos])
     inds = np.arange(n)
-    goals = buf._future_goals(inds, np.zeros(n, dtype=np.int64))
+    goals, ahead = buf._future_goals(inds, np.zeros(n, dtype=np.int64))
+    assert np.all(ahead >= 0) and np.all(ahead <= n - 1 - inds)
     hit = [np.flatnonzero(np.all(np.isclose(after[:, :2], g), axis=1)) for g in goals]
     assert all(len(h) and h[-1] >= i for i, h in enumerate(hit))  # a position after a step at or after i
     batch = buf.sample(64)

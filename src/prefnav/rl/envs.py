@@ -17,6 +17,7 @@ from prefnav.gymenv.factory import make_gym_env, resolve
 from prefnav.gymenv.features import env_feature_names
 from prefnav.named_weights import check_names
 from prefnav.rl.curriculum import CurriculumConfig, CurriculumPairs
+from prefnav.rl.route_guidance import check_ahead_m
 from prefnav.rl.vae import FrozenEncoder, load_vae
 from prefnav.rl.wrappers import (
     BoundedPairs,
@@ -26,6 +27,7 @@ from prefnav.rl.wrappers import (
     PixelEncoder,
     PoseInfo,
     RangeObservation,
+    RouteObservation,
     StateObservation,
     ThrottleRange,
 )
@@ -92,6 +94,7 @@ class EnvConfig:
     vae_path: str | None = None
     pixels: int = 0  # > 0 (and no VAE): the camera as a pixels x pixels grayscale grid (PixelEncoder)
     ranges: int = 0  # > 0: that many range beams over the half plane ahead join the state (RangeObservation)
+    route_ahead_m: tuple[float, ...] = ()  # the route's points this far ahead join the state (RouteObservation)
     max_route_m: float | None = None  # bound the start-goal route length (BoundedPairs); None: the env's draw
     min_route_m: float = 0.0
     min_throttle: float = -1.0  # the env throttle_brake at agent action -1 (ThrottleRange); -1: identity
@@ -108,9 +111,10 @@ class EnvConfig:
             raise ValueError("pixels must be >= 0 and cannot be combined with a VAE")
         if self.ranges < 0:
             raise ValueError(f"ranges must be >= 0, got {self.ranges}")
+        object.__setattr__(self, "route_ahead_m", check_ahead_m(self.route_ahead_m))
         if self.kind == "gym":
             drive_only = {"town": bool(self.town), "vae_path": self.vae_path is not None, "pixels": self.pixels > 0,
-                          "ranges": self.ranges > 0,
+                          "ranges": self.ranges > 0, "route_ahead_m": bool(self.route_ahead_m),
                           "max_route_m": self.max_route_m is not None, "min_route_m": self.min_route_m != 0.0,
                           "min_throttle": self.min_throttle != -1.0, "curriculum": self.curriculum is not None}
             used = [k for k, v in drive_only.items() if v]
@@ -226,6 +230,8 @@ def _drive_stack(spec: EnvSpec, render_mode: str | None, training: bool = False)
     env = StateObservation(env, names, encoder, latent_dim)
     if cfg.ranges > 0:
         env = RangeObservation(env, cfg.ranges, len(names))
+    if cfg.route_ahead_m:
+        env = RouteObservation(env, cfg.route_ahead_m, len(names))
     return LinearReward(env, np.asarray(spec.w_raw), spec.reward_scale, spec.feature_names, FEATURE_NAMES)
 
 

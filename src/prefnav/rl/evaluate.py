@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 
 from prefnav.fsio import atomic_write_bytes, atomic_write_json
-from prefnav.policies.modular import arc_lengths_m, lane_path, route_edges
+from prefnav.policies.modular import arc_lengths_m
 from prefnav.rl.envs import make_env
+from prefnav.rl.routes import route_path
 from prefnav.rl.run_folder import read_run
 from prefnav.rollout import roll_steps
 from prefnav.sim.render import side_by_side
@@ -97,16 +98,6 @@ def _run_episode(model, env, seed: int, reward_scale: float, *, deterministic: b
 
 
 OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout", "long_time")  # the endings, in the contract's order
-
-
-def route_path(town, start: int, goal: int) -> np.ndarray | None:
-    """The modular driver's lane-centre path from spawn `start` to spawn `goal` (no straight tail), None when the
-    town has no route between them."""
-
-    seq = route_edges(town, int(start), int(goal))
-    if seq is not None and len(seq) == 0:
-        return None
-    return lane_path(town, int(start), seq, goal=int(goal), extend_m=0.0)
 
 
 def describe_ending(town, info: dict[str, Any], driven_m: float | None = None,

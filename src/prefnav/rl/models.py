@@ -99,7 +99,8 @@ def goal_layout(spec, observation_space) -> GoalLayout:
     d_state = shape[-1] - (2 + 1) if len(shape) == 2 else shape[0]  # a DRLNDT frame: [state, action (2), valid]
     radius = float(spec.env.town.get("success_radius_m", EpisodeConfig.success_radius_m))
     return GoalLayout(offset=d_state - len(EGO_NAMES), w_raw=tuple(spec.w_raw), reward_scale=spec.reward_scale,
-                      success_radius_m=radius, feature_names=tuple(spec.feature_names))
+                      success_radius_m=radius, feature_names=tuple(spec.feature_names),
+                      route_ahead_m=spec.env.route_ahead_m)
 
 
 

@@ -3,7 +3,8 @@ later in the same episode, its goal inputs, reward and termination recomputed ex
 
 Everything the town's reward says about a goal is computable from the car's poses: the potential feature is the
 step's decrease in distance to the goal, success is the step's segment passing within the goal radius, and the
-ego vector's goal inputs (distance, direction in the car frame) follow from the pose. The other features
+ego vector's goal inputs (distance, direction in the car frame) follow from the pose, and route guidance
+(`rl.route_guidance`), where the state has it, follows the car's own driven path to the new goal. The other features
 (collision, the speed band, running out of steps or standing still) do not depend on the goal and are kept, except
 that a step that reaches the new goal ends there (success comes before timeout and long_time).
 
@@ -27,6 +28,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from prefnav.features import FEATURE_NAMES, R_SUCCESS
 from prefnav.rl.history_buffer import HistoryReplayBuffer
+from prefnav.rl.route_guidance import check_ahead_m, driven_points, guidance_inputs
 from prefnav.rl.wrappers import EGO_SCALE
 from prefnav.sim.episode import EGO_NAMES
 
@@ -36,7 +38,8 @@ class GoalLayout:
     """Where a state vector keeps its goal inputs and how the reward is made, to recompute both for a new goal.
 
     offset: index of the ego vector's first entry in the state (the encoder's latent comes first); w_raw and
-    reward_scale: the training reward; dist_high_m: the ego space's clip of the distance."""
+    reward_scale: the training reward; dist_high_m: the ego space's clip of the distance; route_ahead_m: the
+    distances of the route guidance just before the ego vector (none: the state has no guidance)."""
 
     offset: int
     w_raw: tuple[float, ...]
@@ -44,8 +47,13 @@ class GoalLayout:
     success_radius_m: float
     dist_high_m: float = math.inf
     feature_names: tuple[str, ...] = FEATURE_NAMES
+    route_ahead_m: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "route_ahead_m", check_ahead_m(self.route_ahead_m))
+        if 2 * len(self.route_ahead_m) > self.offset:
+            raise ValueError(f"{len(self.route_ahead_m)} route guidance points need {2 * len(self.route_ahead_m)} "
+                             f"state entries before the ego vector at {self.offset}")
         if len(self.w_raw) != len(self.feature_names):
             raise ValueError(f"{len(self.w_raw)} weights for the features {list(self.feature_names)}")
         for name in ("success", "potential"):
@@ -58,6 +66,11 @@ class GoalLayout:
     def columns(self) -> tuple[int, int, int]:
         """State indices of dist_to_goal_m, goal_cos, goal_sin."""
         return tuple(self.offset + EGO_NAMES.index(n) for n in ("dist_to_goal_m", "goal_cos", "goal_sin"))
+
+    @property
+    def route_columns(self) -> list[int]:
+        """State indices of the route guidance (empty without it)."""
+        return list(range(self.offset - 2 * len(self.route_ahead_m), self.offset))
 
 
 def goal_inputs(poses: np.ndarray, goals: np.ndarray, layout: GoalLayout) -> np.ndarray:
@@ -111,7 +124,9 @@ class _Relabel:
         self.phi = np.zeros((*shape, len(layout.feature_names)), dtype=np.float64)
         self.ep_t = np.zeros(shape, dtype=np.int64)  # the step's index in its episode
         self.ep_len = np.full(shape, -1, dtype=np.int64)  # its episode's length once it ended, else -1
+        self.arc_after = np.zeros(shape, dtype=np.float64)  # the arc length driven in its episode after the step
         self._t = np.zeros(self.n_envs, dtype=np.int64)
+        self._arc = np.zeros(self.n_envs, dtype=np.float64)
         self._begin = np.zeros(self.n_envs, dtype=np.int64)
         if not hasattr(self, "rng"):
             self.rng = np.random.default_rng(seed)
@@ -134,12 +149,18 @@ class _Relabel:
     def _record(self, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         """Store the extras of the transitions about to be written at self.pos (call before the parent's add)."""
         i = self.pos
+        if not hasattr(self, "arc_after"):  # a buffer saved before arc lengths were kept (its runs had no guidance)
+            self.arc_after = np.zeros(self.ep_t.shape, dtype=np.float64)
+            self._arc = np.zeros(self.n_envs, dtype=np.float64)
         for k, info in enumerate(infos):
             self.pose_before[i, k] = info["pose_before"]
             self.pose_after[i, k] = (*info["pos_m"], info["yaw_rad"])
             self.phi[i, k] = info["phi"]
             if self._t[k] == 0:
                 self._begin[k] = i
+                self._arc[k] = 0.0
+            self._arc[k] += float(np.hypot(*(self.pose_after[i, k, :2] - self.pose_before[i, k, :2])))
+            self.arc_after[i, k] = self._arc[k]
             self.ep_t[i, k] = self._t[k]
             self.ep_len[i, k] = -1
             self._t[k] += 1
@@ -148,15 +169,33 @@ class _Relabel:
                 self.ep_len[idx, k] = self._t[k]
                 self._t[k] = 0
 
-    def _future_goals(self, inds: np.ndarray, envs: np.ndarray) -> np.ndarray:
-        """(B, 2): the position after a step drawn uniformly from [this step, the last stored step of its episode]."""
+    def _future_goals(self, inds: np.ndarray, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(goals (B, 2), steps ahead (B,)): the position after a step drawn uniformly from [this step, the last
+        stored step of its episode], and how many steps after this one that step is."""
         t = self.ep_t[inds, envs]
         length = self.ep_len[inds, envs]
         ongoing = length < 0
         length = np.where(ongoing, self._t[envs], length)  # an ongoing episode: the steps stored so far
         ahead = np.maximum(length - 1 - t, 0)
         u = np.floor(self.rng.random(len(inds)) * (ahead + 1)).astype(np.int64)
-        return self.pose_after[(inds + u) % self.buffer_size, envs, :2]
+        return self.pose_after[(inds + u) % self.buffer_size, envs, :2], u
+
+    def _route_guidance(self, steps: np.ndarray, envs: np.ndarray, span: np.ndarray, after: bool) -> np.ndarray:
+        """(..., 2K) guidance toward a relabelled goal along the driven path, for frames at the poses before (or,
+        `after`, after) the steps `steps` (...), the goal being the position after step steps + span."""
+        flat_i, flat_e, flat_span = steps.reshape(-1), np.broadcast_to(envs, steps.shape).reshape(-1), span.reshape(-1)
+        pos_b, pos_a = self.pose_before[:, :, :2], self.pose_after[:, :, :2]
+        arc = self.arc_after[flat_i, flat_e]
+        poses = (self.pose_after if after else self.pose_before)[flat_i, flat_e]
+        if not after:
+            arc = arc - np.hypot(*(pos_a[flat_i, flat_e] - pos_b[flat_i, flat_e]).T)
+        ahead = self.layout.route_ahead_m
+        points = np.empty((len(flat_i), len(ahead), 2))
+        for k in np.unique(flat_e):  # the path of each env's column of the ring
+            m = flat_e == k
+            points[m] = driven_points(pos_b[:, k], pos_a[:, k], self.arc_after[:, k], flat_i[m], flat_span[m], arc[m],
+                                      ahead)
+        return guidance_inputs(poses, points, ahead).reshape(*steps.shape, 2 * len(ahead))
 
     def _relabel_rewards(self, inds: np.ndarray, envs: np.ndarray, goals: np.ndarray
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -178,8 +217,8 @@ class _Relabel:
         pick = self._split(len(batch_inds))
         if pick.any():
             i, e = batch_inds[pick], envs[pick]
-            goals = self._future_goals(i, e)
-            obs[pick], nxt[pick] = self._relabel_states(obs[pick], nxt[pick], i, e, goals)
+            goals, ahead = self._future_goals(i, e)
+            obs[pick], nxt[pick] = self._relabel_states(obs[pick], nxt[pick], i, e, goals, ahead)
             reward[pick], done[pick] = self._relabel_rewards(i, e, goals)
         data = (self._normalize_obs(obs, env), self.actions[batch_inds, envs, :], self._normalize_obs(nxt, env),
                 done, self._normalize_reward(reward, env))
@@ -211,11 +250,16 @@ class GoalRelabelBuffer(_Relabel, ReplayBuffer):
         return (self.observations[batch_inds, envs].astype(np.float32, copy=True),
                 self.next_observations[batch_inds, envs].astype(np.float32, copy=True))
 
-    def _relabel_states(self, obs, nxt, i, e, goals) -> tuple[np.ndarray, np.ndarray]:
-        """The states' goal inputs for the new goals, from the poses before and after each step."""
+    def _relabel_states(self, obs, nxt, i, e, goals, ahead) -> tuple[np.ndarray, np.ndarray]:
+        """The states' goal inputs (and route guidance) for the new goals, from the poses before and after each
+        step."""
         cols = list(self.layout.columns)
         obs[:, cols] = goal_inputs(self.pose_before[i, e], goals, self.layout)
         nxt[:, cols] = goal_inputs(self.pose_after[i, e], goals, self.layout)
+        if self.layout.route_ahead_m:
+            route = self.layout.route_columns
+            obs[:, route] = self._route_guidance(i, e, ahead, after=False)
+            nxt[:, route] = self._route_guidance(i, e, ahead, after=True)
         return obs, nxt
 
 
@@ -239,8 +283,9 @@ class GoalRelabelHistoryBuffer(_Relabel, HistoryReplayBuffer):
     def _states(self, batch_inds: np.ndarray, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.windows(batch_inds, envs)
 
-    def _relabel_states(self, obs, nxt, i, e, goals) -> tuple[np.ndarray, np.ndarray]:
-        """Every real frame of both windows gets the new goals' inputs for the pose of its own step."""
+    def _relabel_states(self, obs, nxt, i, e, goals, ahead) -> tuple[np.ndarray, np.ndarray]:
+        """Every real frame of both windows gets the new goals' inputs (and route guidance) for the pose of its own
+        step."""
         n = self.history_len
         back = np.arange(n - 1, -1, -1)
         frame_idx = (i[:, None] - back[None, :]) % self.buffer_size  # the steps whose frames the window holds
@@ -250,4 +295,12 @@ class GoalRelabelHistoryBuffer(_Relabel, HistoryReplayBuffer):
         g = np.broadcast_to(goals[:, None, :], (len(i), n, 2))
         obs[..., cols] = np.where(obs[..., -1:] > 0, goal_inputs(poses, g, self.layout), obs[..., cols])
         nxt[..., cols] = np.where(nxt[..., -1:] > 0, goal_inputs(next_poses, g, self.layout), nxt[..., cols])
+        if self.layout.route_ahead_m:  # frame j of obs is the pose before step i - back[j]; of nxt, one step later
+            route = self.layout.route_columns
+            span = back[None, :] + ahead[:, None]
+            obs_g = self._route_guidance(frame_idx, e[:, None], span, after=False)
+            nxt_g = np.concatenate([obs_g[:, 1:], self._route_guidance(i[:, None], e[:, None], ahead[:, None],
+                                                                       after=True)], axis=1)
+            obs[..., route] = np.where(obs[..., -1:] > 0, obs_g, obs[..., route])
+            nxt[..., route] = np.where(nxt[..., -1:] > 0, nxt_g, nxt[..., route])
         return obs, nxt

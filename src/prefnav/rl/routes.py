@@ -1,4 +1,5 @@
-"""Route lengths between a town's spawn points: computed, or read from the table shipped beside a packaged map.
+"""The modular driver's routes between a town's spawn points: the lane path, and every pair's length (computed, or
+read from the table shipped beside a packaged map).
 
 `route_lengths(town)` is the (n, n) lane-path length of the modular driver's route from spawn i to spawn j. On
 Town10HD that is 18,360 route searches (about 25 s of CPU), so the table ships as `prefnav/maps/NAME.routes.npz`
@@ -28,8 +29,18 @@ FORMAT_VERSION = 1
 # it gives: every shipped table's fingerprint then differs and the tables are computed until they are rebuilt.
 ROUTES_VERSION = 1
 
-__all__ = ["RoutesFileError", "compute_route_lengths", "read_routes", "route_lengths", "shipped_route_lengths",
-           "town_fingerprint", "write_routes"]
+__all__ = ["RoutesFileError", "compute_route_lengths", "read_routes", "route_lengths", "route_path",
+           "shipped_route_lengths", "town_fingerprint", "write_routes"]
+
+
+def route_path(town, start: int, goal: int) -> np.ndarray | None:
+    """The modular driver's lane-centre path from spawn `start` to spawn `goal` (no straight tail), None when the
+    town has no route between them."""
+
+    seq = route_edges(town, int(start), int(goal))
+    if seq is not None and len(seq) == 0:
+        return None
+    return lane_path(town, int(start), seq, goal=int(goal), extend_m=0.0)
 
 
 class RoutesFileError(ValueError):

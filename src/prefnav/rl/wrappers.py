@@ -11,7 +11,8 @@ from gymnasium import spaces
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.features import FeatureReader, episode_outcome
-from prefnav.rl.routes import route_lengths
+from prefnav.rl.route_guidance import arc_m, check_ahead_m, progress_m, route_inputs
+from prefnav.rl.routes import route_lengths, route_path
 from prefnav.sim.ranges import RANGE_MAX_M, beam_angles, free_ranges_m
 
 # Divisors that bring the ego vector near unit scale for the networks (names not listed are left as they are).
@@ -127,6 +128,48 @@ class RangeObservation(gym.ObservationWrapper):
         r = free_ranges_m(self.blocked, self.mpp, float(x), float(y), float(yaw), self.angles, self.max_m)
         obs = np.asarray(observation, dtype=np.float32)
         return np.concatenate([obs[:-self.n_ego], (r / self.max_m).astype(np.float32), obs[-self.n_ego:]])
+
+
+class RouteObservation(gym.Wrapper):
+    """[..., ego] → [..., guidance, ego]: for each distance L in `ahead_m`, the point L metres further along the
+    modular driver's route to the goal than the car's progress on it, as (forward, left) / L in the car's frame
+    (rl.route_guidance); the straight line to the goal where the town has no route. The ego vector stays last,
+    where goal relabelling finds it."""
+
+    def __init__(self, env: gym.Env, ahead_m: Sequence[float], n_ego: int):
+        super().__init__(env)
+        base = env.unwrapped
+        if getattr(base, "town", None) is None or not hasattr(base, "start_index"):
+            raise ValueError(f"route guidance needs an embedded town's road graph; {type(base).__name__} has none")
+        (d,) = env.observation_space.shape
+        if not 0 < n_ego <= d:
+            raise ValueError(f"n_ego must be in 1 .. {d}, got {n_ego}")
+        self.ahead_m, self.n_ego = check_ahead_m(ahead_m), int(n_ego)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(d + 2 * len(self.ahead_m),), dtype=np.float32)
+        self._path = np.zeros((1, 2))
+        self._cum = np.zeros(1)
+        self._at_m = 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        base = self.env.unwrapped
+        path = route_path(base.town, base.start_index, base.goal_index)
+        if path is None:
+            path = np.stack([base.town.spawn[base.start_index, :2], np.asarray(base.goal_xy, dtype=np.float64)])
+        self._path, self._cum, self._at_m = np.asarray(path, dtype=np.float64), arc_m(path), 0.0
+        return self._with_guidance(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._with_guidance(obs), reward, terminated, truncated, info
+
+    def _with_guidance(self, observation) -> np.ndarray:
+        x, y, yaw, _ = self.env.unwrapped.car_state
+        pose = np.array([x, y, yaw], dtype=np.float64)
+        self._at_m = progress_m(self._path, self._cum, pose, self._at_m)
+        g = route_inputs(self._path, self._cum, pose, self._at_m, self.ahead_m)
+        obs = np.asarray(observation, dtype=np.float32)
+        return np.concatenate([obs[:-self.n_ego], g, obs[-self.n_ego:]])
 
 
 class HistoryObservation(gym.Wrapper):
