@@ -83,3 +83,7 @@ def test_the_town10hd_preset_runs_on_town10hd_with_the_whole_draw_at_half_a_metr
     # the model is chosen on validation episodes among the kept snapshots and the final model
     assert config.eval.keep_candidates == 3 and config.eval.select_episodes == 50
     assert (tmp_path / "run" / "selection.json").is_file()
+    # DRLNDT's transformer is wider than cpu-town's and its SAC networks also read the newest frame
+    t = preset.train.agent.transformer
+    assert (t.history_len, t.n_heads, t.head_dim, t.mlp_dim, t.skip_newest_frame) == (4, 2, 32, 128, True)
+    assert get_preset("cpu-town").train.agent.transformer.head_dim == 16

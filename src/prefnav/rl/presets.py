@@ -127,11 +127,16 @@ PRESETS: dict[str, Preset] = {
     # 0.78 / 0.22). The model is chosen on 50 validation episodes among the 3 best periodic snapshots and the final
     # model (rl.select): the periodic best is the maximum of many noisy estimates on the same 20 episodes, and on
     # three seeds' runs DRLNDT + APRL went from 0.70 mean test success with it to 0.82 with the validation choice
-    # (SAC + APRL kept its periodic best on all three).
+    # (SAC + APRL kept its periodic best on all three). DRLNDT's transformer is wider than cpu-town's (2 heads × 32,
+    # MLP 128) and its SAC networks also read the newest frame (skip_newest_frame): imitating a good SAC policy,
+    # cpu-town's 2 × 16 fit and drove worst of the shapes tried, below an MLP on the newest frame, and 2 × 32 with
+    # the newest frame drove as 2 × 64 did (scripts/probe_drlndt_capacity.py); on a paired seed DRLNDT + APRL went
+    # from 0.78 / 0.18 to 0.84 / 0.06, at 0.87× the training speed.
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
-            _CPU_TOWN.train, agent={"steps": 400_000, "buffer_size": 200_000},
+            _CPU_TOWN.train, agent={"steps": 400_000, "buffer_size": 200_000, "transformer": TransformerConfig(
+                history_len=4, n_heads=2, head_dim=32, mlp_dim=128, skip_newest_frame=True)},
             env={"factory": TOWN10HD_FACTORY, "ranges": 9, "curriculum": CurriculumConfig(stages=(
                 Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))},
             eval={"eval_freq": 20_000, "checkpoint_freq": 20_000, "keep_candidates": 3, "select_episodes": 50}),
