@@ -130,8 +130,9 @@ PRESETS: dict[str, Preset] = {
     # (SAC + APRL kept its periodic best on all three). DRLNDT's transformer is wider than cpu-town's (2 heads × 32,
     # MLP 128) and its SAC networks also read the newest frame (skip_newest_frame): imitating a good SAC policy,
     # cpu-town's 2 × 16 fit and drove worst of the shapes tried, below an MLP on the newest frame, and 2 × 32 with
-    # the newest frame drove as 2 × 64 did (scripts/probe_drlndt_capacity.py); on a paired seed DRLNDT + APRL went
-    # from 0.78 / 0.18 to 0.84 / 0.06, at 0.87× the training speed.
+    # the newest frame drove as 2 × 64 did (scripts/probe_drlndt_capacity.py). In RL, on two paired seeds, DRLNDT +
+    # APRL went from 0.78 / 0.18 and 0.84 / 0.06 to 0.84 / 0.06 and 0.80 / 0.16 (no measurable change), at 0.87×
+    # the training speed.
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
