@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="draw start/goal pairs from the whole town, ignoring the run's max_route_m bound")
     parser.add_argument("--success-radius-m", type=float,
                         help="goal radius for success (default: the run's; the paper's is 0.5 m)")
+    parser.add_argument("--ensemble", action="store_true",
+                        help="drive the run's kept candidate snapshots and its final model together, each decision "
+                             "the mean of their actions (--model names the run: any model in its folder)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,7 +60,16 @@ def run(args: argparse.Namespace) -> int:
     over = rl_env_overrides(args, dict(run.config.env.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
         spec = spec.with_env(**over)
-    result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec)
+    if args.ensemble:
+        from prefnav.rl.ensemble import snapshot_members
+
+        try:
+            snapshot_members(model_path.parent)
+        except ValueError as exc:
+            raise CliError(f"--ensemble: {exc}") from exc
+    result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec, ensemble=args.ensemble)
+    if args.ensemble:
+        print(f"the ensemble: {', '.join(result['ensemble'])}")
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "
           f"{result['mean_reward']:.2f}, success_rate {result['success_rate']:.3f}, collision_rate "
           f"{result.get('collision_rate', float('nan')):.3f}, response_time "
