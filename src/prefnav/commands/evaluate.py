@@ -60,14 +60,17 @@ def run(args: argparse.Namespace) -> int:
     over = rl_env_overrides(args, dict(run.config.env.town))
     if over:  # evaluate on a CARLA server, whatever the model was trained on
         spec = spec.with_env(**over)
+    ensemble = {}
     if args.ensemble:
-        from prefnav.rl.ensemble import snapshot_members
+        from prefnav.rl.ensemble import load_snapshot_ensemble, snapshot_members
 
         try:
             snapshot_members(model_path.parent)
         except ValueError as exc:
             raise CliError(f"--ensemble: {exc}") from exc
-    result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec, ensemble=args.ensemble)
+        model = load_snapshot_ensemble(run)
+        ensemble = {"model": model, "members": model.names}
+    result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec, **ensemble)
     if args.ensemble:
         print(f"the ensemble: {', '.join(result['ensemble'])}")
     print(f"{args.episodes} episodes: mean_length {result['mean_length']:.1f}, mean_reward "

@@ -306,27 +306,25 @@ def evaluate_model(model, env, n_episodes: int, seed: int, reward_scale: float =
     return {**summary, "n_episodes": n_episodes, "episodes": rows, "videos": paths, **endings}
 
 
-def evaluate_run(model_path, episodes: int, seed: int, out, videos: int = 0, spec=None, ensemble: bool = False
-                 ) -> dict:
+def evaluate_run(model_path, episodes: int, seed: int, out, videos: int = 0, spec=None, *, model=None,
+                 members: Sequence[str] | None = None) -> dict:
     """A model of a `train` run folder on `episodes` seeded episodes of its own env (or of `spec`, a changed copy
-    of the run's EnvSpec), with GIFs in `out`; writes and returns out/evaluation.json's content. `ensemble`: the
-    run's snapshot ensemble instead (rl.ensemble: its kept candidates and final model, the mean of their actions;
-    `model_path` names the run); the record lists its members."""
+    of the run's EnvSpec), with GIFs in `out`; writes and returns out/evaluation.json's content. `model`: an
+    already loaded policy of the run to drive instead (rl.ensemble's snapshot ensemble), `members` the names the
+    record lists for it."""
     from pathlib import Path
-
-    from prefnav.rl.ensemble import load_snapshot_ensemble
 
     model_path, out = Path(model_path), Path(out)
     run = read_run(model_path.parent)
     spec = run.spec if spec is None else spec
-    model = load_snapshot_ensemble(run) if ensemble else run.load_model(model_path)
+    model = run.load_model(model_path) if model is None else model
     env = make_env(spec, render_mode="rgb_array" if videos else None)
     try:
         result = evaluate_model(model, env, episodes, seed, spec.reward_scale, videos=videos, video_dir=out)
     finally:
         env.close()
-    members = {"ensemble": model.names} if ensemble else {}
-    record = {"model": str(model_path), **members, "seed": seed, "unbounded": spec.env.max_route_m is None
+    extra = {} if members is None else {"ensemble": list(members)}
+    record = {"model": str(model_path), **extra, "seed": seed, "unbounded": spec.env.max_route_m is None
               and run.spec.env.max_route_m is not None,
               "success_radius_m": spec.env.town.get("success_radius_m"), **result}
     atomic_write_json(out / "evaluation.json", record)
