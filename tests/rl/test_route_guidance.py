@@ -11,7 +11,7 @@ from prefnav.rl.models import goal_layout
 from prefnav.rl.relabel import GoalLayout, GoalRelabelBuffer, GoalRelabelHistoryBuffer
 from prefnav.rl.route_guidance import (
     GUIDANCE_CLIP,
-    arc_m,
+    arc_lengths_m,
     check_ahead_m,
     driven_points,
     guidance_inputs,
@@ -26,7 +26,7 @@ AHEAD = (8.0, 20.0)
 
 def test_points_along_a_polyline_and_in_the_cars_frame():
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
-    cum = arc_m(path)
+    cum = arc_lengths_m(path)
     assert cum.tolist() == [0.0, 10.0, 20.0]
     np.testing.assert_allclose(point_at(path, cum, np.array([-1.0, 4.0, 15.0, 99.0])),
                                [[0, 0], [4, 0], [10, 5], [10, 10]])
@@ -42,7 +42,7 @@ def test_progress_follows_a_route_that_comes_back_past_a_place_in_order():
     # out along y = 0 and back along y = 3.5 (the road's other lane), points every metre
     out = np.stack([np.arange(0.0, 51.0), np.zeros(51)], 1)
     path = np.vstack([out, [[50.0, 3.5]], out[::-1] + [0.0, 3.5]])
-    cum = arc_m(path)
+    cum = arc_lengths_m(path)
     at = 0.0
     for x in np.arange(0.0, 50.0, 2.0):  # out, facing +x
         at = progress_m(path, cum, np.array([x, 0.5, 0.0]), at)
@@ -56,7 +56,7 @@ def test_progress_follows_a_route_that_comes_back_past_a_place_in_order():
 
 def test_a_car_far_off_its_route_rejoins_it_at_the_nearest_point():
     path = np.stack([np.zeros(201), np.arange(0.0, 201.0)], 1)  # north along x = 0
-    cum = arc_m(path)
+    cum = arc_lengths_m(path)
     assert progress_m(path, cum, np.array([1.0, 150.0, np.pi / 2]), 0.0) == pytest.approx(150.0)  # beyond the window
     assert progress_m(path, cum, np.array([2.0, 30.0, 1.2]), 0.0) == pytest.approx(30.0)  # within it
     assert progress_m(path, cum, np.array([2.0, 70.0, -np.pi / 2]), 60.0) == pytest.approx(70.0)  # facing back
@@ -82,7 +82,7 @@ def test_driven_points_match_a_walk_along_the_path_across_the_rings_end():
     for t in range(n):
         j = (start_at + t) % n
         ring_b[j], ring_a[j], ring_arc[j] = pos[t], pos[t + 1], seg[: t + 1].sum()
-    cum = arc_m(pos)
+    cum = arc_lengths_m(pos)
     steps = rng.integers(0, n, 200)
     goal_steps = np.minimum(steps + rng.integers(0, n, 200), n - 1)
     at = cum[steps] + rng.uniform(0, 1, 200) * seg[steps]  # somewhere along each start step

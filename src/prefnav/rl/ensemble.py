@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefnav.rl.select import FINAL, SNAPSHOT
+from prefnav.rl.select import FINAL, kept_snapshots
 
 
 class MeanAction:
@@ -35,7 +35,7 @@ def snapshot_members(folder: Path) -> list[Path]:
     """The kept candidates (step order) and the final model of the run in `folder`; ValueError when it kept none
     or has not finished."""
     folder = Path(folder)
-    kept = sorted(p for p in (folder / "candidates").glob("step_*.zip") if SNAPSHOT.fullmatch(p.name))
+    kept = kept_snapshots(folder)
     if not kept:
         raise ValueError(f"{folder} kept no candidate snapshots (EvalConfig.keep_candidates 0): an ensemble needs them")
     final = folder / FINAL

@@ -15,6 +15,7 @@ import numpy as np
 from prefnav.fsio import atomic_write_bytes, atomic_write_json
 from prefnav.policies.modular import arc_lengths_m
 from prefnav.rl.envs import make_env
+from prefnav.rl.route_guidance import nearest_on_path
 from prefnav.rl.routes import route_path
 from prefnav.rl.run_folder import read_run
 from prefnav.rollout import roll_steps
@@ -134,16 +135,11 @@ def describe_ending(town, info: dict[str, Any], driven_m: float | None = None,
         path = route_path(town, int(info["start"]), int(info["goal"]))
         if path is not None:
             cum = arc_lengths_m(path)
-            d = np.diff(path, axis=0)
-            rel = np.array([x, y]) - path[:-1]
-            t = np.clip((rel * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
-            gap = np.linalg.norm(rel - t[:, None] * d, axis=1)
-            k = int(np.argmin(gap))
+            s_m, gap = nearest_on_path(path, cum, np.array([x, y]))
             route_m = float(cum[-1])
             out["route_m"] = route_m
-            out["route_progress"] = float(np.clip((cum[k] + t[k] * (cum[k + 1] - cum[k])) / route_m, 0.0, 1.0)) \
-                if route_m > 0 else 1.0
-            out["off_route_m"] = float(gap[k])
+            out["route_progress"] = float(np.clip(s_m / route_m, 0.0, 1.0)) if route_m > 0 else 1.0
+            out["off_route_m"] = gap
     return out
 
 

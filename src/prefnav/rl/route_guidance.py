@@ -14,8 +14,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from prefnav.policies.modular import arc_lengths_m
+
 GUIDANCE_CLIP = 2.0  # (forward, left) / L: on the route |·| ≤ 1; off it the point may lie further than L
 BACK_M, AHEAD_M, REJOIN_M = 10.0, 60.0, 8.0  # progress search window; beyond REJOIN_M off it, search the whole route
+
+__all__ = ["GUIDANCE_CLIP", "arc_lengths_m", "check_ahead_m", "driven_points", "guidance_inputs",
+           "nearest_on_path", "point_at", "progress_m", "route_inputs"]
 
 
 def check_ahead_m(ahead_m: Sequence[float]) -> tuple[float, ...]:
@@ -24,11 +29,6 @@ def check_ahead_m(ahead_m: Sequence[float]) -> tuple[float, ...]:
     if any(not (np.isfinite(v) and v > 0) for v in out) or any(np.diff(out) <= 0):
         raise ValueError(f"route guidance distances must be finite, > 0 and increasing, got {list(out)}")
     return out
-
-
-def arc_m(path: np.ndarray) -> np.ndarray:
-    """(n,) arc length at each vertex of a polyline (n, 2)."""
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
 
 
 def point_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -42,10 +42,11 @@ def point_at(path: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     return path[k] + t * (path[k + 1] - path[k])
 
 
-def _nearest(path: np.ndarray, cum: np.ndarray, xy: np.ndarray, lo: int, hi: int,
-             heading: np.ndarray | None = None) -> tuple[float, float]:
-    """(arc length, distance) of the point nearest `xy` on segments lo .. hi - 1 (with `heading`, a unit vector:
-    only among those running within 90° of it; (nan, inf) when none does)."""
+def nearest_on_path(path: np.ndarray, cum: np.ndarray, xy: np.ndarray, lo: int = 0, hi: int | None = None,
+                    heading: np.ndarray | None = None) -> tuple[float, float]:
+    """(arc length, distance) of the point nearest `xy` on the polyline's segments lo .. hi - 1 (default: all; with
+    `heading`, a unit vector: only among those running within 90° of it; (nan, inf) when none does)."""
+    hi = len(path) - 1 if hi is None else hi
     a, d = path[lo:hi], path[lo + 1:hi + 1] - path[lo:hi]
     rel = xy - a
     t = np.clip((rel * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
@@ -69,11 +70,11 @@ def progress_m(path: np.ndarray, cum: np.ndarray, pose: np.ndarray, last_m: floa
     heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
     lo = max(int(np.searchsorted(cum, last_m - BACK_M, side="right")) - 1, 0)
     hi = max(min(int(np.searchsorted(cum, last_m + AHEAD_M, side="left")) + 1, len(path) - 1), lo + 1)
-    s, gap = _nearest(path, cum, xy, lo, hi, heading)
+    s, gap = nearest_on_path(path, cum, xy, lo, hi, heading)
     if gap > REJOIN_M:
-        s, gap = _nearest(path, cum, xy, 0, len(path) - 1, heading)
+        s, gap = nearest_on_path(path, cum, xy, heading=heading)
     if not np.isfinite(gap):
-        s, _ = _nearest(path, cum, xy, 0, len(path) - 1)
+        s, _ = nearest_on_path(path, cum, xy)
     return s
 
 

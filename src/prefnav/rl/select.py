@@ -36,12 +36,17 @@ class Candidate:
     step: int
 
 
+def kept_snapshots(folder: Path) -> list[Path]:
+    """The candidate snapshots a run kept (candidates/step_*.zip, step order)."""
+    return sorted(p for p in (Path(folder) / "candidates").glob("step_*.zip") if SNAPSHOT.fullmatch(p.name))
+
+
 def run_candidates(folder: Path, final_step: int) -> list[Candidate]:
     """The snapshots in candidates/ (step order), then final_model.zip unless a snapshot is of its step. A run that
     kept none (EvalConfig.keep_candidates 0) and has not chosen before: its periodic best, best_model.zip, is
     copied into candidates/ first (at the step of eval.jsonl's last best row), so choosing never loses it."""
     folder = Path(folder)
-    kept = sorted(p for p in (folder / "candidates").glob("step_*.zip") if SNAPSHOT.fullmatch(p.name))
+    kept = kept_snapshots(folder)
     if not kept and not (folder / "selection.json").exists() and (folder / "best_model.zip").is_file():
         step = periodic_best_step(folder)
         if step is not None:

@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from prefnav.features import FEATURE_NAMES
 from prefnav.gymenv.features import FeatureReader, episode_outcome
-from prefnav.rl.route_guidance import arc_m, check_ahead_m, progress_m, route_inputs
+from prefnav.rl.route_guidance import arc_lengths_m, check_ahead_m, progress_m, route_inputs
 from prefnav.rl.routes import route_lengths, route_path
 from prefnav.sim.ranges import RANGE_MAX_M, beam_angles, free_ranges_m
 
@@ -156,7 +156,7 @@ class RouteObservation(gym.Wrapper):
         path = route_path(base.town, base.start_index, base.goal_index)
         if path is None:
             path = np.stack([base.town.spawn[base.start_index, :2], np.asarray(base.goal_xy, dtype=np.float64)])
-        self._path, self._cum, self._at_m = np.asarray(path, dtype=np.float64), arc_m(path), 0.0
+        self._path, self._cum, self._at_m = np.asarray(path, dtype=np.float64), arc_lengths_m(path), 0.0
         return self._with_guidance(obs), info
 
     def step(self, action):
