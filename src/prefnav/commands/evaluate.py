@@ -62,13 +62,12 @@ def run(args: argparse.Namespace) -> int:
         spec = spec.with_env(**over)
     ensemble = {}
     if args.ensemble:
-        from prefnav.rl.ensemble import load_snapshot_ensemble, snapshot_members
+        from prefnav.rl.ensemble import load_snapshot_ensemble
 
         try:
-            snapshot_members(model_path.parent)
-        except ValueError as exc:
+            model = load_snapshot_ensemble(run)
+        except ValueError as exc:  # no kept snapshots, or the run has not finished
             raise CliError(f"--ensemble: {exc}") from exc
-        model = load_snapshot_ensemble(run)
         ensemble = {"model": model, "members": model.names}
     result = evaluate_run(model_path, args.episodes, args.seed, out, args.videos, spec, **ensemble)
     if args.ensemble:
