@@ -134,3 +134,36 @@ def test_table4_reports_collisions_the_worst_seed_and_where_episodes_ended(tmp_p
     assert len(rows) == 2 * len(POLICIES) and rows[1]["ending"] == "collision" and rows[1]["ended_junction"] == "1"
     md = (tmp_path / "table4_endings.md").read_text()
     assert f"| {POLICIES[0].label} | collision | 1 | 0.25 | 40.0 | 0.50 | 1 | 0 | 0 | 0 | 0 |" in md
+
+
+def test_a_preset_can_evaluate_each_run_s_snapshot_ensemble_beside_its_chosen_model(tmp_path):
+    from prefnav.rl.ensemble import snapshot_members
+
+    smoke = get_preset("smoke")  # keeps one candidate snapshot
+    with pytest.raises(ValueError, match="final_policy must be one of"):
+        replace(smoke, final_policy="average")
+    with pytest.raises(ValueError, match="keep_candidates >= 1"):
+        replace(smoke, final_policy="ensemble", train=replace(smoke.train, eval=replace(smoke.train.eval,
+                                                                                        keep_candidates=0)))
+    chosen = replace(smoke, vae=None, videos=0)
+    ensemble = replace(chosen, final_policy="ensemble")
+    sac = [POLICIES[2]]
+    out = tmp_path / "exp"
+    tables = run_experiment(ensemble, PAPER_LEARNED_WEIGHTS, "paper", [0], out, policies=sac)
+    folder = run_dir(out, sac[0], 0)
+    ev = json.loads((folder / "eval_final.json").read_text())
+    members = [str(p.relative_to(folder)) for p in snapshot_members(folder)]
+    assert ev["policy_evaluated"] == "ensemble" and ev["ensemble"] == members and len(members) == 2
+    assert set(ev["chosen_alone"]) >= {"success_rate", "collision_rate", "mean_length", "response_time"}
+    [row] = tables["table4"]
+    assert row["success_rate_chosen_alone"] == ev["chosen_alone"]["success_rate"]
+    assert row["success_rate"] == ev["success_rate"]
+    assert "snapshot ensemble" in (out / "table4_evaluation.md").read_text()
+    # the same runs under a preset that evaluates the chosen model: evaluated again, not trained again
+    trained = (folder / "final.json").read_bytes()
+    tables = run_experiment(chosen, PAPER_LEARNED_WEIGHTS, "paper", [0], out, policies=sac)
+    ev = json.loads((folder / "eval_final.json").read_text())
+    assert ev["policy_evaluated"] == "chosen" and "ensemble" not in ev and "chosen_alone" not in ev
+    assert (folder / "final.json").read_bytes() == trained
+    assert "success_rate_chosen_alone" not in tables["table4"][0]
+    assert "evaluation of the best model" in (out / "table4_evaluation.md").read_text()

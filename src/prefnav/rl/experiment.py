@@ -19,6 +19,7 @@ import numpy as np
 
 from prefnav.features import HAND_DESIGNED_WEIGHTS
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
+from prefnav.rl.ensemble import load_snapshot_ensemble
 from prefnav.rl.envs import make_env
 from prefnav.rl.evaluate import ending_cell, evaluate_model, summarize_endings
 from prefnav.rl.executors import Executor, InProcessExecutor
@@ -131,7 +132,7 @@ def run_job(job: RunJob, progress: Callable[[int, int], None] | None = None) -> 
     if state != "done":
         train(job.config, list(job.w_raw), folder, resume=state == "resuming", weights_source=job.weights_source,
               progress=progress)
-    if not (folder / "eval_final.json").exists():
+    if not final_eval_done(folder, job.preset):
         final_eval(folder, job.preset)
     return state
 
@@ -275,19 +276,31 @@ def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
     return Path(out) / "runs.json"
 
 
+def final_eval_done(folder: Path, preset: Preset) -> bool:
+    """Whether the run's eval_final.json evaluated what the preset's final evaluation drives (a record without
+    `policy_evaluated` predates the choice: its chosen model)."""
+    path = Path(folder) / "eval_final.json"
+    return path.is_file() and json.loads(path.read_text()).get("policy_evaluated", "chosen") == preset.final_policy
+
+
 def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
-    """Evaluate the run's best model (chosen by its periodic evaluation, or on validation episodes: rl.select) on the
-    preset's fixed evaluation seeds; writes eval_final.json + GIFs."""
+    """Evaluate the run on the preset's fixed evaluation seeds and write eval_final.json + GIFs: its best model
+    (chosen by its periodic evaluation, or on validation episodes: rl.select), or, for a preset whose final_policy
+    is "ensemble", its snapshot ensemble (rl.ensemble), with the chosen model alone on the same episodes beside it
+    (`chosen_alone`)."""
 
     trained = read_run(folder)
     spec = trained.spec
-    model = trained.load_model(folder / "best_model.zip")
+    chosen = trained.load_model(folder / "best_model.zip")
+    ensemble = load_snapshot_ensemble(trained) if preset.final_policy == "ensemble" else None
+    model = chosen if ensemble is None else ensemble
 
-    def run(env_spec, videos: int = 0) -> dict[str, Any]:
+    def run(env_spec, videos: int = 0, policy=None) -> dict[str, Any]:
         env = make_env(env_spec, render_mode="rgb_array" if videos else None)
         try:
-            return evaluate_model(model, env, preset.final_eval_episodes, preset.final_eval_seed,
-                                  spec.reward_scale, videos=videos, video_dir=folder / "videos")
+            return evaluate_model(model if policy is None else policy, env, preset.final_eval_episodes,
+                                  preset.final_eval_seed, spec.reward_scale, videos=videos,
+                                  video_dir=folder / "videos")
         finally:
             env.close()
 
@@ -301,6 +314,12 @@ def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:
         # the same policy and draws, judged by the paper's 0.5 m goal radius
         result["paper_radius"] = {"success_radius_m": PAPER_SUCCESS_RADIUS_M,
                                   **headline(run(spec.with_town(success_radius_m=PAPER_SUCCESS_RADIUS_M)))}
+    result["policy_evaluated"] = preset.final_policy
+    if ensemble is not None:
+        alone = run(spec, policy=chosen)
+        result["ensemble"] = list(ensemble.names)
+        result["chosen_alone"] = {**headline(alone), **{k: alone[k] for k in ("collision_rate", "response_time")
+                                                        if k in alone}}
     selection = read_selection(folder)
     result["model_chosen_on"] = ("periodic evaluation" if selection is None else
                                  f"validation: {selection['episodes']} episodes from seed {selection['seed']}, "
@@ -316,14 +335,16 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
 
 def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
                  policies: Sequence[Policy] = POLICIES) -> dict[str, list[dict[str, Any]]]:
-    """Table 3 (training: the last-100-episode window at the end), Table 4 (best model, evaluation: mean ± std over
-    seeds, the collision rate where recorded and the lowest seed's success) and where the evaluation episodes ended
+    """Table 3 (training: the last-100-episode window at the end), Table 4 (the final evaluation of each run's best
+    model or snapshot ensemble: mean ± std over seeds, the collision rate where recorded, the lowest seed's success
+    and, for an ensemble, its chosen model alone) and where the evaluation episodes ended
     (table4_endings: per policy, its seeds' episodes together); `seeds` for every policy, or per policy key."""
-    t3, t4, endings = [], [], []
+    t3, t4, endings, evaluated = [], [], [], set()
     for policy in policies:
         seeds_p = _seeds_of(seeds, policy)
         finals = [json.loads((run_dir(out, policy, s) / "final.json").read_text())["final"] for s in seeds_p]
         evals = [json.loads((run_dir(out, policy, s) / "eval_final.json").read_text()) for s in seeds_p]
+        evaluated |= {e.get("policy_evaluated", "chosen") for e in evals}
         row3: dict[str, Any] = {"policy": policy.label, "seeds": len(seeds_p)}
         for key in ("mean_length", "mean_reward", "success_rate"):
             row3[key], row3[f"{key}_std"] = _mean_std([f[key] for f in finals])
@@ -339,14 +360,25 @@ def write_tables(out: Path, seeds: Sequence[int] | Mapping[str, Sequence[int]],
         if all("paper_radius" in e for e in evals):
             row4["success_rate_r0.5m"], row4["success_rate_r0.5m_std"] = _mean_std(
                 [e["paper_radius"]["success_rate"] for e in evals])
+        if all("chosen_alone" in e for e in evals):  # the ensemble's runs: their chosen model alone beside it
+            for key in ("success_rate", "collision_rate"):
+                if all(key in e["chosen_alone"] for e in evals):
+                    row4[f"{key}_chosen_alone"], row4[f"{key}_chosen_alone_std"] = _mean_std(
+                        [e["chosen_alone"][key] for e in evals])
         t3.append(row3)
         t4.append(row4)
         episodes = [ep for e in evals for ep in e.get("episodes", ())]
         if episodes:
             endings.extend({"policy": policy.label, "seeds": len(seeds_p), "ending": ending, **row}
                            for ending, row in summarize_endings(episodes).items())
+    table4_title = {frozenset({"chosen"}): "Table 4: evaluation of the best model",
+                    frozenset({"ensemble"}): "Table 4: evaluation of each run's snapshot ensemble (its kept snapshots "
+                                             "and final model; *_chosen_alone: its chosen model alone, on the same "
+                                             "episodes)"}.get(frozenset(evaluated),
+                                                              "Table 4: evaluation (per run: its chosen model or its "
+                                                              "snapshot ensemble)")
     for stem, rows, title in (("table3_training", t3, "Table 3: training (last 100 episodes; success over all)"),
-                              ("table4_evaluation", t4, "Table 4: evaluation of the best model")):
+                              ("table4_evaluation", t4, table4_title)):
         _write_table(out / stem, rows, title)
     if endings:
         _write_endings(out / "table4_endings", endings)

@@ -23,6 +23,9 @@ class PolicyWithAlgo(Protocol):
     algo: str
 
 
+FINAL_POLICIES = ("chosen", "ensemble")
+
+
 @dataclass(frozen=True)
 class Preset:
     """Sizes of one experiment. `vae=None`: no VAE; the state is then the ego vector plus, when the train config
@@ -35,10 +38,17 @@ class Preset:
     final_eval_seed: int = 50_000
     videos: int = 2
     town: Mapping[str, Any] = field(default_factory=dict)
+    # what the final evaluation drives: "chosen" (the run's best_model.zip) or "ensemble" (its kept candidate
+    # snapshots and final model together, rl.ensemble; the chosen model alone is evaluated beside it)
+    final_policy: str = "chosen"
 
     def __post_init__(self) -> None:
         if self.final_eval_episodes < 1 or self.videos < 0:
             raise ValueError("need final_eval_episodes >= 1 and videos >= 0")
+        if self.final_policy not in FINAL_POLICIES:
+            raise ValueError(f"final_policy must be one of {FINAL_POLICIES}, got {self.final_policy!r}")
+        if self.final_policy == "ensemble" and self.train.eval.keep_candidates < 1:
+            raise ValueError("final_policy 'ensemble' needs kept snapshots: set eval.keep_candidates >= 1")
         if self.videos > self.final_eval_episodes:
             raise ValueError(f"videos ({self.videos}) cannot exceed final_eval_episodes")
         final, ev = (self.final_eval_seed, self.final_eval_episodes), self.train.eval
@@ -132,7 +142,11 @@ PRESETS: dict[str, Preset] = {
     # cpu-town's 2 × 16 fit and drove worst of the shapes tried, below an MLP on the newest frame, and 2 × 32 with
     # the newest frame drove as 2 × 64 did (scripts/probe_drlndt_capacity.py). In RL, on two paired seeds, DRLNDT +
     # APRL went from 0.78 / 0.18 and 0.84 / 0.06 to 0.84 / 0.06 and 0.80 / 0.16 (no measurable change), at 0.87×
-    # the training speed.
+    # the training speed. The final evaluation drives each run's snapshot ensemble (its 3 kept snapshots and its
+    # final model, each action the mean of theirs: rl.ensemble) and reports the chosen model alone beside it: on
+    # 50 fresh episodes (seed 70,000, used for nothing else) DRLNDT + APRL's two seeds went from 0.86 and 0.76 alone
+    # to 0.90 and 0.86, SAC + APRL's seed 0 from 0.94 to 0.92; on the validation episodes the ensemble scored as the
+    # best of the four candidates did, without being chosen there.
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
@@ -141,7 +155,7 @@ PRESETS: dict[str, Preset] = {
             env={"factory": TOWN10HD_FACTORY, "ranges": 9, "curriculum": CurriculumConfig(stages=(
                 Stage(120.0, 2.0), Stage(250.0, 1.5), Stage(450.0, 1.0), Stage(None, 1.0), Stage(None, 0.5)))},
             eval={"eval_freq": 20_000, "checkpoint_freq": 20_000, "keep_candidates": 3, "select_episodes": 50}),
-        town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)}),
+        town={"success_radius_m": 0.5, "max_steps": 1000, "camera_hw": (32, 32)}, final_policy="ensemble"),
     "paper": Preset(
         name="paper",
         train=TrainConfig(
