@@ -27,8 +27,7 @@ def kept_run(tmp_path, tiny_config):
 def test_the_ensemble_acts_as_the_mean_of_its_members(kept_run):
     run = read_run(kept_run)
     members = snapshot_members(kept_run)
-    assert [p.parent.name for p in members[:-1]] == ["candidates", "candidates"]
-    assert members[-1].name == "final_model.zip"
+    assert len(members) >= 2 and all(p.parent.name == "candidates" for p in members[:-1])
     ensemble = load_snapshot_ensemble(run)
     assert ensemble.names == [str(p.relative_to(kept_run)) for p in members]
     env = make_env(run.spec)
@@ -57,3 +56,19 @@ def test_evaluate_drives_the_ensemble_and_refuses_a_run_that_kept_no_snapshots(k
     assert main(["evaluate", "--model", str(plain / "final_model.zip"), "--episodes", "1", "--videos", "0",
                  "--ensemble"]) == 2
     assert "kept no candidate snapshots" in capsys.readouterr().err
+
+
+def test_a_snapshot_of_the_final_step_stands_for_the_final_model(kept_run):
+    from prefnav.rl.callbacks import candidate_path
+    from prefnav.rl.select import final_step, kept_snapshots
+
+    step = final_step(kept_run)
+    last = candidate_path(kept_run, step)
+    assert step == 240 and last in kept_snapshots(kept_run)  # the last evaluation was among the two best
+    members = snapshot_members(kept_run)
+    assert members == kept_snapshots(kept_run)  # the final model only one update past it: not a second member
+    last.unlink()
+    assert snapshot_members(kept_run) == [*kept_snapshots(kept_run), kept_run / "final_model.zip"]
+    (kept_run / "final.json").write_text('{"num_timesteps": "240"}')
+    with pytest.raises(ValueError, match="num_timesteps must be"):
+        snapshot_members(kept_run)

@@ -139,13 +139,14 @@ def test_table4_reports_collisions_the_worst_seed_and_where_episodes_ended(tmp_p
 def test_a_preset_can_evaluate_each_run_s_snapshot_ensemble_beside_its_chosen_model(tmp_path):
     from prefnav.rl.ensemble import snapshot_members
 
-    smoke = get_preset("smoke")  # keeps one candidate snapshot
+    smoke = get_preset("smoke")
     with pytest.raises(ValueError, match="final_policy must be one of"):
         replace(smoke, final_policy="average")
     with pytest.raises(ValueError, match="keep_candidates >= 1"):
         replace(smoke, final_policy="ensemble", train=replace(smoke.train, eval=replace(smoke.train.eval,
                                                                                         keep_candidates=0)))
-    chosen = replace(smoke, vae=None, videos=0)
+    chosen = replace(smoke, vae=None, videos=0,  # keeps both periodic snapshots (150 and 300, the final step)
+                     train=replace(smoke.train, eval=replace(smoke.train.eval, keep_candidates=2)))
     ensemble = replace(chosen, final_policy="ensemble")
     sac = [POLICIES[2]]
     out = tmp_path / "exp"
@@ -153,12 +154,19 @@ def test_a_preset_can_evaluate_each_run_s_snapshot_ensemble_beside_its_chosen_mo
     folder = run_dir(out, sac[0], 0)
     ev = json.loads((folder / "eval_final.json").read_text())
     members = [str(p.relative_to(folder)) for p in snapshot_members(folder)]
-    assert ev["policy_evaluated"] == "ensemble" and ev["ensemble"] == members and len(members) == 2
+    assert ev["policy_evaluated"] == "ensemble" and ev["ensemble"] == members
+    assert members == ["candidates/step_0000000150.zip", "candidates/step_0000000300.zip"]
     assert set(ev["chosen_alone"]) >= {"success_rate", "collision_rate", "mean_length", "response_time"}
     [row] = tables["table4"]
     assert row["success_rate_chosen_alone"] == ev["chosen_alone"]["success_rate"]
     assert row["success_rate"] == ev["success_rate"]
     assert "snapshot ensemble" in (out / "table4_evaluation.md").read_text()
+    # a record whose members are not the run's members now (an older listing) is evaluated again
+    from prefnav.rl.experiment import final_eval_done
+
+    assert final_eval_done(folder, ensemble)
+    (folder / "eval_final.json").write_text(json.dumps({**ev, "ensemble": [*members, "final_model.zip"]}))
+    assert not final_eval_done(folder, ensemble)
     # the same runs under a preset that evaluates the chosen model: evaluated again, not trained again
     trained = (folder / "final.json").read_bytes()
     tables = run_experiment(chosen, PAPER_LEARNED_WEIGHTS, "paper", [0], out, policies=sac)

@@ -19,7 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
     folder = Path(args.run)
@@ -27,21 +26,19 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--run {folder}: not a finished training run (no final.json and final_model.zip)")
 
     from prefnav.rl.run_folder import read_run  # torch, SB3: off prefnav --help
-    from prefnav.rl.select import select_model, selection_lines
+    from prefnav.rl.select import final_step, select_model, selection_lines
 
     try:
         ev = read_run(folder).config.eval
-        final_step = json.loads((folder / "final.json").read_text())["num_timesteps"]
+        last_step = final_step(folder)
     except (ValueError, KeyError, TypeError) as exc:
         raise CliError(f"{folder}: not a readable training run ({exc})") from exc
-    if not isinstance(final_step, int):
-        raise CliError(f"{folder}/final.json: num_timesteps must be an integer, got {final_step!r}")
     episodes = args.episodes if args.episodes is not None else (ev.select_episodes or 50)
     seed = args.seed if args.seed is not None else ev.select_seed
     if episodes < 1:
         raise CliError("need --episodes >= 1")
     try:
-        record = select_model(folder, episodes, seed, final_step)
+        record = select_model(folder, episodes, seed, last_step)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     print(f"{len(record['candidates'])} candidates on {episodes} validation episodes (seeds {seed} + k):")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefnav.rl.select import FINAL, kept_snapshots
+from prefnav.rl.select import FINAL, final_step, kept_snapshots, run_candidates
 
 
 class MeanAction:
@@ -32,16 +32,15 @@ class MeanAction:
 
 
 def snapshot_members(folder: Path) -> list[Path]:
-    """The kept candidates (step order) and the final model of the run in `folder`; ValueError when it kept none
-    or has not finished."""
+    """The kept candidates (step order) and the final model of the run in `folder`, the final model left out when a
+    kept snapshot is of its step (the same policy but for the last update: rl.select's candidates); ValueError when
+    it kept none or has not finished."""
     folder = Path(folder)
-    kept = kept_snapshots(folder)
-    if not kept:
+    if not kept_snapshots(folder):
         raise ValueError(f"{folder} kept no candidate snapshots (EvalConfig.keep_candidates 0): an ensemble needs them")
-    final = folder / FINAL
-    if not final.is_file():
+    if not (folder / FINAL).is_file():
         raise ValueError(f"{folder} has no {FINAL}: the run has not finished")
-    return [*kept, final]
+    return [folder / c.name for c in run_candidates(folder, final_step(folder))]
 
 
 def load_snapshot_ensemble(run) -> MeanAction:

@@ -19,7 +19,7 @@ import numpy as np
 
 from prefnav.features import HAND_DESIGNED_WEIGHTS
 from prefnav.fsio import atomic_write_bytes, atomic_write_csv, atomic_write_json
-from prefnav.rl.ensemble import load_snapshot_ensemble
+from prefnav.rl.ensemble import load_snapshot_ensemble, snapshot_members
 from prefnav.rl.envs import make_env
 from prefnav.rl.evaluate import ending_cell, evaluate_model, summarize_endings
 from prefnav.rl.executors import Executor, InProcessExecutor
@@ -277,10 +277,17 @@ def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
 
 
 def final_eval_done(folder: Path, preset: Preset) -> bool:
-    """Whether the run's eval_final.json evaluated what the preset's final evaluation drives (a record without
-    `policy_evaluated` predates the choice: its chosen model)."""
-    path = Path(folder) / "eval_final.json"
-    return path.is_file() and json.loads(path.read_text()).get("policy_evaluated", "chosen") == preset.final_policy
+    """Whether the run's eval_final.json evaluated what the preset's final evaluation drives: its chosen model (a
+    record without `policy_evaluated` predates the choice), or its snapshot ensemble with today's members."""
+    folder = Path(folder)
+    path = folder / "eval_final.json"
+    if not path.is_file():
+        return False
+    record = json.loads(path.read_text())
+    if record.get("policy_evaluated", "chosen") != preset.final_policy:
+        return False
+    return preset.final_policy != "ensemble" or record.get("ensemble") == [
+        str(p.relative_to(folder)) for p in snapshot_members(folder)]
 
 
 def final_eval(folder: Path, preset: Preset) -> dict[str, Any]:

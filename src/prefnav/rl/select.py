@@ -41,6 +41,18 @@ def kept_snapshots(folder: Path) -> list[Path]:
     return sorted(p for p in (Path(folder) / "candidates").glob("step_*.zip") if SNAPSHOT.fullmatch(p.name))
 
 
+def final_step(folder: Path) -> int:
+    """The step a finished run ended at (its final.json's num_timesteps); ValueError when unreadable."""
+    path = Path(folder) / "final.json"
+    try:
+        step = json.loads(path.read_text())["num_timesteps"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a readable final record ({exc})") from exc
+    if not isinstance(step, int) or isinstance(step, bool) or step < 0:
+        raise ValueError(f"{path}: num_timesteps must be a non-negative integer, got {step!r}")
+    return step
+
+
 def run_candidates(folder: Path, final_step: int) -> list[Candidate]:
     """The snapshots in candidates/ (step order), then final_model.zip unless a snapshot is of its step. A run that
     kept none (EvalConfig.keep_candidates 0) and has not chosen before: its periodic best, best_model.zip, is
