@@ -145,8 +145,8 @@ PRESETS: dict[str, Preset] = {
     # the training speed. The final evaluation drives each run's snapshot ensemble (its 3 kept snapshots and its
     # final model, each action the mean of theirs: rl.ensemble) and reports the chosen model alone beside it: on
     # 50 fresh episodes (seed 70,000, used for nothing else) DRLNDT + APRL's two seeds went from 0.86 and 0.76 alone
-    # to 0.90 and 0.86, SAC + APRL's seed 0 from 0.94 to 0.92; on the validation episodes the ensemble scored as the
-    # best of the four candidates did, without being chosen there.
+    # to 0.90 and 0.86, SAC + APRL's from 0.94 and 0.86 to 0.92 and 0.92; on the validation episodes the ensemble
+    # scored as the best of the four candidates did, without being chosen there.
     "cpu-town10hd": replace(
         _CPU_TOWN, name="cpu-town10hd",
         train=with_overrides(
