@@ -84,11 +84,13 @@ def test_the_town10hd_preset_runs_on_town10hd_with_the_whole_draw_at_half_a_metr
     assert config.eval.keep_candidates == 3 and config.eval.select_episodes == 50
     assert (tmp_path / "run" / "selection.json").is_file()
     # the final evaluation drives the run's snapshot ensemble, with the chosen model alone beside it
+    from prefnav.rl.ensemble import snapshot_members
     from prefnav.rl.experiment import final_eval
 
     assert preset.final_policy == "ensemble"
     ev = final_eval(tmp_path / "run", replace(preset, final_eval_episodes=1, videos=0))
-    assert len(ev["ensemble"]) >= 2 and ev["ensemble"][-1] == "final_model.zip" and "success_rate" in ev["chosen_alone"]
+    members = [str(p.relative_to(tmp_path / "run")) for p in snapshot_members(tmp_path / "run")]
+    assert ev["ensemble"] == members and len(members) >= 2 and "success_rate" in ev["chosen_alone"]
     # DRLNDT's transformer is wider than cpu-town's and its SAC networks also read the newest frame
     t = preset.train.agent.transformer
     assert (t.history_len, t.n_heads, t.head_dim, t.mlp_dim, t.skip_newest_frame) == (4, 2, 32, 128, True)
