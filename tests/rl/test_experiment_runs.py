@@ -167,6 +167,8 @@ def test_a_preset_can_evaluate_each_run_s_snapshot_ensemble_beside_its_chosen_mo
     assert final_eval_done(folder, ensemble)
     (folder / "eval_final.json").write_text(json.dumps({**ev, "ensemble": [*members, "final_model.zip"]}))
     assert not final_eval_done(folder, ensemble)
+    (folder / "eval_final.json").write_text('{"policy_evaluated": "ens')  # torn: evaluated again, not an error
+    assert not final_eval_done(folder, ensemble)
     # the same runs under a preset that evaluates the chosen model: evaluated again, not trained again
     trained = (folder / "final.json").read_bytes()
     tables = run_experiment(chosen, PAPER_LEARNED_WEIGHTS, "paper", [0], out, policies=sac)

@@ -278,13 +278,14 @@ def write_runs(out: Path, outcomes: Sequence[Any]) -> Path:
 
 def final_eval_done(folder: Path, preset: Preset) -> bool:
     """Whether the run's eval_final.json evaluated what the preset's final evaluation drives: its chosen model (a
-    record without `policy_evaluated` predates the choice), or its snapshot ensemble with today's members."""
+    record without `policy_evaluated` predates the choice), or its snapshot ensemble with today's members. An
+    unreadable record is not done: it is derived, and evaluating again replaces it."""
     folder = Path(folder)
-    path = folder / "eval_final.json"
-    if not path.is_file():
+    try:
+        record = json.loads((folder / "eval_final.json").read_text())
+    except (OSError, ValueError):
         return False
-    record = json.loads(path.read_text())
-    if record.get("policy_evaluated", "chosen") != preset.final_policy:
+    if not isinstance(record, dict) or record.get("policy_evaluated", "chosen") != preset.final_policy:
         return False
     return preset.final_policy != "ensemble" or record.get("ensemble") == [
         str(p.relative_to(folder)) for p in snapshot_members(folder)]
