@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--success-radius-m", type=float,
                         help="goal radius for success in training and evaluation (default: the preset's)")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0 .. N-1)")
+    parser.add_argument("--run-seeds", metavar="K,...",
+                        help="run only these of the seeds now (their studies and runs; say, one seed per machine on "
+                             "the same folder); the tables are written by a call that runs every seed")
     parser.add_argument("--hand-seeds", type=int, default=None, metavar="K",
                         help="run the hand-weight policies on seeds 0 .. K-1 only (default: every seed)")
     parser.add_argument("--backend", choices=("sb3", "sbx"), default=None,
@@ -91,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     if args.hand_seeds is not None and not 1 <= args.hand_seeds <= args.seeds:
         raise CliError(f"--hand-seeds must be in 1 .. --seeds ({args.seeds})")
     hand_seeds = None if args.hand_seeds is None else seeds[:args.hand_seeds]
+    run_seeds = seeds if args.run_seeds is None else _parse_run_seeds(args.run_seeds, args.seeds)
     if args.success_radius_m is not None and not args.success_radius_m > 0:
         raise CliError("--success-radius-m must be > 0")
     executor = make_executor(args)
@@ -114,14 +118,26 @@ def run(args: argparse.Namespace) -> int:
     with executor:  # Ray is joined (or started) before the stages: a bad address fails before any work
         if weights is not None:
             learned, source = weights.array, weights.source
-        else:  # the preference studies run here, on the driver, before the runs
-            learned = _learn_per_seed(args, seeds)
+        else:  # the preference studies run here, on the driver, before the runs (none for hand weights alone)
+            learned = (_learn_per_seed(args, run_seeds) if any(p.weights == "learned" for p in policies) else {})
             source = f"{args.learn_from} (w* {args.true_weights}, {args.study} study)"
-        return _experiment(args, preset, learned, source, seeds, policies, executor, hand_seeds)
+        return _experiment(args, preset, learned, source, seeds, policies, executor, hand_seeds, run_seeds)
+
+
+def _parse_run_seeds(text: str, n_seeds: int) -> list[int]:
+    """--run-seeds: distinct seeds of 0 .. n_seeds-1, in the order given."""
+    try:
+        run_seeds = [int(k) for k in text.split(",")]
+    except ValueError:
+        raise CliError(f"--run-seeds must be comma-separated seed numbers, not {text!r}") from None
+    if len(set(run_seeds)) != len(run_seeds) or not all(0 <= k < n_seeds for k in run_seeds):
+        raise CliError(f"--run-seeds must be distinct seeds of 0 .. {n_seeds - 1} (--seeds {n_seeds}), "
+                       f"not {text!r}")
+    return run_seeds
 
 
 def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: list[int], policies,
-                executor, hand_seeds: list[int] | None = None) -> int:
+                executor, hand_seeds: list[int] | None = None, run_seeds: list[int] | None = None) -> int:
     """run_experiment under a progress bar (training steps in process, finished runs on Ray); prints the tables,
     or the failed runs (exit 1)."""
     from rich.console import Console
@@ -130,7 +146,8 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     from prefnav.rl.experiment import RunsFailedError, StaleRunError, policy_seeds, run_experiment  # torch: off --help
 
     console, failed = Console(), None
-    n_runs = sum(len(v) for v in policy_seeds(policies, seeds, hand_seeds).values())
+    run_seeds = seeds if run_seeds is None else run_seeds
+    n_runs = sum(len(set(v) & set(run_seeds)) for v in policy_seeds(policies, seeds, hand_seeds).values())
     with Progress(console=console) as bar:
         if executor.in_process:
             task = bar.add_task("steps", total=preset.train.agent.steps)
@@ -141,7 +158,7 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
             kwargs = {"log": console.log, "finished": lambda n, total: bar.update(task, completed=n)}
         try:
             tables = run_experiment(preset, learned, source, seeds, Path(args.out), executor=executor,
-                                    policies=policies, hand_seeds=hand_seeds, **kwargs)
+                                    policies=policies, hand_seeds=hand_seeds, run_seeds=run_seeds, **kwargs)
         except StaleRunError as exc:
             raise CliError(str(exc)) from exc
         except RunsFailedError as exc:
@@ -152,6 +169,10 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
         for o in failed.failures:
             console.print(f"  {o.job.policy.label} seed {o.job.seed} ({o.job.folder}): {o.error}", markup=False)
         return 1
+    if not tables:
+        console.print(f"{n_runs} runs of seeds {run_seeds} done; the tables are written by the same command without "
+                      "--run-seeds, once every seed's runs are done", markup=False)
+        return 0
     for name in ("table3", "table4"):
         console.print(name)
         for row in tables[name]:

@@ -141,7 +141,8 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
                    seeds: Sequence[int], out: Path, *, log: Callable[[str], None] = lambda s: None,
                    progress: Callable[[int, int], None] | None = None, executor: Executor | None = None,
                    policies: Sequence[Policy] = POLICIES, hand_seeds: Sequence[int] | None = None,
-                   finished: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                   finished: Callable[[int, int], None] | None = None,
+                   run_seeds: Sequence[int] | None = None) -> dict[str, Any]:
     """Train and evaluate the policies on every seed; write tables and figures; returns the table rows.
 
     `learned` is one w_raw for every seed, or a w_raw per seed (each seed's own preference study). A run folder
@@ -150,17 +151,26 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     `progress` sees the training steps there); `finished(n, total)` after each run. Runs that fail are written to
     runs.json and raised together (RunsFailedError) once the others are done; the tables need every run.
     `hand_seeds` (a prefix of `seeds`; default all of them): the seeds the hand-weight policies run on.
+    `run_seeds` (some of `seeds`; default all): run only these seeds' runs now (part of an experiment, say on
+    another machine; `learned` needs only their weights); the tables wait for a call that runs every seed, and
+    this one returns {}.
     """
     import torch
 
     out = Path(out)
+    run_seeds = list(seeds) if run_seeds is None else [int(s) for s in run_seeds]
+    if not run_seeds or not set(run_seeds) <= {int(s) for s in seeds}:
+        raise ValueError(f"run_seeds {run_seeds} must be some of the seeds {list(seeds)}")
+    partial_run = set(run_seeds) != {int(s) for s in seeds}
     per_seed = isinstance(learned, Mapping)
-    learned_by_seed = {int(s): [float(x) for x in (learned[s] if per_seed else learned)] for s in seeds}
+    learned_by_seed = {s: [float(x) for x in (learned[s] if per_seed else learned)] for s in run_seeds
+                       if not per_seed or s in learned}  # only the hand-weight policies run: none is needed
     by_policy = policy_seeds(policies, seeds, hand_seeds)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
                                             "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
-                                                int(seeds[0])], "learned_per_seed": per_seed,
+                                                run_seeds[0]], "learned_per_seed": per_seed,
+                                            "run_seeds": run_seeds,
                                             "learned_source": learned_source,
                                             "policies": [p.key for p in policies],
                                             "seeds_by_policy": {k: list(v) for k, v in by_policy.items()}})
@@ -172,13 +182,15 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
 
             vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town, factory=preset.train.env.factory)
     jobs = []
-    for seed in seeds:
-        weights = {"learned": (learned_by_seed[int(seed)], learned_source),
+    for seed in run_seeds:
+        weights = {"learned": (learned_by_seed.get(seed), learned_source),
                    "hand": (HAND_DESIGNED_WEIGHTS.tolist(), "hand")}
         for policy in policies:
             if int(seed) not in by_policy[policy.key]:
                 continue
             w, source = weights[policy.weights]
+            if w is None:
+                raise ValueError(f"{policy.label} seed {seed} needs that seed's learned weights")
             jobs.append(RunJob(policy, int(seed), str(run_dir(out, policy, seed)),
                                preset.train_config(policy, int(seed), vae_path), tuple(w), source, preset))
     for job in jobs:
@@ -200,6 +212,8 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     failures = [o for o in outcomes if not o.ok]
     if failures:
         raise RunsFailedError(failures, len(jobs))
+    if partial_run:
+        return {}
     torch.set_num_threads(1)
     tables = write_tables(out, by_policy, policies)
     reference = modular_reference(out, preset)
