@@ -24,8 +24,9 @@ def test_experiment_command_smoke(tmp_path, capsys):
 
 
 def test_run_seeds_runs_part_of_an_experiment_and_the_full_call_writes_the_tables(tmp_path, capsys):
-    out = tmp_path / "exp"
-    argv = ["experiment", "--preset", "smoke", "--weights", "paper", "--seeds", "2", "--policies", "sac_aprl",
+    gen, out = tmp_path / "gen", tmp_path / "exp"
+    assert main(["generate", "--out", str(gen), "--preset", "smoke", "--seed", "1"]) == 0
+    argv = ["experiment", "--preset", "smoke", "--learn-from", str(gen), "--seeds", "2", "--policies", "sac_hand",
             "--out", str(out)]
     for bad in ("2", "0,0", "one", "-1"):  # checked before anything runs
         assert main([*argv, "--run-seeds", bad]) == 2
@@ -33,23 +34,14 @@ def test_run_seeds_runs_part_of_an_experiment_and_the_full_call_writes_the_table
     assert not out.exists()
     assert main([*argv, "--run-seeds", "1"]) == 0
     assert "tables are written by the same command without --run-seeds" in " ".join(capsys.readouterr().out.split())
-    runs = out / "runs" / "sac_aprl"
+    runs = out / "runs" / "sac_hand"
     assert sorted(p.name for p in runs.iterdir()) == ["seed_1"] and not (out / "table4_evaluation.md").exists()
     before = (runs / "seed_1" / "final.json").read_bytes()
     assert main(argv) == 0  # every seed: seed 0 is trained, seed 1 is resumed (done), the tables are written
     assert (runs / "seed_1" / "final.json").read_bytes() == before
     printed = " ".join(capsys.readouterr().out.split())
-    assert "policy SAC + APRL, seeds 2" in printed and (out / "table4_evaluation.md").is_file()
-
-
-def test_hand_weight_policies_alone_run_no_study(tmp_path, capsys):
-    gen, out = tmp_path / "gen", tmp_path / "exp"
-    assert main(["generate", "--out", str(gen), "--preset", "smoke", "--seed", "1"]) == 0
-    assert main(["experiment", "--preset", "smoke", "--learn-from", str(gen), "--seeds", "2", "--hand-seeds", "1",
-                 "--policies", "sac_hand", "--run-seeds", "0", "--out", str(out)]) == 0
-    assert not (out / "preference").exists()  # the hand weights need no study
-    assert sorted(p.name for p in (out / "runs" / "sac_hand").iterdir()) == ["seed_0"]
-    capsys.readouterr()
+    assert "policy SAC (hand weights), seeds 2" in printed and (out / "table4_evaluation.md").is_file()
+    assert not (out / "preference").exists()  # the hand weights alone need no study
 
 
 @pytest.mark.slow  # ≈ 40 s: two seeds each learn a study and train; the smoke test below covers the command

@@ -177,3 +177,20 @@ def test_a_preset_can_evaluate_each_run_s_snapshot_ensemble_beside_its_chosen_mo
     assert (folder / "final.json").read_bytes() == trained
     assert "success_rate_chosen_alone" not in tables["table4"][0]
     assert "evaluation of the best model" in (out / "table4_evaluation.md").read_text()
+
+
+def test_run_seeds_must_be_some_of_the_seeds_and_learned_policies_need_their_weights(tmp_path):
+    import pytest
+
+    from prefnav.rl.experiment import get_policies, run_experiment
+    from prefnav.rl.presets import get_preset
+
+    preset = get_preset("smoke")
+    for run_seeds in ([2], []):
+        with pytest.raises(ValueError, match="run_seeds"):
+            run_experiment(preset, {}, "none", [0, 1], tmp_path / "a", run_seeds=run_seeds)
+    assert not (tmp_path / "a").exists()
+    with pytest.raises(ValueError, match="needs that seed's learned weights"):  # seed 1's study is missing
+        run_experiment(preset, {0: [1.0] * 6}, "x", [0, 1], tmp_path / "b", run_seeds=[1],
+                       policies=get_policies(["sac_aprl"]))
+    assert not (tmp_path / "b").exists()  # refused before the config is written or the VAE is trained

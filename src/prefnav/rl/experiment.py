@@ -147,9 +147,10 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
 
     `learned` is one w_raw for every seed, or a w_raw per seed (each seed's own preference study). A run folder
     that was trained with other weights than the ones it would get now is an error, never silently reused; every
-    folder is checked before any run starts. The runs go to `executor` (default: this process, one after another;
-    `progress` sees the training steps there); `finished(n, total)` after each run. Runs that fail are written to
-    runs.json and raised together (RunsFailedError) once the others are done; the tables need every run.
+    folder is checked before anything is written or trained. The runs go to `executor` (default: this process, one
+    after another; `progress` sees the training steps there); `finished(n, total)` after each run. Runs that fail
+    are written to runs.json and raised together (RunsFailedError) once the others are done; the tables need every
+    run.
     `hand_seeds` (a prefix of `seeds`; default all of them): the seeds the hand-weight policies run on.
     `run_seeds` (some of `seeds`; default all): run only these seeds' runs now (part of an experiment, say on
     another machine; `learned` needs only their weights); the tables wait for a call that runs every seed, and
@@ -166,21 +167,7 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
     learned_by_seed = {s: [float(x) for x in (learned[s] if per_seed else learned)] for s in run_seeds
                        if not per_seed or s in learned}  # only the hand-weight policies run: none is needed
     by_policy = policy_seeds(policies, seeds, hand_seeds)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
-                                            "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
-                                                run_seeds[0]], "learned_per_seed": per_seed,
-                                            "run_seeds": run_seeds,
-                                            "learned_source": learned_source,
-                                            "policies": [p.key for p in policies],
-                                            "seeds_by_policy": {k: list(v) for k, v in by_policy.items()}})
-    vae_path = None
-    if preset.vae is not None:
-        vae_path = str(out / "vae" / "vae.pt")
-        if not Path(vae_path).exists():
-            log("training the VAE")
-
-            vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town, factory=preset.train.env.factory)
+    vae_path = None if preset.vae is None else str(out / "vae" / "vae.pt")
     jobs = []
     for seed in run_seeds:
         weights = {"learned": (learned_by_seed.get(seed), learned_source),
@@ -195,6 +182,17 @@ def run_experiment(preset: Preset, learned: Sequence[float] | Mapping[int, Seque
                                preset.train_config(policy, int(seed), vae_path), tuple(w), source, preset))
     for job in jobs:
         job.check_folder()
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", {"preset": _jsonable(asdict(preset)), "seeds": list(seeds),
+                                            "learned_w_raw": learned_by_seed if per_seed else learned_by_seed[
+                                                run_seeds[0]], "learned_per_seed": per_seed,
+                                            "run_seeds": run_seeds,
+                                            "learned_source": learned_source,
+                                            "policies": [p.key for p in policies],
+                                            "seeds_by_policy": {k: list(v) for k, v in by_policy.items()}})
+    if vae_path is not None and not Path(vae_path).exists():
+        log("training the VAE")
+        vae_run(preset.vae, out / "vae", seed=int(seeds[0]), town=preset.town, factory=preset.train.env.factory)
     executor = executor or InProcessExecutor()
     fn = partial(run_job, progress=progress) if executor.in_process else run_job
     outcomes = []
