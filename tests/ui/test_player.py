@@ -70,6 +70,20 @@ def panels(page) -> list[dict]:
     return page.evaluate("prefnav.player.panels.map(({side, t, ended, pose}) => ({side, t, ended, pose}))")
 
 
+def next_frame(page) -> dict:
+    """The player as the next frame draws it, read in that frame after the player's own tick (a loaded machine may
+    play on for a second between two round trips): each panel, the clock, which end labels are hidden, the clock's
+    offset, and the wall seconds since the clock last started."""
+    return page.evaluate("""() => new Promise(resolve => requestAnimationFrame(() => resolve({
+        panels: Object.fromEntries(prefnav.player.panels.map(({side, t, ended}) => [side, {t, ended}])),
+        clock: document.querySelector('#clock').innerText,
+        label_hidden: Object.fromEntries(['a', 'b'].map(
+            s => [s, !document.querySelector(`#traj-${s} .end-label`).checkVisibility()])),
+        offset: prefnav.player.offset, t: prefnav.player.t,
+        since_start_s: (performance.now() - prefnav.player.start) / 1000,
+    })))""")
+
+
 def pixel(page, side: str, x_css: float, y_css: float) -> tuple[int, int, int]:
     """The colour of the top-down canvas of drive `side` at CSS pixel (x, y)."""
     return tuple(page.evaluate(
@@ -233,16 +247,19 @@ def test_pause_stops_the_clock_and_resumes_from_the_same_time(browser, tmp_path)
         page.wait_for_timeout(500)
         still = page.evaluate("prefnav.player.t"), page.locator("#clock").inner_text()
         page.click("#pause")
-        resumed_at = page.evaluate("prefnavPlayer.currentTime()")
+        resumed = next_frame(page)
         page.wait_for_timeout(500)
-        t2 = page.evaluate("prefnav.player.t")
+        later = next_frame(page)
         label2 = page.locator("#pause").inner_text()
         page.evaluate("prefnavPlayer.togglePause()")  # app.js binds Space to it
         space_paused = page.evaluate("prefnav.player.paused")
     assert paused and "Play" in label and not focus and clock.startswith(f"{t1:.1f} / ")
     assert still == (t1, clock)  # nothing moves while paused
-    assert resumed_at == pytest.approx(t1, abs=0.25)
-    assert t1 + 0.6 < t2 < t1 + 3.0 and "Pause" in label2  # at 2× on from where it stopped, not from 0
+    # the clock runs on from where it stopped (not from 0), at 2×
+    assert resumed["offset"] == t1 and later["offset"] == t1
+    for frame in (resumed, later):
+        assert t1 <= frame["t"] <= t1 + 2 * frame["since_start_s"] + 0.05, frame
+    assert later["t"] > t1 + 0.6 and "Pause" in label2  # 0.5 s on: at least 1 s played
     assert space_paused and errors == []
 
 
@@ -253,23 +270,25 @@ def test_replay_one_drive_restarts_only_that_drive(browser, tmp_path):
         end = {"a": 3.0 if q["a"] == 0 else 5.0, "b": 3.0 if q["b"] == 0 else 5.0}
         page.wait_for_timeout(300)
         page.click("#replay-a")
-        page.wait_for_timeout(200)
-        during = {p["side"]: p for p in panels(page)}
-        clock = page.locator("#clock").inner_text()
+        during = next_frame(page)  # the first frame after the click, read in that frame
         b_label = page.locator("#traj-b .end-label").inner_text()
-        a_label_hidden = page.locator("#traj-a .end-label").is_hidden()
         page.wait_for_function("prefnav.player.endedAt > 0", timeout=10_000)
         wall = page.evaluate("(prefnav.player.endedAt - prefnav.player.start) / 1000")
         after = {p["side"]: p for p in panels(page)}
         page.keyboard.press("r")  # both again
-        page.wait_for_timeout(200)
-        both = {p["side"]: p for p in panels(page)}
-    assert 0 < during["a"]["t"] < 1.0 and not during["a"]["ended"] and a_label_hidden
-    assert during["b"]["t"] == pytest.approx(end["b"]) and during["b"]["ended"]  # B shows its final state
-    assert b_label.endswith(f"at {end['b']:.1f} s") and clock.endswith(f"/ {end['a']:.1f} s")
+        both = next_frame(page)
+    a, b = during["panels"]["a"], during["panels"]["b"]
+    # A plays from its start (at 2× since the click; however long a loaded machine took to draw that frame)
+    assert during["offset"] == 0 and 0 < a["t"] <= 2 * during["since_start_s"] + 0.05, during
+    assert a["t"] < end["a"] and not a["ended"] and during["label_hidden"]["a"]
+    assert b["t"] == pytest.approx(end["b"]) and b["ended"] and not during["label_hidden"]["b"]  # B at its end
+    assert b_label.endswith(f"at {end['b']:.1f} s") and during["clock"].endswith(f"/ {end['a']:.1f} s")
     assert wall == pytest.approx(end["a"] / 2, abs=0.35)  # A's own length at 2×
     assert after["a"]["t"] == pytest.approx(end["a"]) and after["b"]["t"] == pytest.approx(end["b"])
-    assert all(0 < both[s]["t"] < 1.0 and not both[s]["ended"] for s in "ab") and errors == []
+    assert both["offset"] == 0 and errors == []  # both from their start
+    for side in "ab":
+        panel = both["panels"][side]
+        assert 0 < panel["t"] <= 2 * both["since_start_s"] + 0.05 and not panel["ended"], both
 
 
 FF_TEXT = re.compile(r"⏩ (\d+) s (standing still|crawling)")
