@@ -8,6 +8,8 @@ A belief is explicit state: `update(state, data, key, config) -> state`, never a
 
 from __future__ import annotations
 
+import threading
+
 import jax
 import numpy as np
 
@@ -37,6 +39,10 @@ BELIEFS: Registry[Sampler] = Registry("belief method", {"nuts": nuts, "metropoli
 if BELIEFS.names != METHODS:  # BeliefConfig validates against METHODS (learning.types cannot import the samplers)
     raise ImportError(f"learning.types.METHODS {METHODS} != the samplers of BELIEFS {BELIEFS.names}")
 
+# JAX's tracing is not safe from two threads at once (a server compiles the next update while it answers): the
+# samplers run one at a time in a process. Reentrant: update calls init.
+_SAMPLING = threading.RLock()
+
 
 def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None = None,
          n_people: int = 1) -> BeliefState:
@@ -45,16 +51,18 @@ def init(d: int, key: jax.Array, config: BeliefConfig, sign: np.ndarray | None =
     n_people people's β and ε from their priors (the fixed model ignores n_people)."""
     if n_people < 1:
         raise ValueError(f"n_people must be >= 1, got {n_people}")
-    if n_people == 1 or not config.inferred:  # one person: the call as it always was
-        return BELIEFS.lookup(config.method).init(d, key, config, sign)
-    return BELIEFS.lookup(config.method).init(d, key, config, sign, n_people)
+    with _SAMPLING:
+        if n_people == 1 or not config.inferred:  # one person: the call as it always was
+            return BELIEFS.lookup(config.method).init(d, key, config, sign)
+        return BELIEFS.lookup(config.method).init(d, key, config, sign, n_people)
 
 
 def update(state: BeliefState, data: PreferenceData, key: jax.Array, config: BeliefConfig) -> BeliefState:
     """The posterior given all of `data` (not only the newest answer), warm-started from `state`."""
-    if data.n == 0:
-        return init(data.d, key, config, data.sign, data.n_people)
-    return BELIEFS.lookup(config.method).update(state, data, key, config)
+    with _SAMPLING:
+        if data.n == 0:
+            return init(data.d, key, config, data.sign, data.n_people)
+        return BELIEFS.lookup(config.method).update(state, data, key, config)
 
 
 def warm_up(d: int, n: int, config: BeliefConfig, n_people: int = 1) -> None:
@@ -66,5 +74,6 @@ def warm_up(d: int, n: int, config: BeliefConfig, n_people: int = 1) -> None:
         data = make_data(x, np.ones(max(n, 1)), d)
     else:
         data = make_data(x, np.ones(max(n, 1)), d, person=np.zeros(max(n, 1), np.int32), n_people=n_people)
-    BELIEFS.lookup(config.method).warm_up(data, config)
+    with _SAMPLING:
+        BELIEFS.lookup(config.method).warm_up(data, config)
 
