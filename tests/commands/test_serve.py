@@ -177,6 +177,7 @@ def test_port_in_use_is_a_user_error(tmp_path, capsys):
     assert "cannot listen" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_restart_keeps_the_address_and_new_token_rotates_it(tmp_path):
     run_dir = make_run(tmp_path / "run", n_queries=3)
     s1 = Server(run_dir)

@@ -16,6 +16,7 @@ def test_bench_rl_smoke(tmp_path, capsys):
         assert result[key] > 0
 
 
+@pytest.mark.slow
 def test_bench_rl_times_a_wider_drlndt_beside_the_presets(tmp_path, capsys):
     out = tmp_path / "bench.json"
     # cpu-town: the training sizes of a preset that relabels goals (its models need the state's goal layout)

@@ -64,6 +64,7 @@ def test_workers_import_the_drivers_prefnav(ray_cluster):
     assert outcome.ok and outcome.value == prefnav.__file__
 
 
+@pytest.mark.slow
 def test_ray_gives_the_in_process_tables_and_resumes_an_interrupted_run(ray_cluster, smoke, in_process, tmp_path):
     ref_out, ref = in_process
     out, log = tmp_path / "exp", []
