@@ -137,7 +137,7 @@ def _parse_run_seeds(text: str, n_seeds: int) -> list[int]:
 
 
 def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: list[int], policies,
-                executor, hand_seeds: list[int] | None = None, run_seeds: list[int] | None = None) -> int:
+                executor, hand_seeds: list[int] | None, run_seeds: list[int]) -> int:
     """run_experiment under a progress bar (training steps in process, finished runs on Ray); prints the tables,
     or the failed runs (exit 1)."""
     from rich.console import Console
@@ -146,7 +146,6 @@ def _experiment(args: argparse.Namespace, preset, learned, source: str, seeds: l
     from prefnav.rl.experiment import RunsFailedError, StaleRunError, policy_seeds, run_experiment  # torch: off --help
 
     console, failed = Console(), None
-    run_seeds = seeds if run_seeds is None else run_seeds
     n_runs = sum(len(set(v) & set(run_seeds)) for v in policy_seeds(policies, seeds, hand_seeds).values())
     with Progress(console=console) as bar:
         if executor.in_process:
